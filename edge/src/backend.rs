@@ -1,0 +1,118 @@
+//! One trait for every way of computing the proposer and the critic, so that
+//! the reranker, parity tests and the service do not care which one runs:
+//! host f32 (candle, in the trainer), native f32 (here), tract f32.
+
+use crate::kernel::mlp_forward;
+use dpx_shared::manifest::{MAX_ENSEMBLE, NetSpec};
+
+/// Why a backend could not compute.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackendError {
+    /// The batch or a width exceeds the backend's compiled capacity.
+    Capacity,
+    /// The parameter vector does not have the length its spec requires.
+    Params,
+    /// The engine behind the backend failed (tract, candle).
+    Engine,
+}
+
+impl core::fmt::Display for BackendError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::Capacity => "batch or width exceeds the backend's capacity",
+            Self::Params => "parameter count does not match the network spec",
+            Self::Engine => "the inference engine failed",
+        })
+    }
+}
+
+impl core::error::Error for BackendError {}
+
+/// Computes proposer velocities and critic values for a batch of rows.
+/// Inputs arrive already normalized; rows are packed without padding.
+pub trait Backend {
+    /// Velocities for `n` rows of `[obs, goal, x_t, t]`, into `out` (`n * action_dim`).
+    fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError>;
+    /// Per-member critic outputs for `n` rows of `[obs, goal, action]`, into
+    /// `out` (`n * ensemble`, member index fastest).
+    fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError>;
+}
+
+/// Native f32 backend: borrowed weights, static scratch for up to `N` rows of
+/// width up to `W`. Allocates nothing.
+pub struct NativeBackend<'w, const N: usize, const W: usize> {
+    proposer: &'w NetSpec,
+    proposer_params: &'w [f32],
+    critic: &'w NetSpec,
+    critic_params: [&'w [f32]; MAX_ENSEMBLE],
+    members: usize,
+    a: [[f32; W]; N],
+    b: [[f32; W]; N],
+    out: [[f32; 1]; N],
+}
+
+impl<'w, const N: usize, const W: usize> NativeBackend<'w, N, W> {
+    /// Wraps borrowed specs and parameters; checks lengths and capacity once
+    /// so that the hot path does not have to.
+    pub fn new(proposer: &'w NetSpec, proposer_params: &'w [f32], critic: &'w NetSpec, critic_params: &[&'w [f32]]) -> Result<Self, BackendError> {
+        if proposer.max_width() > W || critic.max_width() > W {
+            return Err(BackendError::Capacity);
+        }
+        if critic_params.is_empty() || critic_params.len() > MAX_ENSEMBLE {
+            return Err(BackendError::Capacity);
+        }
+        if proposer_params.len() != proposer.param_count() || critic_params.iter().any(|p| p.len() != critic.param_count()) {
+            return Err(BackendError::Params);
+        }
+        let mut cp: [&[f32]; MAX_ENSEMBLE] = [&[]; MAX_ENSEMBLE];
+        cp[..critic_params.len()].copy_from_slice(critic_params);
+        Ok(Self {
+            proposer,
+            proposer_params,
+            critic,
+            critic_params: cp,
+            members: critic_params.len(),
+            a: [[0.0; W]; N],
+            b: [[0.0; W]; N],
+            out: [[0.0; 1]; N],
+        })
+    }
+}
+
+impl<const N: usize, const W: usize> Backend for NativeBackend<'_, N, W> {
+    fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        if n > N {
+            return Err(BackendError::Capacity);
+        }
+        let (a, b) = (self.a.as_flattened_mut(), self.b.as_flattened_mut());
+        mlp_forward(self.proposer, self.proposer_params, inputs, n, out, a, b);
+        Ok(())
+    }
+
+    fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        if n > N {
+            return Err(BackendError::Capacity);
+        }
+        let m = self.members;
+        for (j, params) in self.critic_params[..m].iter().enumerate() {
+            let (a, b) = (self.a.as_flattened_mut(), self.b.as_flattened_mut());
+            let q = self.out.as_flattened_mut();
+            mlp_forward(self.critic, params, inputs, n, q, a, b);
+            for r in 0..n {
+                out[r * m + j] = q[r];
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(feature = "std")]
+impl<B: Backend + ?Sized> Backend for std::boxed::Box<B> {
+    fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        (**self).velocity(inputs, n, out)
+    }
+
+    fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        (**self).critic(inputs, n, out)
+    }
+}

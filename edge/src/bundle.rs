@@ -1,0 +1,126 @@
+//! Loading an exported bundle folder: the postcard manifest, checked against
+//! this build's schema and capacities, then every file it lists checked for
+//! size and SHA-256 before anything is used.
+
+use dpx_shared::manifest::{FileRole, Manifest, ManifestError, Sha256};
+use dpx_shared::weights::NativeWeights;
+use sha2::Digest;
+use std::path::{Path, PathBuf};
+use std::string::String;
+use std::vec::Vec;
+
+/// File name of the postcard manifest the edge reads.
+pub const MANIFEST_BIN: &str = "manifest.bin";
+/// File name of the JSON copy of the manifest, for people.
+pub const MANIFEST_JSON: &str = "manifest.json";
+
+/// Why a bundle could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum BundleError {
+    /// A file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The manifest is malformed or does not fit this build.
+    #[error("{path}: {source}")]
+    Manifest {
+        /// The manifest file.
+        path: PathBuf,
+        /// What is wrong.
+        source: ManifestError,
+    },
+    /// A file's size or checksum differs from the manifest (truncated, swapped or edited).
+    #[error("{path}: expected {expected_bytes} bytes with sha256 {expected}, found {found_bytes} bytes with sha256 {found}")]
+    Checksum {
+        /// The file.
+        path: PathBuf,
+        /// Size the manifest lists.
+        expected_bytes: u64,
+        /// Size on disk.
+        found_bytes: u64,
+        /// Checksum the manifest lists.
+        expected: Sha256,
+        /// Checksum of the file on disk.
+        found: Sha256,
+    },
+    /// The native weights do not decode or do not fit the manifest's networks.
+    #[error("{path}: {reason}")]
+    Weights {
+        /// The weights file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// SHA-256 of a byte string.
+pub fn sha256(bytes: &[u8]) -> Sha256 {
+    Sha256(sha2::Sha256::digest(bytes).into())
+}
+
+/// A verified bundle: manifest plus decoded native weights.
+#[derive(Debug, Clone)]
+pub struct Bundle {
+    /// The folder it was loaded from.
+    pub dir: PathBuf,
+    /// The manifest.
+    pub manifest: Manifest,
+    /// Native weights, lengths checked against the manifest.
+    pub weights: NativeWeights,
+}
+
+impl Bundle {
+    /// Loads and verifies the bundle in `dir`.
+    pub fn load(dir: impl AsRef<Path>) -> Result<Self, BundleError> {
+        let dir = dir.as_ref().to_path_buf();
+        let mpath = dir.join(MANIFEST_BIN);
+        let bytes = read(&mpath)?;
+        let manifest = Manifest::from_postcard(&bytes).map_err(|source| BundleError::Manifest { path: mpath.clone(), source })?;
+        for entry in &manifest.files {
+            let path = dir.join(entry.name.as_str());
+            let data = read(&path)?;
+            let found = sha256(&data);
+            if data.len() as u64 != entry.bytes || found != entry.sha256 {
+                return Err(BundleError::Checksum { path, expected_bytes: entry.bytes, found_bytes: data.len() as u64, expected: entry.sha256, found });
+            }
+        }
+        let wentry = manifest.file(FileRole::NativeWeights).map_err(|source| BundleError::Manifest { path: mpath.clone(), source })?;
+        let wpath = dir.join(wentry.name.as_str());
+        let wbytes = read(&wpath)?;
+        let weights: NativeWeights = postcard::from_bytes(&wbytes).map_err(|e| BundleError::Weights { path: wpath.clone(), reason: std::format!("not postcard NativeWeights: {e}") })?;
+        let bad = |reason: String| BundleError::Weights { path: wpath.clone(), reason };
+        if weights.proposer.len() != manifest.proposer.param_count() {
+            return Err(bad(std::format!("proposer has {} parameters, manifest says {}", weights.proposer.len(), manifest.proposer.param_count())));
+        }
+        if weights.critics.len() != manifest.critic.ensemble as usize {
+            return Err(bad(std::format!("{} critic members, manifest says {}", weights.critics.len(), manifest.critic.ensemble)));
+        }
+        if weights.critics.iter().any(|c| c.len() != manifest.critic.net.param_count()) {
+            return Err(bad(std::format!("a critic member does not have {} parameters", manifest.critic.net.param_count())));
+        }
+        if !weights.proposer.iter().chain(weights.critics.iter().flatten()).all(|w| w.is_finite()) {
+            return Err(bad("weights hold NaN or Inf".into()));
+        }
+        Ok(Self { dir, manifest, weights })
+    }
+
+    /// Path of the file with `role`.
+    pub fn path(&self, role: FileRole) -> PathBuf {
+        // validate() guarantees every role is listed.
+        let name = self.manifest.file(role).map(|f| f.name.as_str()).unwrap_or_default();
+        self.dir.join(name)
+    }
+
+    /// Critic member parameters as slices.
+    pub fn critic_params(&self) -> Vec<&[f32]> {
+        self.weights.critics.iter().map(|c| c.as_slice()).collect()
+    }
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, BundleError> {
+    std::fs::read(path).map_err(|source| BundleError::Io { path: path.to_path_buf(), source })
+}

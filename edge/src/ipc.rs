@@ -1,0 +1,223 @@
+//! The decision service over iceoryx2 shared memory.
+//!
+//! Request-response carries [`DecisionRequest`] / [`DecisionResponse`]; since
+//! request-response cannot be waited on directly, each direction is paired
+//! with an event service: the client notifies `<name>/requested` after
+//! sending, the server notifies `<name>/answered` after responding, and both
+//! sides block on a listener instead of spinning.
+
+use crate::backend::Backend;
+use crate::reranker::{DecideError, Reranker};
+use dpx_shared::wire::{DecisionRequest, DecisionResponse, Status, MAX_N, WIRE_VERSION};
+use dpx_shared::Manifest;
+use iceoryx2::port::client::Client as RrClient;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::server::Server as RrServer;
+use iceoryx2::prelude::*;
+use std::boxed::Box;
+use std::format;
+use std::string::{String, ToString};
+use std::time::{Duration, Instant};
+
+/// Why an IPC call failed.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// iceoryx2 refused an operation (service names, shared memory, ports).
+    #[error("iceoryx2: {0}")]
+    Iceoryx(String),
+    /// No response came within the timeout.
+    #[error("no response within {0:?}")]
+    Timeout(Duration),
+    /// No server serves this name.
+    #[error("no decision service named '{0}' is running")]
+    NoServer(String),
+}
+
+fn ice<E: core::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
+    move |e| IpcError::Iceoryx(format!("{what}: {e:?}"))
+}
+
+/// The three iceoryx2 service names behind one decision service name.
+pub struct ServiceNames {
+    /// Request-response service.
+    pub decide: String,
+    /// Event: a request was sent.
+    pub requested: String,
+    /// Event: a response was sent.
+    pub answered: String,
+}
+
+impl ServiceNames {
+    /// Names for the decision service `name`.
+    pub fn new(name: &str) -> Self {
+        Self { decide: format!("dpx/{name}/decide"), requested: format!("dpx/{name}/requested"), answered: format!("dpx/{name}/answered") }
+    }
+}
+
+fn service_name(s: &str) -> Result<ServiceName, IpcError> {
+    s.try_into().map_err(ice("service name"))
+}
+
+/// Ports every client and server may hold at once.
+const MAX_PORTS: usize = 32;
+
+/// Serves decisions for one bundle until the process is signalled.
+pub struct Server<B: Backend> {
+    node: Node<ipc::Service>,
+    server: RrServer<ipc::Service, DecisionRequest, (), DecisionResponse, ()>,
+    requested: Listener<ipc::Service>,
+    answered: Notifier<ipc::Service>,
+    reranker: Box<Reranker<MAX_N>>,
+    backend: B,
+    obs_dim: usize,
+    goal_dim: usize,
+    default_n: usize,
+    served: u64,
+}
+
+impl<B: Backend> Server<B> {
+    /// Creates the services for `name` and a reranker for `manifest`.
+    pub fn new(name: &str, manifest: &Manifest, backend: B) -> Result<Self, IpcError> {
+        let node = NodeBuilder::new().create::<ipc::Service>().map_err(ice("node"))?;
+        // Resources of crashed processes would otherwise hold ports forever.
+        let _ = node.try_cleanup_dead_nodes();
+        let names = ServiceNames::new(name);
+        let rr = node
+            .service_builder(&service_name(&names.decide)?)
+            .request_response::<DecisionRequest, DecisionResponse>()
+            .max_clients(MAX_PORTS)
+            .open_or_create()
+            .map_err(ice("decision service"))?;
+        let server = rr.server_builder().create().map_err(ice("server port"))?;
+        let requested = event(&node, &names.requested)?.listener_builder().create().map_err(ice("listener"))?;
+        let answered = event(&node, &names.answered)?.notifier_builder().create().map_err(ice("notifier"))?;
+        let reranker = Box::new(Reranker::new(manifest).map_err(|e| IpcError::Iceoryx(e.to_string()))?);
+        Ok(Self {
+            node,
+            server,
+            requested,
+            answered,
+            reranker,
+            backend,
+            obs_dim: manifest.obs_dim as usize,
+            goal_dim: manifest.goal_dim as usize,
+            default_n: manifest.default_n as usize,
+            served: 0,
+        })
+    }
+
+    /// Answers requests until SIGINT/SIGTERM; returns how many were answered.
+    pub fn run(&mut self) -> Result<u64, IpcError> {
+        while self.node.wait(Duration::ZERO).is_ok() {
+            self.requested.timed_wait(|_| {}, Duration::from_millis(100)).map_err(ice("wait"))?;
+            self.answer_pending()?;
+        }
+        Ok(self.served)
+    }
+
+    /// Answers every request waiting now.
+    pub fn answer_pending(&mut self) -> Result<(), IpcError> {
+        let mut any = false;
+        while let Some(active) = self.server.receive().map_err(ice("receive"))? {
+            let t0 = Instant::now();
+            let req = *active.payload();
+            let mut resp = self.respond(&req);
+            resp.compute_ns = t0.elapsed().as_nanos() as u64;
+            // A client that left mid-request is not an error of the server.
+            let _ = active.send_copy(resp);
+            self.served += 1;
+            any = true;
+        }
+        if any {
+            let _ = self.answered.notify();
+        }
+        Ok(())
+    }
+
+    fn respond(&mut self, req: &DecisionRequest) -> DecisionResponse {
+        let (select, n) = match req.validate(self.obs_dim, self.goal_dim, self.default_n, MAX_N) {
+            Ok(v) => v,
+            Err(status) => return DecisionResponse::status_only(req.seq, status),
+        };
+        let obs = &req.obs[..self.obs_dim];
+        let goal = &req.goal[..self.goal_dim];
+        match self.reranker.decide(&mut self.backend, obs, goal, n, select, req.noise_key) {
+            Ok(d) => DecisionResponse {
+                version: WIRE_VERSION,
+                status: Status::Ok as u32,
+                seq: req.seq,
+                action_len: d.action_len as u32,
+                chosen: d.chosen as u32,
+                n: d.n as u32,
+                score: d.score,
+                compute_ns: 0,
+                action: d.action,
+            },
+            Err(e) => DecisionResponse::status_only(req.seq, decide_status(e)),
+        }
+    }
+}
+
+fn decide_status(e: DecideError) -> Status {
+    match e {
+        DecideError::BadLength => Status::BadLength,
+        DecideError::NonFinite => Status::NonFinite,
+        DecideError::BadN => Status::BadN,
+        DecideError::Backend(_) => Status::Internal,
+    }
+}
+
+fn event(node: &Node<ipc::Service>, name: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_listeners(MAX_PORTS)
+        .max_notifiers(MAX_PORTS)
+        .open_or_create()
+        .map_err(ice("event service"))
+}
+
+/// A client of a running decision service.
+pub struct Client {
+    _node: Node<ipc::Service>,
+    client: RrClient<ipc::Service, DecisionRequest, (), DecisionResponse, ()>,
+    requested: Notifier<ipc::Service>,
+    answered: Listener<ipc::Service>,
+}
+
+impl Client {
+    /// Connects to the service `name`, retrying until `timeout` while the server starts.
+    pub fn connect(name: &str, timeout: Duration) -> Result<Self, IpcError> {
+        let node = NodeBuilder::new().create::<ipc::Service>().map_err(ice("node"))?;
+        let names = ServiceNames::new(name);
+        let start = Instant::now();
+        let rr = loop {
+            match node.service_builder(&service_name(&names.decide)?).request_response::<DecisionRequest, DecisionResponse>().open() {
+                Ok(rr) if rr.dynamic_config().number_of_servers() > 0 => break rr,
+                _ if start.elapsed() < timeout => std::thread::sleep(Duration::from_millis(20)),
+                _ => return Err(IpcError::NoServer(name.to_string())),
+            }
+        };
+        let client = rr.client_builder().create().map_err(ice("client port"))?;
+        let requested = event(&node, &names.requested)?.notifier_builder().create().map_err(ice("notifier"))?;
+        let answered = event(&node, &names.answered)?.listener_builder().create().map_err(ice("listener"))?;
+        Ok(Self { _node: node, client, requested, answered })
+    }
+
+    /// Sends one request and blocks until its response or `timeout`.
+    pub fn decide(&mut self, req: &DecisionRequest, timeout: Duration) -> Result<DecisionResponse, IpcError> {
+        let deadline = Instant::now() + timeout;
+        let pending = self.client.send_copy(*req).map_err(ice("send"))?;
+        self.requested.notify().map_err(ice("notify"))?;
+        loop {
+            if let Some(resp) = pending.receive().map_err(ice("receive"))? {
+                return Ok(*resp.payload());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(IpcError::Timeout(timeout));
+            }
+            self.answered.timed_wait(|_| {}, deadline - now).map_err(ice("wait"))?;
+        }
+    }
+}

@@ -1,0 +1,27 @@
+//! The edge side of dpx: the fixed-N reranked decision, allocation-free.
+//!
+//! Layers point down: [`kernel`] computes one MLP with borrowed weights and
+//! caller-owned scratch; [`backend`] puts proposer and critic behind one
+//! trait; [`reranker`] draws N candidates from the shared noise, integrates
+//! the flow and picks the best. The core is `#![no_std]`; the `std` feature
+//! adds bundle loading, `tract` the tract-onnx backend, `ipc` the iceoryx2
+//! service and client.
+#![no_std]
+#![deny(missing_docs)]
+
+#[cfg(feature = "std")]
+extern crate std;
+
+pub mod backend;
+pub mod kernel;
+pub mod reranker;
+
+#[cfg(feature = "std")]
+pub mod bundle;
+#[cfg(feature = "ipc")]
+pub mod ipc;
+#[cfg(feature = "tract")]
+pub mod tract_backend;
+
+pub use backend::{Backend, BackendError, NativeBackend};
+pub use reranker::{DecideError, Decision, Reranker};

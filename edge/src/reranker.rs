@@ -1,0 +1,201 @@
+//! The fixed-N reranked decision: draw N noises from the shared generator,
+//! integrate all N candidates through the frozen proposer as one batch
+//! (K Euler steps), score them with one batched ensemble call, return the
+//! argmax of min over members. N = 1 is plain behavior cloning; the random
+//! selection control picks uniformly among the same candidates.
+//!
+//! Every buffer is a fixed-size field sized by the const `N` and the
+//! capacities in [`dpx_shared::manifest`]; a decision allocates nothing.
+
+use crate::backend::{Backend, BackendError};
+use dpx_shared::manifest::{Manifest, ManifestError, MAX_ACTION, MAX_DIM, MAX_ENSEMBLE};
+use dpx_shared::{CandidateNoise, Selection};
+
+/// Widest proposer row: `[obs, goal, x_t, t]`.
+const ROW: usize = 2 * MAX_DIM + MAX_ACTION + 1;
+
+/// Why a decision was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DecideError {
+    /// Observation or goal length differs from the bundle's dims.
+    BadLength,
+    /// Observation or goal holds NaN or Inf.
+    NonFinite,
+    /// N is zero or above the reranker's capacity.
+    BadN,
+    /// The backend failed.
+    Backend(BackendError),
+}
+
+impl From<BackendError> for DecideError {
+    fn from(e: BackendError) -> Self {
+        Self::Backend(e)
+    }
+}
+
+impl core::fmt::Display for DecideError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::BadLength => f.write_str("observation or goal has the wrong length"),
+            Self::NonFinite => f.write_str("observation or goal is not finite"),
+            Self::BadN => f.write_str("N is zero or above capacity"),
+            Self::Backend(e) => write!(f, "backend: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for DecideError {}
+
+/// The outcome of one decision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// The chosen action; first `action_len` entries valid.
+    pub action: [f32; MAX_ACTION],
+    /// Action dimension.
+    pub action_len: usize,
+    /// Index of the chosen candidate in `0..n`.
+    pub chosen: usize,
+    /// Number of candidates.
+    pub n: usize,
+    /// min over members of the critic output for the chosen candidate;
+    /// NaN when the critic was not asked (N = 1 or random selection).
+    pub score: f32,
+}
+
+impl Decision {
+    /// The action as a slice.
+    pub fn action(&self) -> &[f32] {
+        &self.action[..self.action_len]
+    }
+}
+
+/// Decides among up to `N` candidates with static buffers.
+pub struct Reranker<const N: usize> {
+    obs_dim: usize,
+    goal_dim: usize,
+    action_dim: usize,
+    members: usize,
+    flow_steps: usize,
+    obs_mean: [f32; MAX_DIM],
+    obs_std: [f32; MAX_DIM],
+    goal_mean: [f32; MAX_DIM],
+    goal_std: [f32; MAX_DIM],
+    noise: CandidateNoise,
+    candidates: [[f32; MAX_ACTION]; N],
+    velocity: [[f32; MAX_ACTION]; N],
+    rows: [[f32; ROW]; N],
+    q: [[f32; MAX_ENSEMBLE]; N],
+}
+
+impl<const N: usize> Reranker<N> {
+    /// A reranker for a validated manifest.
+    pub fn new(m: &Manifest) -> Result<Self, ManifestError> {
+        m.validate()?;
+        let norm = &m.normalization;
+        let copy = |v: &[f32]| {
+            let mut a = [0.0; MAX_DIM];
+            a[..v.len()].copy_from_slice(v);
+            a
+        };
+        Ok(Self {
+            obs_dim: m.obs_dim as usize,
+            goal_dim: m.goal_dim as usize,
+            action_dim: m.action_dim as usize,
+            members: m.critic.ensemble as usize,
+            flow_steps: m.flow_steps as usize,
+            obs_mean: copy(&norm.obs_mean),
+            obs_std: copy(&norm.obs_std),
+            goal_mean: copy(&norm.goal_mean),
+            goal_std: copy(&norm.goal_std),
+            noise: CandidateNoise::new(m.noise_seed),
+            candidates: [[0.0; MAX_ACTION]; N],
+            velocity: [[0.0; MAX_ACTION]; N],
+            rows: [[0.0; ROW]; N],
+            q: [[0.0; MAX_ENSEMBLE]; N],
+        })
+    }
+
+    /// Largest N this reranker can take.
+    pub const fn capacity(&self) -> usize {
+        N
+    }
+
+    /// One decision for observation `obs` and goal `goal` among `n` candidates
+    /// drawn from noise stream `key`.
+    pub fn decide<B: Backend>(&mut self, backend: &mut B, obs: &[f32], goal: &[f32], n: usize, select: Selection, key: u64) -> Result<Decision, DecideError> {
+        let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.action_dim);
+        if obs.len() != od || goal.len() != gd {
+            return Err(DecideError::BadLength);
+        }
+        if !obs.iter().chain(goal).all(|x| x.is_finite()) {
+            return Err(DecideError::NonFinite);
+        }
+        if n == 0 || n > N {
+            return Err(DecideError::BadN);
+        }
+        let mut ctx = [0.0f32; 2 * MAX_DIM];
+        for i in 0..od {
+            ctx[i] = (obs[i] - self.obs_mean[i]) / self.obs_std[i];
+        }
+        for i in 0..gd {
+            ctx[od + i] = (goal[i] - self.goal_mean[i]) / self.goal_std[i];
+        }
+        let ctx = &ctx[..od + gd];
+
+        let cand = &mut self.candidates.as_flattened_mut()[..n * ad];
+        self.noise.fill_normal(key, cand);
+        let pw = od + gd + ad + 1;
+        let rows = &mut self.rows.as_flattened_mut()[..n * pw];
+        let vel = &mut self.velocity.as_flattened_mut()[..n * ad];
+        let k_steps = self.flow_steps;
+        let dt = 1.0 / k_steps as f32;
+        for k in 0..k_steps {
+            let t = k as f32 / k_steps as f32;
+            for (row, a) in rows.chunks_exact_mut(pw).zip(cand.chunks_exact(ad)) {
+                row[..od + gd].copy_from_slice(ctx);
+                row[od + gd..od + gd + ad].copy_from_slice(a);
+                row[pw - 1] = t;
+            }
+            backend.velocity(rows, n, vel)?;
+            for (a, v) in cand.iter_mut().zip(vel.iter()) {
+                *a += v * dt;
+            }
+        }
+        for a in cand.iter_mut() {
+            *a = a.clamp(-1.0, 1.0);
+        }
+
+        let (chosen, score) = if n == 1 {
+            (0, f32::NAN)
+        } else if select == Selection::Random {
+            (self.noise.random_index(key, n), f32::NAN)
+        } else {
+            let cw = od + gd + ad;
+            let rows = &mut self.rows.as_flattened_mut()[..n * cw];
+            for (row, a) in rows.chunks_exact_mut(cw).zip(cand.chunks_exact(ad)) {
+                row[..od + gd].copy_from_slice(ctx);
+                row[od + gd..].copy_from_slice(a);
+            }
+            let m = self.members;
+            let q = &mut self.q.as_flattened_mut()[..n * m];
+            backend.critic(rows, n, q)?;
+            argmax_of_min(q, m)
+        };
+        let mut action = [0.0; MAX_ACTION];
+        action[..ad].copy_from_slice(&cand[chosen * ad..(chosen + 1) * ad]);
+        Ok(Decision { action, action_len: ad, chosen, n, score })
+    }
+}
+
+/// Index and value of the candidate whose worst member is best; the first
+/// wins ties, NaN never wins.
+pub fn argmax_of_min(q: &[f32], members: usize) -> (usize, f32) {
+    let mut best = (0, f32::NEG_INFINITY);
+    for (i, row) in q.chunks_exact(members).enumerate() {
+        let v = row.iter().copied().fold(f32::INFINITY, f32::min);
+        if v > best.1 {
+            best = (i, v);
+        }
+    }
+    best
+}

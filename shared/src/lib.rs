@@ -1,0 +1,22 @@
+//! Types that the dpx trainer (host) and edge (robot) both compile against, so
+//! that the two sides cannot drift apart: the bundle [`manifest`], the IPC
+//! [`wire`] types, and the seeded candidate [`noise`] generator.
+//!
+//! `#![no_std]` and allocation-free by default; the `std` feature adds the
+//! allocating [`weights`] container, the `ipc` feature the iceoryx2
+//! `ZeroCopySend` derives on the wire types.
+#![no_std]
+#![deny(missing_docs)]
+
+#[cfg(feature = "std")]
+extern crate std;
+
+pub mod manifest;
+pub mod noise;
+pub mod wire;
+#[cfg(feature = "std")]
+pub mod weights;
+
+pub use manifest::{CriticKind, FileEntry, FileRole, Manifest, ManifestError, NetSpec};
+pub use noise::CandidateNoise;
+pub use wire::{DecisionRequest, DecisionResponse, Selection, Status};

@@ -1,0 +1,393 @@
+//! The bundle manifest: the one place where a bundle's dimensions, network
+//! shapes, flow steps, default N, normalization statistics and file checksums
+//! are written down. The trainer writes it (postcard for the edge, JSON for
+//! people); the edge refuses a bundle whose manifest it does not match.
+//!
+//! Capacities are explicit (`heapless`), so the edge can decode a manifest
+//! without an allocator.
+
+use core::fmt;
+use heapless::{String, Vec};
+use serde::{Deserialize, Serialize};
+
+/// Bumped whenever a field changes meaning; the edge refuses other versions.
+pub const SCHEMA_VERSION: u32 = 1;
+/// Largest observation or goal dimension a bundle may have.
+pub const MAX_DIM: usize = 64;
+/// Largest action dimension a bundle may have.
+pub const MAX_ACTION: usize = 16;
+/// Largest number of hidden layers in one network.
+pub const MAX_LAYERS: usize = 8;
+/// Largest number of files a bundle lists.
+pub const MAX_FILES: usize = 8;
+/// Largest critic ensemble.
+pub const MAX_ENSEMBLE: usize = 4;
+
+/// Shape of one MLP: `input -> hidden[0] -> ... -> output`.
+///
+/// Every hidden layer is Linear -> exact (erf) GELU -> LayerNorm; the last
+/// layer is a plain Linear. The flat parameter layout, shared by the native
+/// weights file and every kernel, is per layer: weight `[in][out]` row-major,
+/// bias `[out]`, then for hidden layers LayerNorm gamma `[out]` and beta `[out]`.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct NetSpec {
+    /// Input width.
+    pub input: u32,
+    /// Hidden widths, first to last.
+    pub hidden: Vec<u32, MAX_LAYERS>,
+    /// Output width.
+    pub output: u32,
+    /// LayerNorm epsilon.
+    pub layer_norm_eps: f32,
+}
+
+/// One linear layer of a [`NetSpec`], with where its parameters start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayerShape {
+    /// Input width.
+    pub input: usize,
+    /// Output width.
+    pub output: usize,
+    /// Whether GELU and LayerNorm follow (every layer but the last).
+    pub hidden: bool,
+    /// Offset of this layer's weight in the flat parameter vector.
+    pub offset: usize,
+}
+
+impl LayerShape {
+    /// Number of parameters of this layer (weight, bias, LayerNorm affine).
+    pub const fn param_count(&self) -> usize {
+        let affine = if self.hidden { 2 * self.output } else { 0 };
+        self.input * self.output + self.output + affine
+    }
+}
+
+impl NetSpec {
+    /// Builds a spec; fails if there are more than [`MAX_LAYERS`] hidden layers.
+    pub fn new(input: usize, hidden: &[usize], output: usize) -> Result<Self, ManifestError> {
+        let mut h = Vec::new();
+        for &w in hidden {
+            h.push(w as u32).map_err(|_| ManifestError::TooManyLayers)?;
+        }
+        Ok(Self { input: input as u32, hidden: h, output: output as u32, layer_norm_eps: 1e-6 })
+    }
+
+    /// The layers in order, with parameter offsets.
+    pub fn layers(&self) -> impl Iterator<Item = LayerShape> + '_ {
+        let widths = core::iter::once(self.input)
+            .chain(self.hidden.iter().copied())
+            .chain(core::iter::once(self.output));
+        let mut prev = None;
+        let mut offset = 0usize;
+        let last = self.hidden.len();
+        widths.enumerate().filter_map(move |(i, w)| {
+            let out = match prev.replace(w) {
+                None => return None,
+                Some(inp) => LayerShape {
+                    input: inp as usize,
+                    output: w as usize,
+                    hidden: i - 1 < last,
+                    offset,
+                },
+            };
+            offset += out.param_count();
+            Some(out)
+        })
+    }
+
+    /// Total number of parameters.
+    pub fn param_count(&self) -> usize {
+        self.layers().map(|l| l.param_count()).sum()
+    }
+
+    /// The widest layer (input, hidden or output).
+    pub fn max_width(&self) -> usize {
+        let h = self.hidden.iter().copied().max().unwrap_or(0);
+        h.max(self.input).max(self.output) as usize
+    }
+}
+
+/// Which critic a bundle carries; decides what its output means.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CriticKind {
+    /// Q-learning with proposer-sampled targets; output is Q.
+    QLearning,
+    /// Implicit Q-learning; output is Q.
+    Iql,
+    /// Transitive RL; output is the logit of Q = gamma^distance.
+    Transitive,
+}
+
+/// The critic ensemble: `ensemble` networks of the same shape, aggregated by min.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct CriticSpec {
+    /// How the critic was trained.
+    pub kind: CriticKind,
+    /// Number of members (twin critic: 2).
+    pub ensemble: u32,
+    /// Shape of each member; input is `[obs, goal, action]`, output 1.
+    pub net: NetSpec,
+}
+
+/// Standardization applied to observations and goals before the networks:
+/// `(x - mean) / std`.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Normalization {
+    /// Per-dimension observation mean.
+    pub obs_mean: Vec<f32, MAX_DIM>,
+    /// Per-dimension observation standard deviation (never zero).
+    pub obs_std: Vec<f32, MAX_DIM>,
+    /// Per-dimension goal mean.
+    pub goal_mean: Vec<f32, MAX_DIM>,
+    /// Per-dimension goal standard deviation (never zero).
+    pub goal_std: Vec<f32, MAX_DIM>,
+}
+
+/// What a bundle file holds.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FileRole {
+    /// f32 ONNX of the proposer velocity field.
+    ProposerOnnx,
+    /// f32 ONNX of the critic ensemble (output `[batch, ensemble]`).
+    CriticOnnx,
+    /// postcard [`crate::weights::NativeWeights`] for the native kernels.
+    NativeWeights,
+}
+
+/// A SHA-256 digest; hex in JSON, raw bytes in postcard.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Sha256(pub [u8; 32]);
+
+/// A file of the bundle with its checksum.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct FileEntry {
+    /// What the file holds.
+    pub role: FileRole,
+    /// File name inside the bundle folder.
+    pub name: String<64>,
+    /// Size in bytes.
+    pub bytes: u64,
+    /// SHA-256 of the whole file.
+    pub sha256: Sha256,
+}
+
+/// Where the bundle came from, so that a result can be traced to its run.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Provenance {
+    /// Dataset file name.
+    pub dataset: String<128>,
+    /// SHA-256 of the dataset file.
+    pub dataset_sha256: Sha256,
+    /// Training seed.
+    pub seed: u64,
+    /// Proposer training steps.
+    pub proposer_steps: u64,
+    /// Critic training steps.
+    pub critic_steps: u64,
+    /// Version of the trainer that wrote the bundle.
+    pub dpx_version: String<16>,
+}
+
+/// Everything the edge needs to know about a bundle.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Manifest {
+    /// Must equal [`SCHEMA_VERSION`].
+    pub schema_version: u32,
+    /// Environment the bundle was trained for.
+    pub env: String<32>,
+    /// Observation dimension.
+    pub obs_dim: u32,
+    /// Goal dimension.
+    pub goal_dim: u32,
+    /// Action dimension; actions lie in `[-1, 1]`.
+    pub action_dim: u32,
+    /// Velocity field `v(s, g, x_t, t)`; input `[obs, goal, x_t, t]`.
+    pub proposer: NetSpec,
+    /// Critic ensemble.
+    pub critic: CriticSpec,
+    /// Euler steps K of the flow.
+    pub flow_steps: u32,
+    /// Number of candidates N when a request does not choose.
+    pub default_n: u32,
+    /// Seed of the candidate-noise generator (see [`crate::noise`]).
+    pub noise_seed: u64,
+    /// Input standardization.
+    pub normalization: Normalization,
+    /// Files of the bundle with checksums.
+    pub files: Vec<FileEntry, MAX_FILES>,
+    /// Training provenance.
+    pub provenance: Provenance,
+}
+
+/// Why a manifest was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ManifestError {
+    /// The bytes are not a postcard manifest.
+    Decode,
+    /// The manifest does not fit the encode buffer.
+    Encode,
+    /// `schema_version` is not the one this build understands.
+    Schema {
+        /// Version found in the bundle.
+        found: u32,
+    },
+    /// A dimension is zero or above the compiled capacity.
+    DimOutOfRange,
+    /// Network input/output widths do not match the dims.
+    NetShape,
+    /// Normalization vectors have the wrong length or a zero/non-finite std.
+    Normalization,
+    /// Ensemble size is zero or above [`MAX_ENSEMBLE`].
+    Ensemble,
+    /// `flow_steps` or `default_n` is zero.
+    Steps,
+    /// More hidden layers than [`MAX_LAYERS`].
+    TooManyLayers,
+    /// A required file role is missing.
+    MissingFile(FileRole),
+}
+
+impl fmt::Display for ManifestError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Decode => write!(f, "manifest is not valid postcard"),
+            Self::Encode => write!(f, "manifest does not fit the buffer"),
+            Self::Schema { found } => {
+                write!(f, "manifest schema {found}, this build reads {SCHEMA_VERSION}")
+            }
+            Self::DimOutOfRange => write!(
+                f,
+                "a dimension is zero or above capacity (obs/goal {MAX_DIM}, action {MAX_ACTION})"
+            ),
+            Self::NetShape => write!(f, "network widths do not match obs/goal/action dims"),
+            Self::Normalization => write!(f, "normalization statistics are malformed"),
+            Self::Ensemble => write!(f, "critic ensemble must have 1..={MAX_ENSEMBLE} members"),
+            Self::Steps => write!(f, "flow_steps and default_n must be positive"),
+            Self::TooManyLayers => write!(f, "more than {MAX_LAYERS} hidden layers"),
+            Self::MissingFile(r) => write!(f, "bundle lists no {r:?} file"),
+        }
+    }
+}
+
+impl core::error::Error for ManifestError {}
+
+impl Manifest {
+    /// Checks internal consistency: dims within capacity, network shapes
+    /// that fit the dims, usable normalization, required files listed.
+    pub fn validate(&self) -> Result<(), ManifestError> {
+        if self.schema_version != SCHEMA_VERSION {
+            return Err(ManifestError::Schema { found: self.schema_version });
+        }
+        let (o, g, a) = (self.obs_dim as usize, self.goal_dim as usize, self.action_dim as usize);
+        if o == 0 || g == 0 || a == 0 || o > MAX_DIM || g > MAX_DIM || a > MAX_ACTION {
+            return Err(ManifestError::DimOutOfRange);
+        }
+        let p = &self.proposer;
+        if p.input as usize != o + g + a + 1 || p.output as usize != a {
+            return Err(ManifestError::NetShape);
+        }
+        let c = &self.critic.net;
+        if c.input as usize != o + g + a || c.output != 1 {
+            return Err(ManifestError::NetShape);
+        }
+        if self.critic.ensemble == 0 || self.critic.ensemble as usize > MAX_ENSEMBLE {
+            return Err(ManifestError::Ensemble);
+        }
+        if self.flow_steps == 0 || self.default_n == 0 {
+            return Err(ManifestError::Steps);
+        }
+        let n = &self.normalization;
+        let ok_std = |v: &[f32]| v.iter().all(|s| s.is_finite() && *s > 0.0);
+        let ok_mean = |v: &[f32]| v.iter().all(|m| m.is_finite());
+        if n.obs_mean.len() != o
+            || n.obs_std.len() != o
+            || n.goal_mean.len() != g
+            || n.goal_std.len() != g
+            || !ok_std(&n.obs_std)
+            || !ok_std(&n.goal_std)
+            || !ok_mean(&n.obs_mean)
+            || !ok_mean(&n.goal_mean)
+        {
+            return Err(ManifestError::Normalization);
+        }
+        for role in [FileRole::ProposerOnnx, FileRole::CriticOnnx, FileRole::NativeWeights] {
+            self.file(role)?;
+        }
+        Ok(())
+    }
+
+    /// The entry of the file with this role.
+    pub fn file(&self, role: FileRole) -> Result<&FileEntry, ManifestError> {
+        self.files.iter().find(|f| f.role == role).ok_or(ManifestError::MissingFile(role))
+    }
+
+    /// Encodes as postcard into `buf`, returning the used prefix.
+    pub fn to_postcard<'b>(&self, buf: &'b mut [u8]) -> Result<&'b mut [u8], ManifestError> {
+        postcard::to_slice(self, buf).map_err(|_| ManifestError::Encode)
+    }
+
+    /// Decodes postcard bytes and validates the result.
+    pub fn from_postcard(bytes: &[u8]) -> Result<Self, ManifestError> {
+        // Read the schema first so that an old bundle says "schema", not "decode".
+        let (found, _) =
+            postcard::take_from_bytes::<u32>(bytes).map_err(|_| ManifestError::Decode)?;
+        if found != SCHEMA_VERSION {
+            return Err(ManifestError::Schema { found });
+        }
+        let m: Self = postcard::from_bytes(bytes).map_err(|_| ManifestError::Decode)?;
+        m.validate()?;
+        Ok(m)
+    }
+}
+
+impl Serialize for Sha256 {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        if s.is_human_readable() {
+            let mut hex = [0u8; 64];
+            for (i, b) in self.0.iter().enumerate() {
+                hex[2 * i] = HEX[(b >> 4) as usize];
+                hex[2 * i + 1] = HEX[(b & 15) as usize];
+            }
+            // Only ASCII hex digits were written.
+            s.serialize_str(core::str::from_utf8(&hex).unwrap_or_default())
+        } else {
+            self.0.serialize(s)
+        }
+    }
+}
+
+const HEX: &[u8; 16] = b"0123456789abcdef";
+
+impl<'de> Deserialize<'de> for Sha256 {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        if d.is_human_readable() {
+            let s: String<64> = String::deserialize(d)?;
+            let b = s.as_bytes();
+            if b.len() != 64 {
+                return Err(D::Error::custom("sha256 must be 64 hex digits"));
+            }
+            let nib = |c: u8| match c {
+                b'0'..=b'9' => Ok(c - b'0'),
+                b'a'..=b'f' => Ok(c - b'a' + 10),
+                _ => Err(D::Error::custom("sha256 must be lowercase hex")),
+            };
+            let mut out = [0u8; 32];
+            for i in 0..32 {
+                out[i] = nib(b[2 * i])? << 4 | nib(b[2 * i + 1])?;
+            }
+            Ok(Self(out))
+        } else {
+            Ok(Self(<[u8; 32]>::deserialize(d)?))
+        }
+    }
+}
+
+impl fmt::Display for Sha256 {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for b in self.0 {
+            write!(f, "{b:02x}")?;
+        }
+        Ok(())
+    }
+}

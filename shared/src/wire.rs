@@ -1,0 +1,237 @@
+//! Wire types of the decision service: one request, one response, both
+//! `#[repr(C)]` with fixed capacities and explicit lengths, so that a Python
+//! ctypes struct (or C++) with the same name, size and alignment can open the
+//! same iceoryx2 service. With the `ipc` feature they derive `ZeroCopySend`.
+
+#[cfg(feature = "ipc")]
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+#[cfg(feature = "ipc")]
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+use crate::manifest::{MAX_ACTION, MAX_DIM};
+
+/// Version of the wire layout; a request with another version is refused.
+pub const WIRE_VERSION: u32 = 1;
+/// Largest number of candidates a request may ask for.
+pub const MAX_N: usize = 64;
+
+/// How the served decision picks among the candidates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Selection {
+    /// The critic's argmax of min over the ensemble (the method).
+    Critic = 0,
+    /// A uniform pick among the same candidates (the control).
+    Random = 1,
+}
+
+impl Selection {
+    /// Decodes the wire value.
+    pub const fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Critic),
+            1 => Some(Self::Random),
+            _ => None,
+        }
+    }
+}
+
+/// Outcome of a request, carried in [`DecisionResponse::status`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Status {
+    /// The action is valid.
+    Ok = 0,
+    /// `version` is not [`WIRE_VERSION`].
+    BadVersion = 1,
+    /// `obs_len` or `goal_len` differs from the bundle's dims.
+    BadLength = 2,
+    /// The observation or goal holds NaN or Inf.
+    NonFinite = 3,
+    /// `n` exceeds the server's capacity.
+    BadN = 4,
+    /// `select` is not a known [`Selection`].
+    BadSelect = 5,
+    /// The server failed to compute (backend error).
+    Internal = 6,
+}
+
+impl Status {
+    /// Decodes the wire value; unknown codes read as `Internal`.
+    pub const fn from_u32(v: u32) -> Self {
+        match v {
+            0 => Self::Ok,
+            1 => Self::BadVersion,
+            2 => Self::BadLength,
+            3 => Self::NonFinite,
+            4 => Self::BadN,
+            5 => Self::BadSelect,
+            _ => Self::Internal,
+        }
+    }
+}
+
+/// A decision request: observation, goal, N and the noise stream to use.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("DpxDecisionRequest"))]
+pub struct DecisionRequest {
+    /// [`WIRE_VERSION`].
+    pub version: u32,
+    /// Valid entries of `obs`.
+    pub obs_len: u32,
+    /// Valid entries of `goal`.
+    pub goal_len: u32,
+    /// Number of candidates; 0 means the bundle's default N.
+    pub n: u32,
+    /// [`Selection`] as u32.
+    pub select: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Echoed in the response so that the client can match it.
+    pub seq: u64,
+    /// Stream of the candidate noise (see [`crate::noise`]).
+    pub noise_key: u64,
+    /// Observation, first `obs_len` entries valid.
+    pub obs: [f32; MAX_DIM],
+    /// Goal, first `goal_len` entries valid.
+    pub goal: [f32; MAX_DIM],
+}
+
+/// The answer to one [`DecisionRequest`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("DpxDecisionResponse"))]
+pub struct DecisionResponse {
+    /// [`WIRE_VERSION`].
+    pub version: u32,
+    /// [`Status`] as u32; `action` is meaningful only for `Ok`.
+    pub status: u32,
+    /// The request's `seq`.
+    pub seq: u64,
+    /// Valid entries of `action`.
+    pub action_len: u32,
+    /// Index of the chosen candidate.
+    pub chosen: u32,
+    /// Number of candidates actually used.
+    pub n: u32,
+    /// Aggregated critic output of the chosen candidate (min over the ensemble).
+    pub score: f32,
+    /// Time the server spent deciding, in nanoseconds.
+    pub compute_ns: u64,
+    /// The action, first `action_len` entries valid, each in `[-1, 1]`.
+    pub action: [f32; MAX_ACTION],
+}
+
+impl DecisionRequest {
+    /// A request for `obs` and `goal`; fails if either exceeds [`MAX_DIM`].
+    pub fn new(seq: u64, obs: &[f32], goal: &[f32], n: u32, select: Selection, noise_key: u64) -> Option<Self> {
+        if obs.len() > MAX_DIM || goal.len() > MAX_DIM {
+            return None;
+        }
+        let mut r = Self {
+            version: WIRE_VERSION,
+            obs_len: obs.len() as u32,
+            goal_len: goal.len() as u32,
+            n,
+            select: select as u32,
+            reserved: 0,
+            seq,
+            noise_key,
+            obs: [0.0; MAX_DIM],
+            goal: [0.0; MAX_DIM],
+        };
+        r.obs[..obs.len()].copy_from_slice(obs);
+        r.goal[..goal.len()].copy_from_slice(goal);
+        Some(r)
+    }
+
+    /// Checks the request against a bundle's dims and the server's largest N.
+    /// Returns the selection and the N to use.
+    pub fn validate(&self, obs_dim: usize, goal_dim: usize, default_n: usize, max_n: usize) -> Result<(Selection, usize), Status> {
+        if self.version != WIRE_VERSION {
+            return Err(Status::BadVersion);
+        }
+        if self.obs_len as usize != obs_dim || self.goal_len as usize != goal_dim {
+            return Err(Status::BadLength);
+        }
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+        if !finite(&self.obs[..obs_dim]) || !finite(&self.goal[..goal_dim]) {
+            return Err(Status::NonFinite);
+        }
+        let n = if self.n == 0 { default_n } else { self.n as usize };
+        if n > max_n {
+            return Err(Status::BadN);
+        }
+        let select = Selection::from_u32(self.select).ok_or(Status::BadSelect)?;
+        Ok((select, n))
+    }
+}
+
+impl DecisionResponse {
+    /// A response carrying only a status (no action).
+    pub const fn status_only(seq: u64, status: Status) -> Self {
+        Self {
+            version: WIRE_VERSION,
+            status: status as u32,
+            seq,
+            action_len: 0,
+            chosen: 0,
+            n: 0,
+            score: 0.0,
+            compute_ns: 0,
+            action: [0.0; MAX_ACTION],
+        }
+    }
+
+    /// The status, decoded.
+    pub const fn status(&self) -> Status {
+        Status::from_u32(self.status)
+    }
+}
+
+// The layout is a contract with other languages: pin it.
+const _: () = assert!(core::mem::size_of::<DecisionRequest>() == 40 + 2 * 4 * MAX_DIM);
+const _: () = assert!(core::mem::size_of::<DecisionResponse>() == 40 + 4 * MAX_ACTION);
+const _: () = assert!(core::mem::align_of::<DecisionRequest>() == 8);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn req() -> DecisionRequest {
+        DecisionRequest::new(9, &[1.0, 2.0], &[3.0, 4.0], 16, Selection::Critic, 5).unwrap()
+    }
+
+    #[test]
+    fn valid_request_passes() {
+        assert_eq!(req().validate(2, 2, 16, 64), Ok((Selection::Critic, 16)));
+        let mut r = req();
+        r.n = 0;
+        assert_eq!(r.validate(2, 2, 8, 64), Ok((Selection::Critic, 8)));
+    }
+
+    #[test]
+    fn every_bad_field_has_its_status() {
+        let mut r = req();
+        r.version = 99;
+        assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadVersion));
+        assert_eq!(req().validate(3, 2, 16, 64), Err(Status::BadLength));
+        let mut r = req();
+        r.goal[1] = f32::NAN;
+        assert_eq!(r.validate(2, 2, 16, 64), Err(Status::NonFinite));
+        let mut r = req();
+        r.n = 65;
+        assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadN));
+        let mut r = req();
+        r.select = 7;
+        assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadSelect));
+    }
+
+    #[test]
+    fn status_codes_round_trip() {
+        for s in [Status::Ok, Status::BadVersion, Status::BadLength, Status::NonFinite, Status::BadN, Status::BadSelect, Status::Internal] {
+            assert_eq!(Status::from_u32(s as u32), s);
+        }
+    }
+}
