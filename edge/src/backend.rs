@@ -3,7 +3,7 @@
 //! host f32 (candle, in the trainer), native f32 (here), tract f32.
 
 use crate::kernel::mlp_forward;
-use dpx_shared::manifest::{MAX_ENSEMBLE, NetSpec};
+use dpx_shared::manifest::{NetSpec, MAX_ENSEMBLE};
 
 /// Why a backend could not compute.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,14 +54,23 @@ pub struct NativeBackend<'w, const N: usize, const W: usize> {
 impl<'w, const N: usize, const W: usize> NativeBackend<'w, N, W> {
     /// Wraps borrowed specs and parameters; checks lengths and capacity once
     /// so that the hot path does not have to.
-    pub fn new(proposer: &'w NetSpec, proposer_params: &'w [f32], critic: &'w NetSpec, critic_params: &[&'w [f32]]) -> Result<Self, BackendError> {
+    pub fn new(
+        proposer: &'w NetSpec,
+        proposer_params: &'w [f32],
+        critic: &'w NetSpec,
+        critic_params: &[&'w [f32]],
+    ) -> Result<Self, BackendError> {
         if proposer.max_width() > W || critic.max_width() > W {
             return Err(BackendError::Capacity);
         }
         if critic_params.is_empty() || critic_params.len() > MAX_ENSEMBLE {
             return Err(BackendError::Capacity);
         }
-        if proposer_params.len() != proposer.param_count() || critic_params.iter().any(|p| p.len() != critic.param_count()) {
+        if proposer_params.len() != proposer.param_count()
+            || critic_params
+                .iter()
+                .any(|p| p.len() != critic.param_count())
+        {
             return Err(BackendError::Params);
         }
         let mut cp: [&[f32]; MAX_ENSEMBLE] = [&[]; MAX_ENSEMBLE];

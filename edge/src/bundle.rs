@@ -79,39 +79,89 @@ impl Bundle {
         let dir = dir.as_ref().to_path_buf();
         let mpath = dir.join(MANIFEST_BIN);
         let bytes = read(&mpath)?;
-        let manifest = Manifest::from_postcard(&bytes).map_err(|source| BundleError::Manifest { path: mpath.clone(), source })?;
+        let manifest = Manifest::from_postcard(&bytes).map_err(|source| BundleError::Manifest {
+            path: mpath.clone(),
+            source,
+        })?;
         for entry in &manifest.files {
             let path = dir.join(entry.name.as_str());
             let data = read(&path)?;
             let found = sha256(&data);
             if data.len() as u64 != entry.bytes || found != entry.sha256 {
-                return Err(BundleError::Checksum { path, expected_bytes: entry.bytes, found_bytes: data.len() as u64, expected: entry.sha256, found });
+                return Err(BundleError::Checksum {
+                    path,
+                    expected_bytes: entry.bytes,
+                    found_bytes: data.len() as u64,
+                    expected: entry.sha256,
+                    found,
+                });
             }
         }
-        let wentry = manifest.file(FileRole::NativeWeights).map_err(|source| BundleError::Manifest { path: mpath.clone(), source })?;
+        let wentry =
+            manifest
+                .file(FileRole::NativeWeights)
+                .map_err(|source| BundleError::Manifest {
+                    path: mpath.clone(),
+                    source,
+                })?;
         let wpath = dir.join(wentry.name.as_str());
         let wbytes = read(&wpath)?;
-        let weights: NativeWeights = postcard::from_bytes(&wbytes).map_err(|e| BundleError::Weights { path: wpath.clone(), reason: std::format!("not postcard NativeWeights: {e}") })?;
-        let bad = |reason: String| BundleError::Weights { path: wpath.clone(), reason };
+        let weights: NativeWeights =
+            postcard::from_bytes(&wbytes).map_err(|e| BundleError::Weights {
+                path: wpath.clone(),
+                reason: std::format!("not postcard NativeWeights: {e}"),
+            })?;
+        let bad = |reason: String| BundleError::Weights {
+            path: wpath.clone(),
+            reason,
+        };
         if weights.proposer.len() != manifest.proposer.param_count() {
-            return Err(bad(std::format!("proposer has {} parameters, manifest says {}", weights.proposer.len(), manifest.proposer.param_count())));
+            return Err(bad(std::format!(
+                "proposer has {} parameters, manifest says {}",
+                weights.proposer.len(),
+                manifest.proposer.param_count()
+            )));
         }
         if weights.critics.len() != manifest.critic.ensemble as usize {
-            return Err(bad(std::format!("{} critic members, manifest says {}", weights.critics.len(), manifest.critic.ensemble)));
+            return Err(bad(std::format!(
+                "{} critic members, manifest says {}",
+                weights.critics.len(),
+                manifest.critic.ensemble
+            )));
         }
-        if weights.critics.iter().any(|c| c.len() != manifest.critic.net.param_count()) {
-            return Err(bad(std::format!("a critic member does not have {} parameters", manifest.critic.net.param_count())));
+        if weights
+            .critics
+            .iter()
+            .any(|c| c.len() != manifest.critic.net.param_count())
+        {
+            return Err(bad(std::format!(
+                "a critic member does not have {} parameters",
+                manifest.critic.net.param_count()
+            )));
         }
-        if !weights.proposer.iter().chain(weights.critics.iter().flatten()).all(|w| w.is_finite()) {
+        if !weights
+            .proposer
+            .iter()
+            .chain(weights.critics.iter().flatten())
+            .all(|w| w.is_finite())
+        {
             return Err(bad("weights hold NaN or Inf".into()));
         }
-        Ok(Self { dir, manifest, weights })
+        Ok(Self {
+            dir,
+            manifest,
+            weights,
+        })
     }
 
     /// Path of the file with `role`.
     pub fn path(&self, role: FileRole) -> PathBuf {
         // validate() guarantees every role is listed.
-        let name = self.manifest.file(role).map(|f| f.name.as_str()).unwrap_or_default();
+        let name = self
+            .manifest
+            .file(role)
+            .map(|f| f.name.as_str())
+            .unwrap_or_default();
         self.dir.join(name)
     }
 
@@ -122,5 +172,8 @@ impl Bundle {
 }
 
 fn read(path: &Path) -> Result<Vec<u8>, BundleError> {
-    std::fs::read(path).map_err(|source| BundleError::Io { path: path.to_path_buf(), source })
+    std::fs::read(path).map_err(|source| BundleError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }

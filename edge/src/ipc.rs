@@ -51,7 +51,11 @@ pub struct ServiceNames {
 impl ServiceNames {
     /// Names for the decision service `name`.
     pub fn new(name: &str) -> Self {
-        Self { decide: format!("dpx/{name}/decide"), requested: format!("dpx/{name}/requested"), answered: format!("dpx/{name}/answered") }
+        Self {
+            decide: format!("dpx/{name}/decide"),
+            requested: format!("dpx/{name}/requested"),
+            answered: format!("dpx/{name}/answered"),
+        }
     }
 }
 
@@ -79,7 +83,9 @@ pub struct Server<B: Backend> {
 impl<B: Backend> Server<B> {
     /// Creates the services for `name` and a reranker for `manifest`.
     pub fn new(name: &str, manifest: &Manifest, backend: B) -> Result<Self, IpcError> {
-        let node = NodeBuilder::new().create::<ipc::Service>().map_err(ice("node"))?;
+        let node = NodeBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(ice("node"))?;
         // Resources of crashed processes would otherwise hold ports forever.
         let _ = node.try_cleanup_dead_nodes();
         let names = ServiceNames::new(name);
@@ -90,9 +96,16 @@ impl<B: Backend> Server<B> {
             .open_or_create()
             .map_err(ice("decision service"))?;
         let server = rr.server_builder().create().map_err(ice("server port"))?;
-        let requested = event(&node, &names.requested)?.listener_builder().create().map_err(ice("listener"))?;
-        let answered = event(&node, &names.answered)?.notifier_builder().create().map_err(ice("notifier"))?;
-        let reranker = Box::new(Reranker::new(manifest).map_err(|e| IpcError::Iceoryx(e.to_string()))?);
+        let requested = event(&node, &names.requested)?
+            .listener_builder()
+            .create()
+            .map_err(ice("listener"))?;
+        let answered = event(&node, &names.answered)?
+            .notifier_builder()
+            .create()
+            .map_err(ice("notifier"))?;
+        let reranker =
+            Box::new(Reranker::new(manifest).map_err(|e| IpcError::Iceoryx(e.to_string()))?);
         Ok(Self {
             node,
             server,
@@ -110,7 +123,9 @@ impl<B: Backend> Server<B> {
     /// Answers requests until SIGINT/SIGTERM; returns how many were answered.
     pub fn run(&mut self) -> Result<u64, IpcError> {
         while self.node.wait(Duration::ZERO).is_ok() {
-            self.requested.timed_wait(|_| {}, Duration::from_millis(100)).map_err(ice("wait"))?;
+            self.requested
+                .timed_wait(|_| {}, Duration::from_millis(100))
+                .map_err(ice("wait"))?;
             self.answer_pending()?;
         }
         Ok(self.served)
@@ -142,7 +157,10 @@ impl<B: Backend> Server<B> {
         };
         let obs = &req.obs[..self.obs_dim];
         let goal = &req.goal[..self.goal_dim];
-        match self.reranker.decide(&mut self.backend, obs, goal, n, select, req.noise_key) {
+        match self
+            .reranker
+            .decide(&mut self.backend, obs, goal, n, select, req.noise_key)
+        {
             Ok(d) => DecisionResponse {
                 version: WIRE_VERSION,
                 status: Status::Ok as u32,
@@ -168,7 +186,10 @@ fn decide_status(e: DecideError) -> Status {
     }
 }
 
-fn event(node: &Node<ipc::Service>, name: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+fn event(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_listeners(MAX_PORTS)
@@ -188,24 +209,45 @@ pub struct Client {
 impl Client {
     /// Connects to the service `name`, retrying until `timeout` while the server starts.
     pub fn connect(name: &str, timeout: Duration) -> Result<Self, IpcError> {
-        let node = NodeBuilder::new().create::<ipc::Service>().map_err(ice("node"))?;
+        let node = NodeBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(ice("node"))?;
         let names = ServiceNames::new(name);
         let start = Instant::now();
         let rr = loop {
-            match node.service_builder(&service_name(&names.decide)?).request_response::<DecisionRequest, DecisionResponse>().open() {
+            match node
+                .service_builder(&service_name(&names.decide)?)
+                .request_response::<DecisionRequest, DecisionResponse>()
+                .open()
+            {
                 Ok(rr) if rr.dynamic_config().number_of_servers() > 0 => break rr,
                 _ if start.elapsed() < timeout => std::thread::sleep(Duration::from_millis(20)),
                 _ => return Err(IpcError::NoServer(name.to_string())),
             }
         };
         let client = rr.client_builder().create().map_err(ice("client port"))?;
-        let requested = event(&node, &names.requested)?.notifier_builder().create().map_err(ice("notifier"))?;
-        let answered = event(&node, &names.answered)?.listener_builder().create().map_err(ice("listener"))?;
-        Ok(Self { _node: node, client, requested, answered })
+        let requested = event(&node, &names.requested)?
+            .notifier_builder()
+            .create()
+            .map_err(ice("notifier"))?;
+        let answered = event(&node, &names.answered)?
+            .listener_builder()
+            .create()
+            .map_err(ice("listener"))?;
+        Ok(Self {
+            _node: node,
+            client,
+            requested,
+            answered,
+        })
     }
 
     /// Sends one request and blocks until its response or `timeout`.
-    pub fn decide(&mut self, req: &DecisionRequest, timeout: Duration) -> Result<DecisionResponse, IpcError> {
+    pub fn decide(
+        &mut self,
+        req: &DecisionRequest,
+        timeout: Duration,
+    ) -> Result<DecisionResponse, IpcError> {
         let deadline = Instant::now() + timeout;
         let pending = self.client.send_copy(*req).map_err(ice("send"))?;
         self.requested.notify().map_err(ice("notify"))?;
@@ -217,7 +259,9 @@ impl Client {
             if now >= deadline {
                 return Err(IpcError::Timeout(timeout));
             }
-            self.answered.timed_wait(|_| {}, deadline - now).map_err(ice("wait"))?;
+            self.answered
+                .timed_wait(|_| {}, deadline - now)
+                .map_err(ice("wait"))?;
         }
     }
 }

@@ -3,25 +3,114 @@
 //! [`dpx_shared::NetSpec`] documents (weights `[in][out]`).
 //!
 //! Written by hand because the edge must run without std or an allocator and
-//! no well-kept no_std crate runs an MLP on borrowed weights. The inner loop
-//! is an axpy over the output row, which the compiler vectorizes without
-//! reassociating floating-point sums.
+//! no well-kept no_std crate runs an MLP on borrowed weights. The fast path
+//! is portable Rust that the compiler vectorizes; [`linear_reference`] is the
+//! plain definition it is tested against.
 
 use dpx_shared::manifest::{LayerShape, NetSpec};
 
-/// `y[r] = b + x[r] @ W` for `n` rows.
+/// Rows and columns of one register tile of [`linear`].
+const TILE_ROWS: usize = 4;
+const TILE_COLS: usize = 16;
+
+/// `y[r] = x[r] @ W + b` for `n` rows.
+///
+/// Works on 4 x 16 output tiles whose accumulators stay in registers while
+/// the inner loop walks the input dimension, so each weight row is loaded
+/// once per 4 rows instead of once per row.
 pub fn linear(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [f32]) {
-    let (i_w, o_w) = (layer.input, layer.output);
-    let w = &params[layer.offset..layer.offset + i_w * o_w];
-    let b = &params[layer.offset + i_w * o_w..layer.offset + i_w * o_w + o_w];
-    for r in 0..n {
-        let xr = &x[r * i_w..(r + 1) * i_w];
-        let yr = &mut y[r * o_w..(r + 1) * o_w];
-        yr.copy_from_slice(b);
-        for (&xi, wi) in xr.iter().zip(w.chunks_exact(o_w)) {
-            for (yo, &wo) in yr.iter_mut().zip(wi) {
-                *yo += xi * wo;
+    let (iw, ow) = (layer.input, layer.output);
+    let w = &params[layer.offset..layer.offset + iw * ow];
+    let b = &params[layer.offset + iw * ow..layer.offset + iw * ow + ow];
+    let x = &x[..n * iw];
+    let y = &mut y[..n * ow];
+    let mut r = 0;
+    while r < n {
+        let rows = (n - r).min(TILE_ROWS);
+        let mut o = 0;
+        while o < ow {
+            let cols = (ow - o).min(TILE_COLS);
+            if rows == TILE_ROWS && cols == TILE_COLS {
+                tile::<TILE_ROWS, TILE_COLS>(w, b, x, y, iw, ow, r, o);
+            } else {
+                edge_tile(w, b, x, y, iw, ow, r, o, rows, cols);
             }
+            o += TILE_COLS;
+        }
+        r += TILE_ROWS;
+    }
+}
+
+/// A full tile with compile-time bounds, so the accumulators live in registers.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn tile<const R: usize, const C: usize>(
+    w: &[f32],
+    b: &[f32],
+    x: &[f32],
+    y: &mut [f32],
+    iw: usize,
+    ow: usize,
+    r: usize,
+    o: usize,
+) {
+    let mut acc = [[0f32; C]; R];
+    for i in 0..iw {
+        let wr: &[f32; C] = w[i * ow + o..i * ow + o + C]
+            .try_into()
+            .expect("tile inside the weight");
+        for (rr, acc_row) in acc.iter_mut().enumerate() {
+            let a = x[(r + rr) * iw + i];
+            for c in 0..C {
+                acc_row[c] += a * wr[c];
+            }
+        }
+    }
+    for (rr, acc_row) in acc.iter().enumerate() {
+        let yr = &mut y[(r + rr) * ow + o..(r + rr) * ow + o + C];
+        for c in 0..C {
+            yr[c] = acc_row[c] + b[o + c];
+        }
+    }
+}
+
+/// The ragged border of the output, with the same summation order as [`tile`].
+#[allow(clippy::too_many_arguments)]
+fn edge_tile(
+    w: &[f32],
+    b: &[f32],
+    x: &[f32],
+    y: &mut [f32],
+    iw: usize,
+    ow: usize,
+    r: usize,
+    o: usize,
+    rows: usize,
+    cols: usize,
+) {
+    for rr in r..r + rows {
+        for c in o..o + cols {
+            let mut acc = 0f32;
+            for i in 0..iw {
+                acc += x[rr * iw + i] * w[i * ow + c];
+            }
+            y[rr * ow + c] = acc + b[c];
+        }
+    }
+}
+
+/// The plain definition, kept beside the tiled kernel for tests to compare against.
+pub fn linear_reference(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [f32]) {
+    let (iw, ow) = (layer.input, layer.output);
+    let w = &params[layer.offset..layer.offset + iw * ow];
+    let b = &params[layer.offset + iw * ow..layer.offset + iw * ow + ow];
+    for r in 0..n {
+        for c in 0..ow {
+            let mut acc = 0f64;
+            for i in 0..iw {
+                acc += x[r * iw + i] as f64 * w[i * ow + c] as f64;
+            }
+            y[r * ow + c] = (acc + b[c] as f64) as f32;
         }
     }
 }
@@ -29,7 +118,30 @@ pub fn linear(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [
 /// Exact GELU, `x * Phi(x)` with erf, as in the trainer and the ONNX export.
 #[inline]
 pub fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + libm::erff(x * core::f32::consts::FRAC_1_SQRT_2))
+    0.5 * x * (1.0 + erf(x * core::f32::consts::FRAC_1_SQRT_2))
+}
+
+/// erf as a branch-free rational function, x P(x^2) / Q(x^2) on [-4, 4]
+/// (beyond which erf is +-1 in f32): within 1e-6 of `libm::erff`, and it
+/// vectorizes, while the libm call per activation made GELU most of a
+/// decision's time.
+#[inline]
+pub fn erf(x: f32) -> f32 {
+    let x = x.clamp(-4.0, 4.0);
+    let x2 = x * x;
+    let p = -2.726_142_3e-10_f32;
+    let p = p * x2 + 2.770_681_4e-8;
+    let p = p * x2 - 2.101_024_1e-6;
+    let p = p * x2 - 5.692_506_4e-5;
+    let p = p * x2 - 7.349_906_3e-4;
+    let p = p * x2 - 2.954_600_2e-3;
+    let p = p * x2 - 1.609_603_3e-2;
+    let q = -1.456_607_2e-5_f32;
+    let q = q * x2 - 2.133_740_6e-4;
+    let q = q * x2 - 1.682_827e-3;
+    let q = q * x2 - 7.373_329_2e-3;
+    let q = q * x2 - 1.426_473_9e-2;
+    x * p / q
 }
 
 /// GELU then LayerNorm (biased variance) in place on each row of width `w`.
@@ -52,21 +164,84 @@ pub fn gelu_layer_norm(y: &mut [f32], w: usize, gamma: &[f32], beta: &[f32], eps
 /// Runs the whole network on `n` rows of `input`, writing `n * output` values
 /// to `out`. `a` and `b` are scratch of at least `n * max hidden width` each;
 /// hidden activations ping-pong between them.
-pub fn mlp_forward(spec: &NetSpec, params: &[f32], input: &[f32], n: usize, out: &mut [f32], a: &mut [f32], b: &mut [f32]) {
+pub fn mlp_forward(
+    spec: &NetSpec,
+    params: &[f32],
+    input: &[f32],
+    n: usize,
+    out: &mut [f32],
+    a: &mut [f32],
+    b: &mut [f32],
+) {
     let (mut src, mut dst) = (a, b);
     let mut first = true;
     for layer in spec.layers() {
-        let x: &[f32] = if first { &input[..n * layer.input] } else { &src[..n * layer.input] };
+        let x: &[f32] = if first {
+            &input[..n * layer.input]
+        } else {
+            &src[..n * layer.input]
+        };
         if layer.hidden {
             let y = &mut dst[..n * layer.output];
             linear(&layer, params, x, n, y);
             let o = layer.offset + layer.input * layer.output + layer.output;
             let w = layer.output;
-            gelu_layer_norm(y, w, &params[o..o + w], &params[o + w..o + 2 * w], spec.layer_norm_eps);
+            gelu_layer_norm(
+                y,
+                w,
+                &params[o..o + w],
+                &params[o + w..o + 2 * w],
+                spec.layer_norm_eps,
+            );
             core::mem::swap(&mut src, &mut dst);
         } else {
             linear(&layer, params, x, n, &mut out[..n * layer.output]);
         }
         first = false;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dpx_shared::NetSpec;
+
+    #[test]
+    fn fast_erf_matches_libm() {
+        let mut worst = 0f32;
+        for k in -60_000..=60_000 {
+            let x = k as f32 * 1e-4;
+            worst = worst.max((erf(x) - libm::erff(x)).abs());
+        }
+        assert!(worst < 1e-6, "largest error {worst}");
+    }
+
+    #[test]
+    fn tiled_linear_matches_reference_on_ragged_shapes() {
+        for (i, o, n) in [
+            (7, 256, 16),
+            (6, 33, 5),
+            (3, 16, 4),
+            (130, 17, 9),
+            (2, 2, 1),
+        ] {
+            let spec = NetSpec::new(i, &[], o).unwrap();
+            let layer = spec.layers().next().unwrap();
+            let params: std::vec::Vec<f32> = (0..spec.param_count())
+                .map(|k| (k * 7919 % 1000) as f32 / 500.0 - 1.0)
+                .collect();
+            let x: std::vec::Vec<f32> = (0..n * i)
+                .map(|k| (k * 104_729 % 997) as f32 / 498.0 - 1.0)
+                .collect();
+            let (mut y, mut r) = (std::vec![0f32; n * o], std::vec![0f32; n * o]);
+            linear(&layer, &params, &x, n, &mut y);
+            linear_reference(&layer, &params, &x, n, &mut r);
+            for (a, b) in y.iter().zip(&r) {
+                assert!(
+                    (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                    "{i}x{o} n={n}: {a} vs {b}"
+                );
+            }
+        }
     }
 }

@@ -88,9 +88,9 @@ pub struct Reranker<const N: usize> {
 }
 
 impl<const N: usize> Reranker<N> {
-    /// A reranker for a validated manifest.
+    /// A reranker for a manifest's dims, normalization, K and noise seed.
     pub fn new(m: &Manifest) -> Result<Self, ManifestError> {
-        m.validate()?;
+        m.validate_shapes()?;
         let norm = &m.normalization;
         let copy = |v: &[f32]| {
             let mut a = [0.0; MAX_DIM];
@@ -122,7 +122,15 @@ impl<const N: usize> Reranker<N> {
 
     /// One decision for observation `obs` and goal `goal` among `n` candidates
     /// drawn from noise stream `key`.
-    pub fn decide<B: Backend>(&mut self, backend: &mut B, obs: &[f32], goal: &[f32], n: usize, select: Selection, key: u64) -> Result<Decision, DecideError> {
+    pub fn decide<B: Backend>(
+        &mut self,
+        backend: &mut B,
+        obs: &[f32],
+        goal: &[f32],
+        n: usize,
+        select: Selection,
+        key: u64,
+    ) -> Result<Decision, DecideError> {
         let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.action_dim);
         if obs.len() != od || goal.len() != gd {
             return Err(DecideError::BadLength);
@@ -183,7 +191,13 @@ impl<const N: usize> Reranker<N> {
         };
         let mut action = [0.0; MAX_ACTION];
         action[..ad].copy_from_slice(&cand[chosen * ad..(chosen + 1) * ad]);
-        Ok(Decision { action, action_len: ad, chosen, n, score })
+        Ok(Decision {
+            action,
+            action_len: ad,
+            chosen,
+            n,
+            score,
+        })
     }
 }
 

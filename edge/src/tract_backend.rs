@@ -19,8 +19,18 @@ struct Graph {
 
 impl Graph {
     fn load(path: &std::path::Path, input: usize, output: usize) -> Result<Self, BundleError> {
-        let model = tract_onnx::onnx().model_for_path(path).map_err(|e| BundleError::Weights { path: path.to_path_buf(), reason: std::format!("tract cannot read the ONNX graph: {e}") })?;
-        Ok(Self { model, input, output, plans: HashMap::new() })
+        let model = tract_onnx::onnx()
+            .model_for_path(path)
+            .map_err(|e| BundleError::Weights {
+                path: path.to_path_buf(),
+                reason: std::format!("tract cannot read the ONNX graph: {e}"),
+            })?;
+        Ok(Self {
+            model,
+            input,
+            output,
+            plans: HashMap::new(),
+        })
     }
 
     fn plan(&mut self, n: usize) -> TractResult<Arc<TypedRunnableModel>> {
@@ -42,8 +52,15 @@ impl Graph {
         let x = Tensor::from_shape(&[n, self.input], &inputs[..n * self.input])?;
         let y = plan.run(tvec!(x.into_tvalue()))?;
         let y = y[0].to_plain_array_view::<f32>()?;
-        let y = y.as_slice().ok_or_else(|| anyhow::anyhow!("output is not contiguous"))?;
-        anyhow::ensure!(y.len() == n * self.output, "output has {} values, expected {}", y.len(), n * self.output);
+        let y = y
+            .as_slice()
+            .ok_or_else(|| anyhow::anyhow!("output is not contiguous"))?;
+        anyhow::ensure!(
+            y.len() == n * self.output,
+            "output has {} values, expected {}",
+            y.len(),
+            n * self.output
+        );
         out[..y.len()].copy_from_slice(y);
         Ok(())
     }
@@ -59,18 +76,30 @@ impl TractBackend {
     /// Loads the bundle's f32 ONNX graphs.
     pub fn new(bundle: &Bundle) -> Result<Self, BundleError> {
         let m = &bundle.manifest;
-        let proposer = Graph::load(&bundle.path(FileRole::ProposerOnnx), m.proposer.input as usize, m.action_dim as usize)?;
-        let critic = Graph::load(&bundle.path(FileRole::CriticOnnx), m.critic.net.input as usize, m.critic.ensemble as usize)?;
+        let proposer = Graph::load(
+            &bundle.path(FileRole::ProposerOnnx),
+            m.proposer.input as usize,
+            m.action_dim as usize,
+        )?;
+        let critic = Graph::load(
+            &bundle.path(FileRole::CriticOnnx),
+            m.critic.net.input as usize,
+            m.critic.ensemble as usize,
+        )?;
         Ok(Self { proposer, critic })
     }
 }
 
 impl Backend for TractBackend {
     fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
-        self.proposer.run(inputs, n, out).map_err(|_| BackendError::Engine)
+        self.proposer
+            .run(inputs, n, out)
+            .map_err(|_| BackendError::Engine)
     }
 
     fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
-        self.critic.run(inputs, n, out).map_err(|_| BackendError::Engine)
+        self.critic
+            .run(inputs, n, out)
+            .map_err(|_| BackendError::Engine)
     }
 }

@@ -13,9 +13,9 @@ extern crate std;
 
 pub mod manifest;
 pub mod noise;
-pub mod wire;
 #[cfg(feature = "std")]
 pub mod weights;
+pub mod wire;
 
 pub use manifest::{CriticKind, FileEntry, FileRole, Manifest, ManifestError, NetSpec};
 pub use noise::CandidateNoise;

@@ -69,7 +69,12 @@ impl NetSpec {
         for &w in hidden {
             h.push(w as u32).map_err(|_| ManifestError::TooManyLayers)?;
         }
-        Ok(Self { input: input as u32, hidden: h, output: output as u32, layer_norm_eps: 1e-6 })
+        Ok(Self {
+            input: input as u32,
+            hidden: h,
+            output: output as u32,
+            layer_norm_eps: 1e-6,
+        })
     }
 
     /// The layers in order, with parameter offsets.
@@ -253,7 +258,10 @@ impl fmt::Display for ManifestError {
             Self::Decode => write!(f, "manifest is not valid postcard"),
             Self::Encode => write!(f, "manifest does not fit the buffer"),
             Self::Schema { found } => {
-                write!(f, "manifest schema {found}, this build reads {SCHEMA_VERSION}")
+                write!(
+                    f,
+                    "manifest schema {found}, this build reads {SCHEMA_VERSION}"
+                )
             }
             Self::DimOutOfRange => write!(
                 f,
@@ -272,13 +280,33 @@ impl fmt::Display for ManifestError {
 impl core::error::Error for ManifestError {}
 
 impl Manifest {
-    /// Checks internal consistency: dims within capacity, network shapes
-    /// that fit the dims, usable normalization, required files listed.
+    /// Checks internal consistency: [`Self::validate_shapes`] and every
+    /// required file listed.
     pub fn validate(&self) -> Result<(), ManifestError> {
-        if self.schema_version != SCHEMA_VERSION {
-            return Err(ManifestError::Schema { found: self.schema_version });
+        self.validate_shapes()?;
+        for role in [
+            FileRole::ProposerOnnx,
+            FileRole::CriticOnnx,
+            FileRole::NativeWeights,
+        ] {
+            self.file(role)?;
         }
-        let (o, g, a) = (self.obs_dim as usize, self.goal_dim as usize, self.action_dim as usize);
+        Ok(())
+    }
+
+    /// Checks what a decision needs: schema, dims within capacity, network
+    /// shapes that fit the dims, usable normalization, positive K and N.
+    pub fn validate_shapes(&self) -> Result<(), ManifestError> {
+        if self.schema_version != SCHEMA_VERSION {
+            return Err(ManifestError::Schema {
+                found: self.schema_version,
+            });
+        }
+        let (o, g, a) = (
+            self.obs_dim as usize,
+            self.goal_dim as usize,
+            self.action_dim as usize,
+        );
         if o == 0 || g == 0 || a == 0 || o > MAX_DIM || g > MAX_DIM || a > MAX_ACTION {
             return Err(ManifestError::DimOutOfRange);
         }
@@ -310,15 +338,15 @@ impl Manifest {
         {
             return Err(ManifestError::Normalization);
         }
-        for role in [FileRole::ProposerOnnx, FileRole::CriticOnnx, FileRole::NativeWeights] {
-            self.file(role)?;
-        }
         Ok(())
     }
 
     /// The entry of the file with this role.
     pub fn file(&self, role: FileRole) -> Result<&FileEntry, ManifestError> {
-        self.files.iter().find(|f| f.role == role).ok_or(ManifestError::MissingFile(role))
+        self.files
+            .iter()
+            .find(|f| f.role == role)
+            .ok_or(ManifestError::MissingFile(role))
     }
 
     /// Encodes as postcard into `buf`, returning the used prefix.

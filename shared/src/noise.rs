@@ -97,7 +97,10 @@ mod tests {
         for k in 0..16_000 {
             counts[g.random_index(k, 16)] += 1;
         }
-        assert!(counts.iter().all(|&c| (800..1200).contains(&c)), "{counts:?}");
+        assert!(
+            counts.iter().all(|&c| (800..1200).contains(&c)),
+            "{counts:?}"
+        );
         assert_eq!(g.random_index(5, 1), 0);
     }
 }

@@ -101,7 +101,11 @@ pub struct DecisionRequest {
 /// The answer to one [`DecisionRequest`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("DpxDecisionResponse"))]
+#[cfg_attr(
+    feature = "ipc",
+    derive(ZeroCopySend),
+    type_name("DpxDecisionResponse")
+)]
 pub struct DecisionResponse {
     /// [`WIRE_VERSION`].
     pub version: u32,
@@ -125,7 +129,14 @@ pub struct DecisionResponse {
 
 impl DecisionRequest {
     /// A request for `obs` and `goal`; fails if either exceeds [`MAX_DIM`].
-    pub fn new(seq: u64, obs: &[f32], goal: &[f32], n: u32, select: Selection, noise_key: u64) -> Option<Self> {
+    pub fn new(
+        seq: u64,
+        obs: &[f32],
+        goal: &[f32],
+        n: u32,
+        select: Selection,
+        noise_key: u64,
+    ) -> Option<Self> {
         if obs.len() > MAX_DIM || goal.len() > MAX_DIM {
             return None;
         }
@@ -148,7 +159,13 @@ impl DecisionRequest {
 
     /// Checks the request against a bundle's dims and the server's largest N.
     /// Returns the selection and the N to use.
-    pub fn validate(&self, obs_dim: usize, goal_dim: usize, default_n: usize, max_n: usize) -> Result<(Selection, usize), Status> {
+    pub fn validate(
+        &self,
+        obs_dim: usize,
+        goal_dim: usize,
+        default_n: usize,
+        max_n: usize,
+    ) -> Result<(Selection, usize), Status> {
         if self.version != WIRE_VERSION {
             return Err(Status::BadVersion);
         }
@@ -159,7 +176,11 @@ impl DecisionRequest {
         if !finite(&self.obs[..obs_dim]) || !finite(&self.goal[..goal_dim]) {
             return Err(Status::NonFinite);
         }
-        let n = if self.n == 0 { default_n } else { self.n as usize };
+        let n = if self.n == 0 {
+            default_n
+        } else {
+            self.n as usize
+        };
         if n > max_n {
             return Err(Status::BadN);
         }
@@ -230,7 +251,15 @@ mod tests {
 
     #[test]
     fn status_codes_round_trip() {
-        for s in [Status::Ok, Status::BadVersion, Status::BadLength, Status::NonFinite, Status::BadN, Status::BadSelect, Status::Internal] {
+        for s in [
+            Status::Ok,
+            Status::BadVersion,
+            Status::BadLength,
+            Status::NonFinite,
+            Status::BadN,
+            Status::BadSelect,
+            Status::Internal,
+        ] {
             assert_eq!(Status::from_u32(s as u32), s);
         }
     }

@@ -1,1 +1,499 @@
-fn main(){}
+//! `dpx`: from an offline dataset to an exported, served, evaluated policy.
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use dpx_edge::bundle::Bundle;
+use dpx_edge::tract_backend::TractBackend;
+use dpx_edge::NativeBackend;
+use dpx_shared::wire::MAX_N;
+use dpx_shared::CriticKind;
+use dpx_shared::Selection;
+use dpx_trainer::data::gen::{generate, GenConfig};
+use dpx_trainer::data::Dataset;
+use dpx_trainer::env::PointMaze;
+use dpx_trainer::eval::{evaluate, Decider, EvalConfig, IpcDecider, LocalDecider};
+use dpx_trainer::export::{export, ExportOptions};
+use dpx_trainer::quickstart::{self, QuickstartConfig};
+use dpx_trainer::train::Checkpoint;
+use dpx_trainer::train::{self, critic::CriticConfig, DataSource, RunConfig};
+use std::path::PathBuf;
+
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+#[derive(Parser)]
+#[command(name = "dpx", version, about = "Decoupled policy extraction: a frozen flow-matching proposer samples N actions, a separately trained critic picks one", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Create or check OGBench-format datasets.
+    #[command(subcommand)]
+    Data(DataCmd),
+    /// Train the proposer or a critic.
+    #[command(subcommand)]
+    Train(TrainCmd),
+    /// Write a bundle (manifest, ONNX, native weights) from two checkpoints.
+    Export {
+        /// Proposer checkpoint or run directory.
+        #[arg(long)]
+        proposer: PathBuf,
+        /// Critic checkpoint or run directory.
+        #[arg(long)]
+        critic: PathBuf,
+        /// Output bundle folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Environment name recorded in the manifest.
+        #[arg(long, default_value = "pointmaze-medium")]
+        env: String,
+        /// Default number of candidates N.
+        #[arg(long, default_value_t = 16)]
+        n: u32,
+        /// Euler steps K of the flow.
+        #[arg(long, default_value_t = 10)]
+        flow_steps: u32,
+        /// Seed of the candidate noise.
+        #[arg(long, default_value_t = 0)]
+        noise_seed: u64,
+    },
+    /// Run the evaluation tasks of a built-in environment with a bundle.
+    Eval {
+        /// Bundle folder (not needed with --via).
+        #[arg(long, required_unless_present = "via")]
+        bundle: Option<PathBuf>,
+        /// Ask a running `dpx-edge serve` instead: `ipc:NAME`.
+        #[arg(long)]
+        via: Option<String>,
+        /// Backend when running the bundle in this process.
+        #[arg(long, value_enum, default_value_t = LocalBackend::Native)]
+        backend: LocalBackend,
+        /// Built-in environment.
+        #[arg(long, default_value = "pointmaze-medium")]
+        env: String,
+        /// Candidates per decision (1 = plain BC).
+        #[arg(long, default_value_t = 16)]
+        n: usize,
+        /// How to pick among the candidates.
+        #[arg(long, value_enum, default_value_t = SelectArg::Critic)]
+        select: SelectArg,
+        /// Episodes per task.
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Seed of starts, goals and noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Dataset -> proposer + critic -> bundle -> dpx-edge over iceoryx2 -> evaluation table.
+    Quickstart {
+        /// Output folder (data, runs, bundle, summary.json).
+        #[arg(long, default_value = "runs/quickstart")]
+        out: PathBuf,
+        /// Built-in environment.
+        #[arg(long, default_value = "pointmaze-medium")]
+        env: String,
+        /// Dataset episodes (1001 rows each).
+        #[arg(long, default_value_t = 1000)]
+        episodes: usize,
+        /// Proposer steps.
+        #[arg(long, default_value_t = QUICK_PROPOSER_STEPS)]
+        proposer_steps: u64,
+        /// Proposer hidden widths.
+        #[arg(long, value_delimiter = ',', default_value = QUICK_PROPOSER_HIDDEN)]
+        proposer_hidden: Vec<usize>,
+        /// Critic steps.
+        #[arg(long, default_value_t = QUICK_CRITIC_STEPS)]
+        critic_steps: u64,
+        /// Critic hidden widths.
+        #[arg(long, value_delimiter = ',', default_value = QUICK_CRITIC_HIDDEN)]
+        critic_hidden: Vec<usize>,
+        /// Which critic.
+        #[arg(long, value_enum, default_value_t = CriticArg::Transitive)]
+        critic: CriticArg,
+        /// Polyak rate of the critic's target networks.
+        #[arg(long, default_value_t = QUICK_TAU)]
+        tau: f64,
+        /// Candidates for random selection and reranking.
+        #[arg(long, default_value_t = 16)]
+        n: usize,
+        /// Evaluation episodes per task.
+        #[arg(long, default_value_t = 20)]
+        eval_episodes: usize,
+        /// Parity contexts.
+        #[arg(long, default_value_t = 1000)]
+        parity_contexts: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+// The quickstart budget (see README: "Quickstart"). Training runs on two
+// threads, one per network.
+const QUICK_PROPOSER_STEPS: u64 = 30_000;
+const QUICK_PROPOSER_HIDDEN: &str = "256,256,256";
+const QUICK_CRITIC_STEPS: u64 = 50_000;
+const QUICK_CRITIC_HIDDEN: &str = "128,128,128";
+const QUICK_TAU: f64 = 0.005;
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LocalBackend {
+    /// Native f32 kernels (the edge's).
+    Native,
+    /// tract-onnx on the bundle's ONNX graphs.
+    Tract,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SelectArg {
+    /// The critic's best candidate.
+    Critic,
+    /// A uniform pick (the control).
+    Random,
+}
+
+#[derive(Subcommand)]
+enum DataCmd {
+    /// Generate a navigate dataset in a built-in maze (OGBench's protocol).
+    Gen {
+        /// Built-in environment.
+        #[arg(long, default_value = "pointmaze-medium")]
+        env: String,
+        /// Episodes to record.
+        #[arg(long, default_value_t = 1000)]
+        episodes: usize,
+        /// Rows per episode.
+        #[arg(long, default_value_t = 1001)]
+        episode_len: usize,
+        /// Standard deviation of the action noise.
+        #[arg(long, default_value_t = 0.5)]
+        noise: f64,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output `.npz` file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Print rows, episodes, dims and problems of a dataset.
+    Inspect {
+        /// The `.npz` file.
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Args, Clone)]
+struct RunArgs {
+    /// Dataset (`.npz`, OGBench format).
+    #[arg(long)]
+    data: PathBuf,
+    /// Run directory (config, metrics.jsonl, checkpoints).
+    #[arg(long)]
+    out: PathBuf,
+    /// Gradient steps.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Batch size.
+    #[arg(long, default_value_t = 256)]
+    batch: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 3e-4)]
+    lr: f64,
+    /// Hidden widths, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "256,256,256")]
+    hidden: Vec<usize>,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Discount.
+    #[arg(long, default_value_t = 0.99)]
+    gamma: f64,
+    /// Polyak rate of the target networks.
+    #[arg(long, default_value_t = 0.005)]
+    tau: f64,
+    /// Checkpoint every this many steps.
+    #[arg(long, default_value_t = 10_000)]
+    checkpoint_every: u64,
+}
+
+impl RunArgs {
+    fn config(&self, default_steps: u64) -> RunConfig {
+        RunConfig {
+            steps: self.steps.unwrap_or(default_steps),
+            batch: self.batch,
+            lr: self.lr,
+            hidden: self.hidden.clone(),
+            seed: self.seed,
+            gamma: self.gamma,
+            tau: self.tau,
+            checkpoint_every: self.checkpoint_every,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum CriticArg {
+    /// Transitive RL (long horizons without long bootstrap chains).
+    Transitive,
+    /// Implicit Q-learning.
+    Iql,
+}
+
+impl From<CriticArg> for CriticKind {
+    fn from(c: CriticArg) -> Self {
+        match c {
+            CriticArg::Transitive => CriticKind::Transitive,
+            CriticArg::Iql => CriticKind::Iql,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum TrainCmd {
+    /// Train the flow-matching proposer (behavior cloning).
+    Proposer {
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Train a critic, separately from the proposer.
+    Critic {
+        #[command(flatten)]
+        run: RunArgs,
+        /// Which critic.
+        #[arg(long, value_enum, default_value_t = CriticArg::Transitive)]
+        kind: CriticArg,
+    },
+}
+
+fn main() -> Result<()> {
+    dpx_trainer::single_threaded_math();
+    match Cli::parse().command {
+        Command::Data(DataCmd::Gen {
+            env,
+            episodes,
+            episode_len,
+            noise,
+            seed,
+            out,
+        }) => {
+            let maze = PointMaze::new(&env).with_context(|| {
+                format!(
+                    "unknown environment '{env}' (built in: {})",
+                    dpx_trainer::env::MAZE_NAMES.join(", ")
+                )
+            })?;
+            let bar = indicatif::ProgressBar::new(episodes as u64);
+            let data = generate(
+                &maze,
+                &GenConfig {
+                    episodes,
+                    episode_len,
+                    noise,
+                    seed,
+                },
+                || bar.inc(1),
+            );
+            bar.finish_and_clear();
+            data.save(&out)
+                .with_context(|| format!("writing {}", out.display()))?;
+            eprintln!(
+                "wrote {} ({} rows, {} episodes)",
+                out.display(),
+                data.rows(),
+                episodes
+            );
+        }
+        Command::Data(DataCmd::Inspect { file, json }) => {
+            let data = Dataset::load(&file)?;
+            let s = data.summary(&file);
+            if json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else {
+                println!(
+                    "{}: {} rows, {} episodes (length {}..={}), {} transitions",
+                    s.path, s.rows, s.episodes, s.episode_len[0], s.episode_len[1], s.transitions
+                );
+                println!(
+                    "obs dim {}, action dim {}, {:.1}% of action entries at +-1",
+                    s.obs_dim,
+                    s.action_dim,
+                    100.0 * s.action_clip_fraction
+                );
+                for (k, r) in s.obs_range.iter().enumerate() {
+                    println!("  obs[{k}] in [{:.3}, {:.3}]", r[0], r[1]);
+                }
+                for w in &s.warnings {
+                    println!("warning: {w}");
+                }
+            }
+        }
+        Command::Train(TrainCmd::Proposer { run }) => {
+            let data = Dataset::load(&run.data)?;
+            let src = DataSource::of(&run.data)?;
+            train::proposer::train(&data, &src, &run.config(50_000), &run.out, None)?;
+        }
+        Command::Train(TrainCmd::Critic { run, kind }) => {
+            let data = Dataset::load(&run.data)?;
+            let src = DataSource::of(&run.data)?;
+            let ccfg = CriticConfig::default_for(kind.into());
+            train::critic::train(&data, &src, &run.config(50_000), &ccfg, &run.out, None)?;
+        }
+        Command::Export {
+            proposer,
+            critic,
+            out,
+            env,
+            n,
+            flow_steps,
+            noise_seed,
+        } => {
+            let (p, c) = (Checkpoint::load(&proposer)?, Checkpoint::load(&critic)?);
+            let m = export(
+                &p,
+                &c,
+                &ExportOptions {
+                    env,
+                    default_n: n,
+                    flow_steps,
+                    noise_seed,
+                },
+                &out,
+            )?;
+            eprintln!(
+                "wrote bundle {} ({:?} critic, N = {}, K = {})",
+                out.display(),
+                m.critic.kind,
+                m.default_n,
+                m.flow_steps
+            );
+        }
+        Command::Eval {
+            bundle,
+            via,
+            backend,
+            env,
+            n,
+            select,
+            episodes,
+            seed,
+            json,
+        } => {
+            let maze =
+                PointMaze::new(&env).with_context(|| format!("unknown environment '{env}'"))?;
+            let select = match select {
+                SelectArg::Critic => Selection::Critic,
+                SelectArg::Random => Selection::Random,
+            };
+            let cfg = EvalConfig {
+                episodes,
+                tasks: (1..=5).collect(),
+                seed,
+            };
+            let bar = indicatif::ProgressBar::new((episodes * 5) as u64);
+            let result = match (via, bundle) {
+                (Some(via), _) => {
+                    let name = via
+                        .strip_prefix("ipc:")
+                        .with_context(|| format!("--via takes ipc:NAME, not '{via}'"))?;
+                    let mut d = IpcDecider::connect(name)?;
+                    evaluate(&maze, &mut d, n, select, &cfg, || bar.inc(1))?
+                }
+                (None, Some(dir)) => {
+                    let b = Bundle::load(&dir)?;
+                    let params = b.critic_params();
+                    let mut d: Box<dyn Decider> = match backend {
+                        LocalBackend::Native => {
+                            let nb = Box::new(
+                                NativeBackend::<MAX_N, 1024>::new(
+                                    &b.manifest.proposer,
+                                    &b.weights.proposer,
+                                    &b.manifest.critic.net,
+                                    &params,
+                                )
+                                .map_err(|e| anyhow::anyhow!("{e}"))?,
+                            );
+                            Box::new(LocalDecider::new(&b.manifest, nb)?)
+                        }
+                        LocalBackend::Tract => {
+                            Box::new(LocalDecider::new(&b.manifest, TractBackend::new(&b)?)?)
+                        }
+                    };
+                    evaluate(&maze, d.as_mut(), n, select, &cfg, || bar.inc(1))?
+                }
+                (None, None) => unreachable!("clap requires --bundle without --via"),
+            };
+            bar.finish_and_clear();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                println!(
+                    "{env}: success {:.1}% over {} episodes (per task: {:?}), mean {:.0} steps",
+                    100.0 * result.success,
+                    result.episodes,
+                    result.per_task,
+                    result.mean_steps
+                );
+            }
+        }
+        Command::Quickstart {
+            out,
+            env,
+            episodes,
+            proposer_steps,
+            proposer_hidden,
+            critic_steps,
+            critic_hidden,
+            critic,
+            tau,
+            n,
+            eval_episodes,
+            parity_contexts,
+            seed,
+            json,
+        } => {
+            let run = |steps, hidden: Vec<usize>| RunConfig {
+                steps,
+                batch: 256,
+                lr: 3e-4,
+                hidden,
+                seed,
+                gamma: 0.99,
+                tau,
+                checkpoint_every: 10_000,
+            };
+            let cfg = QuickstartConfig {
+                out,
+                env,
+                episodes,
+                proposer: run(proposer_steps, proposer_hidden),
+                critic: run(critic_steps, critic_hidden),
+                critic_kind: critic.into(),
+                n,
+                episodes_per_task: eval_episodes,
+                parity_contexts,
+                seed,
+                edge_bin: quickstart::edge_binary_beside_self(),
+            };
+            let summary = quickstart::run(&cfg)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            } else {
+                print!("{}", quickstart::table(&summary));
+                eprintln!("wrote {}", cfg.out.join("summary.json").display());
+            }
+        }
+    }
+    Ok(())
+}

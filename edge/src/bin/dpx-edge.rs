@@ -12,7 +12,11 @@ use dpx_shared::wire::MAX_N;
 const MAX_WIDTH: usize = 1024;
 
 #[derive(Parser)]
-#[command(name = "dpx-edge", version, about = "Run an exported dpx bundle on the robot side: fixed-N reranked decisions over iceoryx2 shared memory")]
+#[command(
+    name = "dpx-edge",
+    version,
+    about = "Run an exported dpx bundle on the robot side: fixed-N reranked decisions over iceoryx2 shared memory"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -51,18 +55,35 @@ enum BackendKind {
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Serve { bundle, service, backend, json } => {
-            let b = Bundle::load(&bundle).with_context(|| format!("loading bundle {}", bundle.display()))?;
+        Command::Serve {
+            bundle,
+            service,
+            backend,
+            json,
+        } => {
+            let b = Bundle::load(&bundle)
+                .with_context(|| format!("loading bundle {}", bundle.display()))?;
             let served = match backend {
                 BackendKind::Native => {
                     let params = b.critic_params();
-                    let native = Box::new(NativeBackend::<MAX_N, MAX_WIDTH>::new(&b.manifest.proposer, &b.weights.proposer, &b.manifest.critic.net, &params).map_err(|e| anyhow::anyhow!("{e}"))?);
+                    let native = Box::new(
+                        NativeBackend::<MAX_N, MAX_WIDTH>::new(
+                            &b.manifest.proposer,
+                            &b.weights.proposer,
+                            &b.manifest.critic.net,
+                            &params,
+                        )
+                        .map_err(|e| anyhow::anyhow!("{e}"))?,
+                    );
                     run(&service, &b, native)?
                 }
                 BackendKind::Tract => run(&service, &b, TractBackend::new(&b)?)?,
             };
             if json {
-                println!("{}", serde_json::json!({ "service": service, "served": served }));
+                println!(
+                    "{}",
+                    serde_json::json!({ "service": service, "served": served })
+                );
             } else {
                 eprintln!("dpx-edge: served {served} requests on '{service}'");
             }
@@ -73,6 +94,11 @@ fn main() -> Result<()> {
 
 fn run<B: dpx_edge::Backend>(service: &str, b: &Bundle, backend: B) -> Result<u64> {
     let mut server = Server::new(service, &b.manifest, backend)?;
-    eprintln!("dpx-edge: serving '{}' ({}, N default {}) on '{service}'", b.dir.display(), b.manifest.env, b.manifest.default_n);
+    eprintln!(
+        "dpx-edge: serving '{}' ({}, N default {}) on '{service}'",
+        b.dir.display(),
+        b.manifest.env,
+        b.manifest.default_n
+    );
     Ok(server.run()?)
 }

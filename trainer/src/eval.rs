@@ -1,0 +1,215 @@
+//! Evaluation in the built-in environments with OGBench's protocol: the five
+//! fixed tasks, E episodes each, an episode ends on success or at the step
+//! limit, the score is the mean final success. Every configuration sees the
+//! same episodes (starts, goals and candidate noise keys depend only on the
+//! seed, task and episode), so differences between them are the policy's.
+
+use crate::env::pointmaze::{PointMaze, MAX_STEPS};
+use anyhow::{bail, Result};
+use dpx_edge::ipc::Client;
+use dpx_edge::{Backend, Reranker};
+use dpx_shared::wire::{DecisionRequest, MAX_N};
+use dpx_shared::{Manifest, Selection, Status};
+use rand::SeedableRng;
+use serde::Serialize;
+use std::time::Duration;
+
+/// A decision as the caller sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Choice {
+    /// The action.
+    pub action: Vec<f32>,
+    /// Index of the chosen candidate.
+    pub chosen: usize,
+}
+
+/// Anything that turns (observation, goal) into an action.
+pub trait Decider {
+    /// The decision for `obs` and `goal` among `n` candidates from noise stream `key`.
+    fn decide(
+        &mut self,
+        obs: &[f32],
+        goal: &[f32],
+        n: usize,
+        select: Selection,
+        key: u64,
+    ) -> Result<Choice>;
+}
+
+/// Decisions computed in this process.
+pub struct LocalDecider<B: Backend> {
+    reranker: Box<Reranker<MAX_N>>,
+    backend: B,
+}
+
+impl<B: Backend> LocalDecider<B> {
+    /// A decider for `manifest` on `backend`.
+    pub fn new(manifest: &Manifest, backend: B) -> Result<Self> {
+        let reranker = Box::new(Reranker::new(manifest).map_err(|e| anyhow::anyhow!("{e}"))?);
+        Ok(Self { reranker, backend })
+    }
+
+    /// The full decision (chosen index, score), for parity checks.
+    pub fn decision(
+        &mut self,
+        obs: &[f32],
+        goal: &[f32],
+        n: usize,
+        select: Selection,
+        key: u64,
+    ) -> Result<dpx_edge::Decision> {
+        self.reranker
+            .decide(&mut self.backend, obs, goal, n, select, key)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
+}
+
+impl<B: Backend> Decider for LocalDecider<B> {
+    fn decide(
+        &mut self,
+        obs: &[f32],
+        goal: &[f32],
+        n: usize,
+        select: Selection,
+        key: u64,
+    ) -> Result<Choice> {
+        let d = self.decision(obs, goal, n, select, key)?;
+        Ok(Choice {
+            action: d.action().to_vec(),
+            chosen: d.chosen,
+        })
+    }
+}
+
+/// Decisions served by `dpx-edge serve` over iceoryx2.
+pub struct IpcDecider {
+    client: Client,
+    seq: u64,
+    timeout: Duration,
+}
+
+impl IpcDecider {
+    /// Connects to the decision service `name`.
+    pub fn connect(name: &str) -> Result<Self> {
+        Ok(Self {
+            client: Client::connect(name, Duration::from_secs(10))?,
+            seq: 0,
+            timeout: Duration::from_secs(5),
+        })
+    }
+
+    /// Sends one request and returns the whole response.
+    pub fn request(
+        &mut self,
+        obs: &[f32],
+        goal: &[f32],
+        n: usize,
+        select: Selection,
+        key: u64,
+    ) -> Result<dpx_shared::DecisionResponse> {
+        self.seq += 1;
+        let req = DecisionRequest::new(self.seq, obs, goal, n as u32, select, key)
+            .ok_or_else(|| anyhow::anyhow!("observation or goal too wide for the wire"))?;
+        let resp = self.client.decide(&req, self.timeout)?;
+        if resp.seq != self.seq {
+            bail!("response {} for request {}", resp.seq, self.seq);
+        }
+        if resp.status() != Status::Ok {
+            bail!("server answered {:?}", resp.status());
+        }
+        Ok(resp)
+    }
+}
+
+impl Decider for IpcDecider {
+    fn decide(
+        &mut self,
+        obs: &[f32],
+        goal: &[f32],
+        n: usize,
+        select: Selection,
+        key: u64,
+    ) -> Result<Choice> {
+        let r = self.request(obs, goal, n, select, key)?;
+        Ok(Choice {
+            action: r.action[..r.action_len as usize].to_vec(),
+            chosen: r.chosen as usize,
+        })
+    }
+}
+
+/// Which episodes to run.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    /// Episodes per task.
+    pub episodes: usize,
+    /// Tasks (1..=5).
+    pub tasks: Vec<usize>,
+    /// Seed of starts, goals and noise keys.
+    pub seed: u64,
+}
+
+/// Success of one configuration.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalResult {
+    /// Mean success over all episodes, in [0, 1].
+    pub success: f64,
+    /// Mean success per task.
+    pub per_task: Vec<f64>,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Mean episode length in steps.
+    pub mean_steps: f64,
+}
+
+/// Noise key of a decision: unique per (task, episode, step).
+pub fn noise_key(task: usize, episode: usize, step: usize) -> u64 {
+    ((task as u64) << 48) | ((episode as u64) << 24) | step as u64
+}
+
+/// Runs the tasks with `decider` choosing among `n` candidates.
+pub fn evaluate(
+    maze: &PointMaze,
+    decider: &mut dyn Decider,
+    n: usize,
+    select: Selection,
+    cfg: &EvalConfig,
+    mut progress: impl FnMut(),
+) -> Result<EvalResult> {
+    let mut env = maze.clone();
+    let mut per_task = Vec::new();
+    let mut steps_total = 0usize;
+    for &task in &cfg.tasks {
+        let mut wins = 0usize;
+        for ep in 0..cfg.episodes {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(
+                cfg.seed ^ noise_key(task, ep, 0).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+            );
+            let (obs, goal) = env.reset_task(task, &mut rng);
+            let goal = goal.map(|v| v as f32);
+            let mut obs = obs.map(|v| v as f32);
+            for step in 0..MAX_STEPS {
+                let a = decider
+                    .decide(&obs, &goal, n, select, noise_key(task, ep, step))?
+                    .action;
+                let s = env.step([a[0] as f64, a[1] as f64]);
+                obs = s.obs.map(|v| v as f32);
+                steps_total += 1;
+                if s.success {
+                    wins += 1;
+                    break;
+                }
+            }
+            progress();
+        }
+        per_task.push(wins as f64 / cfg.episodes as f64);
+    }
+    let episodes = cfg.episodes * cfg.tasks.len();
+    let success = per_task.iter().sum::<f64>() / per_task.len().max(1) as f64;
+    Ok(EvalResult {
+        success,
+        per_task,
+        episodes,
+        mean_steps: steps_total as f64 / episodes.max(1) as f64,
+    })
+}

@@ -1,0 +1,307 @@
+//! `dpx quickstart`: the whole chain once, on the built-in point maze.
+//! Generate a navigate dataset, train the proposer and the critic side by
+//! side (one core each), export a bundle, start `dpx-edge serve` as its own
+//! process, run the evaluation tasks through iceoryx2 for BC (N = 1), random
+//! selection among N and critic reranking among N, check host/edge parity,
+//! and write the table as `summary.json`.
+
+use crate::data::gen::{generate, GenConfig};
+use crate::data::Dataset;
+use crate::env::PointMaze;
+use crate::eval::{evaluate, EvalConfig, EvalResult, IpcDecider, LocalDecider};
+use crate::export::{export, ExportOptions};
+use crate::parity::{compare, Contexts, PairReport};
+use crate::policy::CandleBackend;
+use crate::train::critic::CriticConfig;
+use crate::train::{self, DataSource, RunConfig};
+use anyhow::{bail, Context, Result};
+use dpx_shared::{CriticKind, Selection};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+
+/// Settings of a quickstart run; the defaults are the budget the README reports.
+#[derive(Debug, Clone)]
+pub struct QuickstartConfig {
+    /// Output folder.
+    pub out: PathBuf,
+    /// Built-in environment.
+    pub env: String,
+    /// Dataset episodes (1001 rows each).
+    pub episodes: usize,
+    /// Proposer training.
+    pub proposer: RunConfig,
+    /// Critic training.
+    pub critic: RunConfig,
+    /// Which critic.
+    pub critic_kind: CriticKind,
+    /// Candidates for random selection and reranking.
+    pub n: usize,
+    /// Evaluation episodes per task.
+    pub episodes_per_task: usize,
+    /// Parity contexts.
+    pub parity_contexts: usize,
+    /// Seed of data, training and evaluation.
+    pub seed: u64,
+    /// Path of the `dpx-edge` binary.
+    pub edge_bin: PathBuf,
+}
+
+/// The table `dpx quickstart` prints and writes as `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Environment.
+    pub env: String,
+    /// N of random selection and reranking.
+    pub n: usize,
+    /// Mean success (fractions in [0, 1]) per configuration.
+    pub success: Successes,
+    /// Per-task success per configuration.
+    pub per_task: PerTask,
+    /// Host f32 (candle) against the served edge (native f32) on the same contexts.
+    pub parity: PairReport,
+    /// Budget that produced the table.
+    pub budget: Budget,
+}
+
+/// Mean success per configuration.
+#[derive(Debug, Clone, Serialize)]
+pub struct Successes {
+    /// Plain BC (N = 1).
+    pub bc: f64,
+    /// Random pick among N.
+    pub random: f64,
+    /// Critic reranking among N.
+    pub rerank: f64,
+}
+
+/// Per-task success per configuration.
+#[derive(Debug, Clone, Serialize)]
+pub struct PerTask {
+    /// Plain BC.
+    pub bc: Vec<f64>,
+    /// Random pick.
+    pub random: Vec<f64>,
+    /// Reranking.
+    pub rerank: Vec<f64>,
+}
+
+/// What was spent.
+#[derive(Debug, Clone, Serialize)]
+pub struct Budget {
+    /// Dataset rows.
+    pub dataset_rows: usize,
+    /// Proposer steps and hidden widths.
+    pub proposer_steps: u64,
+    /// Proposer hidden widths.
+    pub proposer_hidden: Vec<usize>,
+    /// Critic steps.
+    pub critic_steps: u64,
+    /// Critic hidden widths.
+    pub critic_hidden: Vec<usize>,
+    /// Critic kind.
+    pub critic: String,
+    /// Wall-clock seconds of training (both networks, in parallel).
+    pub train_seconds: f64,
+    /// Evaluation episodes per task.
+    pub episodes_per_task: usize,
+}
+
+/// Stops the served process on drop (SIGTERM, so that it cleans up its shared memory).
+struct Served(Child);
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child's pid has no memory effects.
+        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs the quickstart and returns its summary.
+pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
+    let maze =
+        PointMaze::new(&cfg.env).with_context(|| format!("unknown environment '{}'", cfg.env))?;
+    if !cfg.edge_bin.exists() {
+        bail!(
+            "{} not found: build the workspace first (cargo build --release)",
+            cfg.edge_bin.display()
+        );
+    }
+    std::fs::create_dir_all(&cfg.out)?;
+    let data_path = cfg.out.join("data.npz");
+    eprintln!(
+        "[1/5] dataset: {} episodes of {} navigate",
+        cfg.episodes, cfg.env
+    );
+    let bar = indicatif::ProgressBar::new(cfg.episodes as u64);
+    let data = generate(
+        &maze,
+        &GenConfig {
+            episodes: cfg.episodes,
+            episode_len: 1001,
+            noise: 0.5,
+            seed: cfg.seed,
+        },
+        || bar.inc(1),
+    );
+    bar.finish_and_clear();
+    data.save(&data_path)?;
+    let data = Dataset::load(&data_path)?;
+    let source = DataSource::of(&data_path)?;
+
+    eprintln!(
+        "[2/5] training proposer ({} steps) and {:?} critic ({} steps) side by side",
+        cfg.proposer.steps, cfg.critic_kind, cfg.critic.steps
+    );
+    let t0 = std::time::Instant::now();
+    let multi = indicatif::MultiProgress::new();
+    let ccfg = CriticConfig::default_for(cfg.critic_kind);
+    let (pdir, cdir) = (cfg.out.join("runs/proposer"), cfg.out.join("runs/critic"));
+    let (proposer, critic) = std::thread::scope(|s| {
+        let p =
+            s.spawn(|| train::proposer::train(&data, &source, &cfg.proposer, &pdir, Some(&multi)));
+        let c = train::critic::train(&data, &source, &cfg.critic, &ccfg, &cdir, Some(&multi));
+        (p.join().expect("proposer thread panicked"), c)
+    });
+    let (proposer, critic) = (proposer?, critic?);
+    let train_seconds = t0.elapsed().as_secs_f64();
+
+    eprintln!("[3/5] exporting bundle");
+    let bundle_dir = cfg.out.join("bundle");
+    let opts = ExportOptions {
+        env: cfg.env.clone(),
+        default_n: cfg.n as u32,
+        flow_steps: 10,
+        noise_seed: cfg.seed,
+    };
+    let manifest = export(&proposer, &critic, &opts, &bundle_dir)?;
+
+    eprintln!("[4/5] serving the bundle with dpx-edge and evaluating through iceoryx2");
+    let service = format!("quickstart-{}", std::process::id());
+    let _server = Served(
+        Command::new(&cfg.edge_bin)
+            .args(["serve", "--bundle"])
+            .arg(&bundle_dir)
+            .args(["--service", &service])
+            .spawn()
+            .with_context(|| format!("starting {}", cfg.edge_bin.display()))?,
+    );
+    let mut edge = IpcDecider::connect(&service)?;
+    let ecfg = EvalConfig {
+        episodes: cfg.episodes_per_task,
+        tasks: (1..=5).collect(),
+        seed: cfg.seed,
+    };
+    let total = (3 * ecfg.episodes * ecfg.tasks.len()) as u64;
+    let bar = indicatif::ProgressBar::new(total).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix:>10} [{bar:30}] {pos}/{len} episodes eta {eta}",
+        )
+        .expect("valid template"),
+    );
+    let mut one = |label: &str, n: usize, sel: Selection| -> Result<EvalResult> {
+        bar.set_prefix(label.to_string());
+        evaluate(&maze, &mut edge, n, sel, &ecfg, || bar.inc(1))
+    };
+    let bc = one("bc", 1, Selection::Critic)?;
+    let random = one("random", cfg.n, Selection::Random)?;
+    let rerank = one("rerank", cfg.n, Selection::Critic)?;
+    bar.finish_and_clear();
+
+    eprintln!(
+        "[5/5] parity: host f32 (candle) vs served edge on {} contexts",
+        cfg.parity_contexts
+    );
+    let mut host = LocalDecider::new(&manifest, CandleBackend::new(&proposer, &critic)?)?;
+    let ctx = Contexts::sample(&data, cfg.parity_contexts, cfg.seed ^ 0xc0de);
+    let parity = compare(
+        ("host-f32", "edge-served"),
+        &mut host,
+        &mut edge,
+        &ctx,
+        cfg.n,
+    )?;
+
+    let summary = Summary {
+        env: cfg.env.clone(),
+        n: cfg.n,
+        success: Successes {
+            bc: bc.success,
+            random: random.success,
+            rerank: rerank.success,
+        },
+        per_task: PerTask {
+            bc: bc.per_task,
+            random: random.per_task,
+            rerank: rerank.per_task,
+        },
+        parity,
+        budget: Budget {
+            dataset_rows: data.rows(),
+            proposer_steps: cfg.proposer.steps,
+            proposer_hidden: cfg.proposer.hidden.clone(),
+            critic_steps: cfg.critic.steps,
+            critic_hidden: cfg.critic.hidden.clone(),
+            critic: format!("{:?}", cfg.critic_kind),
+            train_seconds,
+            episodes_per_task: cfg.episodes_per_task,
+        },
+    };
+    std::fs::write(
+        cfg.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    Ok(summary)
+}
+
+/// The summary as a table for people.
+pub fn table(s: &Summary) -> String {
+    let pct = |v: f64| format!("{:>5.1}%", 100.0 * v);
+    let tasks = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{:>4.0}", 100.0 * x))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut t = format!(
+        "{} — success over 5 tasks x {} episodes\n",
+        s.env, s.budget.episodes_per_task
+    );
+    t += &format!("  {:<22} {:>7}   per task (%)\n", "policy", "success");
+    t += &format!(
+        "  {:<22} {}   {}\n",
+        "BC (N = 1)",
+        pct(s.success.bc),
+        tasks(&s.per_task.bc)
+    );
+    t += &format!(
+        "  {:<22} {}   {}\n",
+        format!("random among {}", s.n),
+        pct(s.success.random),
+        tasks(&s.per_task.random)
+    );
+    t += &format!(
+        "  {:<22} {}   {}\n",
+        format!("critic rerank among {}", s.n),
+        pct(s.success.rerank),
+        tasks(&s.per_task.rerank)
+    );
+    t += &format!(
+        "parity host f32 vs served edge: same pick {:.1}% of {} contexts, largest action difference {:.2e}\n",
+        100.0 * s.parity.same_pick,
+        s.parity.contexts,
+        s.parity.max_action_diff
+    );
+    t += &format!(
+        "budget: {} rows; proposer {} steps {:?}; {} critic {} steps {:?}; training {:.0} s wall on 2 cores\n",
+        s.budget.dataset_rows, s.budget.proposer_steps, s.budget.proposer_hidden, s.budget.critic, s.budget.critic_steps, s.budget.critic_hidden, s.budget.train_seconds
+    );
+    t
+}
+
+/// `dpx-edge` next to the running binary.
+pub fn edge_binary_beside_self() -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_default();
+    exe.parent().unwrap_or(Path::new(".")).join("dpx-edge")
+}

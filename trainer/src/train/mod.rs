@@ -1,0 +1,234 @@
+//! Training: the flow-matching proposer ([`proposer`]) and the critics
+//! ([`critic`]), each in its own run directory with a config, a metrics log
+//! (`metrics.jsonl`) and checkpoints.
+
+pub mod critic;
+pub mod proposer;
+
+use crate::data::Dataset;
+use crate::nets::Mlp;
+use anyhow::{Context, Result};
+use dpx_shared::{CriticKind, NetSpec};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Settings shared by every training run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// Gradient steps.
+    pub steps: u64,
+    /// Batch size.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Hidden widths.
+    pub hidden: Vec<usize>,
+    /// Seed of initialization and sampling.
+    pub seed: u64,
+    /// Discount.
+    pub gamma: f64,
+    /// Polyak rate of target networks (critics only).
+    pub tau: f64,
+    /// Checkpoint every this many steps (and at the end).
+    pub checkpoint_every: u64,
+}
+
+/// Observation standardization, computed from the dataset.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Normalizer {
+    /// Per-dimension mean.
+    pub mean: Vec<f32>,
+    /// Per-dimension standard deviation.
+    pub std: Vec<f32>,
+}
+
+impl Normalizer {
+    /// Statistics of the dataset's observations.
+    pub fn of(data: &Dataset) -> Self {
+        let (mean, std) = data.obs_stats();
+        Self { mean, std }
+    }
+
+    /// Appends the standardized `x` to `out`, with the same arithmetic as the edge.
+    pub fn push(&self, x: &[f32], out: &mut Vec<f32>) {
+        out.extend(
+            x.iter()
+                .zip(&self.mean)
+                .zip(&self.std)
+                .map(|((v, m), s)| (v - m) / s),
+        );
+    }
+}
+
+/// What a checkpoint holds.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+pub enum Role {
+    /// Flow-matching velocity field.
+    Proposer,
+    /// Critic ensemble of this kind.
+    Critic(CriticKind),
+}
+
+/// One network's shape and flat parameters.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct NetParams {
+    /// Shape.
+    pub spec: NetSpec,
+    /// Flat parameters in the shared layout.
+    pub params: Vec<f32>,
+}
+
+/// A training checkpoint (postcard), enough to export a bundle from.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// What it is.
+    pub role: Role,
+    /// Steps trained.
+    pub step: u64,
+    /// Networks: the proposer, or the critic members.
+    pub nets: Vec<NetParams>,
+    /// Observation (and goal) standardization used in training.
+    pub normalizer: Normalizer,
+    /// Dataset file name.
+    pub dataset: String,
+    /// Dataset SHA-256 (hex).
+    pub dataset_sha256: String,
+    /// The run's settings.
+    pub config: RunConfig,
+}
+
+/// File name of a run's last checkpoint.
+pub const LAST_CHECKPOINT: &str = "checkpoint.postcard";
+
+impl Checkpoint {
+    /// Wraps trained networks.
+    pub fn new(
+        role: Role,
+        step: u64,
+        nets: &[&Mlp],
+        normalizer: &Normalizer,
+        source: &DataSource,
+        config: &RunConfig,
+    ) -> Result<Self> {
+        let nets = nets
+            .iter()
+            .map(|m| {
+                Ok(NetParams {
+                    spec: m.spec().clone(),
+                    params: m.flat()?,
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            role,
+            step,
+            nets,
+            normalizer: normalizer.clone(),
+            dataset: source.name.clone(),
+            dataset_sha256: source.sha256.clone(),
+            config: config.clone(),
+        })
+    }
+
+    /// Reads a checkpoint file, or a run directory's last checkpoint.
+    pub fn load(path: &Path) -> Result<Self> {
+        let file = if path.is_dir() {
+            path.join(LAST_CHECKPOINT)
+        } else {
+            path.to_path_buf()
+        };
+        let bytes = std::fs::read(&file)
+            .with_context(|| format!("reading checkpoint {}", file.display()))?;
+        postcard::from_bytes(&bytes)
+            .with_context(|| format!("{} is not a dpx checkpoint", file.display()))
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        std::fs::write(path, postcard::to_allocvec(self)?)
+            .with_context(|| format!("writing {}", path.display()))
+    }
+}
+
+/// The dataset a run trains on, identified for provenance.
+#[derive(Debug, Clone)]
+pub struct DataSource {
+    /// File name.
+    pub name: String,
+    /// SHA-256 of the file (hex).
+    pub sha256: String,
+}
+
+impl DataSource {
+    /// Identifies the dataset file at `path`.
+    pub fn of(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Ok(Self {
+            name,
+            sha256: dpx_edge::bundle::sha256(&bytes).to_string(),
+        })
+    }
+}
+
+/// A run directory: config, metrics log, checkpoints.
+pub struct RunDir {
+    dir: PathBuf,
+    metrics: std::io::BufWriter<std::fs::File>,
+}
+
+impl RunDir {
+    /// Creates `dir` and writes the config.
+    pub fn create(dir: &Path, config: &impl Serialize) -> Result<Self> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating run directory {}", dir.display()))?;
+        std::fs::write(
+            dir.join("config.json"),
+            serde_json::to_string_pretty(config)?,
+        )?;
+        let metrics = std::io::BufWriter::new(std::fs::File::create(dir.join("metrics.jsonl"))?);
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            metrics,
+        })
+    }
+
+    /// Appends one line of metrics.
+    pub fn log(&mut self, value: serde_json::Value) -> Result<()> {
+        writeln!(self.metrics, "{value}")?;
+        Ok(())
+    }
+
+    /// Writes a checkpoint as `checkpoint-<step>.postcard` and as the last checkpoint.
+    pub fn checkpoint(&mut self, ckpt: &Checkpoint, last: bool) -> Result<()> {
+        self.metrics.flush()?;
+        ckpt.save(&self.dir.join(format!("checkpoint-{}.postcard", ckpt.step)))?;
+        if last {
+            ckpt.save(&self.dir.join(LAST_CHECKPOINT))?;
+        }
+        Ok(())
+    }
+}
+
+/// A progress bar for `steps` steps, hidden when stderr is not a terminal.
+pub fn progress(
+    multi: Option<&indicatif::MultiProgress>,
+    steps: u64,
+    label: &str,
+) -> indicatif::ProgressBar {
+    let style = indicatif::ProgressStyle::with_template(
+        "{prefix:>10} [{bar:30}] {pos}/{len} {per_sec} eta {eta} {msg}",
+    )
+    .expect("valid template")
+    .progress_chars("=> ");
+    let bar = indicatif::ProgressBar::new(steps)
+        .with_style(style)
+        .with_prefix(label.to_string());
+    match multi {
+        Some(m) => m.add(bar),
+        None => bar,
+    }
+}
