@@ -11,7 +11,7 @@ use crate::reranker::{DecideError, Reranker};
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Status, MAX_N, WIRE_VERSION};
 use dpx_shared::Manifest;
 use iceoryx2::port::client::Client as RrClient;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server as RrServer;
 use iceoryx2::prelude::*;
@@ -123,9 +123,12 @@ impl<B: Backend> Server<B> {
     /// Answers requests until SIGINT/SIGTERM; returns how many were answered.
     pub fn run(&mut self) -> Result<u64, IpcError> {
         while self.node.wait(Duration::ZERO).is_ok() {
-            self.requested
-                .timed_wait(|_| {}, Duration::from_millis(100))
-                .map_err(ice("wait"))?;
+            match self.requested.timed_wait(|_| {}, Duration::from_millis(100)) {
+                Ok(_) => {}
+                // SIGINT/SIGTERM interrupt the wait: shut down cleanly.
+                Err(ListenerWaitError::InterruptSignal) => break,
+                Err(e) => return Err(IpcError::Iceoryx(format!("wait: {e:?}"))),
+            }
             self.answer_pending()?;
         }
         Ok(self.served)

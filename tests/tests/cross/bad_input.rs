@@ -1,0 +1,117 @@
+//! Bad input at the file boundaries gets a typed error that names the problem:
+//! datasets (missing keys, NaN, wrong dtype, mismatched lengths, truncation,
+//! no transitions) and bundles (edited, truncated, foreign schema, missing files).
+
+use dpx_edge::bundle::{Bundle, BundleError};
+use dpx_shared::manifest::{Manifest, ManifestError};
+use dpx_tests::random_bundle;
+use dpx_trainer::data::{Dataset, DatasetError};
+use npyz::WriterBuilder;
+use std::path::Path;
+
+fn write_npz(path: &Path, obs: Option<&[f32]>, actions_f64: Option<&[f64]>, actions: Option<&[f32]>, terminals: &[f32]) {
+    let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
+    let rows = terminals.len() as u64;
+    if let Some(o) = obs {
+        let mut w = npz.array::<f32>("observations", Default::default()).unwrap().default_dtype().shape(&[o.len() as u64 / 2, 2]).begin_nd().unwrap();
+        w.extend(o.iter().copied()).unwrap();
+        w.finish().unwrap();
+    }
+    if let Some(a) = actions {
+        let mut w = npz.array::<f32>("actions", Default::default()).unwrap().default_dtype().shape(&[a.len() as u64 / 2, 2]).begin_nd().unwrap();
+        w.extend(a.iter().copied()).unwrap();
+        w.finish().unwrap();
+    }
+    if let Some(a) = actions_f64 {
+        let mut w = npz.array::<f64>("actions", Default::default()).unwrap().default_dtype().shape(&[a.len() as u64 / 2, 2]).begin_nd().unwrap();
+        w.extend(a.iter().copied()).unwrap();
+        w.finish().unwrap();
+    }
+    let mut w = npz.array::<f32>("terminals", Default::default()).unwrap().default_dtype().shape(&[rows]).begin_nd().unwrap();
+    w.extend(terminals.iter().copied()).unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn datasets_with_problems_are_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("d.npz");
+    let obs = [0.0f32, 1.0, 2.0, 3.0, 4.0, 5.0];
+    let act = [0.1f32, 0.2, 0.3, 0.4, 0.5, 0.6];
+    let term = [0.0f32, 0.0, 1.0];
+
+    write_npz(&p, Some(&obs), None, Some(&act), &term);
+    let d = Dataset::load(&p).unwrap();
+    assert_eq!((d.rows(), d.valid.clone(), d.final_index[0]), (3, vec![0, 1], 1));
+
+    write_npz(&p, None, None, Some(&act), &term);
+    assert!(matches!(Dataset::load(&p), Err(DatasetError::MissingKey { key: "observations", .. })));
+
+    let mut bad = obs;
+    bad[3] = f32::NAN;
+    write_npz(&p, Some(&bad), None, Some(&act), &term);
+    assert!(matches!(Dataset::load(&p), Err(DatasetError::NonFinite { key: "observations", row: 1, .. })));
+
+    write_npz(&p, Some(&obs), Some(&[0.0; 6]), None, &term);
+    let e = Dataset::load(&p).unwrap_err();
+    assert!(matches!(e, DatasetError::WrongDtype { key: "actions", .. }), "{e}");
+    assert!(e.to_string().contains("float32"), "{e}");
+
+    write_npz(&p, Some(&obs), None, Some(&act[..4]), &term);
+    assert!(matches!(Dataset::load(&p), Err(DatasetError::Shape { .. })));
+
+    write_npz(&p, Some(&obs), None, Some(&act), &[1.0, 1.0, 1.0]);
+    assert!(matches!(Dataset::load(&p), Err(DatasetError::NoTransitions { .. })));
+
+    write_npz(&p, Some(&obs), None, Some(&act), &term);
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+    let e = Dataset::load(&p).unwrap_err();
+    assert!(matches!(e, DatasetError::Io { .. }), "{e}");
+    assert!(e.to_string().contains("d.npz"), "the error names the file: {e}");
+}
+
+#[test]
+fn bundles_that_do_not_match_their_manifest_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, _, m) = random_bundle(dir.path(), &[16], 2).unwrap();
+    Bundle::load(dir.path()).unwrap();
+
+    // One flipped byte in the weights.
+    let w = dir.path().join("weights.postcard");
+    let orig = std::fs::read(&w).unwrap();
+    let mut edited = orig.clone();
+    edited[orig.len() / 2] ^= 1;
+    std::fs::write(&w, &edited).unwrap();
+    let e = Bundle::load(dir.path()).unwrap_err();
+    assert!(matches!(e, BundleError::Checksum { .. }), "{e}");
+    assert!(e.to_string().contains("weights.postcard"), "{e}");
+
+    // Truncated ONNX.
+    std::fs::write(&w, &orig).unwrap();
+    let onnx = dir.path().join("critic.onnx");
+    let o = std::fs::read(&onnx).unwrap();
+    std::fs::write(&onnx, &o[..o.len() - 10]).unwrap();
+    assert!(matches!(Bundle::load(dir.path()), Err(BundleError::Checksum { found_bytes, expected_bytes, .. }) if found_bytes + 10 == expected_bytes));
+    std::fs::write(&onnx, &o).unwrap();
+
+    // A manifest from another schema, and a truncated one.
+    let mpath = dir.path().join("manifest.bin");
+    let mut other = m.clone();
+    other.schema_version = 99;
+    std::fs::write(&mpath, postcard::to_allocvec(&other).unwrap()).unwrap();
+    assert!(matches!(Bundle::load(dir.path()), Err(BundleError::Manifest { source: ManifestError::Schema { found: 99 }, .. })));
+    let good = postcard::to_allocvec(&m).unwrap();
+    std::fs::write(&mpath, &good[..good.len() / 2]).unwrap();
+    assert!(matches!(Bundle::load(dir.path()), Err(BundleError::Manifest { source: ManifestError::Decode, .. })));
+
+    // Dims that do not fit the networks.
+    let mut wrong = m.clone();
+    wrong.obs_dim = 3;
+    assert_eq!(Manifest::from_postcard(&postcard::to_allocvec(&wrong).unwrap()), Err(ManifestError::NetShape));
+
+    // A listed file that is gone.
+    std::fs::write(&mpath, &good).unwrap();
+    std::fs::remove_file(&onnx).unwrap();
+    assert!(matches!(Bundle::load(dir.path()), Err(BundleError::Io { .. })));
+}

@@ -1,0 +1,72 @@
+//! Two processes over iceoryx2: `dpx-edge serve` as a child process, this
+//! test as the control process. Served decisions equal local ones bit for
+//! bit; every kind of bad request gets its status and the server goes on.
+
+use dpx_edge::bundle::Bundle;
+use dpx_edge::ipc::Client;
+use dpx_edge::NativeBackend;
+use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
+use dpx_tests::{edge_binary, random_bundle, unique_service};
+use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+#[test]
+fn served_decisions_match_local_and_bad_requests_get_statuses() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[32, 32], 11).unwrap();
+    let service = unique_service("ipc");
+    let child = Command::new(edge_binary()).args(["serve", "--json", "--service", &service, "--bundle"]).arg(dir.path()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().expect("dpx-edge built by cargo test");
+
+    let bundle = Bundle::load(dir.path()).unwrap();
+    let m = &bundle.manifest;
+    let params = bundle.critic_params();
+    let native = Box::new(NativeBackend::<MAX_N, 256>::new(&m.proposer, &bundle.weights.proposer, &m.critic.net, &params).unwrap());
+    let mut local = LocalDecider::new(m, native).unwrap();
+    let mut served = IpcDecider::connect(&service).unwrap();
+    for k in 0..50u64 {
+        let obs = [k as f32 * 0.4, 20.0 - k as f32 * 0.3];
+        let goal = [5.0, 15.0];
+        for (n, sel) in [(1, Selection::Critic), (16, Selection::Random), (16, Selection::Critic)] {
+            assert_eq!(served.decide(&obs, &goal, n, sel, k).unwrap(), local.decide(&obs, &goal, n, sel, k).unwrap(), "k={k} n={n} {sel:?}");
+        }
+    }
+
+    let mut raw = Client::connect(&service, Duration::from_secs(5)).unwrap();
+    let good = DecisionRequest::new(77, &[1.0, 2.0], &[3.0, 4.0], 0, Selection::Critic, 1).unwrap();
+    let mut cases = Vec::new();
+    let mut r = good;
+    r.version = 999;
+    cases.push((r, Status::BadVersion));
+    let mut r = good;
+    r.obs_len = 3;
+    cases.push((r, Status::BadLength));
+    let mut r = good;
+    r.obs[1] = f32::NAN;
+    cases.push((r, Status::NonFinite));
+    let mut r = good;
+    r.goal[0] = f32::INFINITY;
+    cases.push((r, Status::NonFinite));
+    let mut r = good;
+    r.n = MAX_N as u32 + 1;
+    cases.push((r, Status::BadN));
+    let mut r = good;
+    r.select = 9;
+    cases.push((r, Status::BadSelect));
+    for (req, status) in cases {
+        let resp = raw.decide(&req, Duration::from_secs(5)).unwrap();
+        assert_eq!(resp.status(), status);
+        assert_eq!(resp.seq, 77);
+    }
+    let resp = raw.decide(&good, Duration::from_secs(5)).unwrap();
+    assert_eq!(resp.status(), Status::Ok, "the server keeps serving after bad requests");
+    assert_eq!(resp.n, 16, "n = 0 means the bundle's default N");
+    assert!(resp.action[..2].iter().all(|a| (-1.0..=1.0).contains(a)));
+
+    // SIGTERM ends the server cleanly, with its count of answered requests.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{:?}", out.status);
+    let line: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(line["served"], 150 + 7);
+}
