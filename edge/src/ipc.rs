@@ -123,7 +123,10 @@ impl<B: Backend> Server<B> {
     /// Answers requests until SIGINT/SIGTERM; returns how many were answered.
     pub fn run(&mut self) -> Result<u64, IpcError> {
         while self.node.wait(Duration::ZERO).is_ok() {
-            match self.requested.timed_wait(|_| {}, Duration::from_millis(100)) {
+            match self
+                .requested
+                .timed_wait(|_| {}, Duration::from_millis(100))
+            {
                 Ok(_) => {}
                 // SIGINT/SIGTERM interrupt the wait: shut down cleanly.
                 Err(ListenerWaitError::InterruptSignal) => break,

@@ -12,20 +12,55 @@ use std::path::{Path, PathBuf};
 
 /// A proposer and a twin transitive critic with random weights, for a
 /// 2-D observation and action, and the bundle exported from them in `dir`.
-pub fn random_bundle(dir: &Path, hidden: &[usize], seed: u64) -> Result<(Checkpoint, Checkpoint, Manifest)> {
+pub fn random_bundle(
+    dir: &Path,
+    hidden: &[usize],
+    seed: u64,
+) -> Result<(Checkpoint, Checkpoint, Manifest)> {
     let dev = candle_core::Device::Cpu;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let config = RunConfig { steps: 0, batch: 1, lr: 0.0, hidden: hidden.to_vec(), seed, gamma: 0.99, tau: 0.005, checkpoint_every: 1 };
-    let normalizer = Normalizer { mean: vec![10.0, 9.0], std: vec![6.0, 5.5] };
+    let config = RunConfig {
+        steps: 0,
+        batch: 1,
+        lr: 0.0,
+        hidden: hidden.to_vec(),
+        seed,
+        gamma: 0.99,
+        tau: 0.005,
+        checkpoint_every: 1,
+    };
+    let normalizer = Normalizer {
+        mean: vec![10.0, 9.0],
+        std: vec![6.0, 5.5],
+    };
     let mut net = |input, output| -> Result<NetParams> {
         let spec = NetSpec::new(input, hidden, output).map_err(|e| anyhow::anyhow!("{e}"))?;
         let m = Mlp::new(spec.clone(), &mut rng, &dev)?;
-        Ok(NetParams { spec, params: m.flat()? })
+        Ok(NetParams {
+            spec,
+            params: m.flat()?,
+        })
     };
-    let ckpt = |role, nets| Checkpoint { role, step: 0, nets, normalizer: normalizer.clone(), dataset: "random".into(), dataset_sha256: "00".repeat(32), config: config.clone() };
+    let ckpt = |role, nets| Checkpoint {
+        role,
+        step: 0,
+        nets,
+        normalizer: normalizer.clone(),
+        dataset: "random".into(),
+        dataset_sha256: "00".repeat(32),
+        config: config.clone(),
+    };
     let proposer = ckpt(Role::Proposer, vec![net(7, 2)?]);
-    let critic = ckpt(Role::Critic(CriticKind::Transitive), vec![net(6, 1)?, net(6, 1)?]);
-    let opts = ExportOptions { env: "pointmaze-medium".into(), default_n: 16, flow_steps: 10, noise_seed: seed };
+    let critic = ckpt(
+        Role::Critic(CriticKind::Transitive),
+        vec![net(6, 1)?, net(6, 1)?],
+    );
+    let opts = ExportOptions {
+        env: "pointmaze-medium".into(),
+        default_n: 16,
+        flow_steps: 10,
+        noise_seed: seed,
+    };
     let manifest = export(&proposer, &critic, &opts, dir)?;
     Ok((proposer, critic, manifest))
 }
@@ -34,11 +69,17 @@ pub fn random_bundle(dir: &Path, hidden: &[usize], seed: u64) -> Result<(Checkpo
 pub fn edge_binary() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     // target/<profile>/deps/<test> -> target/<profile>/dpx-edge
-    exe.parent().and_then(|d| d.parent()).expect("target folder").join("dpx-edge")
+    exe.parent()
+        .and_then(|d| d.parent())
+        .expect("target folder")
+        .join("dpx-edge")
 }
 
 /// A service name no other process on this machine uses.
 pub fn unique_service(tag: &str) -> String {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
     format!("dpx-test-{tag}-{}-{nanos}", std::process::id())
 }

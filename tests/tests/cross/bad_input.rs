@@ -9,25 +9,55 @@ use dpx_trainer::data::{Dataset, DatasetError};
 use npyz::WriterBuilder;
 use std::path::Path;
 
-fn write_npz(path: &Path, obs: Option<&[f32]>, actions_f64: Option<&[f64]>, actions: Option<&[f32]>, terminals: &[f32]) {
+fn write_npz(
+    path: &Path,
+    obs: Option<&[f32]>,
+    actions_f64: Option<&[f64]>,
+    actions: Option<&[f32]>,
+    terminals: &[f32],
+) {
     let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
     let rows = terminals.len() as u64;
     if let Some(o) = obs {
-        let mut w = npz.array::<f32>("observations", Default::default()).unwrap().default_dtype().shape(&[o.len() as u64 / 2, 2]).begin_nd().unwrap();
+        let mut w = npz
+            .array::<f32>("observations", Default::default())
+            .unwrap()
+            .default_dtype()
+            .shape(&[o.len() as u64 / 2, 2])
+            .begin_nd()
+            .unwrap();
         w.extend(o.iter().copied()).unwrap();
         w.finish().unwrap();
     }
     if let Some(a) = actions {
-        let mut w = npz.array::<f32>("actions", Default::default()).unwrap().default_dtype().shape(&[a.len() as u64 / 2, 2]).begin_nd().unwrap();
+        let mut w = npz
+            .array::<f32>("actions", Default::default())
+            .unwrap()
+            .default_dtype()
+            .shape(&[a.len() as u64 / 2, 2])
+            .begin_nd()
+            .unwrap();
         w.extend(a.iter().copied()).unwrap();
         w.finish().unwrap();
     }
     if let Some(a) = actions_f64 {
-        let mut w = npz.array::<f64>("actions", Default::default()).unwrap().default_dtype().shape(&[a.len() as u64 / 2, 2]).begin_nd().unwrap();
+        let mut w = npz
+            .array::<f64>("actions", Default::default())
+            .unwrap()
+            .default_dtype()
+            .shape(&[a.len() as u64 / 2, 2])
+            .begin_nd()
+            .unwrap();
         w.extend(a.iter().copied()).unwrap();
         w.finish().unwrap();
     }
-    let mut w = npz.array::<f32>("terminals", Default::default()).unwrap().default_dtype().shape(&[rows]).begin_nd().unwrap();
+    let mut w = npz
+        .array::<f32>("terminals", Default::default())
+        .unwrap()
+        .default_dtype()
+        .shape(&[rows])
+        .begin_nd()
+        .unwrap();
     w.extend(terminals.iter().copied()).unwrap();
     w.finish().unwrap();
 }
@@ -42,33 +72,58 @@ fn datasets_with_problems_are_refused_by_name() {
 
     write_npz(&p, Some(&obs), None, Some(&act), &term);
     let d = Dataset::load(&p).unwrap();
-    assert_eq!((d.rows(), d.valid.clone(), d.final_index[0]), (3, vec![0, 1], 1));
+    assert_eq!(
+        (d.rows(), d.valid.clone(), d.final_index[0]),
+        (3, vec![0, 1], 1)
+    );
 
     write_npz(&p, None, None, Some(&act), &term);
-    assert!(matches!(Dataset::load(&p), Err(DatasetError::MissingKey { key: "observations", .. })));
+    assert!(matches!(
+        Dataset::load(&p),
+        Err(DatasetError::MissingKey {
+            key: "observations",
+            ..
+        })
+    ));
 
     let mut bad = obs;
     bad[3] = f32::NAN;
     write_npz(&p, Some(&bad), None, Some(&act), &term);
-    assert!(matches!(Dataset::load(&p), Err(DatasetError::NonFinite { key: "observations", row: 1, .. })));
+    assert!(matches!(
+        Dataset::load(&p),
+        Err(DatasetError::NonFinite {
+            key: "observations",
+            row: 1,
+            ..
+        })
+    ));
 
     write_npz(&p, Some(&obs), Some(&[0.0; 6]), None, &term);
     let e = Dataset::load(&p).unwrap_err();
-    assert!(matches!(e, DatasetError::WrongDtype { key: "actions", .. }), "{e}");
+    assert!(
+        matches!(e, DatasetError::WrongDtype { key: "actions", .. }),
+        "{e}"
+    );
     assert!(e.to_string().contains("float32"), "{e}");
 
     write_npz(&p, Some(&obs), None, Some(&act[..4]), &term);
     assert!(matches!(Dataset::load(&p), Err(DatasetError::Shape { .. })));
 
     write_npz(&p, Some(&obs), None, Some(&act), &[1.0, 1.0, 1.0]);
-    assert!(matches!(Dataset::load(&p), Err(DatasetError::NoTransitions { .. })));
+    assert!(matches!(
+        Dataset::load(&p),
+        Err(DatasetError::NoTransitions { .. })
+    ));
 
     write_npz(&p, Some(&obs), None, Some(&act), &term);
     let bytes = std::fs::read(&p).unwrap();
     std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
     let e = Dataset::load(&p).unwrap_err();
     assert!(matches!(e, DatasetError::Io { .. }), "{e}");
-    assert!(e.to_string().contains("d.npz"), "the error names the file: {e}");
+    assert!(
+        e.to_string().contains("d.npz"),
+        "the error names the file: {e}"
+    );
 }
 
 #[test]
@@ -92,7 +147,9 @@ fn bundles_that_do_not_match_their_manifest_are_refused() {
     let onnx = dir.path().join("critic.onnx");
     let o = std::fs::read(&onnx).unwrap();
     std::fs::write(&onnx, &o[..o.len() - 10]).unwrap();
-    assert!(matches!(Bundle::load(dir.path()), Err(BundleError::Checksum { found_bytes, expected_bytes, .. }) if found_bytes + 10 == expected_bytes));
+    assert!(
+        matches!(Bundle::load(dir.path()), Err(BundleError::Checksum { found_bytes, expected_bytes, .. }) if found_bytes + 10 == expected_bytes)
+    );
     std::fs::write(&onnx, &o).unwrap();
 
     // A manifest from another schema, and a truncated one.
@@ -100,18 +157,36 @@ fn bundles_that_do_not_match_their_manifest_are_refused() {
     let mut other = m.clone();
     other.schema_version = 99;
     std::fs::write(&mpath, postcard::to_allocvec(&other).unwrap()).unwrap();
-    assert!(matches!(Bundle::load(dir.path()), Err(BundleError::Manifest { source: ManifestError::Schema { found: 99 }, .. })));
+    assert!(matches!(
+        Bundle::load(dir.path()),
+        Err(BundleError::Manifest {
+            source: ManifestError::Schema { found: 99 },
+            ..
+        })
+    ));
     let good = postcard::to_allocvec(&m).unwrap();
     std::fs::write(&mpath, &good[..good.len() / 2]).unwrap();
-    assert!(matches!(Bundle::load(dir.path()), Err(BundleError::Manifest { source: ManifestError::Decode, .. })));
+    assert!(matches!(
+        Bundle::load(dir.path()),
+        Err(BundleError::Manifest {
+            source: ManifestError::Decode,
+            ..
+        })
+    ));
 
     // Dims that do not fit the networks.
     let mut wrong = m.clone();
     wrong.obs_dim = 3;
-    assert_eq!(Manifest::from_postcard(&postcard::to_allocvec(&wrong).unwrap()), Err(ManifestError::NetShape));
+    assert_eq!(
+        Manifest::from_postcard(&postcard::to_allocvec(&wrong).unwrap()),
+        Err(ManifestError::NetShape)
+    );
 
     // A listed file that is gone.
     std::fs::write(&mpath, &good).unwrap();
     std::fs::remove_file(&onnx).unwrap();
-    assert!(matches!(Bundle::load(dir.path()), Err(BundleError::Io { .. })));
+    assert!(matches!(
+        Bundle::load(dir.path()),
+        Err(BundleError::Io { .. })
+    ));
 }

@@ -16,19 +16,41 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[32, 32], 11).unwrap();
     let service = unique_service("ipc");
-    let child = Command::new(edge_binary()).args(["serve", "--json", "--service", &service, "--bundle"]).arg(dir.path()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().expect("dpx-edge built by cargo test");
+    let child = Command::new(edge_binary())
+        .args(["serve", "--json", "--service", &service, "--bundle"])
+        .arg(dir.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("dpx-edge built by cargo test");
 
     let bundle = Bundle::load(dir.path()).unwrap();
     let m = &bundle.manifest;
     let params = bundle.critic_params();
-    let native = Box::new(NativeBackend::<MAX_N, 256>::new(&m.proposer, &bundle.weights.proposer, &m.critic.net, &params).unwrap());
+    let native = Box::new(
+        NativeBackend::<MAX_N, 256>::new(
+            &m.proposer,
+            &bundle.weights.proposer,
+            &m.critic.net,
+            &params,
+        )
+        .unwrap(),
+    );
     let mut local = LocalDecider::new(m, native).unwrap();
     let mut served = IpcDecider::connect(&service).unwrap();
     for k in 0..50u64 {
         let obs = [k as f32 * 0.4, 20.0 - k as f32 * 0.3];
         let goal = [5.0, 15.0];
-        for (n, sel) in [(1, Selection::Critic), (16, Selection::Random), (16, Selection::Critic)] {
-            assert_eq!(served.decide(&obs, &goal, n, sel, k).unwrap(), local.decide(&obs, &goal, n, sel, k).unwrap(), "k={k} n={n} {sel:?}");
+        for (n, sel) in [
+            (1, Selection::Critic),
+            (16, Selection::Random),
+            (16, Selection::Critic),
+        ] {
+            assert_eq!(
+                served.decide(&obs, &goal, n, sel, k).unwrap(),
+                local.decide(&obs, &goal, n, sel, k).unwrap(),
+                "k={k} n={n} {sel:?}"
+            );
         }
     }
 
@@ -59,7 +81,11 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
         assert_eq!(resp.seq, 77);
     }
     let resp = raw.decide(&good, Duration::from_secs(5)).unwrap();
-    assert_eq!(resp.status(), Status::Ok, "the server keeps serving after bad requests");
+    assert_eq!(
+        resp.status(),
+        Status::Ok,
+        "the server keeps serving after bad requests"
+    );
     assert_eq!(resp.n, 16, "n = 0 means the bundle's default N");
     assert!(resp.action[..2].iter().all(|a| (-1.0..=1.0).contains(a)));
 

@@ -30,14 +30,38 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     super::small_dataset(200, 501, 1).save(&data_path).unwrap();
     let data = Dataset::load(&data_path).unwrap();
     let src = DataSource::of(&data_path).unwrap();
-    let cfg = RunConfig { steps: 4000, batch: 256, lr: 1e-3, hidden: vec![64, 64], seed: 0, gamma: 0.99, tau: 0.05, checkpoint_every: 4000 };
+    let cfg = RunConfig {
+        steps: 4000,
+        batch: 256,
+        lr: 1e-3,
+        hidden: vec![64, 64],
+        seed: 0,
+        gamma: 0.99,
+        tau: 0.05,
+        checkpoint_every: 4000,
+    };
     let proposer = train::proposer::train(&data, &src, &cfg, &dir.path().join("p"), None).unwrap();
     let ccfg = CriticConfig::default_for(CriticKind::Transitive);
-    let critic = train::critic::train(&data, &src, &cfg, &ccfg, &dir.path().join("c"), None).unwrap();
-    assert!(dir.path().join("c/checkpoint.postcard").exists() && dir.path().join("p/metrics.jsonl").exists());
+    let critic =
+        train::critic::train(&data, &src, &cfg, &ccfg, &dir.path().join("c"), None).unwrap();
+    assert!(
+        dir.path().join("c/checkpoint.postcard").exists()
+            && dir.path().join("p/metrics.jsonl").exists()
+    );
 
-    let m = manifest_for(&proposer, &critic, &ExportOptions { env: "pointmaze-medium".into(), default_n: 16, flow_steps: 10, noise_seed: 0 }).unwrap();
-    let mut policy = LocalDecider::new(&m, CandleBackend::new(&proposer, &critic).unwrap()).unwrap();
+    let m = manifest_for(
+        &proposer,
+        &critic,
+        &ExportOptions {
+            env: "pointmaze-medium".into(),
+            default_n: 16,
+            flow_steps: 10,
+            noise_seed: 0,
+        },
+    )
+    .unwrap();
+    let mut policy =
+        LocalDecider::new(&m, CandleBackend::new(&proposer, &critic).unwrap()).unwrap();
     let mut backend = CandleBackend::new(&proposer, &critic).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(4);
     let (mut cos_sum, mut prefers, trials) = (0f32, 0usize, 300);
@@ -48,7 +72,8 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         let (s, g) = (data.obs(i).to_vec(), data.obs(j).to_vec());
         let dir = oracle_dir(&maze, &s, &g);
         let da = data.action(i);
-        data_cos += (da[0] * dir[0] + da[1] * dir[1]) / (da[0] * da[0] + da[1] * da[1]).sqrt().max(1e-6);
+        data_cos +=
+            (da[0] * dir[0] + da[1] * dir[1]) / (da[0] * da[0] + da[1] * da[1]).sqrt().max(1e-6);
         let a = policy.decision(&s, &g, 1, Selection::Critic, k).unwrap();
         let a = a.action();
         let norm = (a[0] * a[0] + a[1] * a[1]).sqrt().max(1e-6);
@@ -56,8 +81,18 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         // The critic scores the oracle's direction and its opposite.
         let mut rows = Vec::new();
         for sign in [1.0f32, -1.0] {
-            rows.extend(s.iter().zip(&m.normalization.obs_mean).zip(&m.normalization.obs_std).map(|((v, mu), sd)| (v - mu) / sd));
-            rows.extend(g.iter().zip(&m.normalization.goal_mean).zip(&m.normalization.goal_std).map(|((v, mu), sd)| (v - mu) / sd));
+            rows.extend(
+                s.iter()
+                    .zip(&m.normalization.obs_mean)
+                    .zip(&m.normalization.obs_std)
+                    .map(|((v, mu), sd)| (v - mu) / sd),
+            );
+            rows.extend(
+                g.iter()
+                    .zip(&m.normalization.goal_mean)
+                    .zip(&m.normalization.goal_std)
+                    .map(|((v, mu), sd)| (v - mu) / sd),
+            );
             rows.extend([sign * dir[0], sign * dir[1]]);
         }
         let mut q = [0f32; 4];
@@ -69,6 +104,12 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     eprintln!("mean cosine to the oracle {cos:.3} (dataset {:.3}), critic prefers the oracle's direction in {:.1}%", data_cos / trials as f32, 100.0 * pref);
     // The noisy dataset itself reaches about 0.6; an untrained proposer about 0.
     let data_cos = data_cos / trials as f32;
-    assert!(cos > 0.2 && cos > 0.4 * data_cos, "the proposer does not follow the oracle: mean cosine {cos} (data {data_cos})");
-    assert!(pref > 0.75, "the critic does not rank the oracle's direction first: {pref}");
+    assert!(
+        cos > 0.2 && cos > 0.4 * data_cos,
+        "the proposer does not follow the oracle: mean cosine {cos} (data {data_cos})"
+    );
+    assert!(
+        pref > 0.75,
+        "the critic does not rank the oracle's direction first: {pref}"
+    );
 }

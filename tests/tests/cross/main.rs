@@ -14,5 +14,14 @@ use dpx_trainer::env::PointMaze;
 /// A small navigate dataset in the medium maze.
 pub fn small_dataset(episodes: usize, len: usize, seed: u64) -> Dataset {
     let maze = PointMaze::new("pointmaze-medium").unwrap();
-    generate(&maze, &GenConfig { episodes, episode_len: len, noise: 0.5, seed }, || {})
+    generate(
+        &maze,
+        &GenConfig {
+            episodes,
+            episode_len: len,
+            noise: 0.5,
+            seed,
+        },
+        || {},
+    )
 }

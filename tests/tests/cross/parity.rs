@@ -18,7 +18,15 @@ fn host_native_and_tract_agree_on_1000_contexts() {
     let bundle = Bundle::load(dir.path()).unwrap();
     let m = &bundle.manifest;
     let params = bundle.critic_params();
-    let native = Box::new(NativeBackend::<MAX_N, 256>::new(&m.proposer, &bundle.weights.proposer, &m.critic.net, &params).unwrap());
+    let native = Box::new(
+        NativeBackend::<MAX_N, 256>::new(
+            &m.proposer,
+            &bundle.weights.proposer,
+            &m.critic.net,
+            &params,
+        )
+        .unwrap(),
+    );
     let mut native = LocalDecider::new(m, native).unwrap();
     let mut host = LocalDecider::new(m, CandleBackend::new(&p, &c).unwrap()).unwrap();
     let mut tract = LocalDecider::new(m, TractBackend::new(&bundle).unwrap()).unwrap();
@@ -27,7 +35,14 @@ fn host_native_and_tract_agree_on_1000_contexts() {
     for report in [
         compare(("host-f32", "native-f32"), &mut host, &mut native, &ctx, 16).unwrap(),
         compare(("host-f32", "tract-f32"), &mut host, &mut tract, &ctx, 16).unwrap(),
-        compare(("native-f32", "tract-f32"), &mut native, &mut tract, &ctx, 16).unwrap(),
+        compare(
+            ("native-f32", "tract-f32"),
+            &mut native,
+            &mut tract,
+            &ctx,
+            16,
+        )
+        .unwrap(),
     ] {
         eprintln!("{report:?}");
         assert!(report.same_pick >= 0.99, "{report:?}");

@@ -15,10 +15,16 @@ fn manifest_round_trips_through_postcard_and_json() {
     let used = m.to_postcard(&mut buf).unwrap().len();
     assert_eq!(&buf[..used], &bytes[..]);
     let json = serde_json::to_string(&m).unwrap();
-    assert!(json.contains(&m.files[0].sha256.to_string()), "checksums are hex in JSON");
+    assert!(
+        json.contains(&m.files[0].sha256.to_string()),
+        "checksums are hex in JSON"
+    );
     assert_eq!(serde_json::from_str::<Manifest>(&json).unwrap(), m);
     // What is on disk is what was returned.
-    assert_eq!(Manifest::from_postcard(&std::fs::read(dir.path().join("manifest.bin")).unwrap()).unwrap(), m);
+    assert_eq!(
+        Manifest::from_postcard(&std::fs::read(dir.path().join("manifest.bin")).unwrap()).unwrap(),
+        m
+    );
 }
 
 #[test]
@@ -31,5 +37,8 @@ fn wire_layout_is_pinned() {
     let r = DecisionRequest::new(1, &[0.5; 2], &[1.5; 2], 4, Selection::Random, 7).unwrap();
     let copy: DecisionRequest = unsafe { std::ptr::read(&r as *const DecisionRequest) };
     assert_eq!(copy, r);
-    assert_eq!(DecisionResponse::status_only(3, Status::NonFinite).status(), Status::NonFinite);
+    assert_eq!(
+        DecisionResponse::status_only(3, Status::NonFinite).status(),
+        Status::NonFinite
+    );
 }
