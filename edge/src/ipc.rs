@@ -63,6 +63,12 @@ fn service_name(s: &str) -> Result<ServiceName, IpcError> {
     s.try_into().map_err(ice("service name"))
 }
 
+/// Keeps iceoryx2 quiet about its defaults (no config file is the normal
+/// case here) unless `IOX2_LOG_LEVEL` asks for more.
+fn quiet_logs() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
 /// Ports every client and server may hold at once.
 const MAX_PORTS: usize = 32;
 
@@ -83,6 +89,7 @@ pub struct Server<B: Backend> {
 impl<B: Backend> Server<B> {
     /// Creates the services for `name` and a reranker for `manifest`.
     pub fn new(name: &str, manifest: &Manifest, backend: B) -> Result<Self, IpcError> {
+        quiet_logs();
         let node = NodeBuilder::new()
             .create::<ipc::Service>()
             .map_err(ice("node"))?;
@@ -215,6 +222,7 @@ pub struct Client {
 impl Client {
     /// Connects to the service `name`, retrying until `timeout` while the server starts.
     pub fn connect(name: &str, timeout: Duration) -> Result<Self, IpcError> {
+        quiet_logs();
         let node = NodeBuilder::new()
             .create::<ipc::Service>()
             .map_err(ice("node"))?;

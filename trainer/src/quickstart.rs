@@ -177,17 +177,24 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     };
     let manifest = export(&proposer, &critic, &opts, &bundle_dir)?;
 
-    eprintln!("[4/5] serving the bundle with dpx-edge and evaluating through iceoryx2");
-    let service = format!("quickstart-{}", std::process::id());
-    let _server = Served(
-        Command::new(&cfg.edge_bin)
-            .args(["serve", "--bundle"])
-            .arg(&bundle_dir)
-            .args(["--service", &service])
-            .spawn()
-            .with_context(|| format!("starting {}", cfg.edge_bin.display()))?,
-    );
-    let mut edge = IpcDecider::connect(&service)?;
+    eprintln!("[4/5] serving the bundle with two dpx-edge processes, evaluating through iceoryx2");
+    // One server per core: random selection and reranking run side by side.
+    let services: Vec<String> = (0..2)
+        .map(|k| format!("quickstart-{}-{k}", std::process::id()))
+        .collect();
+    let _servers = services
+        .iter()
+        .map(|name| {
+            let child = Command::new(&cfg.edge_bin)
+                .args(["serve", "--bundle"])
+                .arg(&bundle_dir)
+                .args(["--service", name])
+                .spawn();
+            child
+                .map(Served)
+                .with_context(|| format!("starting {}", cfg.edge_bin.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let ecfg = EvalConfig {
         episodes: cfg.episodes_per_task,
         tasks: (1..=5).collect(),
@@ -196,18 +203,32 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     let total = (3 * ecfg.episodes * ecfg.tasks.len()) as u64;
     let bar = indicatif::ProgressBar::new(total).with_style(
         indicatif::ProgressStyle::with_template(
-            "{prefix:>10} [{bar:30}] {pos}/{len} episodes eta {eta}",
+            "  evaluating [{bar:30}] {pos}/{len} episodes eta {eta}",
         )
         .expect("valid template"),
     );
-    let mut one = |label: &str, n: usize, sel: Selection| -> Result<EvalResult> {
-        bar.set_prefix(label.to_string());
-        evaluate(&maze, &mut edge, n, sel, &ecfg, || bar.inc(1))
+    let run_on = |service: &str, configs: &[(usize, Selection)]| -> Result<Vec<EvalResult>> {
+        let mut edge = IpcDecider::connect(service)?;
+        configs
+            .iter()
+            .map(|&(n, sel)| evaluate(&maze, &mut edge, n, sel, &ecfg, || bar.inc(1)))
+            .collect()
     };
-    let bc = one("bc", 1, Selection::Critic)?;
-    let random = one("random", cfg.n, Selection::Random)?;
-    let rerank = one("rerank", cfg.n, Selection::Critic)?;
+    let (first, second) = std::thread::scope(|s| {
+        let a = s.spawn(|| {
+            run_on(
+                &services[0],
+                &[(1, Selection::Critic), (cfg.n, Selection::Random)],
+            )
+        });
+        let b = run_on(&services[1], &[(cfg.n, Selection::Critic)]);
+        (a.join().expect("evaluation thread panicked"), b)
+    });
     bar.finish_and_clear();
+    let (mut first, mut second) = (first?, second?);
+    let rerank = second.remove(0);
+    let random = first.remove(1);
+    let bc = first.remove(0);
 
     eprintln!(
         "[5/5] parity: host f32 (candle) vs served edge on {} contexts",
@@ -215,6 +236,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     );
     let mut host = LocalDecider::new(&manifest, CandleBackend::new(&proposer, &critic)?)?;
     let ctx = Contexts::sample(&data, cfg.parity_contexts, cfg.seed ^ 0xc0de);
+    let mut edge = IpcDecider::connect(&services[0])?;
     let parity = compare(
         ("host-f32", "edge-served"),
         &mut host,
