@@ -119,6 +119,9 @@ enum Command {
         /// Polyak rate of the critic's target networks.
         #[arg(long, default_value_t = QUICK_TAU)]
         tau: f64,
+        /// Critic goal mixture: current,geometric,trajectory,random shares.
+        #[arg(long, value_delimiter = ',', default_value = QUICK_CRITIC_GOALS)]
+        critic_goals: Vec<f64>,
         /// Candidates for random selection and reranking.
         #[arg(long, default_value_t = 16)]
         n: usize,
@@ -144,6 +147,10 @@ const QUICK_PROPOSER_HIDDEN: &str = "256,256,256";
 const QUICK_CRITIC_STEPS: u64 = 50_000;
 const QUICK_CRITIC_HIDDEN: &str = "128,128,128";
 const QUICK_TAU: f64 = 0.005;
+// Half geometric, half uniform-trajectory goals: farther pairs than the
+// method's geometric-only default, measured better for the far tasks at this
+// budget (scripts/compare-critics.sh).
+const QUICK_CRITIC_GOALS: &str = "0,0.5,0.5,0";
 
 #[derive(Clone, Copy, ValueEnum)]
 enum LocalBackend {
@@ -274,6 +281,16 @@ enum TrainCmd {
         /// Which critic.
         #[arg(long, value_enum, default_value_t = CriticArg::Transitive)]
         kind: CriticArg,
+        /// Goal mixture: current,geometric,trajectory,random shares
+        /// (default: 0,1,0,0 for transitive, 0.2,0.5,0,0.3 for IQL).
+        #[arg(long, value_delimiter = ',')]
+        goals: Option<Vec<f64>>,
+        /// Transitive critic: exponent lambda of the (1 / (1 + d))^lambda weight.
+        #[arg(long)]
+        distance_lambda: Option<f64>,
+        /// Expectile (transitive: upward weight; IQL: V expectile).
+        #[arg(long)]
+        expectile: Option<f64>,
     },
 }
 
@@ -344,10 +361,15 @@ fn main() -> Result<()> {
             let src = DataSource::of(&run.data)?;
             train::proposer::train(&data, &src, &run.config(50_000), &run.out, None)?;
         }
-        Command::Train(TrainCmd::Critic { run, kind }) => {
+        Command::Train(TrainCmd::Critic { run, kind, goals, distance_lambda, expectile }) => {
             let data = Dataset::load(&run.data)?;
             let src = DataSource::of(&run.data)?;
-            let ccfg = CriticConfig::default_for(kind.into());
+            let mut ccfg = CriticConfig::default_for(kind.into());
+            if let Some(g) = goals {
+                ccfg.goals = g.try_into().map_err(|g: Vec<f64>| anyhow::anyhow!("--goals takes 4 shares, got {}", g.len()))?;
+            }
+            ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
+            ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             train::critic::train(&data, &src, &run.config(50_000), &ccfg, &run.out, None)?;
         }
         Command::Export {
@@ -457,12 +479,15 @@ fn main() -> Result<()> {
             critic_hidden,
             critic,
             tau,
+            critic_goals,
             n,
             eval_episodes,
             parity_contexts,
             seed,
             json,
         } => {
+            let mut critic_config = CriticConfig::default_for(critic.into());
+            critic_config.goals = critic_goals.try_into().map_err(|g: Vec<f64>| anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len()))?;
             let run = |steps, hidden: Vec<usize>| RunConfig {
                 steps,
                 batch: 256,
@@ -479,7 +504,7 @@ fn main() -> Result<()> {
                 episodes,
                 proposer: run(proposer_steps, proposer_hidden),
                 critic: run(critic_steps, critic_hidden),
-                critic_kind: critic.into(),
+                critic_config,
                 n,
                 episodes_per_task: eval_episodes,
                 parity_contexts,

@@ -15,7 +15,7 @@ use crate::policy::CandleBackend;
 use crate::train::critic::CriticConfig;
 use crate::train::{self, DataSource, RunConfig};
 use anyhow::{bail, Context, Result};
-use dpx_shared::{CriticKind, Selection};
+use dpx_shared::Selection;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
@@ -33,8 +33,8 @@ pub struct QuickstartConfig {
     pub proposer: RunConfig,
     /// Critic training.
     pub critic: RunConfig,
-    /// Which critic.
-    pub critic_kind: CriticKind,
+    /// Which critic, with its settings.
+    pub critic_config: CriticConfig,
     /// Candidates for random selection and reranking.
     pub n: usize,
     /// Evaluation episodes per task.
@@ -101,6 +101,8 @@ pub struct Budget {
     pub critic_hidden: Vec<usize>,
     /// Critic kind.
     pub critic: String,
+    /// Critic goal mixture (current, geometric, trajectory, random).
+    pub critic_goals: [f64; 4],
     /// Wall-clock seconds of training (both networks, in parallel).
     pub train_seconds: f64,
     /// Evaluation episodes per task.
@@ -152,16 +154,16 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
 
     eprintln!(
         "[2/5] training proposer ({} steps) and {:?} critic ({} steps) side by side",
-        cfg.proposer.steps, cfg.critic_kind, cfg.critic.steps
+        cfg.proposer.steps, cfg.critic_config.kind, cfg.critic.steps
     );
     let t0 = std::time::Instant::now();
     let multi = indicatif::MultiProgress::new();
-    let ccfg = CriticConfig::default_for(cfg.critic_kind);
+    let ccfg = &cfg.critic_config;
     let (pdir, cdir) = (cfg.out.join("runs/proposer"), cfg.out.join("runs/critic"));
     let (proposer, critic) = std::thread::scope(|s| {
         let p =
             s.spawn(|| train::proposer::train(&data, &source, &cfg.proposer, &pdir, Some(&multi)));
-        let c = train::critic::train(&data, &source, &cfg.critic, &ccfg, &cdir, Some(&multi));
+        let c = train::critic::train(&data, &source, &cfg.critic, ccfg, &cdir, Some(&multi));
         (p.join().expect("proposer thread panicked"), c)
     });
     let (proposer, critic) = (proposer?, critic?);
@@ -265,7 +267,8 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
             proposer_hidden: cfg.proposer.hidden.clone(),
             critic_steps: cfg.critic.steps,
             critic_hidden: cfg.critic.hidden.clone(),
-            critic: format!("{:?}", cfg.critic_kind),
+            critic: format!("{:?}", cfg.critic_config.kind),
+            critic_goals: cfg.critic_config.goals,
             train_seconds,
             episodes_per_task: cfg.episodes_per_task,
         },

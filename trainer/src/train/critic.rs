@@ -32,7 +32,8 @@ pub struct CriticConfig {
     pub expectile: f64,
     /// TRL's distance weighting exponent lambda.
     pub distance_lambda: f64,
-    /// Goal mixture for IQL (TRL always uses geometric in-trajectory goals).
+    /// Goal mixture (current, geometric, trajectory, random); TRL needs goals
+    /// on the start's own trajectory, so its random share must be 0.
     pub goals: [f64; 4],
 }
 
@@ -197,11 +198,12 @@ fn trl_step(
     let d = s.data;
     let w = 2 * d.obs_dim + d.action_dim;
     let b = cfg.batch;
+    let mix = GoalMix { cur: c.goals[0], geom: c.goals[1], traj: c.goals[2], rand: 0.0 };
     let (mut main, mut halves) = (Vec::with_capacity(b * w), Vec::with_capacity(2 * b * w));
     let mut dist = Vec::with_capacity(b);
     for _ in 0..b {
         let i = s.start(rng);
-        let j = s.geometric(i, rng);
+        let j = s.goal(i, mix, rng);
         let k = j - i;
         let mid = if k > 0 { rng.random_range(i..j) } else { i };
         row(norm, &mut main, d.obs(i), d.obs(j), d.action(i));
