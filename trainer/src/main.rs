@@ -361,12 +361,20 @@ fn main() -> Result<()> {
             let src = DataSource::of(&run.data)?;
             train::proposer::train(&data, &src, &run.config(50_000), &run.out, None)?;
         }
-        Command::Train(TrainCmd::Critic { run, kind, goals, distance_lambda, expectile }) => {
+        Command::Train(TrainCmd::Critic {
+            run,
+            kind,
+            goals,
+            distance_lambda,
+            expectile,
+        }) => {
             let data = Dataset::load(&run.data)?;
             let src = DataSource::of(&run.data)?;
             let mut ccfg = CriticConfig::default_for(kind.into());
             if let Some(g) = goals {
-                ccfg.goals = g.try_into().map_err(|g: Vec<f64>| anyhow::anyhow!("--goals takes 4 shares, got {}", g.len()))?;
+                ccfg.goals = g.try_into().map_err(|g: Vec<f64>| {
+                    anyhow::anyhow!("--goals takes 4 shares, got {}", g.len())
+                })?;
             }
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
@@ -487,7 +495,9 @@ fn main() -> Result<()> {
             json,
         } => {
             let mut critic_config = CriticConfig::default_for(critic.into());
-            critic_config.goals = critic_goals.try_into().map_err(|g: Vec<f64>| anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len()))?;
+            critic_config.goals = critic_goals.try_into().map_err(|g: Vec<f64>| {
+                anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len())
+            })?;
             let run = |steps, hidden: Vec<usize>| RunConfig {
                 steps,
                 batch: 256,

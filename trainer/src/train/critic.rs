@@ -198,7 +198,12 @@ fn trl_step(
     let d = s.data;
     let w = 2 * d.obs_dim + d.action_dim;
     let b = cfg.batch;
-    let mix = GoalMix { cur: c.goals[0], geom: c.goals[1], traj: c.goals[2], rand: 0.0 };
+    let mix = GoalMix {
+        cur: c.goals[0],
+        geom: c.goals[1],
+        traj: c.goals[2],
+        rand: 0.0,
+    };
     let (mut main, mut halves) = (Vec::with_capacity(b * w), Vec::with_capacity(2 * b * w));
     let mut dist = Vec::with_capacity(b);
     for _ in 0..b {
