@@ -33,6 +33,24 @@ impl CandleBackend {
         })
     }
 
+    /// The networks of an exported bundle, from its native weights.
+    pub fn from_bundle(bundle: &dpx_edge::bundle::Bundle) -> Result<Self> {
+        let dev = Device::Cpu;
+        let m = &bundle.manifest;
+        let proposer = Mlp::from_flat(m.proposer.clone(), &bundle.weights.proposer, &dev)?;
+        let critics = bundle
+            .weights
+            .critics
+            .iter()
+            .map(|p| Mlp::from_flat(m.critic.net.clone(), p, &dev))
+            .collect::<candle_core::Result<_>>()?;
+        Ok(Self {
+            proposer,
+            critics,
+            dev,
+        })
+    }
+
     fn run(net: &Mlp, inputs: &[f32], n: usize, dev: &Device) -> candle_core::Result<Vec<f32>> {
         let w = net.spec().input as usize;
         let x = Tensor::from_slice(&inputs[..n * w], (n, w), dev)?;

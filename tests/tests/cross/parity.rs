@@ -11,11 +11,8 @@ use dpx_trainer::eval::LocalDecider;
 use dpx_trainer::parity::{compare, Contexts};
 use dpx_trainer::policy::CandleBackend;
 
-#[test]
-fn host_native_and_tract_agree_on_1000_contexts() {
-    let dir = tempfile::tempdir().unwrap();
-    let (p, c, _) = random_bundle(dir.path(), &[64, 64], 3).unwrap();
-    let bundle = Bundle::load(dir.path()).unwrap();
+/// Compares the three f32 backends on `bundle` over 1000 contexts.
+fn three_way(bundle: &Bundle, mut host: LocalDecider<CandleBackend>) {
     let m = &bundle.manifest;
     let params = bundle.critic_params();
     let native = Box::new(
@@ -28,8 +25,7 @@ fn host_native_and_tract_agree_on_1000_contexts() {
         .unwrap(),
     );
     let mut native = LocalDecider::new(m, native).unwrap();
-    let mut host = LocalDecider::new(m, CandleBackend::new(&p, &c).unwrap()).unwrap();
-    let mut tract = LocalDecider::new(m, TractBackend::new(&bundle).unwrap()).unwrap();
+    let mut tract = LocalDecider::new(m, TractBackend::new(bundle).unwrap()).unwrap();
     let data = super::small_dataset(20, 101, 5);
     let ctx = Contexts::sample(&data, 1000, 9);
     for report in [
@@ -48,4 +44,24 @@ fn host_native_and_tract_agree_on_1000_contexts() {
         assert!(report.same_pick >= 0.99, "{report:?}");
         assert!(report.max_action_diff <= 1e-4, "{report:?}");
     }
+}
+
+#[test]
+fn host_native_and_tract_agree_on_a_fresh_bundle() {
+    let dir = tempfile::tempdir().unwrap();
+    let (p, c, m) = random_bundle(dir.path(), &[64, 64], 3).unwrap();
+    let host = LocalDecider::new(&m, CandleBackend::new(&p, &c).unwrap()).unwrap();
+    three_way(&Bundle::load(dir.path()).unwrap(), host);
+}
+
+#[test]
+fn host_native_and_tract_agree_on_the_committed_quickstart_bundle() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium");
+    let bundle = Bundle::load(&dir).unwrap();
+    let host = LocalDecider::new(
+        &bundle.manifest,
+        CandleBackend::from_bundle(&bundle).unwrap(),
+    )
+    .unwrap();
+    three_way(&bundle, host);
 }
