@@ -2,12 +2,17 @@
 //! this build's schema and capacities, then every file it lists checked for
 //! size and SHA-256 before anything is used.
 
+use crate::backend::{BackendError, NativeBackend};
 use dpx_shared::manifest::{FileRole, Manifest, ManifestError, Sha256};
 use dpx_shared::weights::NativeWeights;
 use sha2::Digest;
 use std::path::{Path, PathBuf};
 use std::string::String;
 use std::vec::Vec;
+
+/// Widest layer the std tools (`dpx-edge`, `dpx eval`) size their native
+/// backend for; a bare-metal build picks its own `W`.
+pub const MAX_WIDTH: usize = 1024;
 
 /// File name of the postcard manifest the edge reads.
 pub const MANIFEST_BIN: &str = "manifest.bin";
@@ -165,9 +170,19 @@ impl Bundle {
         self.dir.join(name)
     }
 
-    /// Critic member parameters as slices.
-    pub fn critic_params(&self) -> Vec<&[f32]> {
-        self.weights.critics.iter().map(|c| c.as_slice()).collect()
+    /// The native backend on this bundle's weights, for up to `N` rows of width `W`.
+    pub fn native_backend<const N: usize, const W: usize>(
+        &self,
+    ) -> Result<std::boxed::Box<NativeBackend<'_, N, W>>, BackendError> {
+        let m = &self.manifest;
+        let critics: Vec<&[f32]> = self.weights.critics.iter().map(|c| c.as_slice()).collect();
+        // Boxed: the static scratch is N * W * 8 bytes, too much for a thread's stack.
+        Ok(std::boxed::Box::new(NativeBackend::new(
+            &m.proposer,
+            &self.weights.proposer,
+            &m.critic.net,
+            &critics,
+        )?))
     }
 }
 

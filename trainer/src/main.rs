@@ -2,9 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use dpx_edge::bundle::Bundle;
+use dpx_edge::bundle::{Bundle, MAX_WIDTH};
 use dpx_edge::tract_backend::TractBackend;
-use dpx_edge::NativeBackend;
 use dpx_shared::wire::MAX_N;
 use dpx_shared::CriticKind;
 use dpx_shared::Selection;
@@ -442,20 +441,12 @@ fn main() -> Result<()> {
                 }
                 (None, Some(dir)) => {
                     let b = Bundle::load(&dir)?;
-                    let params = b.critic_params();
                     let mut d: Box<dyn Decider> = match backend {
-                        LocalBackend::Native => {
-                            let nb = Box::new(
-                                NativeBackend::<MAX_N, 1024>::new(
-                                    &b.manifest.proposer,
-                                    &b.weights.proposer,
-                                    &b.manifest.critic.net,
-                                    &params,
-                                )
+                        LocalBackend::Native => Box::new(LocalDecider::new(
+                            &b.manifest,
+                            b.native_backend::<MAX_N, MAX_WIDTH>()
                                 .map_err(|e| anyhow::anyhow!("{e}"))?,
-                            );
-                            Box::new(LocalDecider::new(&b.manifest, nb)?)
-                        }
+                        )?),
                         LocalBackend::Tract => {
                             Box::new(LocalDecider::new(&b.manifest, TractBackend::new(&b)?)?)
                         }

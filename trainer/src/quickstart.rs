@@ -91,7 +91,7 @@ pub struct PerTask {
 pub struct Budget {
     /// Dataset rows.
     pub dataset_rows: usize,
-    /// Proposer steps and hidden widths.
+    /// Proposer steps.
     pub proposer_steps: u64,
     /// Proposer hidden widths.
     pub proposer_hidden: Vec<usize>,

@@ -2,14 +2,10 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use dpx_edge::bundle::Bundle;
+use dpx_edge::bundle::{Bundle, MAX_WIDTH};
 use dpx_edge::ipc::Server;
 use dpx_edge::tract_backend::TractBackend;
-use dpx_edge::NativeBackend;
 use dpx_shared::wire::MAX_N;
-
-/// Widest layer the native backend of this binary accepts.
-const MAX_WIDTH: usize = 1024;
 
 #[derive(Parser)]
 #[command(
@@ -64,19 +60,12 @@ fn main() -> Result<()> {
             let b = Bundle::load(&bundle)
                 .with_context(|| format!("loading bundle {}", bundle.display()))?;
             let served = match backend {
-                BackendKind::Native => {
-                    let params = b.critic_params();
-                    let native = Box::new(
-                        NativeBackend::<MAX_N, MAX_WIDTH>::new(
-                            &b.manifest.proposer,
-                            &b.weights.proposer,
-                            &b.manifest.critic.net,
-                            &params,
-                        )
+                BackendKind::Native => run(
+                    &service,
+                    &b,
+                    b.native_backend::<MAX_N, MAX_WIDTH>()
                         .map_err(|e| anyhow::anyhow!("{e}"))?,
-                    );
-                    run(&service, &b, native)?
-                }
+                )?,
                 BackendKind::Tract => run(&service, &b, TractBackend::new(&b)?)?,
             };
             if json {

@@ -4,7 +4,6 @@
 
 use dpx_edge::bundle::Bundle;
 use dpx_edge::ipc::Client;
-use dpx_edge::NativeBackend;
 use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
 use dpx_tests::{edge_binary, random_bundle, unique_service};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
@@ -26,16 +25,7 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
 
     let bundle = Bundle::load(dir.path()).unwrap();
     let m = &bundle.manifest;
-    let params = bundle.critic_params();
-    let native = Box::new(
-        NativeBackend::<MAX_N, 256>::new(
-            &m.proposer,
-            &bundle.weights.proposer,
-            &m.critic.net,
-            &params,
-        )
-        .unwrap(),
-    );
+    let native = bundle.native_backend::<MAX_N, 256>().unwrap();
     let mut local = LocalDecider::new(m, native).unwrap();
     let mut served = IpcDecider::connect(&service).unwrap();
     for k in 0..50u64 {

@@ -4,7 +4,6 @@
 
 use dpx_edge::bundle::Bundle;
 use dpx_edge::tract_backend::TractBackend;
-use dpx_edge::NativeBackend;
 use dpx_shared::wire::MAX_N;
 use dpx_tests::random_bundle;
 use dpx_trainer::eval::LocalDecider;
@@ -14,16 +13,7 @@ use dpx_trainer::policy::CandleBackend;
 /// Compares the three f32 backends on `bundle` over 1000 contexts.
 fn three_way(bundle: &Bundle, mut host: LocalDecider<CandleBackend>) {
     let m = &bundle.manifest;
-    let params = bundle.critic_params();
-    let native = Box::new(
-        NativeBackend::<MAX_N, 256>::new(
-            &m.proposer,
-            &bundle.weights.proposer,
-            &m.critic.net,
-            &params,
-        )
-        .unwrap(),
-    );
+    let native = bundle.native_backend::<MAX_N, 256>().unwrap();
     let mut native = LocalDecider::new(m, native).unwrap();
     let mut tract = LocalDecider::new(m, TractBackend::new(bundle).unwrap()).unwrap();
     let data = super::small_dataset(20, 101, 5);
