@@ -9,6 +9,24 @@ use dpx_trainer::data::{Dataset, DatasetError};
 use npyz::WriterBuilder;
 use std::path::Path;
 
+/// One array of `npz`, with its dtype taken from `T`.
+fn put<T: npyz::Serialize + npyz::AutoSerialize + Copy>(
+    npz: &mut npyz::npz::NpzWriter<std::io::BufWriter<std::fs::File>>,
+    key: &str,
+    shape: &[u64],
+    data: &[T],
+) {
+    let mut w = npz
+        .array::<T>(key, Default::default())
+        .unwrap()
+        .default_dtype()
+        .shape(shape)
+        .begin_nd()
+        .unwrap();
+    w.extend(data.iter().copied()).unwrap();
+    w.finish().unwrap();
+}
+
 fn write_npz(
     path: &Path,
     obs: Option<&[f32]>,
@@ -17,49 +35,16 @@ fn write_npz(
     terminals: &[f32],
 ) {
     let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
-    let rows = terminals.len() as u64;
     if let Some(o) = obs {
-        let mut w = npz
-            .array::<f32>("observations", Default::default())
-            .unwrap()
-            .default_dtype()
-            .shape(&[o.len() as u64 / 2, 2])
-            .begin_nd()
-            .unwrap();
-        w.extend(o.iter().copied()).unwrap();
-        w.finish().unwrap();
+        put(&mut npz, "observations", &[o.len() as u64 / 2, 2], o);
     }
     if let Some(a) = actions {
-        let mut w = npz
-            .array::<f32>("actions", Default::default())
-            .unwrap()
-            .default_dtype()
-            .shape(&[a.len() as u64 / 2, 2])
-            .begin_nd()
-            .unwrap();
-        w.extend(a.iter().copied()).unwrap();
-        w.finish().unwrap();
+        put(&mut npz, "actions", &[a.len() as u64 / 2, 2], a);
     }
     if let Some(a) = actions_f64 {
-        let mut w = npz
-            .array::<f64>("actions", Default::default())
-            .unwrap()
-            .default_dtype()
-            .shape(&[a.len() as u64 / 2, 2])
-            .begin_nd()
-            .unwrap();
-        w.extend(a.iter().copied()).unwrap();
-        w.finish().unwrap();
+        put(&mut npz, "actions", &[a.len() as u64 / 2, 2], a);
     }
-    let mut w = npz
-        .array::<f32>("terminals", Default::default())
-        .unwrap()
-        .default_dtype()
-        .shape(&[rows])
-        .begin_nd()
-        .unwrap();
-    w.extend(terminals.iter().copied()).unwrap();
-    w.finish().unwrap();
+    put(&mut npz, "terminals", &[terminals.len() as u64], terminals);
 }
 
 #[test]

@@ -321,6 +321,24 @@ impl Dataset {
 
 type Archive = NpzArchive<std::io::BufReader<std::fs::File>>;
 
+/// The array `key`, or the error that names what is missing.
+fn array<'a>(
+    npz: &'a mut Archive,
+    path: &Path,
+    key: &'static str,
+) -> Result<npyz::NpyFile<impl std::io::Read + 'a>, DatasetError> {
+    let io = |source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    npz.by_name(key)
+        .map_err(io)?
+        .ok_or(DatasetError::MissingKey {
+            path: path.to_path_buf(),
+            key,
+        })
+}
+
 fn read_f32(
     npz: &mut Archive,
     path: &Path,
@@ -330,13 +348,7 @@ fn read_f32(
         path: path.to_path_buf(),
         source,
     };
-    let arr = npz
-        .by_name(key)
-        .map_err(io)?
-        .ok_or(DatasetError::MissingKey {
-            path: path.to_path_buf(),
-            key,
-        })?;
+    let arr = array(npz, path, key)?;
     let dtype = arr.dtype();
     let ok = matches!(&dtype, npyz::DType::Plain(t) if t.type_char() == TypeChar::Float && t.size_field() == 4);
     if !ok {
@@ -360,13 +372,7 @@ fn read_flags(
         path: path.to_path_buf(),
         source,
     };
-    let arr = npz
-        .by_name(key)
-        .map_err(io)?
-        .ok_or(DatasetError::MissingKey {
-            path: path.to_path_buf(),
-            key,
-        })?;
+    let arr = array(npz, path, key)?;
     let dtype = arr.dtype();
     let wrong = || DatasetError::WrongDtype {
         path: path.to_path_buf(),
