@@ -1,8 +1,10 @@
 //! One trait for every way of computing the proposer and the critic, so that
 //! the reranker, parity tests and the service do not care which one runs:
-//! host f32 (candle, in the trainer), native f32 (here), tract f32.
+//! host f32 (candle, in the trainer), native f32 and int8 (here), tract f32
+//! and int8.
 
-use crate::kernel::mlp_forward;
+use crate::kernel::int8::{self, QNet};
+use crate::kernel::{mlp_forward, Isa};
 use dpx_shared::manifest::{NetSpec, MAX_ENSEMBLE};
 
 /// Why a backend could not compute.
@@ -109,6 +111,79 @@ impl<const N: usize, const W: usize> Backend for NativeBackend<'_, N, W> {
             mlp_forward(self.critic, params, inputs, n, q, a, b);
             for r in 0..n {
                 out[r * m + j] = q[r];
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Native int8 backend: borrowed packed networks, static scratch for up to
+/// `N` rows of padded width up to `W`. Allocates nothing.
+pub struct NativeInt8Backend<'w, const N: usize, const W: usize> {
+    isa: Isa,
+    proposer: QNet<'w>,
+    critics: [Option<QNet<'w>>; MAX_ENSEMBLE],
+    members: usize,
+    act: [[u8; W]; N],
+    y: [[f32; W]; N],
+    out: [f32; N],
+}
+
+impl<'w, const N: usize, const W: usize> NativeInt8Backend<'w, N, W> {
+    /// Wraps packed networks; checks widths against the capacity once.
+    pub fn new(isa: Isa, proposer: QNet<'w>, critics: &[QNet<'w>]) -> Result<Self, BackendError> {
+        if critics.is_empty() || critics.len() > MAX_ENSEMBLE {
+            return Err(BackendError::Capacity);
+        }
+        if core::iter::once(&proposer)
+            .chain(critics)
+            .any(|net| net.scratch_width() > W)
+        {
+            return Err(BackendError::Capacity);
+        }
+        if critics.iter().any(|c| c.output() != 1 || c.input() != critics[0].input()) {
+            return Err(BackendError::Params);
+        }
+        let mut cs = [None; MAX_ENSEMBLE];
+        for (d, c) in cs.iter_mut().zip(critics) {
+            *d = Some(*c);
+        }
+        Ok(Self {
+            isa,
+            proposer,
+            critics: cs,
+            members: critics.len(),
+            act: [[0; W]; N],
+            y: [[0.0; W]; N],
+            out: [0.0; N],
+        })
+    }
+
+    /// The instruction set path the kernels run on.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+}
+
+impl<const N: usize, const W: usize> Backend for NativeInt8Backend<'_, N, W> {
+    fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        if n > N {
+            return Err(BackendError::Capacity);
+        }
+        let (act, y) = (self.act.as_flattened_mut(), self.y.as_flattened_mut());
+        int8::forward(self.isa, &self.proposer, inputs, n, out, act, y)
+    }
+
+    fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        if n > N {
+            return Err(BackendError::Capacity);
+        }
+        let m = self.members;
+        for (j, net) in self.critics[..m].iter().flatten().enumerate() {
+            let (act, y) = (self.act.as_flattened_mut(), self.y.as_flattened_mut());
+            int8::forward(self.isa, net, inputs, n, &mut self.out, act, y)?;
+            for r in 0..n {
+                out[r * m + j] = self.out[r];
             }
         }
         Ok(())

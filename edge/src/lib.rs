@@ -1,7 +1,8 @@
 //! The edge side of dpx: the fixed-N reranked decision, allocation-free.
 //!
-//! Layers point down: [`kernel`] computes one MLP with borrowed weights and
-//! caller-owned scratch; [`backend`] puts proposer and critic behind one
+//! Layers point down: [`quant`] states the int8 formulas; [`kernel`] computes
+//! one MLP (f32 or int8) with borrowed weights and caller-owned scratch;
+//! [`backend`] puts proposer and critic behind one
 //! trait; [`reranker`] draws N candidates from the shared noise, integrates
 //! the flow and picks the best. The core is `#![no_std]`; the `std` feature
 //! adds bundle loading, `tract` the tract-onnx backend, `ipc` the iceoryx2
@@ -14,6 +15,7 @@ extern crate std;
 
 pub mod backend;
 pub mod kernel;
+pub mod quant;
 pub mod reranker;
 
 #[cfg(feature = "std")]
@@ -23,5 +25,5 @@ pub mod ipc;
 #[cfg(feature = "tract")]
 pub mod tract_backend;
 
-pub use backend::{Backend, BackendError, NativeBackend};
+pub use backend::{Backend, BackendError, NativeBackend, NativeInt8Backend};
 pub use reranker::{DecideError, Decision, Reranker};

@@ -11,7 +11,7 @@ use heapless::{String, Vec};
 use serde::{Deserialize, Serialize};
 
 /// Bumped whenever a field changes meaning; the edge refuses other versions.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 /// Largest observation or goal dimension a bundle may have.
 pub const MAX_DIM: usize = 64;
 /// Largest action dimension a bundle may have.
@@ -22,6 +22,11 @@ pub const MAX_LAYERS: usize = 8;
 pub const MAX_FILES: usize = 8;
 /// Largest critic ensemble.
 pub const MAX_ENSEMBLE: usize = 4;
+/// Most linear layers in one network: the hidden layers and the output layer.
+pub const MAX_LINEAR: usize = MAX_LAYERS + 1;
+/// Zero point of every quantized activation (uint8): 128 stands for 0.0, so
+/// the activation grid is symmetric like the weights'.
+pub const ACT_ZERO_POINT: u8 = 128;
 
 /// Shape of one MLP: `input -> hidden[0] -> ... -> output`.
 ///
@@ -157,6 +162,13 @@ pub enum FileRole {
     CriticOnnx,
     /// postcard [`crate::weights::NativeWeights`] for the native kernels.
     NativeWeights,
+    /// int8 ONNX of the proposer (integer matmuls, f32 GELU and LayerNorm).
+    ProposerInt8Onnx,
+    /// int8 ONNX of the critic ensemble.
+    CriticInt8Onnx,
+    /// postcard [`crate::weights::Int8Weights`]: int8 weights and their
+    /// per-channel scales (biases and LayerNorm stay in the native weights).
+    Int8Weights,
 }
 
 /// A SHA-256 digest; hex in JSON, raw bytes in postcard.
@@ -174,6 +186,39 @@ pub struct FileEntry {
     pub bytes: u64,
     /// SHA-256 of the whole file.
     pub sha256: Sha256,
+}
+
+/// Which contexts the activation scales of an int8 bundle were calibrated on.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Calibration {
+    /// Where the contexts came from: the dataset file name, or `synthetic`.
+    pub source: String<128>,
+    /// Number of (observation, goal) contexts.
+    pub contexts: u32,
+    /// Candidates per context; every Euler step of every candidate feeds the
+    /// proposer's statistics, every candidate the critic's.
+    pub candidates: u32,
+    /// Seed of the context draw and of the candidate noise.
+    pub seed: u64,
+}
+
+/// int8 quantization of both networks.
+///
+/// Every linear layer computes `y = (acc as f32) * (s_x * s_w[o]) + b[o]`
+/// with `acc = sum_i (q_x[i] - 128) * q_w[i][o]` in i32, where
+/// `q_x = clamp(round_ties_even(x * (1 / s_x)) + 128, 0, 255)` (uint8,
+/// zero point [`ACT_ZERO_POINT`]) and `q_w` is symmetric int8 per output
+/// channel with scales `s_w`. GELU and LayerNorm stay f32. The activation
+/// scales `s_x` are written here; weights and `s_w` are in the
+/// [`FileRole::Int8Weights`] file.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Int8Spec {
+    /// Input activation scale of each proposer layer, first to last.
+    pub proposer_scales: Vec<f32, MAX_LINEAR>,
+    /// The same per critic member.
+    pub critic_scales: Vec<Vec<f32, MAX_LINEAR>, MAX_ENSEMBLE>,
+    /// What the scales were calibrated on.
+    pub calibration: Calibration,
 }
 
 /// Where the bundle came from, so that a result can be traced to its run.
@@ -218,6 +263,8 @@ pub struct Manifest {
     pub noise_seed: u64,
     /// Input standardization.
     pub normalization: Normalization,
+    /// int8 quantization, when the bundle carries int8 models.
+    pub int8: Option<Int8Spec>,
     /// Files of the bundle with checksums.
     pub files: Vec<FileEntry, MAX_FILES>,
     /// Training provenance.
@@ -250,6 +297,8 @@ pub enum ManifestError {
     TooManyLayers,
     /// A required file role is missing.
     MissingFile(FileRole),
+    /// int8 activation scales are missing, extra, zero or not finite.
+    Quantization,
 }
 
 impl fmt::Display for ManifestError {
@@ -273,6 +322,10 @@ impl fmt::Display for ManifestError {
             Self::Steps => write!(f, "flow_steps and default_n must be positive"),
             Self::TooManyLayers => write!(f, "more than {MAX_LAYERS} hidden layers"),
             Self::MissingFile(r) => write!(f, "bundle lists no {r:?} file"),
+            Self::Quantization => write!(
+                f,
+                "int8 activation scales do not match the networks or are not positive"
+            ),
         }
     }
 }
@@ -281,7 +334,7 @@ impl core::error::Error for ManifestError {}
 
 impl Manifest {
     /// Checks internal consistency: [`Self::validate_shapes`] and every
-    /// required file listed.
+    /// required file listed (the int8 files when the bundle is quantized).
     pub fn validate(&self) -> Result<(), ManifestError> {
         self.validate_shapes()?;
         for role in [
@@ -290,6 +343,15 @@ impl Manifest {
             FileRole::NativeWeights,
         ] {
             self.file(role)?;
+        }
+        if self.int8.is_some() {
+            for role in [
+                FileRole::ProposerInt8Onnx,
+                FileRole::CriticInt8Onnx,
+                FileRole::Int8Weights,
+            ] {
+                self.file(role)?;
+            }
         }
         Ok(())
     }
@@ -337,6 +399,18 @@ impl Manifest {
             || !ok_mean(&n.goal_mean)
         {
             return Err(ManifestError::Normalization);
+        }
+        if let Some(q) = &self.int8 {
+            let fits = |scales: &[f32], net: &NetSpec| {
+                scales.len() == net.layers().count()
+                    && scales.iter().all(|s| s.is_finite() && *s > 0.0)
+            };
+            if !fits(&q.proposer_scales, &self.proposer)
+                || q.critic_scales.len() != self.critic.ensemble as usize
+                || !q.critic_scales.iter().all(|s| fits(s, c))
+            {
+                return Err(ManifestError::Quantization);
+            }
         }
         Ok(())
     }

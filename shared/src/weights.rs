@@ -1,6 +1,7 @@
-//! The native weights file: flat f32 parameters per network in the layout
-//! [`crate::NetSpec`] documents, postcard-encoded. Decoding allocates, so it
-//! happens once at bundle load, never per decision.
+//! The native weights files: flat f32 parameters per network in the layout
+//! [`crate::NetSpec`] documents, and for int8 bundles the quantized weights,
+//! postcard-encoded. Decoding allocates, so it happens once at bundle load,
+//! never per decision.
 
 use serde::{Deserialize, Serialize};
 use std::vec::Vec;
@@ -12,4 +13,24 @@ pub struct NativeWeights {
     pub proposer: Vec<f32>,
     /// One parameter vector per critic member.
     pub critics: Vec<Vec<f32>>,
+}
+
+/// One linear layer's int8 weights: symmetric, one scale per output channel,
+/// so that `w[i][o] ~ weight[i * out + o] * scale[o]`.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Int8Layer {
+    /// `[in][out]` row-major, values in `-127..=127`.
+    pub weight: Vec<i8>,
+    /// Per output channel.
+    pub scale: Vec<f32>,
+}
+
+/// The int8 weights of the proposer and each critic member, layer by layer
+/// (biases and LayerNorm parameters stay in [`NativeWeights`]).
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Int8Weights {
+    /// Proposer layers, first to last.
+    pub proposer: Vec<Int8Layer>,
+    /// Layers of each critic member.
+    pub critics: Vec<Vec<Int8Layer>>,
 }

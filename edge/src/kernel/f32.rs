@@ -1,12 +1,10 @@
-//! The native f32 MLP kernel: Linear -> exact GELU -> LayerNorm per hidden
-//! layer, plain Linear last, in the flat parameter layout that
-//! [`dpx_shared::NetSpec`] documents (weights `[in][out]`).
-//!
-//! Written by hand because the edge must run without std or an allocator and
-//! no well-kept no_std crate runs an MLP on borrowed weights. The fast path
-//! is portable Rust that the compiler vectorizes; [`linear_reference`] is the
+//! The native f32 MLP: Linear -> exact GELU -> LayerNorm per hidden layer,
+//! plain Linear last, in the flat parameter layout that
+//! [`dpx_shared::NetSpec`] documents (weights `[in][out]`). The fast path is
+//! portable Rust that the compiler vectorizes; [`linear_reference`] is the
 //! plain definition it is tested against.
 
+use super::act::gelu_layer_norm;
 use dpx_shared::manifest::{LayerShape, NetSpec};
 
 /// Rows and columns of one register tile of [`linear`].
@@ -115,52 +113,6 @@ pub fn linear_reference(layer: &LayerShape, params: &[f32], x: &[f32], n: usize,
     }
 }
 
-/// Exact GELU, `x * Phi(x)` with erf, as in the trainer and the ONNX export.
-#[inline]
-pub fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + erf(x * core::f32::consts::FRAC_1_SQRT_2))
-}
-
-/// erf as a branch-free rational function, x P(x^2) / Q(x^2) on [-4, 4]
-/// (beyond which erf is +-1 in f32): within 1e-6 of `libm::erff`, and it
-/// vectorizes, while the libm call per activation made GELU most of a
-/// decision's time.
-#[inline]
-pub fn erf(x: f32) -> f32 {
-    let x = x.clamp(-4.0, 4.0);
-    let x2 = x * x;
-    let p = -2.726_142_3e-10_f32;
-    let p = p * x2 + 2.770_681_4e-8;
-    let p = p * x2 - 2.101_024_1e-6;
-    let p = p * x2 - 5.692_506_4e-5;
-    let p = p * x2 - 7.349_906_3e-4;
-    let p = p * x2 - 2.954_600_2e-3;
-    let p = p * x2 - 1.609_603_3e-2;
-    let q = -1.456_607_2e-5_f32;
-    let q = q * x2 - 2.133_740_6e-4;
-    let q = q * x2 - 1.682_827e-3;
-    let q = q * x2 - 7.373_329_2e-3;
-    let q = q * x2 - 1.426_473_9e-2;
-    x * p / q
-}
-
-/// GELU then LayerNorm (biased variance) in place on each row of width `w`.
-pub fn gelu_layer_norm(y: &mut [f32], w: usize, gamma: &[f32], beta: &[f32], eps: f32) {
-    for row in y.chunks_exact_mut(w) {
-        let mut mean = 0.0;
-        for v in row.iter_mut() {
-            *v = gelu(*v);
-            mean += *v;
-        }
-        mean /= w as f32;
-        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / w as f32;
-        let inv = 1.0 / libm::sqrtf(var + eps);
-        for ((v, g), b) in row.iter_mut().zip(gamma).zip(beta) {
-            *v = (*v - mean) * inv * g + b;
-        }
-    }
-}
-
 /// Runs the whole network on `n` rows of `input`, writing `n * output` values
 /// to `out`. `a` and `b` are scratch of at least `n * max hidden width` each;
 /// hidden activations ping-pong between them.
@@ -205,16 +157,6 @@ pub fn mlp_forward(
 mod tests {
     use super::*;
     use dpx_shared::NetSpec;
-
-    #[test]
-    fn fast_erf_matches_libm() {
-        let mut worst = 0f32;
-        for k in -60_000..=60_000 {
-            let x = k as f32 * 1e-4;
-            worst = worst.max((erf(x) - libm::erff(x)).abs());
-        }
-        assert!(worst < 1e-6, "largest error {worst}");
-    }
 
     #[test]
     fn tiled_linear_matches_reference_on_ragged_shapes() {

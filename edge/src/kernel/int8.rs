@@ -1,0 +1,481 @@
+//! The native int8 MLP: each linear layer quantizes its input to uint8 with
+//! the layer's calibrated scale, multiplies by per-channel int8 weights with
+//! an exact i32 accumulator, and dequantizes with `s_x * s_w[o]` plus the f32
+//! bias; GELU and LayerNorm stay f32 ([`super::act`]). The formulas are those
+//! of [`crate::quant`] and of the exported int8 ONNX graphs, so the integer
+//! tensors equal tract's.
+//!
+//! Weights are packed once ([`crate::quant::pack`]) into the layout the
+//! VPDPBUSD kernel reads; [`matmul_reference`] is the plain definition on the
+//! unpacked weights that every path is tested against.
+
+use super::act::gelu_layer_norm_row;
+use super::{Isa, IsaKind};
+use crate::backend::BackendError;
+use crate::quant::{padded_input, padded_output, packed_len, quantize_act};
+use dpx_shared::manifest::{ACT_ZERO_POINT, MAX_LINEAR};
+
+/// One packed int8 linear layer, borrowed.
+#[derive(Debug, Clone, Copy)]
+pub struct QLayer<'a> {
+    /// Input width.
+    pub input: usize,
+    /// Output width.
+    pub output: usize,
+    /// Whether GELU and LayerNorm follow.
+    pub hidden: bool,
+    /// `1 / s_x` of this layer's input, computed in f32.
+    pub inv_scale: f32,
+    /// Weights in the [`crate::quant::pack`] layout.
+    pub packed: &'a [i8],
+    /// `128 * column sum`, [`padded_output`] entries.
+    pub correction: &'a [i32],
+    /// `s_x * s_w[o]`, [`padded_output`] entries (zero past `output`).
+    pub out_scale: &'a [f32],
+    /// Bias, [`padded_output`] entries (zero past `output`).
+    pub bias: &'a [f32],
+    /// LayerNorm gamma (`output` entries; empty for the last layer).
+    pub gamma: &'a [f32],
+    /// LayerNorm beta.
+    pub beta: &'a [f32],
+}
+
+impl QLayer<'_> {
+    const EMPTY: QLayer<'static> = QLayer {
+        input: 0,
+        output: 0,
+        hidden: false,
+        inv_scale: 1.0,
+        packed: &[],
+        correction: &[],
+        out_scale: &[],
+        bias: &[],
+        gamma: &[],
+        beta: &[],
+    };
+
+    fn is_consistent(&self) -> bool {
+        let op = padded_output(self.output);
+        let affine = if self.hidden { self.output } else { 0 };
+        self.input > 0
+            && self.output > 0
+            && self.inv_scale.is_finite()
+            && self.inv_scale > 0.0
+            && self.packed.len() == packed_len(self.input, self.output)
+            && self.correction.len() == op
+            && self.out_scale.len() == op
+            && self.bias.len() == op
+            && self.gamma.len() == affine
+            && self.beta.len() == affine
+    }
+}
+
+/// A whole int8 network: up to [`MAX_LINEAR`] layers, checked once.
+#[derive(Debug, Clone, Copy)]
+pub struct QNet<'a> {
+    layers: [QLayer<'a>; MAX_LINEAR],
+    len: usize,
+    eps: f32,
+}
+
+impl<'a> QNet<'a> {
+    /// Checks that the layers chain, that every slice has its length and that
+    /// only the last layer is not hidden.
+    pub fn new(layers: &[QLayer<'a>], layer_norm_eps: f32) -> Result<Self, BackendError> {
+        let n = layers.len();
+        if n == 0 || n > MAX_LINEAR {
+            return Err(BackendError::Capacity);
+        }
+        let chained = layers.windows(2).all(|w| w[0].output == w[1].input);
+        let hidden_ok = layers.iter().enumerate().all(|(k, l)| l.hidden == (k + 1 < n));
+        if !chained || !hidden_ok || !layers.iter().all(QLayer::is_consistent) {
+            return Err(BackendError::Params);
+        }
+        let mut a = [QLayer::EMPTY; MAX_LINEAR];
+        a[..n].copy_from_slice(layers);
+        Ok(Self {
+            layers: a,
+            len: n,
+            eps: layer_norm_eps,
+        })
+    }
+
+    /// The layers, first to last.
+    pub fn layers(&self) -> &[QLayer<'a>] {
+        &self.layers[..self.len]
+    }
+
+    /// Input width.
+    pub fn input(&self) -> usize {
+        self.layers[0].input
+    }
+
+    /// Output width.
+    pub fn output(&self) -> usize {
+        self.layers[self.len - 1].output
+    }
+
+    /// Widest padded row of the scratch buffers.
+    pub fn scratch_width(&self) -> usize {
+        self.layers()
+            .iter()
+            .map(|l| padded_input(l.input).max(padded_output(l.output)))
+            .max()
+            .unwrap_or(0)
+    }
+}
+
+/// Runs `net` on `n` rows of `input` (`n * net.input()` f32), writing
+/// `n * net.output()` values to `out`. `act` and `y` are scratch of at least
+/// `n * net.scratch_width()` entries each.
+pub fn forward(
+    isa: Isa,
+    net: &QNet,
+    input: &[f32],
+    n: usize,
+    out: &mut [f32],
+    act: &mut [u8],
+    y: &mut [f32],
+) -> Result<(), BackendError> {
+    let sw = net.scratch_width();
+    if input.len() < n * net.input()
+        || out.len() < n * net.output()
+        || act.len() < n * sw
+        || y.len() < n * sw
+    {
+        return Err(BackendError::Capacity);
+    }
+    match isa.kind() {
+        // SAFETY: an `Isa` of these kinds exists only where the CPU has them,
+        // and the lengths the kernels index with were checked above and in QNet::new.
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Avx512Vnni => unsafe { super::x86::forward_avx512vnni(net, input, n, out, act, y) },
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Avx2 => unsafe { super::x86::forward_avx2(net, input, n, out, act, y) },
+        _ => forward_with(matmul_portable, net, input, n, out, act, y),
+    }
+    Ok(())
+}
+
+/// The layer loop, generic over the matmul so that each ISA path inlines its own.
+#[inline(always)]
+pub(crate) fn forward_with(
+    matmul: impl Fn(&QLayer, &[u8], usize, &mut [f32]),
+    net: &QNet,
+    input: &[f32],
+    n: usize,
+    out: &mut [f32],
+    act: &mut [u8],
+    y: &mut [f32],
+) {
+    let layers = net.layers();
+    let first = &layers[0];
+    for r in 0..n {
+        let ip = padded_input(first.input);
+        quantize_row(
+            &input[r * first.input..(r + 1) * first.input],
+            first.inv_scale,
+            &mut act[r * ip..(r + 1) * ip],
+        );
+    }
+    for (k, l) in layers.iter().enumerate() {
+        matmul(l, act, n, y);
+        let op = padded_output(l.output);
+        if let Some(next) = layers.get(k + 1) {
+            let ip = padded_input(next.input);
+            for r in 0..n {
+                let row = &mut y[r * op..r * op + l.output];
+                gelu_layer_norm_row(row, l.gamma, l.beta, net.eps);
+                quantize_row(row, next.inv_scale, &mut act[r * ip..(r + 1) * ip]);
+            }
+        } else {
+            for r in 0..n {
+                out[r * l.output..(r + 1) * l.output].copy_from_slice(&y[r * op..r * op + l.output]);
+            }
+        }
+    }
+}
+
+/// Quantizes `x` into the first `x.len()` bytes of `q` and fills the padding
+/// with the zero point (its weights are zero, any value would do).
+#[inline(always)]
+pub fn quantize_row(x: &[f32], inv_scale: f32, q: &mut [u8]) {
+    let (head, pad) = q.split_at_mut(x.len());
+    for (q, &v) in head.iter_mut().zip(x) {
+        *q = quantize_act(v, inv_scale);
+    }
+    pad.fill(ACT_ZERO_POINT);
+}
+
+/// Columns of one accumulator tile; matches [`padded_output`].
+const TILE: usize = 32;
+
+/// The portable matmul: `y[r][o] = (acc - correction[o]) * out_scale[o] + bias[o]`
+/// with `acc = sum_i act[r][i] * w[i][o]` over the packed weights, one row at
+/// a time, 32 i32 accumulators that the compiler vectorizes.
+#[inline(always)]
+pub fn matmul_portable(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
+    let (ip, op) = (padded_input(l.input), padded_output(l.output));
+    for r in 0..n {
+        let x = &act[r * ip..(r + 1) * ip];
+        for c0 in (0..op).step_by(TILE) {
+            let mut acc = [0i32; TILE];
+            for (g, xs) in x.chunks_exact(4).enumerate() {
+                let w = &l.packed[(g * op + c0) * 4..(g * op + c0 + TILE) * 4];
+                for (a, wc) in acc.iter_mut().zip(w.chunks_exact(4)) {
+                    for j in 0..4 {
+                        *a += xs[j] as i32 * wc[j] as i32;
+                    }
+                }
+            }
+            let yr = &mut y[r * op + c0..r * op + c0 + TILE];
+            for c in 0..TILE {
+                yr[c] = dequantize(acc[c], l.correction[c0 + c], l.out_scale[c0 + c], l.bias[c0 + c]);
+            }
+        }
+    }
+}
+
+/// `(acc - correction) * scale + bias`: a multiply then an add, never fused,
+/// as the exported graph's Cast -> Mul -> Add computes it.
+#[inline(always)]
+pub fn dequantize(acc: i32, correction: i32, scale: f32, bias: f32) -> f32 {
+    (acc - correction) as f32 * scale + bias
+}
+
+/// The plain definition on unpacked `[in][out]` weights and unpadded u8 rows,
+/// for tests: `y[r][o] = sum_i (act[r][i] - 128) * w[i][o]` as i32.
+pub fn matmul_reference(weight: &[i8], input: usize, output: usize, act: &[u8], n: usize, acc: &mut [i32]) {
+    for r in 0..n {
+        for o in 0..output {
+            acc[r * output + o] = (0..input)
+                .map(|i| (act[r * input + i] as i32 - ACT_ZERO_POINT as i32) * weight[i * output + o] as i32)
+                .sum();
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+pub use packed::{PackedLayer, PackedNet};
+
+#[cfg(feature = "std")]
+mod packed {
+    use super::{QLayer, QNet};
+    use crate::backend::BackendError;
+    use crate::quant::{inv_scale, output_scale, pack, packed_len, padded_output};
+    use dpx_shared::weights::Int8Layer;
+    use dpx_shared::NetSpec;
+    use std::vec::Vec;
+
+    /// The owned buffers behind one [`QLayer`].
+    #[derive(Debug, Clone)]
+    pub struct PackedLayer {
+        input: usize,
+        output: usize,
+        hidden: bool,
+        inv_scale: f32,
+        packed: Vec<i8>,
+        correction: Vec<i32>,
+        out_scale: Vec<f32>,
+        bias: Vec<f32>,
+        gamma: Vec<f32>,
+        beta: Vec<f32>,
+    }
+
+    /// A network packed for the int8 kernel, built once at bundle load.
+    #[derive(Debug, Clone)]
+    pub struct PackedNet {
+        layers: Vec<PackedLayer>,
+        eps: f32,
+    }
+
+    impl PackedNet {
+        /// Packs one network from its spec, its f32 parameters (for biases
+        /// and LayerNorm), its int8 layers and its activation scales.
+        pub fn new(
+            spec: &NetSpec,
+            params: &[f32],
+            int8: &[Int8Layer],
+            act_scales: &[f32],
+        ) -> Result<Self, BackendError> {
+            let shapes: Vec<_> = spec.layers().collect();
+            if params.len() != spec.param_count() || int8.len() != shapes.len() || act_scales.len() != shapes.len() {
+                return Err(BackendError::Params);
+            }
+            let mut layers = Vec::with_capacity(shapes.len());
+            for ((s, q), &sx) in shapes.iter().zip(int8).zip(act_scales) {
+                let (i, o) = (s.input, s.output);
+                if q.weight.len() != i * o || q.scale.len() != o || !(sx.is_finite() && sx > 0.0) {
+                    return Err(BackendError::Params);
+                }
+                let op = padded_output(o);
+                let mut packed = std::vec![0i8; packed_len(i, o)];
+                let mut correction = std::vec![0i32; op];
+                pack(&q.weight, i, o, &mut packed, &mut correction);
+                let mut out_scale = std::vec![0f32; op];
+                for (d, &sw) in out_scale.iter_mut().zip(&q.scale) {
+                    *d = output_scale(sx, sw);
+                }
+                let b0 = s.offset + i * o;
+                let mut bias = std::vec![0f32; op];
+                bias[..o].copy_from_slice(&params[b0..b0 + o]);
+                let (gamma, beta) = if s.hidden {
+                    (params[b0 + o..b0 + 2 * o].to_vec(), params[b0 + 2 * o..b0 + 3 * o].to_vec())
+                } else {
+                    (Vec::new(), Vec::new())
+                };
+                layers.push(PackedLayer {
+                    input: i,
+                    output: o,
+                    hidden: s.hidden,
+                    inv_scale: inv_scale(sx),
+                    packed,
+                    correction,
+                    out_scale,
+                    bias,
+                    gamma,
+                    beta,
+                });
+            }
+            let net = Self {
+                layers,
+                eps: spec.layer_norm_eps,
+            };
+            net.view()?;
+            Ok(net)
+        }
+
+        /// The borrowed view the kernel runs on.
+        pub fn view(&self) -> Result<QNet<'_>, BackendError> {
+            let views: Vec<QLayer<'_>> = self
+                .layers
+                .iter()
+                .map(|l| QLayer {
+                    input: l.input,
+                    output: l.output,
+                    hidden: l.hidden,
+                    inv_scale: l.inv_scale,
+                    packed: &l.packed,
+                    correction: &l.correction,
+                    out_scale: &l.out_scale,
+                    bias: &l.bias,
+                    gamma: &l.gamma,
+                    beta: &l.beta,
+                })
+                .collect();
+            QNet::new(&views, self.eps)
+        }
+    }
+}
+
+#[cfg(all(test, feature = "std"))]
+mod tests {
+    use super::*;
+    use crate::quant::{pack, quantize_weight, weight_scale};
+    use dpx_shared::weights::Int8Layer;
+    use dpx_shared::NetSpec;
+    use std::vec::Vec;
+
+    /// A deterministic value in [-1, 1) per index.
+    fn val(k: usize, salt: usize) -> f32 {
+        ((k.wrapping_mul(2_654_435_761).wrapping_add(salt * 97) >> 7) % 2001) as f32 / 1000.0 - 1.0
+    }
+
+    fn int8_layers(spec: &NetSpec, params: &[f32]) -> Vec<Int8Layer> {
+        spec.layers()
+            .map(|s| {
+                let w = &params[s.offset..s.offset + s.input * s.output];
+                let scale: Vec<f32> = (0..s.output)
+                    .map(|o| weight_scale((0..s.input).map(|i| w[i * s.output + o].abs()).fold(0.0, f32::max)))
+                    .collect();
+                let weight = (0..s.input * s.output)
+                    .map(|k| quantize_weight(w[k], scale[k % s.output]))
+                    .collect();
+                Int8Layer { weight, scale }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_path_matches_the_reference_matmul_exactly() {
+        for (i, o, n) in [(7, 256, 16), (6, 33, 5), (130, 17, 9), (512, 512, 32), (2, 1, 1), (67, 64, 13)] {
+            let weight: Vec<i8> = (0..i * o).map(|k| (val(k, 1) * 127.0) as i8).collect();
+            let act: Vec<u8> = (0..n * i).map(|k| ((val(k, 2) + 1.0) * 127.5) as u8).collect();
+            let mut want = std::vec![0i32; n * o];
+            matmul_reference(&weight, i, o, &act, n, &mut want);
+
+            let (ip, op) = (padded_input(i), padded_output(o));
+            let mut packed = std::vec![0i8; packed_len(i, o)];
+            let mut correction = std::vec![0i32; op];
+            pack(&weight, i, o, &mut packed, &mut correction);
+            // Unit scale and zero bias make the f32 output the integer sum itself.
+            let ones = std::vec![1.0f32; op];
+            let zeros = std::vec![0.0f32; op];
+            let layer = QLayer {
+                input: i,
+                output: o,
+                hidden: false,
+                inv_scale: 1.0,
+                packed: &packed,
+                correction: &correction,
+                out_scale: &ones,
+                bias: &zeros,
+                gamma: &[],
+                beta: &[],
+            };
+            let mut padded = std::vec![ACT_ZERO_POINT; n * ip];
+            for r in 0..n {
+                padded[r * ip..r * ip + i].copy_from_slice(&act[r * i..(r + 1) * i]);
+            }
+            let mut y = std::vec![0f32; n * op];
+            matmul_portable(&layer, &padded, n, &mut y);
+            for r in 0..n {
+                for c in 0..o {
+                    assert_eq!(y[r * op + c], want[r * o + c] as f32, "portable {i}x{o} n={n} at {r},{c}");
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            if Isa::if_supported(IsaKind::Avx512Vnni).is_some() {
+                let mut v = std::vec![0f32; n * op];
+                // SAFETY: the CPU has the features (checked above).
+                unsafe { super::super::x86::matmul_vnni_for_tests(&layer, &padded, n, &mut v) };
+                assert_eq!(v, y, "vnni {i}x{o} n={n}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_supported_path_computes_the_same_bits() {
+        let spec = NetSpec::new(67, &[512, 512, 512], 8).unwrap();
+        let params: Vec<f32> = (0..spec.param_count()).map(|k| val(k, 3) * 0.08).collect();
+        let int8 = int8_layers(&spec, &params);
+        let scales = [0.02f32, 0.03, 0.035, 0.04];
+        let packed = PackedNet::new(&spec, &params, &int8, &scales).unwrap();
+        let net = packed.view().unwrap();
+        let n = 32;
+        let input: Vec<f32> = (0..n * 67).map(|k| val(k, 4) * 2.0).collect();
+        let sw = net.scratch_width();
+        let run = |isa: Isa| {
+            let (mut out, mut act, mut y) = (std::vec![0f32; n * 8], std::vec![0u8; n * sw], std::vec![0f32; n * sw]);
+            forward(isa, &net, &input, n, &mut out, &mut act, &mut y).unwrap();
+            out
+        };
+        let base = run(Isa::portable());
+        assert!(base.iter().all(|v| v.is_finite()) && base.iter().any(|v| *v != 0.0));
+        for kind in IsaKind::ALL {
+            if let Some(isa) = Isa::if_supported(kind) {
+                assert_eq!(run(isa), base, "{kind:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_network_that_does_not_chain_is_refused() {
+        let spec = NetSpec::new(6, &[16], 1).unwrap();
+        let params = std::vec![0.1f32; spec.param_count()];
+        let int8 = int8_layers(&spec, &params);
+        assert!(PackedNet::new(&spec, &params, &int8[..1], &[1.0]).is_err());
+        assert!(PackedNet::new(&spec, &params, &int8, &[1.0, f32::NAN]).is_err());
+        assert!(PackedNet::new(&spec, &params[1..], &int8, &[1.0, 1.0]).is_err());
+    }
+}

@@ -1,0 +1,119 @@
+//! Native MLP kernels on borrowed weights and caller-owned scratch: [`f32`]
+//! and [`int8`], sharing the GELU and LayerNorm of [`act`].
+//!
+//! Written by hand because the edge runs without std or an allocator, and no
+//! well-kept no_std crate runs an MLP on borrowed weights, let alone an int8
+//! matmul: tract and onnxruntime need std and allocate on every run.
+//!
+//! The portable paths are the baseline and build for any target; [`x86`]
+//! overrides the int8 matmul with AVX-512 VNNI and compiles the rest for AVX2.
+//! The [`Isa`] chosen once at start says which path runs, and `DPX_KERNEL`
+//! forces one (`portable`, `avx2`, `avx512vnni`) so that paths can be
+//! compared on one machine.
+
+pub mod act;
+pub mod f32;
+pub mod int8;
+#[cfg(target_arch = "x86_64")]
+pub mod x86;
+
+pub use self::f32::mlp_forward;
+
+/// An instruction set path of the int8 kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IsaKind {
+    /// Plain Rust, any target.
+    Portable,
+    /// The portable code compiled for AVX2 + FMA (x86_64).
+    Avx2,
+    /// VPDPBUSD matmul and AVX-512 GELU/LayerNorm (x86_64).
+    Avx512Vnni,
+}
+
+impl IsaKind {
+    /// Every path, slowest first.
+    pub const ALL: [IsaKind; 3] = [IsaKind::Portable, IsaKind::Avx2, IsaKind::Avx512Vnni];
+
+    /// Short name, as `DPX_KERNEL` takes it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Portable => "portable",
+            Self::Avx2 => "avx2",
+            Self::Avx512Vnni => "avx512vnni",
+        }
+    }
+}
+
+/// A path the running CPU is known to support: only [`Isa::portable`] and
+/// (with std) detection make one, so that a kernel never executes an
+/// instruction the CPU lacks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Isa(IsaKind);
+
+impl Isa {
+    /// The portable path.
+    pub const fn portable() -> Self {
+        Self(IsaKind::Portable)
+    }
+
+    /// Uses `kind` without checking the CPU.
+    ///
+    /// # Safety
+    /// The CPU must support `kind`'s instructions (a bare-metal build that
+    /// knows its chip).
+    pub const unsafe fn assume(kind: IsaKind) -> Self {
+        Self(kind)
+    }
+
+    /// Which path this is.
+    pub const fn kind(self) -> IsaKind {
+        self.0
+    }
+
+    /// `kind` if this CPU supports it.
+    #[cfg(feature = "std")]
+    pub fn if_supported(kind: IsaKind) -> Option<Self> {
+        let ok = match kind {
+            IsaKind::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            IsaKind::Avx2 => {
+                std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            IsaKind::Avx512Vnni => {
+                std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx512bw")
+                    && std::is_x86_feature_detected!("avx512vnni")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        };
+        ok.then_some(Self(kind))
+    }
+
+    /// The fastest supported path, or the one `DPX_KERNEL` names (an unknown
+    /// or unsupported name falls back to the fastest, with a warning).
+    #[cfg(feature = "std")]
+    pub fn detect() -> Self {
+        let best = || {
+            IsaKind::ALL
+                .iter()
+                .rev()
+                .find_map(|&k| Self::if_supported(k))
+                .unwrap_or(Self::portable())
+        };
+        match std::env::var("DPX_KERNEL") {
+            Ok(name) => {
+                let forced = IsaKind::ALL
+                    .iter()
+                    .find(|k| k.name() == name)
+                    .and_then(|&k| Self::if_supported(k));
+                forced.unwrap_or_else(|| {
+                    std::eprintln!("dpx: DPX_KERNEL={name} is not a supported path here; using the fastest");
+                    best()
+                })
+            }
+            Err(_) => best(),
+        }
+    }
+}

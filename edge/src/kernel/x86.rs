@@ -1,0 +1,124 @@
+//! x86_64 overrides of the int8 kernel. [`forward_avx512vnni`] multiplies
+//! with VPDPBUSD (u8 x i8, four products per i32 lane, exact); both entry
+//! points compile the shared layer loop, GELU and LayerNorm for their target
+//! features, which is where the vectorized GELU gets its width.
+//!
+//! The results equal the portable path's bit for bit: the integer sums are
+//! exact, the dequantization is the same multiply-then-add, and the f32
+//! parts keep their operation order whatever the vector width.
+
+use super::int8::{forward_with, matmul_portable, QLayer, QNet};
+use crate::quant::{padded_input, padded_output};
+use core::arch::x86_64::*;
+
+/// Rows of one register tile: 8 rows x 32 columns = 16 zmm accumulators,
+/// leaving registers for the two weight vectors and the broadcast.
+const ROWS: usize = 8;
+
+/// # Safety
+/// The CPU must have AVX-512 F, BW and VNNI; the slices must have the
+/// lengths [`super::int8::forward`] checks.
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni,avx2,fma")]
+pub unsafe fn forward_avx512vnni(
+    net: &QNet,
+    input: &[f32],
+    n: usize,
+    out: &mut [f32],
+    act: &mut [u8],
+    y: &mut [f32],
+) {
+    // SAFETY: same features as this function; lengths checked by the caller.
+    forward_with(|l, a, n, y| unsafe { matmul_vnni(l, a, n, y) }, net, input, n, out, act, y)
+}
+
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn forward_avx2(
+    net: &QNet,
+    input: &[f32],
+    n: usize,
+    out: &mut [f32],
+    act: &mut [u8],
+    y: &mut [f32],
+) {
+    forward_with(matmul_portable, net, input, n, out, act, y)
+}
+
+/// The int8 matmul of one layer on `n` packed u8 rows: for each 32-column
+/// strip (16 KB of weights at width 512, which stays in L1), every 8-row tile.
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+unsafe fn matmul_vnni(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
+    let (ip, op) = (padded_input(l.input), padded_output(l.output));
+    assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
+    for c0 in (0..op).step_by(32) {
+        let mut r0 = 0;
+        while r0 < n {
+            let rows = (n - r0).min(ROWS);
+            // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside
+            // act, y and the packed weights (asserted above).
+            unsafe {
+                match rows {
+                    8 => tile::<8>(l, act, y, ip, op, r0, c0),
+                    7 => tile::<7>(l, act, y, ip, op, r0, c0),
+                    6 => tile::<6>(l, act, y, ip, op, r0, c0),
+                    5 => tile::<5>(l, act, y, ip, op, r0, c0),
+                    4 => tile::<4>(l, act, y, ip, op, r0, c0),
+                    3 => tile::<3>(l, act, y, ip, op, r0, c0),
+                    2 => tile::<2>(l, act, y, ip, op, r0, c0),
+                    _ => tile::<1>(l, act, y, ip, op, r0, c0),
+                }
+            }
+            r0 += rows;
+        }
+    }
+}
+
+/// One `R x 32` output tile.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile<const R: usize>(
+    l: &QLayer,
+    act: &[u8],
+    y: &mut [f32],
+    ip: usize,
+    op: usize,
+    r0: usize,
+    c0: usize,
+) {
+    unsafe {
+        let mut acc = [[_mm512_setzero_si512(); 2]; R];
+        let w = l.packed.as_ptr();
+        let x = act.as_ptr().add(r0 * ip);
+        for g in 0..ip / 4 {
+            let wp = w.add((g * op + c0) * 4);
+            let w0 = _mm512_loadu_si512(wp as *const __m512i);
+            let w1 = _mm512_loadu_si512(wp.add(64) as *const __m512i);
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let a = _mm512_set1_epi32((x.add(r * ip + 4 * g) as *const i32).read_unaligned());
+                acc[0] = _mm512_dpbusd_epi32(acc[0], a, w0);
+                acc[1] = _mm512_dpbusd_epi32(acc[1], a, w1);
+            }
+        }
+        // The epilogue is `int8::dequantize`, 16 lanes at a time.
+        for (r, acc) in acc.iter().enumerate() {
+            for (h, &a) in acc.iter().enumerate() {
+                let c = c0 + 16 * h;
+                let corr = _mm512_loadu_si512(l.correction.as_ptr().add(c) as *const __m512i);
+                let v = _mm512_cvtepi32_ps(_mm512_sub_epi32(a, corr));
+                let v = _mm512_mul_ps(v, _mm512_loadu_ps(l.out_scale.as_ptr().add(c)));
+                let v = _mm512_add_ps(v, _mm512_loadu_ps(l.bias.as_ptr().add(c)));
+                _mm512_storeu_ps(y.as_mut_ptr().add((r0 + r) * op + c), v);
+            }
+        }
+    }
+}
+
+/// The VNNI matmul alone, for the kernel tests.
+///
+/// # Safety
+/// As [`forward_avx512vnni`].
+#[cfg(test)]
+pub unsafe fn matmul_vnni_for_tests(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
+    unsafe { matmul_vnni(l, act, n, y) }
+}

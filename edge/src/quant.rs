@@ -1,0 +1,133 @@
+//! The int8 formulas, in one place for the exporter, the native int8 kernel
+//! and the tests; [`dpx_shared::Int8Spec`] states them. Activations follow
+//! tract's QuantizeLinear to the bit (`round_ties_even(x * (1 / s))`, uint8,
+//! zero point 128), so that the native kernel and the exported graphs see the
+//! same integers.
+
+use dpx_shared::manifest::ACT_ZERO_POINT;
+
+/// Largest magnitude of a quantized weight (symmetric: -127..=127).
+pub const WEIGHT_MAX: f32 = 127.0;
+/// Largest magnitude of a quantized activation around its zero point.
+pub const ACT_MAX: f32 = 127.0;
+
+/// Adding and subtracting 1.5 * 2^23 rounds an f32 of magnitude below 2^22
+/// to an integer, ties to even (the default rounding mode), in two
+/// instructions that vectorize, where `rintf` is a call per value.
+const ROUNDER: f32 = 12_582_912.0;
+
+/// Round to nearest, ties to even, for `|x| < 2^22`.
+#[inline(always)]
+pub fn round_ties_even(x: f32) -> f32 {
+    (x + ROUNDER) - ROUNDER
+}
+
+/// Scale of one weight output channel from its largest magnitude.
+pub fn weight_scale(max_abs: f32) -> f32 {
+    if max_abs > 0.0 {
+        max_abs / WEIGHT_MAX
+    } else {
+        1.0
+    }
+}
+
+/// Scale of an activation from the largest magnitude seen in calibration.
+pub fn act_scale(max_abs: f32) -> f32 {
+    if max_abs > 0.0 {
+        max_abs / ACT_MAX
+    } else {
+        1.0
+    }
+}
+
+/// `1 / s_x`, the multiplier QuantizeLinear uses.
+pub fn inv_scale(act_scale: f32) -> f32 {
+    1.0 / act_scale
+}
+
+/// The dequantization multiplier of output channel `o`: `s_x * s_w[o]`, the
+/// same f32 product in the exported graph and the native kernel.
+pub fn output_scale(act_scale: f32, weight_scale: f32) -> f32 {
+    act_scale * weight_scale
+}
+
+/// Symmetric int8 of one weight.
+pub fn quantize_weight(w: f32, scale: f32) -> i8 {
+    round_ties_even((w / scale).clamp(-WEIGHT_MAX, WEIGHT_MAX)) as i8
+}
+
+/// uint8 of one activation, given `inv_scale = 1 / s_x` computed in f32.
+#[inline(always)]
+pub fn quantize_act(x: f32, inv_scale: f32) -> u8 {
+    // Clamp first so that the rounding trick stays in range; NaN becomes 0.
+    let v = round_ties_even((x * inv_scale).clamp(-256.0, 256.0));
+    (v as i32 + ACT_ZERO_POINT as i32).clamp(0, 255) as u8
+}
+
+/// Inputs padded to a multiple of 4: one VNNI dot product takes four bytes.
+pub const fn padded_input(input: usize) -> usize {
+    input.div_ceil(4) * 4
+}
+
+/// Outputs padded to a multiple of 32: one kernel tile is two 16-lane registers.
+pub const fn padded_output(output: usize) -> usize {
+    output.div_ceil(32) * 32
+}
+
+/// Length of a packed weight matrix.
+pub const fn packed_len(input: usize, output: usize) -> usize {
+    padded_input(input) * padded_output(output)
+}
+
+/// Packs `[in][out]` int8 weights as `[in / 4][out][4]` (four consecutive
+/// inputs of one output column side by side, what VPDPBUSD multiplies),
+/// zero-padded to [`padded_input`] x [`padded_output`], and writes
+/// `correction[o] = 128 * sum_i w[i][o]`, which removes the activation zero
+/// point from the u8 x i8 products. `packed` and `correction` must have
+/// [`packed_len`] and [`padded_output`] entries.
+pub fn pack(weight: &[i8], input: usize, output: usize, packed: &mut [i8], correction: &mut [i32]) {
+    let op = padded_output(output);
+    packed.fill(0);
+    correction.fill(0);
+    for i in 0..input {
+        for o in 0..output {
+            let w = weight[i * output + o];
+            packed[((i / 4) * op + o) * 4 + i % 4] = w;
+            correction[o] += ACT_ZERO_POINT as i32 * w as i32;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rounding_is_ties_to_even() {
+        for (x, r) in [(0.5, 0.0), (1.5, 2.0), (2.5, 2.0), (-0.5, 0.0), (-1.5, -2.0), (3.49, 3.0)] {
+            assert_eq!(round_ties_even(x), r, "{x}");
+        }
+        assert_eq!(quantize_act(0.0, 10.0), 128);
+        assert_eq!(quantize_act(1e9, 1.0), 255);
+        assert_eq!(quantize_act(-1e9, 1.0), 0);
+        assert_eq!(quantize_act(f32::NAN, 1.0), 128);
+    }
+
+    #[test]
+    fn packing_keeps_every_weight_and_the_zero_point_correction() {
+        let (i, o) = (6, 3);
+        let w: std::vec::Vec<i8> = (0..i * o).map(|k| k as i8 - 9).collect();
+        let mut p = std::vec![0i8; packed_len(i, o)];
+        let mut c = std::vec![0i32; padded_output(o)];
+        pack(&w, i, o, &mut p, &mut c);
+        let op = padded_output(o);
+        for ii in 0..i {
+            for oo in 0..o {
+                assert_eq!(p[((ii / 4) * op + oo) * 4 + ii % 4], w[ii * o + oo]);
+            }
+        }
+        let col0: i32 = (0..i).map(|ii| w[ii * o] as i32).sum();
+        assert_eq!(c[0], 128 * col0);
+        assert_eq!(c[o], 0);
+    }
+}
