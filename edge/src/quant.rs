@@ -59,9 +59,13 @@ pub fn quantize_weight(w: f32, scale: f32) -> i8 {
 /// uint8 of one activation, given `inv_scale = 1 / s_x` computed in f32.
 #[inline(always)]
 pub fn quantize_act(x: f32, inv_scale: f32) -> u8 {
-    // Clamp first so that the rounding trick stays in range; NaN becomes 0.
-    let v = round_ties_even((x * inv_scale).clamp(-256.0, 256.0));
-    (v as i32 + ACT_ZERO_POINT as i32).clamp(0, 255) as u8
+    // max/min (not clamp) map NaN to a bound, so that the value is always
+    // in range for the rounding trick and the unchecked conversion below.
+    let v = round_ties_even((x * inv_scale).max(-256.0).min(256.0));
+    // SAFETY: v is an integer in [-256, 256]. The checked `as` would keep
+    // the quantization loop scalar (it must handle NaN and overflow).
+    let i: i32 = unsafe { v.to_int_unchecked() };
+    (i + ACT_ZERO_POINT as i32).clamp(0, 255) as u8
 }
 
 /// Inputs padded to a multiple of 4: one VNNI dot product takes four bytes.
@@ -110,7 +114,7 @@ mod tests {
         assert_eq!(quantize_act(0.0, 10.0), 128);
         assert_eq!(quantize_act(1e9, 1.0), 255);
         assert_eq!(quantize_act(-1e9, 1.0), 0);
-        assert_eq!(quantize_act(f32::NAN, 1.0), 128);
+        assert_eq!(quantize_act(f32::NAN, 1.0), 0);
     }
 
     #[test]

@@ -3,10 +3,11 @@
 //! no branches, sums over explicit lanes); `#[inline(always)]` so that they are
 //! compiled with the target features of the kernel that calls them.
 
-/// Lanes of the explicit partial sums: one 512-bit register of f32. The sum
-/// order is fixed by this constant, not by the vector width the compiler
-/// picks, so every ISA path computes the same bits.
-const LANES: usize = 16;
+/// Lanes of the explicit partial sums: four 512-bit registers of f32, so
+/// that the additions of a sum do not wait on each other. The sum order is
+/// fixed by this constant, not by the vector width the compiler picks, so
+/// every ISA path computes the same bits.
+const LANES: usize = 64;
 
 /// Exact GELU, `x * Phi(x)` with erf, as in the trainer and the ONNX export.
 #[inline(always)]
@@ -50,28 +51,61 @@ fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     for (l, v) in chunks.remainder().iter().enumerate() {
         acc[l] += f(*v);
     }
-    let mut w = LANES;
-    while w > 1 {
-        w /= 2;
-        for l in 0..w {
-            acc[l] += acc[l + w];
-        }
-    }
+    // A fixed pairwise tree; constant bounds let every level vectorize.
+    fold::<32>(&mut acc);
+    fold::<16>(&mut acc);
+    fold::<8>(&mut acc);
+    fold::<4>(&mut acc);
+    fold::<2>(&mut acc);
+    fold::<1>(&mut acc);
     acc[0]
 }
 
-/// GELU then LayerNorm (biased variance) in place on one row.
+/// `acc[l] += acc[l + H]` for `l < H`.
 #[inline(always)]
-pub fn gelu_layer_norm_row(row: &mut [f32], gamma: &[f32], beta: &[f32], eps: f32) {
+fn fold<const H: usize>(acc: &mut [f32; LANES]) {
+    for l in 0..H {
+        acc[l] += acc[l + H];
+    }
+}
+
+/// GELU in place on one row; returns the row's LayerNorm statistics, mean
+/// and `1 / sqrt(var + eps)` (biased variance).
+#[inline(always)]
+pub fn gelu_stats(row: &mut [f32], eps: f32) -> (f32, f32) {
     for v in row.iter_mut() {
         *v = gelu(*v);
     }
     let w = row.len() as f32;
     let mean = lane_sum(row, |v| v) / w;
     let var = lane_sum(row, |v| (v - mean) * (v - mean)) / w;
-    let inv = 1.0 / libm::sqrtf(var + eps);
+    (mean, 1.0 / sqrt(var + eps))
+}
+
+/// Square root, correctly rounded either way. With std it is the compiler's
+/// intrinsic, inlined with the caller's encoding; `libm::sqrtf` is a call
+/// into baseline SSE code, and mixing that into AVX-512 code stalled it
+/// (a quarter of the LayerNorm time, measured).
+#[inline(always)]
+fn sqrt(x: f32) -> f32 {
+    #[cfg(feature = "std")]
+    return x.sqrt();
+    #[cfg(not(feature = "std"))]
+    return libm::sqrtf(x);
+}
+
+/// LayerNorm of one value from its row's statistics.
+#[inline(always)]
+pub fn normalize(v: f32, (mean, inv): (f32, f32), gamma: f32, beta: f32) -> f32 {
+    (v - mean) * inv * gamma + beta
+}
+
+/// GELU then LayerNorm in place on one row.
+#[inline(always)]
+pub fn gelu_layer_norm_row(row: &mut [f32], gamma: &[f32], beta: &[f32], eps: f32) {
+    let stats = gelu_stats(row, eps);
     for ((v, g), b) in row.iter_mut().zip(gamma).zip(beta) {
-        *v = (*v - mean) * inv * g + b;
+        *v = normalize(*v, stats, *g, *b);
     }
 }
 

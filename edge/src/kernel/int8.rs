@@ -9,7 +9,7 @@
 //! VPDPBUSD kernel reads; [`matmul_reference`] is the plain definition on the
 //! unpacked weights that every path is tested against.
 
-use super::act::gelu_layer_norm_row;
+use super::act::{gelu_stats, normalize};
 use super::{Isa, IsaKind};
 use crate::backend::BackendError;
 use crate::quant::{padded_input, padded_output, packed_len, quantize_act};
@@ -185,8 +185,13 @@ pub(crate) fn forward_with(
             let ip = padded_input(next.input);
             for r in 0..n {
                 let row = &mut y[r * op..r * op + l.output];
-                gelu_layer_norm_row(row, l.gamma, l.beta, net.eps);
-                quantize_row(row, next.inv_scale, &mut act[r * ip..(r + 1) * ip]);
+                let stats = gelu_stats(row, net.eps);
+                // LayerNorm and quantization in one pass: the normalized row is never stored.
+                let (q, pad) = act[r * ip..(r + 1) * ip].split_at_mut(l.output);
+                for (((q, v), g), b) in q.iter_mut().zip(row.iter()).zip(l.gamma).zip(l.beta) {
+                    *q = quantize_act(normalize(*v, stats, *g, *b), next.inv_scale);
+                }
+                pad.fill(ACT_ZERO_POINT);
             }
         } else {
             for r in 0..n {
