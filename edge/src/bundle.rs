@@ -1,10 +1,13 @@
 //! Loading an exported bundle folder: the postcard manifest, checked against
 //! this build's schema and capacities, then every file it lists checked for
-//! size and SHA-256 before anything is used.
+//! size and SHA-256 before anything is used; int8 weights are packed for the
+//! int8 kernel once, here.
 
-use crate::backend::{BackendError, NativeBackend};
+use crate::backend::{BackendError, NativeBackend, NativeInt8Backend};
+use crate::kernel::int8::{PackedNet, QNet};
+use crate::kernel::Isa;
 use dpx_shared::manifest::{FileRole, Manifest, ManifestError, Sha256};
-use dpx_shared::weights::NativeWeights;
+use dpx_shared::weights::{Int8Weights, NativeWeights};
 use sha2::Digest;
 use std::path::{Path, PathBuf};
 use std::string::String;
@@ -60,6 +63,18 @@ pub enum BundleError {
         /// What is wrong.
         reason: String,
     },
+    /// What was asked for cannot make a bundle (export side).
+    #[error("invalid bundle: {reason}")]
+    Invalid {
+        /// What is wrong.
+        reason: String,
+    },
+    /// The bundle has no int8 models.
+    #[error("{dir}: the bundle has no int8 models (export it with --quant int8)")]
+    NoInt8 {
+        /// The bundle folder.
+        dir: PathBuf,
+    },
 }
 
 /// SHA-256 of a byte string.
@@ -76,6 +91,15 @@ pub struct Bundle {
     pub manifest: Manifest,
     /// Native weights, lengths checked against the manifest.
     pub weights: NativeWeights,
+    /// The int8 networks packed for the kernel, when the bundle has them.
+    int8: Option<PackedInt8>,
+}
+
+/// Packed int8 proposer and critic members.
+#[derive(Debug, Clone)]
+struct PackedInt8 {
+    proposer: PackedNet,
+    critics: Vec<PackedNet>,
 }
 
 impl Bundle {
@@ -152,11 +176,53 @@ impl Bundle {
         {
             return Err(bad("weights hold NaN or Inf".into()));
         }
+        let int8 = match &manifest.int8 {
+            None => None,
+            Some(spec) => {
+                let e = manifest.file(FileRole::Int8Weights).map_err(|source| BundleError::Manifest {
+                    path: mpath.clone(),
+                    source,
+                })?;
+                let qpath = dir.join(e.name.as_str());
+                let q: Int8Weights = postcard::from_bytes(&read(&qpath)?).map_err(|e| BundleError::Weights {
+                    path: qpath.clone(),
+                    reason: std::format!("not postcard Int8Weights: {e}"),
+                })?;
+                let bad = |what: &str| BundleError::Weights {
+                    path: qpath.clone(),
+                    reason: std::format!("{what} does not fit the manifest's network, its scales or its float weights"),
+                };
+                if q.critics.len() != weights.critics.len() {
+                    return Err(bad("the critic member count"));
+                }
+                let proposer = PackedNet::new(&manifest.proposer, &weights.proposer, &q.proposer, &spec.proposer_scales)
+                    .map_err(|_| bad("the proposer"))?;
+                let critics = q
+                    .critics
+                    .iter()
+                    .zip(&weights.critics)
+                    .zip(&spec.critic_scales)
+                    .map(|((layers, params), scales)| {
+                        PackedNet::new(&manifest.critic.net, params, layers, scales).map_err(|_| bad("a critic member"))
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                if !q.proposer.iter().chain(q.critics.iter().flatten()).all(|l| l.scale.iter().all(|s| s.is_finite() && *s > 0.0)) {
+                    return Err(bad("a weight scale (zero or not finite)"));
+                }
+                Some(PackedInt8 { proposer, critics })
+            }
+        };
         Ok(Self {
             dir,
             manifest,
             weights,
+            int8,
         })
+    }
+
+    /// Whether the bundle carries int8 models.
+    pub fn has_int8(&self) -> bool {
+        self.int8.is_some()
     }
 
     /// Path of the file with `role`.
@@ -183,6 +249,23 @@ impl Bundle {
             &m.critic.net,
             &critics,
         )?))
+    }
+}
+
+impl Bundle {
+    /// The native int8 backend on this bundle's packed networks, for up to
+    /// `N` rows of padded width `W`, on the kernel path `isa`.
+    pub fn native_int8_backend<const N: usize, const W: usize>(
+        &self,
+        isa: Isa,
+    ) -> Result<std::boxed::Box<NativeInt8Backend<'_, N, W>>, BundleError> {
+        let q = self.int8.as_ref().ok_or_else(|| BundleError::NoInt8 { dir: self.dir.clone() })?;
+        let invalid = |e: BackendError| BundleError::Invalid { reason: std::format!("{e}") };
+        let critics: Vec<QNet<'_>> = q.critics.iter().map(|c| c.view()).collect::<Result<_, _>>().map_err(invalid)?;
+        // Boxed: the static scratch is N * W * 5 bytes, too much for a thread's stack.
+        Ok(std::boxed::Box::new(
+            NativeInt8Backend::new(isa, q.proposer.view().map_err(invalid)?, &critics).map_err(invalid)?,
+        ))
     }
 }
 

@@ -5,8 +5,8 @@
 //! [`backend`] puts proposer and critic behind one
 //! trait; [`reranker`] draws N candidates from the shared noise, integrates
 //! the flow and picks the best. The core is `#![no_std]`; the `std` feature
-//! adds bundle loading, `tract` the tract-onnx backend, `ipc` the iceoryx2
-//! service and client.
+//! adds bundle loading, `tract` the tract-onnx backend and bundle writing,
+//! `ipc` the iceoryx2 service and client.
 #![no_std]
 #![deny(missing_docs)]
 
@@ -20,8 +20,14 @@ pub mod reranker;
 
 #[cfg(feature = "std")]
 pub mod bundle;
+#[cfg(feature = "tract")]
+pub mod backends;
+#[cfg(feature = "tract")]
+pub mod export;
 #[cfg(feature = "ipc")]
 pub mod ipc;
+#[cfg(feature = "tract")]
+pub mod onnx;
 #[cfg(feature = "tract")]
 pub mod tract_backend;
 

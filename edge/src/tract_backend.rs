@@ -66,23 +66,33 @@ impl Graph {
     }
 }
 
-/// The bundle's f32 ONNX graphs run by tract.
+/// Which of the bundle's graphs to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    /// `proposer.onnx` and `critic.onnx`.
+    F32,
+    /// The int8 graphs (integer matmuls).
+    Int8,
+}
+
+/// The bundle's ONNX graphs run by tract.
 pub struct TractBackend {
     proposer: Graph,
     critic: Graph,
 }
 
 impl TractBackend {
-    /// Loads the bundle's f32 ONNX graphs.
-    pub fn new(bundle: &Bundle) -> Result<Self, BundleError> {
+    /// Loads the bundle's f32 or int8 ONNX graphs.
+    pub fn new(bundle: &Bundle, precision: Precision) -> Result<Self, BundleError> {
         let m = &bundle.manifest;
-        let proposer = Graph::load(
-            &bundle.path(FileRole::ProposerOnnx),
-            m.proposer.input as usize,
-            m.action_dim as usize,
-        )?;
+        let (p, c) = match precision {
+            Precision::F32 => (FileRole::ProposerOnnx, FileRole::CriticOnnx),
+            Precision::Int8 if bundle.has_int8() => (FileRole::ProposerInt8Onnx, FileRole::CriticInt8Onnx),
+            Precision::Int8 => return Err(BundleError::NoInt8 { dir: bundle.dir.clone() }),
+        };
+        let proposer = Graph::load(&bundle.path(p), m.proposer.input as usize, m.action_dim as usize)?;
         let critic = Graph::load(
-            &bundle.path(FileRole::CriticOnnx),
+            &bundle.path(c),
             m.critic.net.input as usize,
             m.critic.ensemble as usize,
         )?;

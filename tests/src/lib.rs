@@ -4,14 +4,16 @@
 
 use anyhow::Result;
 use dpx_shared::{CriticKind, Manifest, NetSpec};
-use dpx_trainer::export::{export, ExportOptions};
+use dpx_trainer::export::{export, ExportOptions, Int8Calibration};
+use dpx_trainer::parity::Contexts;
 use dpx_trainer::nets::Mlp;
 use dpx_trainer::train::{Checkpoint, NetParams, Normalizer, Role, RunConfig};
 use rand::SeedableRng;
 use std::path::{Path, PathBuf};
 
 /// A proposer and a twin transitive critic with random weights, for a
-/// 2-D observation and action, and the bundle exported from them in `dir`.
+/// 2-D observation and action, and the bundle (f32 and int8) exported from
+/// them in `dir`, calibrated on 64 contexts spread over the maze.
 pub fn random_bundle(
     dir: &Path,
     hidden: &[usize],
@@ -61,7 +63,18 @@ pub fn random_bundle(
         flow_steps: 10,
         noise_seed: seed,
     };
-    let manifest = export(&proposer, &critic, &opts, dir)?;
+    let mut contexts = Contexts::default();
+    for k in 0..64 {
+        let u = |j: usize| ((k * 7 + j * 13) % 29) as f32 / 28.0 * 20.0;
+        contexts.obs.push(vec![u(0), u(1)]);
+        contexts.goals.push(vec![u(2), u(3)]);
+    }
+    let calibration = Int8Calibration {
+        contexts,
+        source: "synthetic".into(),
+        seed,
+    };
+    let manifest = export(&proposer, &critic, &opts, Some(&calibration), dir)?;
     Ok((proposer, critic, manifest))
 }
 

@@ -2,16 +2,16 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use dpx_edge::bundle::{Bundle, MAX_WIDTH};
-use dpx_edge::tract_backend::TractBackend;
-use dpx_shared::wire::MAX_N;
+use dpx_edge::backends::EdgeBackend;
+use dpx_edge::bundle::Bundle;
+use dpx_edge::kernel::Isa;
 use dpx_shared::CriticKind;
 use dpx_shared::Selection;
 use dpx_trainer::data::gen::{generate, GenConfig};
 use dpx_trainer::data::Dataset;
 use dpx_trainer::env::PointMaze;
-use dpx_trainer::eval::{evaluate, Decider, EvalConfig, IpcDecider, LocalDecider};
-use dpx_trainer::export::{export, ExportOptions};
+use dpx_trainer::eval::{evaluate, EvalConfig, IpcDecider, LocalDecider};
+use dpx_trainer::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
 use dpx_trainer::quickstart::{self, QuickstartConfig};
 use dpx_trainer::train::Checkpoint;
 use dpx_trainer::train::{self, critic::CriticConfig, DataSource, RunConfig};
@@ -58,6 +58,17 @@ enum Command {
         /// Seed of the candidate noise.
         #[arg(long, default_value_t = 0)]
         noise_seed: u64,
+        /// Also write int8 models (ONNX with integer matmuls, native int8
+        /// weights), activation scales calibrated on contexts from --data.
+        #[arg(long, value_enum)]
+        quant: Option<QuantArg>,
+        /// The training dataset, to calibrate int8 activation scales on
+        /// (required with --quant; must be the checkpoints' dataset).
+        #[arg(long, required_if_eq("quant", "int8"))]
+        data: Option<PathBuf>,
+        /// Calibration contexts drawn from --data.
+        #[arg(long, default_value_t = CALIBRATION_CONTEXTS)]
+        calibration_contexts: usize,
     },
     /// Run the evaluation tasks of a built-in environment with a bundle.
     Eval {
@@ -68,7 +79,7 @@ enum Command {
         #[arg(long)]
         via: Option<String>,
         /// Backend when running the bundle in this process.
-        #[arg(long, value_enum, default_value_t = LocalBackend::Native)]
+        #[arg(long, value_enum, default_value_t = LocalBackend::NativeF32)]
         backend: LocalBackend,
         /// Built-in environment.
         #[arg(long, default_value = "pointmaze-medium")]
@@ -154,9 +165,34 @@ const QUICK_CRITIC_GOALS: &str = "0,0.5,0.5,0";
 #[derive(Clone, Copy, ValueEnum)]
 enum LocalBackend {
     /// Native f32 kernels (the edge's).
-    Native,
-    /// tract-onnx on the bundle's ONNX graphs.
-    Tract,
+    #[value(name = "native-f32", alias = "native")]
+    NativeF32,
+    /// Native int8 kernels (needs an int8 bundle).
+    #[value(name = "native-int8")]
+    NativeInt8,
+    /// tract-onnx on the bundle's f32 ONNX graphs.
+    #[value(name = "tract-f32", alias = "tract")]
+    TractF32,
+    /// tract-onnx on the bundle's int8 ONNX graphs.
+    #[value(name = "tract-int8")]
+    TractInt8,
+}
+
+impl LocalBackend {
+    fn edge(self) -> EdgeBackend {
+        match self {
+            Self::NativeF32 => EdgeBackend::NativeF32,
+            Self::NativeInt8 => EdgeBackend::NativeInt8,
+            Self::TractF32 => EdgeBackend::TractF32,
+            Self::TractInt8 => EdgeBackend::TractInt8,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum QuantArg {
+    /// Symmetric per-channel int8 weights, calibrated uint8 activations.
+    Int8,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -387,8 +423,21 @@ fn main() -> Result<()> {
             n,
             flow_steps,
             noise_seed,
+            quant,
+            data,
+            calibration_contexts,
         } => {
             let (p, c) = (Checkpoint::load(&proposer)?, Checkpoint::load(&critic)?);
+            let calibration = match (quant, data) {
+                (Some(QuantArg::Int8), Some(path)) => Some(Int8Calibration::from_dataset(
+                    &Dataset::load(&path)?,
+                    &DataSource::of(&path)?,
+                    &p,
+                    calibration_contexts,
+                    noise_seed,
+                )?),
+                _ => None,
+            };
             let m = export(
                 &p,
                 &c,
@@ -398,14 +447,16 @@ fn main() -> Result<()> {
                     flow_steps,
                     noise_seed,
                 },
+                calibration.as_ref(),
                 &out,
             )?;
             eprintln!(
-                "wrote bundle {} ({:?} critic, N = {}, K = {})",
+                "wrote bundle {} ({:?} critic, N = {}, K = {}{})",
                 out.display(),
                 m.critic.kind,
                 m.default_n,
-                m.flow_steps
+                m.flow_steps,
+                if m.int8.is_some() { ", f32 + int8" } else { ", f32" }
             );
         }
         Command::Eval {
@@ -441,17 +492,9 @@ fn main() -> Result<()> {
                 }
                 (None, Some(dir)) => {
                     let b = Bundle::load(&dir)?;
-                    let mut d: Box<dyn Decider> = match backend {
-                        LocalBackend::Native => Box::new(LocalDecider::new(
-                            &b.manifest,
-                            b.native_backend::<MAX_N, MAX_WIDTH>()
-                                .map_err(|e| anyhow::anyhow!("{e}"))?,
-                        )?),
-                        LocalBackend::Tract => {
-                            Box::new(LocalDecider::new(&b.manifest, TractBackend::new(&b)?)?)
-                        }
-                    };
-                    evaluate(&maze, d.as_mut(), n, select, &cfg, || bar.inc(1))?
+                    let backend = backend.edge().build(&b, Isa::detect())?;
+                    let mut d = LocalDecider::new(&b.manifest, backend)?;
+                    evaluate(&maze, &mut d, n, select, &cfg, || bar.inc(1))?
                 }
                 (None, None) => unreachable!("clap requires --bundle without --via"),
             };

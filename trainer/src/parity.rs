@@ -3,32 +3,23 @@
 
 use crate::data::Dataset;
 use crate::eval::Decider;
+pub use dpx_edge::export::Contexts;
 use anyhow::Result;
 use dpx_shared::Selection;
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 
-/// Observation/goal pairs drawn from a dataset: a random row and a random
-/// row's observation as the goal.
-pub struct Contexts {
-    /// Observations.
-    pub obs: Vec<Vec<f32>>,
-    /// Goals.
-    pub goals: Vec<Vec<f32>>,
-}
-
-impl Contexts {
-    /// `count` contexts from `data`, reproducible from `seed`.
-    pub fn sample(data: &Dataset, count: usize, seed: u64) -> Self {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-        let mut pick = || data.valid[rng.random_range(0..data.valid.len())];
-        let (mut obs, mut goals) = (Vec::new(), Vec::new());
-        for _ in 0..count {
-            obs.push(data.obs(pick()).to_vec());
-            goals.push(data.obs(pick()).to_vec());
-        }
-        Self { obs, goals }
+/// `count` contexts from `data`, reproducible from `seed`: a random row's
+/// observation, and a random row's observation as the goal.
+pub fn sample_contexts(data: &Dataset, count: usize, seed: u64) -> Contexts {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut pick = || data.valid[rng.random_range(0..data.valid.len())];
+    let mut ctx = Contexts::default();
+    for _ in 0..count {
+        ctx.obs.push(data.obs(pick()).to_vec());
+        ctx.goals.push(data.obs(pick()).to_vec());
     }
+    ctx
 }
 
 /// How two deciders compare.

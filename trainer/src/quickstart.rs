@@ -9,8 +9,8 @@ use crate::data::gen::{generate, GenConfig};
 use crate::data::Dataset;
 use crate::env::PointMaze;
 use crate::eval::{evaluate, EvalConfig, EvalResult, IpcDecider, LocalDecider};
-use crate::export::{export, ExportOptions};
-use crate::parity::{compare, Contexts, PairReport};
+use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
+use crate::parity::{compare, sample_contexts, PairReport};
 use crate::policy::CandleBackend;
 use crate::train::critic::CriticConfig;
 use crate::train::{self, DataSource, RunConfig};
@@ -177,7 +177,14 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
         flow_steps: 10,
         noise_seed: cfg.seed,
     };
-    let manifest = export(&proposer, &critic, &opts, &bundle_dir)?;
+    let calibration = Int8Calibration::from_dataset(
+        &data,
+        &source,
+        &proposer,
+        CALIBRATION_CONTEXTS,
+        cfg.seed,
+    )?;
+    let manifest = export(&proposer, &critic, &opts, Some(&calibration), &bundle_dir)?;
 
     eprintln!("[4/5] serving the bundle with two dpx-edge processes, evaluating through iceoryx2");
     // One server per core: random selection and reranking run side by side.
@@ -237,7 +244,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
         cfg.parity_contexts
     );
     let mut host = LocalDecider::new(&manifest, CandleBackend::new(&proposer, &critic)?)?;
-    let ctx = Contexts::sample(&data, cfg.parity_contexts, cfg.seed ^ 0xc0de);
+    let ctx = sample_contexts(&data, cfg.parity_contexts, cfg.seed ^ 0xc0de);
     let mut edge = IpcDecider::connect(&services[0])?;
     let parity = compare(
         ("host-f32", "edge-served"),

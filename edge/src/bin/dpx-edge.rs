@@ -2,10 +2,10 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use dpx_edge::bundle::{Bundle, MAX_WIDTH};
+use dpx_edge::backends::EdgeBackend;
+use dpx_edge::bundle::Bundle;
 use dpx_edge::ipc::Server;
-use dpx_edge::tract_backend::TractBackend;
-use dpx_shared::wire::MAX_N;
+use dpx_edge::kernel::Isa;
 
 #[derive(Parser)]
 #[command(
@@ -33,7 +33,7 @@ enum Command {
         #[arg(long)]
         service: String,
         /// Which backend computes the networks.
-        #[arg(long, value_enum, default_value_t = BackendKind::Native)]
+        #[arg(long, value_enum, default_value_t = BackendKind::NativeF32)]
         backend: BackendKind,
         /// Print a JSON line with the number of answered requests on exit.
         #[arg(long)]
@@ -44,9 +44,28 @@ enum Command {
 #[derive(Clone, Copy, ValueEnum)]
 enum BackendKind {
     /// Native f32 kernels with static buffers (no heap per decision).
-    Native,
-    /// The bundle's ONNX graphs run by tract.
-    Tract,
+    #[value(name = "native-f32", alias = "native")]
+    NativeF32,
+    /// Native int8 kernels with static buffers (needs an int8 bundle).
+    #[value(name = "native-int8")]
+    NativeInt8,
+    /// The bundle's f32 ONNX graphs run by tract.
+    #[value(name = "tract-f32", alias = "tract")]
+    TractF32,
+    /// The bundle's int8 ONNX graphs run by tract.
+    #[value(name = "tract-int8")]
+    TractInt8,
+}
+
+impl BackendKind {
+    fn edge(self) -> EdgeBackend {
+        match self {
+            Self::NativeF32 => EdgeBackend::NativeF32,
+            Self::NativeInt8 => EdgeBackend::NativeInt8,
+            Self::TractF32 => EdgeBackend::TractF32,
+            Self::TractInt8 => EdgeBackend::TractInt8,
+        }
+    }
 }
 
 fn main() -> Result<()> {
@@ -59,15 +78,7 @@ fn main() -> Result<()> {
         } => {
             let b = Bundle::load(&bundle)
                 .with_context(|| format!("loading bundle {}", bundle.display()))?;
-            let served = match backend {
-                BackendKind::Native => run(
-                    &service,
-                    &b,
-                    b.native_backend::<MAX_N, MAX_WIDTH>()
-                        .map_err(|e| anyhow::anyhow!("{e}"))?,
-                )?,
-                BackendKind::Tract => run(&service, &b, TractBackend::new(&b)?)?,
-            };
+            let served = run(&service, &b, backend.edge().build(&b, Isa::detect())?)?;
             if json {
                 println!(
                     "{}",

@@ -1,15 +1,12 @@
-//! `dpx export`: a bundle folder holding the manifest (postcard for the edge,
-//! JSON for people), the f32 ONNX graphs of proposer and critic, and the
-//! native weights, every file listed with its size and SHA-256.
+//! `dpx export`: the manifest for two checkpoints, and the bundle written by
+//! the edge's bundle writer (f32 ONNX, native weights, and with `--quant
+//! int8` the int8 ONNX and weights calibrated on dataset contexts).
 
-pub mod onnx;
-
-use crate::train::{Checkpoint, Role};
-use anyhow::{bail, Context, Result};
-use dpx_edge::bundle::{sha256, MANIFEST_BIN, MANIFEST_JSON};
-use dpx_shared::manifest::{
-    CriticSpec, FileEntry, FileRole, Manifest, Normalization, Provenance, Sha256, SCHEMA_VERSION,
-};
+use crate::data::Dataset;
+use crate::parity::{sample_contexts, Contexts};
+use crate::train::{Checkpoint, DataSource, Role};
+use anyhow::{bail, Result};
+use dpx_shared::manifest::{CriticSpec, Manifest, Normalization, Provenance, Sha256, SCHEMA_VERSION};
 use dpx_shared::weights::NativeWeights;
 use std::path::Path;
 
@@ -25,6 +22,44 @@ pub struct ExportOptions {
     /// Seed of the candidate noise.
     pub noise_seed: u64,
 }
+
+/// What int8 activation scales are calibrated on.
+pub struct Int8Calibration {
+    /// The contexts.
+    pub contexts: Contexts,
+    /// Where they came from, recorded in the manifest.
+    pub source: String,
+    /// Seed of the context draw and the candidate noise.
+    pub seed: u64,
+}
+
+impl Int8Calibration {
+    /// `count` contexts drawn from the dataset `checkpoint` was trained on;
+    /// refuses any other dataset.
+    pub fn from_dataset(
+        data: &Dataset,
+        source: &DataSource,
+        checkpoint: &Checkpoint,
+        count: usize,
+        seed: u64,
+    ) -> Result<Self> {
+        if source.sha256 != checkpoint.dataset_sha256 {
+            bail!(
+                "calibration dataset {} is not the one the checkpoints were trained on ({})",
+                source.name,
+                checkpoint.dataset
+            );
+        }
+        Ok(Self {
+            contexts: sample_contexts(data, count, seed),
+            source: source.name.clone(),
+            seed,
+        })
+    }
+}
+
+/// Contexts `dpx export --quant int8` calibrates on by default.
+pub const CALIBRATION_CONTEXTS: usize = 256;
 
 fn heap_str<const N: usize>(s: &str) -> Result<heapless::String<N>> {
     heapless::String::try_from(s).map_err(|_| anyhow::anyhow!("'{s}' is longer than {N} bytes"))
@@ -92,6 +127,7 @@ pub fn manifest_for(
             goal_mean: heap_vec(&norm.mean)?,
             goal_std: heap_vec(&norm.std)?,
         },
+        int8: None,
         files: heapless::Vec::new(),
         provenance: Provenance {
             dataset: heap_str(&proposer.dataset)?,
@@ -107,51 +143,30 @@ pub fn manifest_for(
     Ok(m)
 }
 
-/// Writes the bundle into `dir` and returns its manifest.
+/// Writes the bundle into `dir` (int8 models too when `int8` is given) and
+/// returns its manifest.
 pub fn export(
     proposer: &Checkpoint,
     critic: &Checkpoint,
     opts: &ExportOptions,
+    int8: Option<&Int8Calibration>,
     dir: &Path,
 ) -> Result<Manifest> {
-    let mut m = manifest_for(proposer, critic, opts)?;
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let members: Vec<&[f32]> = critic.nets.iter().map(|n| n.params.as_slice()).collect();
+    let m = manifest_for(proposer, critic, opts)?;
     let weights = NativeWeights {
         proposer: proposer.nets[0].params.clone(),
         critics: critic.nets.iter().map(|n| n.params.clone()).collect(),
     };
-    let files = [
-        (
-            FileRole::ProposerOnnx,
-            "proposer.onnx",
-            onnx::proposer(&m.proposer, &proposer.nets[0].params),
-        ),
-        (
-            FileRole::CriticOnnx,
-            "critic.onnx",
-            onnx::critic(&m.critic.net, &members),
-        ),
-        (
-            FileRole::NativeWeights,
-            "weights.postcard",
-            postcard::to_allocvec(&weights)?,
-        ),
-    ];
-    for (role, name, bytes) in files {
-        std::fs::write(dir.join(name), &bytes).with_context(|| format!("writing {name}"))?;
-        let entry = FileEntry {
-            role,
-            name: heap_str(name)?,
-            bytes: bytes.len() as u64,
-            sha256: sha256(&bytes),
-        };
-        m.files
-            .push(entry)
-            .map_err(|_| anyhow::anyhow!("too many files"))?;
-    }
-    m.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
-    std::fs::write(dir.join(MANIFEST_BIN), postcard::to_allocvec(&m)?)?;
-    std::fs::write(dir.join(MANIFEST_JSON), serde_json::to_string_pretty(&m)?)?;
-    Ok(m)
+    let quantized = match int8 {
+        None => None,
+        Some(c) => Some(dpx_edge::export::quantize(
+            &m,
+            &weights,
+            &c.contexts,
+            m.default_n as usize,
+            &c.source,
+            c.seed,
+        )?),
+    };
+    Ok(dpx_edge::export::write(dir, m, &weights, quantized)?)
 }

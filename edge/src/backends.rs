@@ -1,0 +1,55 @@
+//! Every edge backend of a bundle, by the name parity reports and benches use.
+
+use crate::backend::Backend;
+use crate::bundle::{Bundle, BundleError, MAX_WIDTH};
+use crate::kernel::Isa;
+use crate::tract_backend::{Precision, TractBackend};
+use dpx_shared::wire::MAX_N;
+use std::boxed::Box;
+
+/// An edge backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EdgeBackend {
+    /// Native f32 kernels, static buffers.
+    NativeF32,
+    /// Native int8 kernels, static buffers.
+    NativeInt8,
+    /// tract running the f32 ONNX graphs.
+    TractF32,
+    /// tract running the int8 ONNX graphs.
+    TractInt8,
+}
+
+impl EdgeBackend {
+    /// Every edge backend.
+    pub const ALL: [Self; 4] = [Self::NativeF32, Self::NativeInt8, Self::TractF32, Self::TractInt8];
+
+    /// The name reports use: `native-f32`, `native-int8`, `tract-f32`, `tract-int8`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::NativeF32 => "native-f32",
+            Self::NativeInt8 => "native-int8",
+            Self::TractF32 => "tract-f32",
+            Self::TractInt8 => "tract-int8",
+        }
+    }
+
+    /// Whether it needs the bundle's int8 models.
+    pub const fn is_int8(self) -> bool {
+        matches!(self, Self::NativeInt8 | Self::TractInt8)
+    }
+
+    /// Builds it on `bundle` for up to [`MAX_N`] candidates; the native int8
+    /// kernel runs on `isa`.
+    pub fn build<'b>(self, bundle: &'b Bundle, isa: Isa) -> Result<Box<dyn Backend + 'b>, BundleError> {
+        let invalid = |e: crate::BackendError| BundleError::Invalid {
+            reason: std::format!("{e}"),
+        };
+        Ok(match self {
+            Self::NativeF32 => bundle.native_backend::<MAX_N, MAX_WIDTH>().map_err(invalid)?,
+            Self::NativeInt8 => bundle.native_int8_backend::<MAX_N, MAX_WIDTH>(isa)?,
+            Self::TractF32 => Box::new(TractBackend::new(bundle, Precision::F32)?),
+            Self::TractInt8 => Box::new(TractBackend::new(bundle, Precision::Int8)?),
+        })
+    }
+}

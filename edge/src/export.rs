@@ -1,0 +1,217 @@
+//! Writing a bundle: the f32 and int8 ONNX graphs, the native weights, the
+//! int8 weights and the manifest that lists them. The format's reader is
+//! [`crate::bundle`]; keeping both sides in this crate keeps one definition
+//! of every file. The trainer supplies trained networks; `dpx-edge bench
+//! --synth` supplies random ones.
+//!
+//! Quantization: weights symmetric int8 per output channel; each layer's
+//! input scale from the largest magnitude it takes on calibration contexts,
+//! run through the real reranker (normalization, every Euler step, every
+//! candidate), so the scales see the inputs a deployed decision produces.
+
+use crate::backend::{Backend, BackendError};
+use crate::bundle::{sha256, Bundle, BundleError, MANIFEST_BIN, MANIFEST_JSON};
+use crate::kernel::act::gelu_layer_norm;
+use crate::kernel::f32::linear;
+use crate::onnx::{self, Int8Net};
+use crate::quant::{act_scale, quantize_weight, weight_scale};
+use crate::reranker::Reranker;
+use dpx_shared::manifest::{Calibration, FileEntry, FileRole, Int8Spec, Manifest, MAX_LINEAR};
+use dpx_shared::weights::{Int8Layer, Int8Weights, NativeWeights};
+use dpx_shared::wire::MAX_N;
+use dpx_shared::{NetSpec, Selection};
+use std::path::Path;
+use std::string::String;
+use std::vec::Vec;
+
+/// Observation/goal pairs to calibrate on.
+#[derive(Debug, Clone, Default)]
+pub struct Contexts {
+    /// Observations.
+    pub obs: Vec<Vec<f32>>,
+    /// Goals.
+    pub goals: Vec<Vec<f32>>,
+}
+
+/// Symmetric per-channel int8 of every layer of one network.
+pub fn quantize_net(spec: &NetSpec, params: &[f32]) -> Vec<Int8Layer> {
+    spec.layers()
+        .map(|s| {
+            let w = &params[s.offset..s.offset + s.input * s.output];
+            let scale: Vec<f32> = (0..s.output)
+                .map(|o| {
+                    let max = (0..s.input).map(|i| w[i * s.output + o].abs()).fold(0.0, f32::max);
+                    weight_scale(max)
+                })
+                .collect();
+            let weight = (0..w.len())
+                .map(|k| quantize_weight(w[k], scale[k % s.output]))
+                .collect();
+            Int8Layer { weight, scale }
+        })
+        .collect()
+}
+
+/// Runs the f32 networks while recording the largest input magnitude of every layer.
+struct Recorder<'a> {
+    manifest: &'a Manifest,
+    weights: &'a NativeWeights,
+    proposer_max: Vec<f32>,
+    critic_max: Vec<Vec<f32>>,
+}
+
+fn run_recording(spec: &NetSpec, params: &[f32], input: &[f32], n: usize, out: &mut [f32], max: &mut [f32]) {
+    let mut x = input[..n * spec.input as usize].to_vec();
+    for (k, l) in spec.layers().enumerate() {
+        max[k] = x.iter().fold(max[k], |m, v| m.max(v.abs()));
+        let mut y = std::vec![0f32; n * l.output];
+        linear(&l, params, &x, n, &mut y);
+        if l.hidden {
+            let o = l.offset + l.input * l.output + l.output;
+            gelu_layer_norm(&mut y, l.output, &params[o..o + l.output], &params[o + l.output..o + 2 * l.output], spec.layer_norm_eps);
+        }
+        x = y;
+    }
+    out[..x.len()].copy_from_slice(&x);
+}
+
+impl Backend for Recorder<'_> {
+    fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        run_recording(&self.manifest.proposer, &self.weights.proposer, inputs, n, out, &mut self.proposer_max);
+        Ok(())
+    }
+
+    fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        let m = self.weights.critics.len();
+        let mut q = std::vec![0f32; n];
+        for (j, params) in self.weights.critics.iter().enumerate() {
+            run_recording(&self.manifest.critic.net, params, inputs, n, &mut q, &mut self.critic_max[j]);
+            for r in 0..n {
+                out[r * m + j] = q[r];
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Quantizes a bundle's networks and calibrates the activation scales on
+/// `contexts`, each decided among `candidates` with noise from `seed`.
+pub fn quantize(
+    manifest: &Manifest,
+    weights: &NativeWeights,
+    contexts: &Contexts,
+    candidates: usize,
+    source: &str,
+    seed: u64,
+) -> Result<(Int8Spec, Int8Weights), BundleError> {
+    let invalid = |reason: String| BundleError::Invalid { reason };
+    if contexts.obs.is_empty() || contexts.obs.len() != contexts.goals.len() {
+        return Err(invalid("calibration needs at least one (observation, goal) context".into()));
+    }
+    let mut reranker = std::boxed::Box::new(
+        Reranker::<MAX_N>::new(manifest).map_err(|e| invalid(std::format!("{e}")))?,
+    );
+    let layers = |s: &NetSpec| s.layers().count();
+    let mut rec = Recorder {
+        manifest,
+        weights,
+        proposer_max: std::vec![0.0; layers(&manifest.proposer)],
+        critic_max: std::vec![std::vec![0.0; layers(&manifest.critic.net)]; weights.critics.len()],
+    };
+    for (k, (o, g)) in contexts.obs.iter().zip(&contexts.goals).enumerate() {
+        let key = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ k as u64;
+        reranker
+            .decide(&mut rec, o, g, candidates.clamp(2, MAX_N), Selection::Critic, key)
+            .map_err(|e| invalid(std::format!("calibration context {k}: {e}")))?;
+    }
+    let scales = |max: &[f32]| -> Result<heapless::Vec<f32, MAX_LINEAR>, BundleError> {
+        heapless::Vec::from_slice(&max.iter().map(|&m| act_scale(m)).collect::<Vec<_>>())
+            .map_err(|_| invalid("more layers than MAX_LINEAR".into()))
+    };
+    let mut critic_scales = heapless::Vec::new();
+    for m in &rec.critic_max {
+        critic_scales
+            .push(scales(m)?)
+            .map_err(|_| invalid("more critic members than MAX_ENSEMBLE".into()))?;
+    }
+    let spec = Int8Spec {
+        proposer_scales: scales(&rec.proposer_max)?,
+        critic_scales,
+        calibration: Calibration {
+            source: heapless::String::try_from(source).map_err(|_| invalid(std::format!("source name '{source}' is too long")))?,
+            contexts: contexts.obs.len() as u32,
+            candidates: candidates as u32,
+            seed,
+        },
+    };
+    let int8 = Int8Weights {
+        proposer: quantize_net(&manifest.proposer, &weights.proposer),
+        critics: weights.critics.iter().map(|p| quantize_net(&manifest.critic.net, p)).collect(),
+    };
+    Ok((spec, int8))
+}
+
+/// Writes the bundle into `dir`: every file of `manifest` (whose `files` list
+/// is filled here), int8 files when `int8` is given. Returns the manifest
+/// written, after loading the bundle back as the edge would.
+pub fn write(
+    dir: &Path,
+    mut manifest: Manifest,
+    weights: &NativeWeights,
+    int8: Option<(Int8Spec, Int8Weights)>,
+) -> Result<Manifest, BundleError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| BundleError::Io { path, source }
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let members: Vec<&[f32]> = weights.critics.iter().map(|c| c.as_slice()).collect();
+    let mut files = std::vec![
+        (FileRole::ProposerOnnx, "proposer.onnx", onnx::proposer(&manifest.proposer, &weights.proposer, None)),
+        (FileRole::CriticOnnx, "critic.onnx", onnx::critic(&manifest.critic.net, &members, None)),
+        (FileRole::NativeWeights, "weights.postcard", encode(weights)?),
+    ];
+    manifest.int8 = None;
+    if let Some((spec, q)) = int8 {
+        let pnet = Int8Net {
+            layers: &q.proposer,
+            act_scales: &spec.proposer_scales,
+        };
+        let cnets: Vec<Int8Net> = q
+            .critics
+            .iter()
+            .zip(&spec.critic_scales)
+            .map(|(layers, s)| Int8Net { layers, act_scales: s })
+            .collect();
+        files.push((FileRole::ProposerInt8Onnx, "proposer.int8.onnx", onnx::proposer(&manifest.proposer, &weights.proposer, Some(pnet))));
+        files.push((FileRole::CriticInt8Onnx, "critic.int8.onnx", onnx::critic(&manifest.critic.net, &members, Some(&cnets))));
+        files.push((FileRole::Int8Weights, "weights.int8.postcard", encode(&q)?));
+        manifest.int8 = Some(spec);
+    }
+    manifest.files.clear();
+    for (role, name, bytes) in files {
+        let path = dir.join(name);
+        std::fs::write(&path, &bytes).map_err(io(&path))?;
+        let entry = FileEntry {
+            role,
+            name: heapless::String::try_from(name).map_err(|_| BundleError::Invalid { reason: "file name too long".into() })?,
+            bytes: bytes.len() as u64,
+            sha256: sha256(&bytes),
+        };
+        manifest.files.push(entry).map_err(|_| BundleError::Invalid { reason: "more files than MAX_FILES".into() })?;
+    }
+    let mpath = dir.join(MANIFEST_BIN);
+    manifest.validate().map_err(|source| BundleError::Manifest { path: mpath.clone(), source })?;
+    let bin = postcard::to_allocvec(&manifest).map_err(|e| BundleError::Invalid { reason: std::format!("{e}") })?;
+    std::fs::write(&mpath, bin).map_err(io(&mpath))?;
+    let jpath = dir.join(MANIFEST_JSON);
+    let json = serde_json::to_string_pretty(&manifest).map_err(|e| BundleError::Invalid { reason: std::format!("{e}") })?;
+    std::fs::write(&jpath, json).map_err(io(&jpath))?;
+    Ok(Bundle::load(dir)?.manifest)
+}
+
+fn encode<T: serde::Serialize>(v: &T) -> Result<Vec<u8>, BundleError> {
+    postcard::to_allocvec(v).map_err(|e| BundleError::Invalid {
+        reason: std::format!("{e}"),
+    })
+}
