@@ -23,6 +23,8 @@ pub mod bundle;
 #[cfg(feature = "tract")]
 pub mod backends;
 #[cfg(feature = "tract")]
+pub mod bench;
+#[cfg(feature = "tract")]
 pub mod export;
 #[cfg(feature = "ipc")]
 pub mod ipc;

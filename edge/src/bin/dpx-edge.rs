@@ -1,11 +1,38 @@
 //! `dpx-edge`: serves a bundle's reranked decisions over iceoryx2.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
 use clap::{Parser, Subcommand, ValueEnum};
 use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::Bundle;
 use dpx_edge::ipc::Server;
+use dpx_edge::bench::{self, BenchRow};
 use dpx_edge::kernel::Isa;
+
+/// The system allocator, counting allocations so that `bench` can report
+/// how many a decision makes.
+struct CountingAlloc;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 #[derive(Parser)]
 #[command(
@@ -39,6 +66,40 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Time one whole decision per backend and N, side by side on one core.
+    ///
+    /// Each round times one decision on every backend in turn (after 5
+    /// warm-up rounds), so load from elsewhere falls on all of them; read the
+    /// ratios. Reports p50, p99, max and heap allocations per decision.
+    /// DPX_KERNEL=portable|avx2|avx512vnni forces the native int8 path.
+    Bench {
+        /// Bundle folder (or use --synth).
+        #[arg(long, required_unless_present = "synth")]
+        bundle: Option<std::path::PathBuf>,
+        /// Time an untrained bundle of this size instead: `paper` is 3 x 512
+        /// proposer and twin critic, obs 29 + goal 29, action 8, K = 10.
+        #[arg(long, value_enum)]
+        synth: Option<Synth>,
+        /// Candidate counts to time.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+        n: Vec<usize>,
+        /// Timed decisions per backend and N.
+        #[arg(long, default_value_t = 200)]
+        rounds: usize,
+        /// Also run onnxruntime (Python, CPU, one thread) on the same ONNX
+        /// files and batched decision, via scripts/ort_bench.py.
+        #[arg(long)]
+        with_onnxruntime: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Synth {
+    /// The paper's network size.
+    Paper,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -70,6 +131,14 @@ impl BackendKind {
 
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::Bench {
+            bundle,
+            synth,
+            n,
+            rounds,
+            with_onnxruntime,
+            json,
+        } => bench_command(bundle, synth, &n, rounds, with_onnxruntime, json),
         Command::Serve {
             bundle,
             service,
@@ -90,6 +159,106 @@ fn main() -> Result<()> {
             Ok(())
         }
     }
+}
+
+fn bench_command(
+    bundle: Option<std::path::PathBuf>,
+    synth: Option<Synth>,
+    ns: &[usize],
+    rounds: usize,
+    with_onnxruntime: bool,
+    json: bool,
+) -> Result<()> {
+    let tmp;
+    let dir = match (synth, bundle) {
+        (Some(Synth::Paper), _) => {
+            tmp = std::env::temp_dir().join(format!("dpx-bench-paper-{}", std::process::id()));
+            bench::synth_paper(&tmp, 0)?;
+            tmp.clone()
+        }
+        (None, Some(dir)) => dir,
+        (None, None) => bail!("give --bundle DIR or --synth paper"),
+    };
+    let b = Bundle::load(&dir).with_context(|| format!("loading bundle {}", dir.display()))?;
+    let backends: Vec<EdgeBackend> = EdgeBackend::ALL
+        .into_iter()
+        .filter(|e| b.has_int8() || !e.is_int8())
+        .collect();
+    let isa = Isa::detect();
+    let bar = indicatif::ProgressBar::new((ns.len() * (rounds + 5)) as u64);
+    let mut rows = bench::run(
+        &b,
+        &backends,
+        ns,
+        rounds,
+        isa,
+        &|| ALLOCATIONS.load(Ordering::Relaxed),
+        || bar.inc(1),
+    )?;
+    bar.finish_and_clear();
+    if with_onnxruntime {
+        rows.extend(onnxruntime_rows(&dir, ns, rounds)?);
+    }
+    if synth.is_some() {
+        std::fs::remove_dir_all(&dir).ok();
+    }
+    if json {
+        let out = serde_json::json!({
+            "bundle": if synth.is_some() { "synthetic-paper".to_string() } else { dir.display().to_string() },
+            "native_int8_path": isa.kind().name(),
+            "results": rows,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!("native int8 path: {}", isa.kind().name());
+        println!("{:<16} {:>4} {:>10} {:>10} {:>10} {:>12}", "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec");
+        for r in &rows {
+            println!(
+                "{:<16} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1}",
+                r.backend, r.n, r.p50_us, r.p99_us, r.max_us, r.allocs_per_decision
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Rows from scripts/ort_bench.py, run on the same bundle now.
+fn onnxruntime_rows(dir: &std::path::Path, ns: &[usize], rounds: usize) -> Result<Vec<BenchRow>> {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/ort_bench.py");
+    let list: Vec<String> = ns.iter().map(|n| n.to_string()).collect();
+    let out = std::process::Command::new("python3")
+        .arg(&script)
+        .arg("--bundle")
+        .arg(dir)
+        .args(["--n", &list.join(","), "--rounds", &rounds.to_string()])
+        .output()
+        .with_context(|| format!("running python3 {}", script.display()))?;
+    if !out.status.success() {
+        bail!("{} failed: {}", script.display(), String::from_utf8_lossy(&out.stderr));
+    }
+    #[derive(serde::Deserialize)]
+    struct Row {
+        backend: String,
+        n: usize,
+        p50_us: f64,
+        p99_us: f64,
+        max_us: f64,
+        decisions: usize,
+    }
+    let parsed: Vec<Row> = serde_json::from_slice(&out.stdout).context("parsing ort_bench.py output")?;
+    Ok(parsed
+        .into_iter()
+        .map(|r| BenchRow {
+            backend: r.backend,
+            n: r.n,
+            p50_us: r.p50_us,
+            p99_us: r.p99_us,
+            max_us: r.max_us,
+            // Python's allocations are not counted.
+            allocs_per_decision: f64::NAN,
+            decisions: r.decisions,
+        })
+        .collect())
 }
 
 fn run<B: dpx_edge::Backend>(service: &str, b: &Bundle, backend: B) -> Result<u64> {
