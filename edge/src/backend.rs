@@ -141,7 +141,10 @@ impl<'w, const N: usize, const W: usize> NativeInt8Backend<'w, N, W> {
         {
             return Err(BackendError::Capacity);
         }
-        if critics.iter().any(|c| c.output() != 1 || c.input() != critics[0].input()) {
+        if critics
+            .iter()
+            .any(|c| c.output() != 1 || c.input() != critics[0].input())
+        {
             return Err(BackendError::Params);
         }
         let mut cs = [None; MAX_ENSEMBLE];

@@ -22,7 +22,12 @@ pub enum EdgeBackend {
 
 impl EdgeBackend {
     /// Every edge backend.
-    pub const ALL: [Self; 4] = [Self::NativeF32, Self::NativeInt8, Self::TractF32, Self::TractInt8];
+    pub const ALL: [Self; 4] = [
+        Self::NativeF32,
+        Self::NativeInt8,
+        Self::TractF32,
+        Self::TractInt8,
+    ];
 
     /// The name reports use: `native-f32`, `native-int8`, `tract-f32`, `tract-int8`.
     pub const fn name(self) -> &'static str {
@@ -41,12 +46,18 @@ impl EdgeBackend {
 
     /// Builds it on `bundle` for up to [`MAX_N`] candidates; the native int8
     /// kernel runs on `isa`.
-    pub fn build<'b>(self, bundle: &'b Bundle, isa: Isa) -> Result<Box<dyn Backend + 'b>, BundleError> {
+    pub fn build<'b>(
+        self,
+        bundle: &'b Bundle,
+        isa: Isa,
+    ) -> Result<Box<dyn Backend + 'b>, BundleError> {
         let invalid = |e: crate::BackendError| BundleError::Invalid {
             reason: std::format!("{e}"),
         };
         Ok(match self {
-            Self::NativeF32 => bundle.native_backend::<MAX_N, MAX_WIDTH>().map_err(invalid)?,
+            Self::NativeF32 => bundle
+                .native_backend::<MAX_N, MAX_WIDTH>()
+                .map_err(invalid)?,
             Self::NativeInt8 => bundle.native_int8_backend::<MAX_N, MAX_WIDTH>(isa)?,
             Self::TractF32 => Box::new(TractBackend::new(bundle, Precision::F32)?),
             Self::TractInt8 => Box::new(TractBackend::new(bundle, Precision::Int8)?),

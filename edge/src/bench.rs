@@ -8,7 +8,9 @@ use crate::bundle::{Bundle, BundleError};
 use crate::export::{quantize, write, Contexts};
 use crate::kernel::Isa;
 use crate::reranker::Reranker;
-use dpx_shared::manifest::{CriticKind, CriticSpec, Manifest, Normalization, Provenance, Sha256, SCHEMA_VERSION};
+use dpx_shared::manifest::{
+    CriticKind, CriticSpec, Manifest, Normalization, Provenance, Sha256, SCHEMA_VERSION,
+};
 use dpx_shared::weights::NativeWeights;
 use dpx_shared::wire::MAX_N;
 use dpx_shared::{CandidateNoise, NetSpec, Selection};
@@ -41,10 +43,24 @@ pub struct BenchRow {
 /// observation and goal 29, action 8, K = 10; Glorot-normal weights, zero
 /// biases, unit LayerNorm, int8 calibrated on 64 standard-normal contexts.
 pub fn synth_paper(dir: &Path, seed: u64) -> Result<Manifest, BundleError> {
-    let (obs, act) = (29usize, 8usize);
-    let invalid = |e: dpx_shared::ManifestError| BundleError::Invalid { reason: std::format!("{e}") };
-    let proposer = NetSpec::new(2 * obs + act + 1, &[512, 512, 512], act).map_err(invalid)?;
-    let critic = NetSpec::new(2 * obs + act, &[512, 512, 512], 1).map_err(invalid)?;
+    synth(dir, seed, 29, 8, &[512, 512, 512])
+}
+
+/// An untrained bundle of any size (observation = goal dimension `obs`,
+/// action `act`, the same hidden widths for proposer and critic), made as
+/// [`synth_paper`] makes its own.
+pub fn synth(
+    dir: &Path,
+    seed: u64,
+    obs: usize,
+    act: usize,
+    hidden: &[usize],
+) -> Result<Manifest, BundleError> {
+    let invalid = |e: dpx_shared::ManifestError| BundleError::Invalid {
+        reason: std::format!("{e}"),
+    };
+    let proposer = NetSpec::new(2 * obs + act + 1, hidden, act).map_err(invalid)?;
+    let critic = NetSpec::new(2 * obs + act, hidden, 1).map_err(invalid)?;
     let noise = CandidateNoise::new(seed);
     let random = |spec: &NetSpec, key: u64| {
         let mut p = std::vec![0f32; spec.param_count()];
@@ -64,11 +80,13 @@ pub fn synth_paper(dir: &Path, seed: u64) -> Result<Manifest, BundleError> {
         proposer: random(&proposer, 1),
         critics: std::vec![random(&critic, 2), random(&critic, 3)],
     };
-    let ones = heapless::Vec::from_slice(&[1.0f32; 29]).unwrap_or_default();
-    let zeros = heapless::Vec::from_slice(&[0.0f32; 29]).unwrap_or_default();
+    let ones = heapless::Vec::from_slice(&std::vec![1.0f32; obs])
+        .map_err(|_| invalid(dpx_shared::ManifestError::DimOutOfRange))?;
+    let zeros = heapless::Vec::from_slice(&std::vec![0.0f32; obs])
+        .map_err(|_| invalid(dpx_shared::ManifestError::DimOutOfRange))?;
     let manifest = Manifest {
         schema_version: SCHEMA_VERSION,
-        env: heapless::String::try_from("synthetic-paper").unwrap_or_default(),
+        env: heapless::String::try_from("synthetic").unwrap_or_default(),
         obs_dim: obs as u32,
         goal_dim: obs as u32,
         action_dim: act as u32,
@@ -133,13 +151,28 @@ pub fn run(
     for &b in backends {
         built.push((b, b.build(bundle, isa)?));
     }
-    let mut reranker = std::boxed::Box::new(Reranker::<MAX_N>::new(m).map_err(|e| invalid(std::format!("{e}")))?);
+    let mut reranker =
+        std::boxed::Box::new(Reranker::<MAX_N>::new(m).map_err(|e| invalid(std::format!("{e}")))?);
     let ctx = random_contexts(m.obs_dim as usize, 16, 7);
     // Standard-normal contexts are in normalized units; map them to raw ones.
-    let raw = |v: &[f32], mean: &[f32], std: &[f32]| -> Vec<f32> { v.iter().zip(mean).zip(std).map(|((x, m), s)| m + x * s).collect() };
+    let raw = |v: &[f32], mean: &[f32], std: &[f32]| -> Vec<f32> {
+        v.iter()
+            .zip(mean)
+            .zip(std)
+            .map(|((x, m), s)| m + x * s)
+            .collect()
+    };
     let norm = &m.normalization;
-    let obs: Vec<Vec<f32>> = ctx.obs.iter().map(|o| raw(o, &norm.obs_mean, &norm.obs_std)).collect();
-    let goals: Vec<Vec<f32>> = ctx.goals.iter().map(|g| raw(g, &norm.goal_mean, &norm.goal_std)).collect();
+    let obs: Vec<Vec<f32>> = ctx
+        .obs
+        .iter()
+        .map(|o| raw(o, &norm.obs_mean, &norm.obs_std))
+        .collect();
+    let goals: Vec<Vec<f32>> = ctx
+        .goals
+        .iter()
+        .map(|g| raw(g, &norm.goal_mean, &norm.goal_std))
+        .collect();
     let mut rows = Vec::new();
     for &n in ns {
         if n == 0 || n > MAX_N {
@@ -154,7 +187,14 @@ pub fn run(
                 let a0 = allocations();
                 let t = Instant::now();
                 reranker
-                    .decide(backend, &obs[c], &goals[c], n, Selection::Critic, round as u64)
+                    .decide(
+                        backend,
+                        &obs[c],
+                        &goals[c],
+                        n,
+                        Selection::Critic,
+                        round as u64,
+                    )
                     .map_err(|e| invalid(std::format!("{e}")))?;
                 let dt = t.elapsed().as_secs_f64() * 1e6;
                 let da = allocations() - a0;

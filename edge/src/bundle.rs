@@ -179,34 +179,50 @@ impl Bundle {
         let int8 = match &manifest.int8 {
             None => None,
             Some(spec) => {
-                let e = manifest.file(FileRole::Int8Weights).map_err(|source| BundleError::Manifest {
-                    path: mpath.clone(),
-                    source,
+                let e = manifest.file(FileRole::Int8Weights).map_err(|source| {
+                    BundleError::Manifest {
+                        path: mpath.clone(),
+                        source,
+                    }
                 })?;
                 let qpath = dir.join(e.name.as_str());
-                let q: Int8Weights = postcard::from_bytes(&read(&qpath)?).map_err(|e| BundleError::Weights {
-                    path: qpath.clone(),
-                    reason: std::format!("not postcard Int8Weights: {e}"),
-                })?;
-                let bad = |what: &str| BundleError::Weights {
+                let q: Int8Weights =
+                    postcard::from_bytes(&read(&qpath)?).map_err(|e| BundleError::Weights {
+                        path: qpath.clone(),
+                        reason: std::format!("not postcard Int8Weights: {e}"),
+                    })?;
+                let bad = |what: &str| {
+                    BundleError::Weights {
                     path: qpath.clone(),
                     reason: std::format!("{what} does not fit the manifest's network, its scales or its float weights"),
+                }
                 };
                 if q.critics.len() != weights.critics.len() {
                     return Err(bad("the critic member count"));
                 }
-                let proposer = PackedNet::new(&manifest.proposer, &weights.proposer, &q.proposer, &spec.proposer_scales)
-                    .map_err(|_| bad("the proposer"))?;
+                let proposer = PackedNet::new(
+                    &manifest.proposer,
+                    &weights.proposer,
+                    &q.proposer,
+                    &spec.proposer_scales,
+                )
+                .map_err(|_| bad("the proposer"))?;
                 let critics = q
                     .critics
                     .iter()
                     .zip(&weights.critics)
                     .zip(&spec.critic_scales)
                     .map(|((layers, params), scales)| {
-                        PackedNet::new(&manifest.critic.net, params, layers, scales).map_err(|_| bad("a critic member"))
+                        PackedNet::new(&manifest.critic.net, params, layers, scales)
+                            .map_err(|_| bad("a critic member"))
                     })
                     .collect::<Result<Vec<_>, _>>()?;
-                if !q.proposer.iter().chain(q.critics.iter().flatten()).all(|l| l.scale.iter().all(|s| s.is_finite() && *s > 0.0)) {
+                if !q
+                    .proposer
+                    .iter()
+                    .chain(q.critics.iter().flatten())
+                    .all(|l| l.scale.iter().all(|s| s.is_finite() && *s > 0.0))
+                {
                     return Err(bad("a weight scale (zero or not finite)"));
                 }
                 Some(PackedInt8 { proposer, critics })
@@ -259,12 +275,22 @@ impl Bundle {
         &self,
         isa: Isa,
     ) -> Result<std::boxed::Box<NativeInt8Backend<'_, N, W>>, BundleError> {
-        let q = self.int8.as_ref().ok_or_else(|| BundleError::NoInt8 { dir: self.dir.clone() })?;
-        let invalid = |e: BackendError| BundleError::Invalid { reason: std::format!("{e}") };
-        let critics: Vec<QNet<'_>> = q.critics.iter().map(|c| c.view()).collect::<Result<_, _>>().map_err(invalid)?;
+        let q = self.int8.as_ref().ok_or_else(|| BundleError::NoInt8 {
+            dir: self.dir.clone(),
+        })?;
+        let invalid = |e: BackendError| BundleError::Invalid {
+            reason: std::format!("{e}"),
+        };
+        let critics: Vec<QNet<'_>> = q
+            .critics
+            .iter()
+            .map(|c| c.view())
+            .collect::<Result<_, _>>()
+            .map_err(invalid)?;
         // Boxed: the static scratch is N * W * 5 bytes, too much for a thread's stack.
         Ok(std::boxed::Box::new(
-            NativeInt8Backend::new(isa, q.proposer.view().map_err(invalid)?, &critics).map_err(invalid)?,
+            NativeInt8Backend::new(isa, q.proposer.view().map_err(invalid)?, &critics)
+                .map_err(invalid)?,
         ))
     }
 }

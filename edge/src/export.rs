@@ -40,7 +40,9 @@ pub fn quantize_net(spec: &NetSpec, params: &[f32]) -> Vec<Int8Layer> {
             let w = &params[s.offset..s.offset + s.input * s.output];
             let scale: Vec<f32> = (0..s.output)
                 .map(|o| {
-                    let max = (0..s.input).map(|i| w[i * s.output + o].abs()).fold(0.0, f32::max);
+                    let max = (0..s.input)
+                        .map(|i| w[i * s.output + o].abs())
+                        .fold(0.0, f32::max);
                     weight_scale(max)
                 })
                 .collect();
@@ -60,7 +62,14 @@ struct Recorder<'a> {
     critic_max: Vec<Vec<f32>>,
 }
 
-fn run_recording(spec: &NetSpec, params: &[f32], input: &[f32], n: usize, out: &mut [f32], max: &mut [f32]) {
+fn run_recording(
+    spec: &NetSpec,
+    params: &[f32],
+    input: &[f32],
+    n: usize,
+    out: &mut [f32],
+    max: &mut [f32],
+) {
     let mut x = input[..n * spec.input as usize].to_vec();
     for (k, l) in spec.layers().enumerate() {
         max[k] = x.iter().fold(max[k], |m, v| m.max(v.abs()));
@@ -68,7 +77,13 @@ fn run_recording(spec: &NetSpec, params: &[f32], input: &[f32], n: usize, out: &
         linear(&l, params, &x, n, &mut y);
         if l.hidden {
             let o = l.offset + l.input * l.output + l.output;
-            gelu_layer_norm(&mut y, l.output, &params[o..o + l.output], &params[o + l.output..o + 2 * l.output], spec.layer_norm_eps);
+            gelu_layer_norm(
+                &mut y,
+                l.output,
+                &params[o..o + l.output],
+                &params[o + l.output..o + 2 * l.output],
+                spec.layer_norm_eps,
+            );
         }
         x = y;
     }
@@ -77,7 +92,14 @@ fn run_recording(spec: &NetSpec, params: &[f32], input: &[f32], n: usize, out: &
 
 impl Backend for Recorder<'_> {
     fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
-        run_recording(&self.manifest.proposer, &self.weights.proposer, inputs, n, out, &mut self.proposer_max);
+        run_recording(
+            &self.manifest.proposer,
+            &self.weights.proposer,
+            inputs,
+            n,
+            out,
+            &mut self.proposer_max,
+        );
         Ok(())
     }
 
@@ -85,7 +107,14 @@ impl Backend for Recorder<'_> {
         let m = self.weights.critics.len();
         let mut q = std::vec![0f32; n];
         for (j, params) in self.weights.critics.iter().enumerate() {
-            run_recording(&self.manifest.critic.net, params, inputs, n, &mut q, &mut self.critic_max[j]);
+            run_recording(
+                &self.manifest.critic.net,
+                params,
+                inputs,
+                n,
+                &mut q,
+                &mut self.critic_max[j],
+            );
             for r in 0..n {
                 out[r * m + j] = q[r];
             }
@@ -106,7 +135,9 @@ pub fn quantize(
 ) -> Result<(Int8Spec, Int8Weights), BundleError> {
     let invalid = |reason: String| BundleError::Invalid { reason };
     if contexts.obs.is_empty() || contexts.obs.len() != contexts.goals.len() {
-        return Err(invalid("calibration needs at least one (observation, goal) context".into()));
+        return Err(invalid(
+            "calibration needs at least one (observation, goal) context".into(),
+        ));
     }
     let mut reranker = std::boxed::Box::new(
         Reranker::<MAX_N>::new(manifest).map_err(|e| invalid(std::format!("{e}")))?,
@@ -121,7 +152,14 @@ pub fn quantize(
     for (k, (o, g)) in contexts.obs.iter().zip(&contexts.goals).enumerate() {
         let key = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ k as u64;
         reranker
-            .decide(&mut rec, o, g, candidates.clamp(2, MAX_N), Selection::Critic, key)
+            .decide(
+                &mut rec,
+                o,
+                g,
+                candidates.clamp(2, MAX_N),
+                Selection::Critic,
+                key,
+            )
             .map_err(|e| invalid(std::format!("calibration context {k}: {e}")))?;
     }
     let scales = |max: &[f32]| -> Result<heapless::Vec<f32, MAX_LINEAR>, BundleError> {
@@ -138,7 +176,8 @@ pub fn quantize(
         proposer_scales: scales(&rec.proposer_max)?,
         critic_scales,
         calibration: Calibration {
-            source: heapless::String::try_from(source).map_err(|_| invalid(std::format!("source name '{source}' is too long")))?,
+            source: heapless::String::try_from(source)
+                .map_err(|_| invalid(std::format!("source name '{source}' is too long")))?,
             contexts: contexts.obs.len() as u32,
             candidates: candidates as u32,
             seed,
@@ -146,7 +185,11 @@ pub fn quantize(
     };
     let int8 = Int8Weights {
         proposer: quantize_net(&manifest.proposer, &weights.proposer),
-        critics: weights.critics.iter().map(|p| quantize_net(&manifest.critic.net, p)).collect(),
+        critics: weights
+            .critics
+            .iter()
+            .map(|p| quantize_net(&manifest.critic.net, p))
+            .collect(),
     };
     Ok((spec, int8))
 }
@@ -167,9 +210,21 @@ pub fn write(
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let members: Vec<&[f32]> = weights.critics.iter().map(|c| c.as_slice()).collect();
     let mut files = std::vec![
-        (FileRole::ProposerOnnx, "proposer.onnx", onnx::proposer(&manifest.proposer, &weights.proposer, None)),
-        (FileRole::CriticOnnx, "critic.onnx", onnx::critic(&manifest.critic.net, &members, None)),
-        (FileRole::NativeWeights, "weights.postcard", encode(weights)?),
+        (
+            FileRole::ProposerOnnx,
+            "proposer.onnx",
+            onnx::proposer(&manifest.proposer, &weights.proposer, None)
+        ),
+        (
+            FileRole::CriticOnnx,
+            "critic.onnx",
+            onnx::critic(&manifest.critic.net, &members, None)
+        ),
+        (
+            FileRole::NativeWeights,
+            "weights.postcard",
+            encode(weights)?
+        ),
     ];
     manifest.int8 = None;
     if let Some((spec, q)) = int8 {
@@ -181,10 +236,21 @@ pub fn write(
             .critics
             .iter()
             .zip(&spec.critic_scales)
-            .map(|(layers, s)| Int8Net { layers, act_scales: s })
+            .map(|(layers, s)| Int8Net {
+                layers,
+                act_scales: s,
+            })
             .collect();
-        files.push((FileRole::ProposerInt8Onnx, "proposer.int8.onnx", onnx::proposer(&manifest.proposer, &weights.proposer, Some(pnet))));
-        files.push((FileRole::CriticInt8Onnx, "critic.int8.onnx", onnx::critic(&manifest.critic.net, &members, Some(&cnets))));
+        files.push((
+            FileRole::ProposerInt8Onnx,
+            "proposer.int8.onnx",
+            onnx::proposer(&manifest.proposer, &weights.proposer, Some(pnet)),
+        ));
+        files.push((
+            FileRole::CriticInt8Onnx,
+            "critic.int8.onnx",
+            onnx::critic(&manifest.critic.net, &members, Some(&cnets)),
+        ));
         files.push((FileRole::Int8Weights, "weights.int8.postcard", encode(&q)?));
         manifest.int8 = Some(spec);
     }
@@ -194,18 +260,34 @@ pub fn write(
         std::fs::write(&path, &bytes).map_err(io(&path))?;
         let entry = FileEntry {
             role,
-            name: heapless::String::try_from(name).map_err(|_| BundleError::Invalid { reason: "file name too long".into() })?,
+            name: heapless::String::try_from(name).map_err(|_| BundleError::Invalid {
+                reason: "file name too long".into(),
+            })?,
             bytes: bytes.len() as u64,
             sha256: sha256(&bytes),
         };
-        manifest.files.push(entry).map_err(|_| BundleError::Invalid { reason: "more files than MAX_FILES".into() })?;
+        manifest
+            .files
+            .push(entry)
+            .map_err(|_| BundleError::Invalid {
+                reason: "more files than MAX_FILES".into(),
+            })?;
     }
     let mpath = dir.join(MANIFEST_BIN);
-    manifest.validate().map_err(|source| BundleError::Manifest { path: mpath.clone(), source })?;
-    let bin = postcard::to_allocvec(&manifest).map_err(|e| BundleError::Invalid { reason: std::format!("{e}") })?;
+    manifest
+        .validate()
+        .map_err(|source| BundleError::Manifest {
+            path: mpath.clone(),
+            source,
+        })?;
+    let bin = postcard::to_allocvec(&manifest).map_err(|e| BundleError::Invalid {
+        reason: std::format!("{e}"),
+    })?;
     std::fs::write(&mpath, bin).map_err(io(&mpath))?;
     let jpath = dir.join(MANIFEST_JSON);
-    let json = serde_json::to_string_pretty(&manifest).map_err(|e| BundleError::Invalid { reason: std::format!("{e}") })?;
+    let json = serde_json::to_string_pretty(&manifest).map_err(|e| BundleError::Invalid {
+        reason: std::format!("{e}"),
+    })?;
     std::fs::write(&jpath, json).map_err(io(&jpath))?;
     Ok(Bundle::load(dir)?.manifest)
 }

@@ -18,12 +18,12 @@ pub mod kernel;
 pub mod quant;
 pub mod reranker;
 
-#[cfg(feature = "std")]
-pub mod bundle;
 #[cfg(feature = "tract")]
 pub mod backends;
 #[cfg(feature = "tract")]
 pub mod bench;
+#[cfg(feature = "std")]
+pub mod bundle;
 #[cfg(feature = "tract")]
 pub mod export;
 #[cfg(feature = "ipc")]

@@ -13,10 +13,10 @@ use crate::quant::output_scale;
 use dpx_shared::manifest::ACT_ZERO_POINT;
 use dpx_shared::weights::Int8Layer;
 use dpx_shared::NetSpec;
+use prost::Message;
 use std::string::{String, ToString};
 use std::vec::Vec;
 use std::{format, vec};
-use prost::Message;
 use tract_onnx::pb::{
     attribute_proto::AttributeType,
     tensor_proto::DataType,
@@ -68,7 +68,14 @@ impl Builder {
     }
 
     /// `x @ W + b` in f32.
-    fn linear_f32(&mut self, x: &str, w: &[f32], b: &[f32], (i, o): (usize, usize), name: &str) -> String {
+    fn linear_f32(
+        &mut self,
+        x: &str,
+        w: &[f32],
+        b: &[f32],
+        (i, o): (usize, usize),
+        name: &str,
+    ) -> String {
         let w = self.constant(&format!("{name}_weight"), &[i, o], w);
         let b = self.constant(&format!("{name}_bias"), &[1, o], b);
         let mm = self.node("MatMul", &[x, &w], vec![]);
@@ -76,15 +83,36 @@ impl Builder {
     }
 
     /// `x @ W + b` with the input quantized at `act_scale` and int8 weights.
-    fn linear_int8(&mut self, x: &str, q: &Int8Layer, act_scale: f32, b: &[f32], (i, o): (usize, usize), name: &str) -> String {
+    fn linear_int8(
+        &mut self,
+        x: &str,
+        q: &Int8Layer,
+        act_scale: f32,
+        b: &[f32],
+        (i, o): (usize, usize),
+        name: &str,
+    ) -> String {
         let sx = self.constant(&format!("{name}_act_scale"), &[], &[act_scale]);
-        let zp = self.raw_constant(&format!("{name}_act_zero_point"), &[], DataType::Uint8, vec![ACT_ZERO_POINT]);
+        let zp = self.raw_constant(
+            &format!("{name}_act_zero_point"),
+            &[],
+            DataType::Uint8,
+            vec![ACT_ZERO_POINT],
+        );
         let xq = self.node("QuantizeLinear", &[x, &sx, &zp], vec![]);
         let raw = q.weight.iter().map(|&v| v as u8).collect();
         let w = self.raw_constant(&format!("{name}_weight_int8"), &[i, o], DataType::Int8, raw);
         let acc = self.node("MatMulInteger", &[&xq, &w, &zp], vec![]);
-        let accf = self.node("Cast", &[&acc], vec![attr_int("to", DataType::Float as i64)]);
-        let scale: Vec<f32> = q.scale.iter().map(|&sw| output_scale(act_scale, sw)).collect();
+        let accf = self.node(
+            "Cast",
+            &[&acc],
+            vec![attr_int("to", DataType::Float as i64)],
+        );
+        let scale: Vec<f32> = q
+            .scale
+            .iter()
+            .map(|&sw| output_scale(act_scale, sw))
+            .collect();
         let s = self.constant(&format!("{name}_out_scale"), &[1, o], &scale);
         let y = self.node("Mul", &[&accf, &s], vec![]);
         let b = self.constant(&format!("{name}_bias"), &[1, o], b);
@@ -105,11 +133,21 @@ impl Builder {
     }
 
     /// One MLP on `x`, returning its output value name.
-    fn mlp(&mut self, spec: &NetSpec, params: &[f32], int8: Option<Int8Net>, x: &str, prefix: &str) -> String {
+    fn mlp(
+        &mut self,
+        spec: &NetSpec,
+        params: &[f32],
+        int8: Option<Int8Net>,
+        x: &str,
+        prefix: &str,
+    ) -> String {
         let mut x = x.to_string();
         for (k, l) in spec.layers().enumerate() {
             let (i, o, off) = (l.input, l.output, l.offset);
-            let (w, b) = (&params[off..off + i * o], &params[off + i * o..off + i * o + o]);
+            let (w, b) = (
+                &params[off..off + i * o],
+                &params[off + i * o..off + i * o + o],
+            );
             let name = format!("{prefix}_l{k}");
             x = match int8 {
                 None => self.linear_f32(&x, w, b, (i, o), &name),

@@ -87,10 +87,20 @@ impl TractBackend {
         let m = &bundle.manifest;
         let (p, c) = match precision {
             Precision::F32 => (FileRole::ProposerOnnx, FileRole::CriticOnnx),
-            Precision::Int8 if bundle.has_int8() => (FileRole::ProposerInt8Onnx, FileRole::CriticInt8Onnx),
-            Precision::Int8 => return Err(BundleError::NoInt8 { dir: bundle.dir.clone() }),
+            Precision::Int8 if bundle.has_int8() => {
+                (FileRole::ProposerInt8Onnx, FileRole::CriticInt8Onnx)
+            }
+            Precision::Int8 => {
+                return Err(BundleError::NoInt8 {
+                    dir: bundle.dir.clone(),
+                })
+            }
         };
-        let proposer = Graph::load(&bundle.path(p), m.proposer.input as usize, m.action_dim as usize)?;
+        let proposer = Graph::load(
+            &bundle.path(p),
+            m.proposer.input as usize,
+            m.action_dim as usize,
+        )?;
         let critic = Graph::load(
             &bundle.path(c),
             m.critic.net.input as usize,

@@ -5,8 +5,8 @@
 use anyhow::Result;
 use dpx_shared::{CriticKind, Manifest, NetSpec};
 use dpx_trainer::export::{export, ExportOptions, Int8Calibration};
-use dpx_trainer::parity::Contexts;
 use dpx_trainer::nets::Mlp;
+use dpx_trainer::parity::Contexts;
 use dpx_trainer::train::{Checkpoint, NetParams, Normalizer, Role, RunConfig};
 use rand::SeedableRng;
 use std::path::{Path, PathBuf};

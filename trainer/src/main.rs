@@ -456,7 +456,11 @@ fn main() -> Result<()> {
                 m.critic.kind,
                 m.default_n,
                 m.flow_steps,
-                if m.int8.is_some() { ", f32 + int8" } else { ", f32" }
+                if m.int8.is_some() {
+                    ", f32 + int8"
+                } else {
+                    ", f32"
+                }
             );
         }
         Command::Eval {

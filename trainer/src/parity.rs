@@ -3,8 +3,8 @@
 
 use crate::data::Dataset;
 use crate::eval::Decider;
-pub use dpx_edge::export::Contexts;
 use anyhow::Result;
+pub use dpx_edge::export::Contexts;
 use dpx_shared::Selection;
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;

@@ -177,13 +177,8 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
         flow_steps: 10,
         noise_seed: cfg.seed,
     };
-    let calibration = Int8Calibration::from_dataset(
-        &data,
-        &source,
-        &proposer,
-        CALIBRATION_CONTEXTS,
-        cfg.seed,
-    )?;
+    let calibration =
+        Int8Calibration::from_dataset(&data, &source, &proposer, CALIBRATION_CONTEXTS, cfg.seed)?;
     let manifest = export(&proposer, &critic, &opts, Some(&calibration), &bundle_dir)?;
 
     eprintln!("[4/5] serving the bundle with two dpx-edge processes, evaluating through iceoryx2");

@@ -1,14 +1,14 @@
 //! `dpx-edge`: serves a bundle's reranked decisions over iceoryx2.
 
 use anyhow::{bail, Context, Result};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 use clap::{Parser, Subcommand, ValueEnum};
 use dpx_edge::backends::EdgeBackend;
+use dpx_edge::bench::{self, BenchRow};
 use dpx_edge::bundle::Bundle;
 use dpx_edge::ipc::Server;
-use dpx_edge::bench::{self, BenchRow};
 use dpx_edge::kernel::Isa;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The system allocator, counting allocations so that `bench` can report
 /// how many a decision makes.
@@ -211,7 +211,10 @@ fn bench_command(
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!("native int8 path: {}", isa.kind().name());
-        println!("{:<16} {:>4} {:>10} {:>10} {:>10} {:>12}", "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec");
+        println!(
+            "{:<16} {:>4} {:>10} {:>10} {:>10} {:>12}",
+            "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec"
+        );
         for r in &rows {
             println!(
                 "{:<16} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1}",
@@ -234,7 +237,11 @@ fn onnxruntime_rows(dir: &std::path::Path, ns: &[usize], rounds: usize) -> Resul
         .output()
         .with_context(|| format!("running python3 {}", script.display()))?;
     if !out.status.success() {
-        bail!("{} failed: {}", script.display(), String::from_utf8_lossy(&out.stderr));
+        bail!(
+            "{} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     #[derive(serde::Deserialize)]
     struct Row {
@@ -245,7 +252,8 @@ fn onnxruntime_rows(dir: &std::path::Path, ns: &[usize], rounds: usize) -> Resul
         max_us: f64,
         decisions: usize,
     }
-    let parsed: Vec<Row> = serde_json::from_slice(&out.stdout).context("parsing ort_bench.py output")?;
+    let parsed: Vec<Row> =
+        serde_json::from_slice(&out.stdout).context("parsing ort_bench.py output")?;
     Ok(parsed
         .into_iter()
         .map(|r| BenchRow {

@@ -134,7 +134,9 @@ mod tests {
     #[test]
     fn layer_norm_matches_its_definition() {
         for w in [1, 7, 16, 33, 512] {
-            let x: std::vec::Vec<f32> = (0..w).map(|k| ((k * 37 % 101) as f32 - 50.0) / 17.0).collect();
+            let x: std::vec::Vec<f32> = (0..w)
+                .map(|k| ((k * 37 % 101) as f32 - 50.0) / 17.0)
+                .collect();
             let g: std::vec::Vec<f32> = (0..w).map(|k| 1.0 + k as f32 / 1000.0).collect();
             let b: std::vec::Vec<f32> = (0..w).map(|k| k as f32 / 500.0).collect();
             let mut y = x.clone();
@@ -144,7 +146,11 @@ mod tests {
             let var = h.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / w as f64;
             for k in 0..w {
                 let r = (h[k] - mean) / (var + 1e-6).sqrt() * g[k] as f64 + b[k] as f64;
-                assert!((y[k] as f64 - r).abs() < 1e-4 * (1.0 + r.abs()), "w={w} k={k}: {} vs {r}", y[k]);
+                assert!(
+                    (y[k] as f64 - r).abs() < 1e-4 * (1.0 + r.abs()),
+                    "w={w} k={k}: {} vs {r}",
+                    y[k]
+                );
             }
         }
     }

@@ -10,9 +10,11 @@
 //! unpacked weights that every path is tested against.
 
 use super::act::{gelu_stats, normalize};
-use super::{Isa, IsaKind};
+use super::Isa;
+#[cfg(target_arch = "x86_64")]
+use super::IsaKind;
 use crate::backend::BackendError;
-use crate::quant::{padded_input, padded_output, packed_len, quantize_act};
+use crate::quant::{packed_len, padded_input, padded_output, quantize_act};
 use dpx_shared::manifest::{ACT_ZERO_POINT, MAX_LINEAR};
 
 /// One packed int8 linear layer, borrowed.
@@ -87,7 +89,10 @@ impl<'a> QNet<'a> {
             return Err(BackendError::Capacity);
         }
         let chained = layers.windows(2).all(|w| w[0].output == w[1].input);
-        let hidden_ok = layers.iter().enumerate().all(|(k, l)| l.hidden == (k + 1 < n));
+        let hidden_ok = layers
+            .iter()
+            .enumerate()
+            .all(|(k, l)| l.hidden == (k + 1 < n));
         if !chained || !hidden_ok || !layers.iter().all(QLayer::is_consistent) {
             return Err(BackendError::Params);
         }
@@ -149,7 +154,9 @@ pub fn forward(
         // SAFETY: an `Isa` of these kinds exists only where the CPU has them,
         // and the lengths the kernels index with were checked above and in QNet::new.
         #[cfg(target_arch = "x86_64")]
-        IsaKind::Avx512Vnni => unsafe { super::x86::forward_avx512vnni(net, input, n, out, act, y) },
+        IsaKind::Avx512Vnni => unsafe {
+            super::x86::forward_avx512vnni(net, input, n, out, act, y)
+        },
         #[cfg(target_arch = "x86_64")]
         IsaKind::Avx2 => unsafe { super::x86::forward_avx2(net, input, n, out, act, y) },
         _ => forward_with(matmul_portable, net, input, n, out, act, y),
@@ -195,7 +202,8 @@ pub(crate) fn forward_with(
             }
         } else {
             for r in 0..n {
-                out[r * l.output..(r + 1) * l.output].copy_from_slice(&y[r * op..r * op + l.output]);
+                out[r * l.output..(r + 1) * l.output]
+                    .copy_from_slice(&y[r * op..r * op + l.output]);
             }
         }
     }
@@ -235,7 +243,12 @@ pub fn matmul_portable(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
             }
             let yr = &mut y[r * op + c0..r * op + c0 + TILE];
             for c in 0..TILE {
-                yr[c] = dequantize(acc[c], l.correction[c0 + c], l.out_scale[c0 + c], l.bias[c0 + c]);
+                yr[c] = dequantize(
+                    acc[c],
+                    l.correction[c0 + c],
+                    l.out_scale[c0 + c],
+                    l.bias[c0 + c],
+                );
             }
         }
     }
@@ -250,11 +263,21 @@ pub fn dequantize(acc: i32, correction: i32, scale: f32, bias: f32) -> f32 {
 
 /// The plain definition on unpacked `[in][out]` weights and unpadded u8 rows,
 /// for tests: `y[r][o] = sum_i (act[r][i] - 128) * w[i][o]` as i32.
-pub fn matmul_reference(weight: &[i8], input: usize, output: usize, act: &[u8], n: usize, acc: &mut [i32]) {
+pub fn matmul_reference(
+    weight: &[i8],
+    input: usize,
+    output: usize,
+    act: &[u8],
+    n: usize,
+    acc: &mut [i32],
+) {
     for r in 0..n {
         for o in 0..output {
             acc[r * output + o] = (0..input)
-                .map(|i| (act[r * input + i] as i32 - ACT_ZERO_POINT as i32) * weight[i * output + o] as i32)
+                .map(|i| {
+                    (act[r * input + i] as i32 - ACT_ZERO_POINT as i32)
+                        * weight[i * output + o] as i32
+                })
                 .sum();
         }
     }
@@ -304,7 +327,10 @@ mod packed {
             act_scales: &[f32],
         ) -> Result<Self, BackendError> {
             let shapes: Vec<_> = spec.layers().collect();
-            if params.len() != spec.param_count() || int8.len() != shapes.len() || act_scales.len() != shapes.len() {
+            if params.len() != spec.param_count()
+                || int8.len() != shapes.len()
+                || act_scales.len() != shapes.len()
+            {
                 return Err(BackendError::Params);
             }
             let mut layers = Vec::with_capacity(shapes.len());
@@ -325,7 +351,10 @@ mod packed {
                 let mut bias = std::vec![0f32; op];
                 bias[..o].copy_from_slice(&params[b0..b0 + o]);
                 let (gamma, beta) = if s.hidden {
-                    (params[b0 + o..b0 + 2 * o].to_vec(), params[b0 + 2 * o..b0 + 3 * o].to_vec())
+                    (
+                        params[b0 + o..b0 + 2 * o].to_vec(),
+                        params[b0 + 2 * o..b0 + 3 * o].to_vec(),
+                    )
                 } else {
                     (Vec::new(), Vec::new())
                 };
@@ -376,6 +405,7 @@ mod packed {
 #[cfg(all(test, feature = "std"))]
 mod tests {
     use super::*;
+    use crate::kernel::IsaKind;
     use crate::quant::{pack, quantize_weight, weight_scale};
     use dpx_shared::weights::Int8Layer;
     use dpx_shared::NetSpec;
@@ -391,7 +421,13 @@ mod tests {
             .map(|s| {
                 let w = &params[s.offset..s.offset + s.input * s.output];
                 let scale: Vec<f32> = (0..s.output)
-                    .map(|o| weight_scale((0..s.input).map(|i| w[i * s.output + o].abs()).fold(0.0, f32::max)))
+                    .map(|o| {
+                        weight_scale(
+                            (0..s.input)
+                                .map(|i| w[i * s.output + o].abs())
+                                .fold(0.0, f32::max),
+                        )
+                    })
                     .collect();
                 let weight = (0..s.input * s.output)
                     .map(|k| quantize_weight(w[k], scale[k % s.output]))
@@ -403,9 +439,18 @@ mod tests {
 
     #[test]
     fn every_path_matches_the_reference_matmul_exactly() {
-        for (i, o, n) in [(7, 256, 16), (6, 33, 5), (130, 17, 9), (512, 512, 32), (2, 1, 1), (67, 64, 13)] {
+        for (i, o, n) in [
+            (7, 256, 16),
+            (6, 33, 5),
+            (130, 17, 9),
+            (512, 512, 32),
+            (2, 1, 1),
+            (67, 64, 13),
+        ] {
             let weight: Vec<i8> = (0..i * o).map(|k| (val(k, 1) * 127.0) as i8).collect();
-            let act: Vec<u8> = (0..n * i).map(|k| ((val(k, 2) + 1.0) * 127.5) as u8).collect();
+            let act: Vec<u8> = (0..n * i)
+                .map(|k| ((val(k, 2) + 1.0) * 127.5) as u8)
+                .collect();
             let mut want = std::vec![0i32; n * o];
             matmul_reference(&weight, i, o, &act, n, &mut want);
 
@@ -436,7 +481,11 @@ mod tests {
             matmul_portable(&layer, &padded, n, &mut y);
             for r in 0..n {
                 for c in 0..o {
-                    assert_eq!(y[r * op + c], want[r * o + c] as f32, "portable {i}x{o} n={n} at {r},{c}");
+                    assert_eq!(
+                        y[r * op + c],
+                        want[r * o + c] as f32,
+                        "portable {i}x{o} n={n} at {r},{c}"
+                    );
                 }
             }
             #[cfg(target_arch = "x86_64")]
@@ -461,7 +510,11 @@ mod tests {
         let input: Vec<f32> = (0..n * 67).map(|k| val(k, 4) * 2.0).collect();
         let sw = net.scratch_width();
         let run = |isa: Isa| {
-            let (mut out, mut act, mut y) = (std::vec![0f32; n * 8], std::vec![0u8; n * sw], std::vec![0f32; n * sw]);
+            let (mut out, mut act, mut y) = (
+                std::vec![0f32; n * 8],
+                std::vec![0u8; n * sw],
+                std::vec![0f32; n * sw],
+            );
             forward(isa, &net, &input, n, &mut out, &mut act, &mut y).unwrap();
             out
         };

@@ -109,7 +109,9 @@ impl Isa {
                     .find(|k| k.name() == name)
                     .and_then(|&k| Self::if_supported(k));
                 forced.unwrap_or_else(|| {
-                    std::eprintln!("dpx: DPX_KERNEL={name} is not a supported path here; using the fastest");
+                    std::eprintln!(
+                        "dpx: DPX_KERNEL={name} is not a supported path here; using the fastest"
+                    );
                     best()
                 })
             }

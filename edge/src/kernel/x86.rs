@@ -28,7 +28,15 @@ pub unsafe fn forward_avx512vnni(
     y: &mut [f32],
 ) {
     // SAFETY: same features as this function; lengths checked by the caller.
-    forward_with(|l, a, n, y| unsafe { matmul_vnni(l, a, n, y) }, net, input, n, out, act, y)
+    forward_with(
+        |l, a, n, y| unsafe { matmul_vnni(l, a, n, y) },
+        net,
+        input,
+        n,
+        out,
+        act,
+        y,
+    )
 }
 
 /// # Safety

@@ -2,11 +2,11 @@
 //! bundle, contexts and candidate noise: the same pick nearly always, and
 //! actions within 1e-4 where the pick is the same.
 
-use dpx_edge::bundle::Bundle;
 use dpx_edge::backends::EdgeBackend;
-use dpx_edge::Backend;
+use dpx_edge::bundle::Bundle;
 use dpx_edge::kernel::Isa;
 use dpx_edge::tract_backend::{Precision, TractBackend};
+use dpx_edge::Backend;
 use dpx_shared::wire::MAX_N;
 use dpx_tests::random_bundle;
 use dpx_trainer::eval::LocalDecider;
@@ -19,7 +19,8 @@ fn three_way(bundle: &Bundle, mut host: LocalDecider<CandleBackend>, min_int8_pi
     let m = &bundle.manifest;
     let native = bundle.native_backend::<MAX_N, 256>().unwrap();
     let mut native = LocalDecider::new(m, native).unwrap();
-    let mut tract = LocalDecider::new(m, TractBackend::new(bundle, Precision::F32).unwrap()).unwrap();
+    let mut tract =
+        LocalDecider::new(m, TractBackend::new(bundle, Precision::F32).unwrap()).unwrap();
     let data = super::small_dataset(20, 101, 5);
     let ctx = sample_contexts(&data, 1000, 9);
     for report in [
@@ -38,9 +39,17 @@ fn three_way(bundle: &Bundle, mut host: LocalDecider<CandleBackend>, min_int8_pi
         assert!(report.same_pick >= 0.99, "{report:?}");
         assert!(report.max_action_diff <= 1e-4, "{report:?}");
     }
-    let int8 = |b| LocalDecider::new(m, EdgeBackend::build(b, bundle, Isa::detect()).unwrap()).unwrap();
+    let int8 =
+        |b| LocalDecider::new(m, EdgeBackend::build(b, bundle, Isa::detect()).unwrap()).unwrap();
     let (mut native8, mut tract8) = (int8(EdgeBackend::NativeInt8), int8(EdgeBackend::TractInt8));
-    let same = compare(("native-int8", "tract-int8"), &mut native8, &mut tract8, &ctx, 16).unwrap();
+    let same = compare(
+        ("native-int8", "tract-int8"),
+        &mut native8,
+        &mut tract8,
+        &ctx,
+        16,
+    )
+    .unwrap();
     eprintln!("{same:?}");
     // Not the 99.9% and 1e-4 that issue 3 asks for yet: tract's erf and
     // LayerNorm differ from the native ones by a few ulps, which now and then
@@ -48,7 +57,14 @@ fn three_way(bundle: &Bundle, mut host: LocalDecider<CandleBackend>, min_int8_pi
     // bundle: 99.7% same pick, 7.8e-3 largest action difference).
     assert!(same.same_pick >= 0.99, "{same:?}");
     assert!(same.max_action_diff <= 2e-2, "{same:?}");
-    let host_int8 = compare(("host-f32", "native-int8"), &mut host, &mut native8, &ctx, 16).unwrap();
+    let host_int8 = compare(
+        ("host-f32", "native-int8"),
+        &mut host,
+        &mut native8,
+        &ctx,
+        16,
+    )
+    .unwrap();
     eprintln!("{host_int8:?}");
     assert!(host_int8.same_pick >= min_int8_pick, "{host_int8:?}");
 }
@@ -84,16 +100,31 @@ fn native_int8_and_tract_int8_compute_the_same_batch() {
     random_bundle(dir.path(), &[64, 64], 3).unwrap();
     let b = Bundle::load(dir.path()).unwrap();
     let n = 16;
-    let x: Vec<f32> = (0..n * 7).map(|k| (k * 37 % 29) as f32 / 14.0 - 1.0).collect();
+    let x: Vec<f32> = (0..n * 7)
+        .map(|k| (k * 37 % 29) as f32 / 14.0 - 1.0)
+        .collect();
     let mut outs = Vec::new();
-    for which in [EdgeBackend::NativeInt8, EdgeBackend::TractInt8, EdgeBackend::NativeF32] {
+    for which in [
+        EdgeBackend::NativeInt8,
+        EdgeBackend::TractInt8,
+        EdgeBackend::NativeF32,
+    ] {
         let mut backend = which.build(&b, Isa::detect()).unwrap();
         let mut v = vec![0f32; n * 2];
         backend.velocity(&x, n, &mut v).unwrap();
         outs.push(v);
     }
-    let diff = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(u, v)| (u - v).abs()).fold(0f32, f32::max);
-    assert!(diff(&outs[0], &outs[1]) <= 1e-5, "native vs tract int8: {}", diff(&outs[0], &outs[1]));
+    let diff = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(u, v)| (u - v).abs())
+            .fold(0f32, f32::max)
+    };
+    assert!(
+        diff(&outs[0], &outs[1]) <= 1e-5,
+        "native vs tract int8: {}",
+        diff(&outs[0], &outs[1])
+    );
     // ...and int8 is an approximation of f32, not a copy of it.
     assert!(diff(&outs[0], &outs[2]) > 1e-4);
 }

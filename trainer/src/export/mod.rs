@@ -6,7 +6,9 @@ use crate::data::Dataset;
 use crate::parity::{sample_contexts, Contexts};
 use crate::train::{Checkpoint, DataSource, Role};
 use anyhow::{bail, Result};
-use dpx_shared::manifest::{CriticSpec, Manifest, Normalization, Provenance, Sha256, SCHEMA_VERSION};
+use dpx_shared::manifest::{
+    CriticSpec, Manifest, Normalization, Provenance, Sha256, SCHEMA_VERSION,
+};
 use dpx_shared::weights::NativeWeights;
 use std::path::Path;
 
