@@ -1,16 +1,11 @@
 #!/usr/bin/env python3
-"""onnxruntime rows for `dpx-edge bench --with-onnxruntime`, and the int8
-conformance check of the test suite.
+"""onnxruntime rows for `dpx-edge bench --with-onnxruntime`.
 
-bench (default): times the same batched decision as dpx-edge (K proposer
-calls on N candidates, one critic-ensemble call, argmax of the member
-minimum) on the bundle's ONNX files with onnxruntime, CPU, one thread, and
-prints JSON rows: backend "onnxruntime" (int8 graphs; "onnxruntime-f32" for
-the f32 ones), n, p50_us, p99_us, max_us, decisions.
-
---eval FILE: runs the bundle's int8 (and f32) graphs on the float32 inputs in
-FILE (raw little-endian, rows of the proposer's input width) and prints their
-outputs as JSON, so a Rust test can compare them with the native kernels.
+Times the same batched decision as dpx-edge (K proposer calls on N
+candidates, one critic-ensemble call, argmax of the member minimum) on the
+bundle's ONNX files with onnxruntime, CPU, one thread, and prints JSON rows:
+backend "onnxruntime" (int8 graphs; "onnxruntime-f32" for the f32 ones), n,
+p50_us, p99_us, max_us, decisions.
 """
 import argparse
 import json
@@ -73,24 +68,13 @@ def bench(args):
     json.dump(rows, sys.stdout)
 
 
-def evaluate(args):
-    manifest, by_role = files(args.bundle)
-    width = manifest["proposer"]["input"]
-    x = np.fromfile(args.eval, dtype="<f4").reshape(-1, width)
-    out = {}
-    for key, role in [("int8", "ProposerInt8Onnx"), ("f32", "ProposerOnnx")]:
-        out[key] = session(by_role[role]).run(None, {"x": x})[0].ravel().tolist()
-    json.dump(out, sys.stdout)
-
-
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bundle", required=True)
     p.add_argument("--n", default="1,2,4,8,16,32")
     p.add_argument("--rounds", type=int, default=200)
-    p.add_argument("--eval", help="run the proposer graphs on these float32 rows instead of timing")
     args = p.parse_args()
-    evaluate(args) if args.eval else bench(args)
+    bench(args)
 
 
 if __name__ == "__main__":

@@ -7,16 +7,21 @@ use crate::tract_backend::{Precision, TractBackend};
 use dpx_shared::wire::MAX_N;
 use std::boxed::Box;
 
-/// An edge backend.
+/// An edge backend; with `ipc` also a command-line value (`--backend NAME`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "ipc", derive(clap::ValueEnum))]
 pub enum EdgeBackend {
-    /// Native f32 kernels, static buffers.
+    /// Native f32 kernels, static buffers (no heap per decision).
+    #[cfg_attr(feature = "ipc", value(name = "native-f32", alias = "native"))]
     NativeF32,
-    /// Native int8 kernels, static buffers.
+    /// Native int8 kernels, static buffers (needs an int8 bundle).
+    #[cfg_attr(feature = "ipc", value(name = "native-int8"))]
     NativeInt8,
     /// tract running the f32 ONNX graphs.
+    #[cfg_attr(feature = "ipc", value(name = "tract-f32", alias = "tract"))]
     TractF32,
     /// tract running the int8 ONNX graphs.
+    #[cfg_attr(feature = "ipc", value(name = "tract-int8"))]
     TractInt8,
 }
 

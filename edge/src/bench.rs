@@ -116,19 +116,19 @@ pub fn synth(
             dpx_version: heapless::String::try_from(env!("CARGO_PKG_VERSION")).unwrap_or_default(),
         },
     };
-    let contexts = random_contexts(obs, 64, seed);
+    let contexts = random_contexts(obs, obs, 64, seed);
     let q = quantize(&manifest, &weights, &contexts, 32, "synthetic", seed)?;
     write(dir, manifest, &weights, Some(q))
 }
 
 /// `count` standard-normal (observation, goal) pairs.
-pub fn random_contexts(dim: usize, count: usize, seed: u64) -> Contexts {
+pub fn random_contexts(obs_dim: usize, goal_dim: usize, count: usize, seed: u64) -> Contexts {
     let noise = CandidateNoise::new(seed ^ 0x5eed);
     let mut ctx = Contexts::default();
     for k in 0..count as u64 {
-        let mut v = std::vec![0f32; 2 * dim];
+        let mut v = std::vec![0f32; obs_dim + goal_dim];
         noise.fill_normal(k, &mut v);
-        ctx.goals.push(v.split_off(dim));
+        ctx.goals.push(v.split_off(obs_dim));
         ctx.obs.push(v);
     }
     ctx
@@ -153,7 +153,7 @@ pub fn run(
     }
     let mut reranker =
         std::boxed::Box::new(Reranker::<MAX_N>::new(m).map_err(|e| invalid(std::format!("{e}")))?);
-    let ctx = random_contexts(m.obs_dim as usize, 16, 7);
+    let ctx = random_contexts(m.obs_dim as usize, m.goal_dim as usize, 16, 7);
     // Standard-normal contexts are in normalized units; map them to raw ones.
     let raw = |v: &[f32], mean: &[f32], std: &[f32]| -> Vec<f32> {
         v.iter()

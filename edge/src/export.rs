@@ -124,7 +124,7 @@ impl Backend for Recorder<'_> {
 }
 
 /// Quantizes a bundle's networks and calibrates the activation scales on
-/// `contexts`, each decided among `candidates` with noise from `seed`.
+/// `contexts`, each decided among `candidates` (at least 2) with noise from `seed`.
 pub fn quantize(
     manifest: &Manifest,
     weights: &NativeWeights,
@@ -149,17 +149,12 @@ pub fn quantize(
         proposer_max: std::vec![0.0; layers(&manifest.proposer)],
         critic_max: std::vec![std::vec![0.0; layers(&manifest.critic.net)]; weights.critics.len()],
     };
+    // At least two candidates, or the critic is never asked and never calibrated.
+    let candidates = candidates.clamp(2, MAX_N);
     for (k, (o, g)) in contexts.obs.iter().zip(&contexts.goals).enumerate() {
         let key = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ k as u64;
         reranker
-            .decide(
-                &mut rec,
-                o,
-                g,
-                candidates.clamp(2, MAX_N),
-                Selection::Critic,
-                key,
-            )
+            .decide(&mut rec, o, g, candidates, Selection::Critic, key)
             .map_err(|e| invalid(std::format!("calibration context {k}: {e}")))?;
     }
     let scales = |max: &[f32]| -> Result<heapless::Vec<f32, MAX_LINEAR>, BundleError> {

@@ -79,8 +79,8 @@ enum Command {
         #[arg(long)]
         via: Option<String>,
         /// Backend when running the bundle in this process.
-        #[arg(long, value_enum, default_value_t = LocalBackend::NativeF32)]
-        backend: LocalBackend,
+        #[arg(long, value_enum, default_value_t = EdgeBackend::NativeF32)]
+        backend: EdgeBackend,
         /// Built-in environment.
         #[arg(long, default_value = "pointmaze-medium")]
         env: String,
@@ -161,33 +161,6 @@ const QUICK_TAU: f64 = 0.005;
 // method's geometric-only default, measured better for the far tasks at this
 // budget (scripts/compare-critics.sh).
 const QUICK_CRITIC_GOALS: &str = "0,0.5,0.5,0";
-
-#[derive(Clone, Copy, ValueEnum)]
-enum LocalBackend {
-    /// Native f32 kernels (the edge's).
-    #[value(name = "native-f32", alias = "native")]
-    NativeF32,
-    /// Native int8 kernels (needs an int8 bundle).
-    #[value(name = "native-int8")]
-    NativeInt8,
-    /// tract-onnx on the bundle's f32 ONNX graphs.
-    #[value(name = "tract-f32", alias = "tract")]
-    TractF32,
-    /// tract-onnx on the bundle's int8 ONNX graphs.
-    #[value(name = "tract-int8")]
-    TractInt8,
-}
-
-impl LocalBackend {
-    fn edge(self) -> EdgeBackend {
-        match self {
-            Self::NativeF32 => EdgeBackend::NativeF32,
-            Self::NativeInt8 => EdgeBackend::NativeInt8,
-            Self::TractF32 => EdgeBackend::TractF32,
-            Self::TractInt8 => EdgeBackend::TractInt8,
-        }
-    }
-}
 
 #[derive(Clone, Copy, ValueEnum)]
 enum QuantArg {
@@ -496,7 +469,7 @@ fn main() -> Result<()> {
                 }
                 (None, Some(dir)) => {
                     let b = Bundle::load(&dir)?;
-                    let backend = backend.edge().build(&b, Isa::detect())?;
+                    let backend = backend.build(&b, Isa::detect())?;
                     let mut d = LocalDecider::new(&b.manifest, backend)?;
                     evaluate(&maze, &mut d, n, select, &cfg, || bar.inc(1))?
                 }

@@ -60,8 +60,8 @@ enum Command {
         #[arg(long)]
         service: String,
         /// Which backend computes the networks.
-        #[arg(long, value_enum, default_value_t = BackendKind::NativeF32)]
-        backend: BackendKind,
+        #[arg(long, value_enum, default_value_t = EdgeBackend::NativeF32)]
+        backend: EdgeBackend,
         /// Print a JSON line with the number of answered requests on exit.
         #[arg(long)]
         json: bool,
@@ -102,33 +102,6 @@ enum Synth {
     Paper,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum BackendKind {
-    /// Native f32 kernels with static buffers (no heap per decision).
-    #[value(name = "native-f32", alias = "native")]
-    NativeF32,
-    /// Native int8 kernels with static buffers (needs an int8 bundle).
-    #[value(name = "native-int8")]
-    NativeInt8,
-    /// The bundle's f32 ONNX graphs run by tract.
-    #[value(name = "tract-f32", alias = "tract")]
-    TractF32,
-    /// The bundle's int8 ONNX graphs run by tract.
-    #[value(name = "tract-int8")]
-    TractInt8,
-}
-
-impl BackendKind {
-    fn edge(self) -> EdgeBackend {
-        match self {
-            Self::NativeF32 => EdgeBackend::NativeF32,
-            Self::NativeInt8 => EdgeBackend::NativeInt8,
-            Self::TractF32 => EdgeBackend::TractF32,
-            Self::TractInt8 => EdgeBackend::TractInt8,
-        }
-    }
-}
-
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Bench {
@@ -147,7 +120,7 @@ fn main() -> Result<()> {
         } => {
             let b = Bundle::load(&bundle)
                 .with_context(|| format!("loading bundle {}", bundle.display()))?;
-            let served = run(&service, &b, backend.edge().build(&b, Isa::detect())?)?;
+            let served = run(&service, &b, backend.build(&b, Isa::detect())?)?;
             if json {
                 println!(
                     "{}",
