@@ -1,14 +1,18 @@
 //! Writes the networks as ONNX (opset 17) with tract's protobuf types, f32 or
 //! int8.
 //!
-//! Shapes follow what tract optimizes well (DESIGN.md section 2): biases and
-//! LayerNorm affine constants as `[1, N]`, LayerNormalization as one op, and
-//! GELU in the erf form `0.5 * x * (1 + erf(x / sqrt 2))` that tract fuses.
+//! Biases and LayerNorm affine constants are `[1, N]` (DESIGN.md section 2).
+//! GELU and LayerNorm are written out in primitive nodes, the operations of
+//! [`crate::kernel::act`] one for one, rather than as Erf and
+//! LayerNormalization, whose approximation and sum order belong to each
+//! runtime: that is what makes tract and the native kernel agree to the bit
+//! (a few ulps apart, an int8 activation would sometimes round the other way).
 //! An int8 linear layer is QuantizeLinear (uint8, zero point 128) ->
 //! MatMulInteger (int8 weights) -> Cast -> Mul by `s_x * s_w` -> Add bias:
 //! tract and onnxruntime run the matmul on integers, and the graph computes
 //! the formulas of [`crate::quant`] that the native kernel computes.
 
+use crate::kernel::act::consts::*;
 use crate::quant::output_scale;
 use dpx_shared::manifest::ACT_ZERO_POINT;
 use dpx_shared::weights::Int8Layer;
@@ -103,11 +107,7 @@ impl Builder {
         let raw = q.weight.iter().map(|&v| v as u8).collect();
         let w = self.raw_constant(&format!("{name}_weight_int8"), &[i, o], DataType::Int8, raw);
         let acc = self.node("MatMulInteger", &[&xq, &w, &zp], vec![]);
-        let accf = self.node(
-            "Cast",
-            &[&acc],
-            vec![attr_int("to", DataType::Float as i64)],
-        );
+        let accf = self.cast(&acc, DataType::Float);
         let scale: Vec<f32> = q
             .scale
             .iter()
@@ -165,25 +165,81 @@ impl Builder {
                     &[1, o],
                     &params[off + i * o + 2 * o..off + i * o + 3 * o],
                 );
-                let attrs = vec![
-                    attr_int("axis", -1),
-                    attr_float("epsilon", spec.layer_norm_eps),
-                ];
-                x = self.node("LayerNormalization", &[&x, &g, &bt], attrs);
+                x = self.layer_norm(&x, o, &g, &bt, spec.layer_norm_eps);
             }
         }
         x
     }
 
+    fn scalar(&mut self, hint: &str, v: f32) -> String {
+        self.constant(hint, &[], &[v])
+    }
+
+    /// [`crate::kernel::act::gelu`] node for operation: `(x * 0.5) * (erf(x) + 1)`.
     fn gelu(&mut self, x: &str) -> String {
-        let sqrt2 = self.constant("sqrt2", &[], &[std::f32::consts::SQRT_2]);
-        let one = self.constant("one", &[], &[1.0]);
-        let half = self.constant("half", &[], &[0.5]);
-        let d = self.node("Div", &[x, &sqrt2], vec![]);
-        let e = self.node("Erf", &[&d], vec![]);
+        let e = self.erf(x);
+        let one = self.scalar("one", 1.0);
+        let half = self.scalar("half", 0.5);
         let a = self.node("Add", &[&e, &one], vec![]);
-        let m = self.node("Mul", &[x, &a], vec![]);
-        self.node("Mul", &[&m, &half], vec![])
+        let h = self.node("Mul", &[x, &half], vec![]);
+        self.node("Mul", &[&h, &a], vec![])
+    }
+
+    /// [`crate::kernel::act::erf`] of `x / sqrt 2`: clamp, two Horner chains, one division.
+    fn erf(&mut self, x: &str) -> String {
+        let scale = self.scalar("erf_scale", ERF_SCALE);
+        let lo = self.scalar("erf_lo", -ERF_CLAMP);
+        let hi = self.scalar("erf_hi", ERF_CLAMP);
+        let xs = self.node("Mul", &[x, &scale], vec![]);
+        let xc = self.node("Clip", &[&xs, &lo, &hi], vec![]);
+        let x2 = self.node("Mul", &[&xc, &xc], vec![]);
+        let p = self.horner(&ERF_P, &x2);
+        let q = self.horner(&ERF_Q, &x2);
+        let num = self.node("Mul", &[&xc, &p], vec![]);
+        self.node("Div", &[&num, &q], vec![])
+    }
+
+    fn horner(&mut self, c: &[f32], x: &str) -> String {
+        let mut acc = self.scalar("poly", c[0]);
+        for &k in &c[1..] {
+            let m = self.node("Mul", &[&acc, x], vec![]);
+            let k = self.scalar("poly", k);
+            acc = self.node("Add", &[&m, &k], vec![]);
+        }
+        acc
+    }
+
+    /// `sum(x) along the last axis` in f64, rounded to f32, `[batch, 1]`.
+    fn sum_f64(&mut self, x64: &str) -> String {
+        let axes = self.raw_constant("axes", &[1], DataType::Int64, (-1i64).to_le_bytes().into());
+        let s = self.node("ReduceSum", &[x64, &axes], vec![attr_int("keepdims", 1)]);
+        self.cast(&s, DataType::Float)
+    }
+
+    fn cast(&mut self, x: &str, to: DataType) -> String {
+        self.node("Cast", &[x], vec![attr_int("to", to as i64)])
+    }
+
+    /// [`crate::kernel::act::gelu_stats`] and [`crate::kernel::act::normalize`] node for operation over
+    /// rows of width `w`, instead of one LayerNormalization node whose sum
+    /// order is the runtime's.
+    fn layer_norm(&mut self, x: &str, w: usize, gamma: &str, beta: &str, eps: f32) -> String {
+        let inv_w = self.scalar("inv_width", 1.0 / w as f32);
+        let x64 = self.cast(x, DataType::Double);
+        let s = self.sum_f64(&x64);
+        let mean = self.node("Mul", &[&s, &inv_w], vec![]);
+        let d = self.node("Sub", &[x, &mean], vec![]);
+        let d64 = self.cast(&d, DataType::Double);
+        let sq = self.node("Mul", &[&d64, &d64], vec![]);
+        let s = self.sum_f64(&sq);
+        let var = self.node("Mul", &[&s, &inv_w], vec![]);
+        let eps = self.scalar("eps", eps);
+        let ve = self.node("Add", &[&var, &eps], vec![]);
+        let sd = self.node("Sqrt", &[&ve], vec![]);
+        let inv = self.node("Reciprocal", &[&sd], vec![]);
+        let n = self.node("Mul", &[&d, &inv], vec![]);
+        let g = self.node("Mul", &[&n, gamma], vec![]);
+        self.node("Add", &[&g, beta], vec![])
     }
 
     fn finish(mut self, input: (&str, usize), output: (&str, &str, usize)) -> Vec<u8> {
@@ -217,15 +273,6 @@ fn attr_int(name: &str, v: i64) -> AttributeProto {
         name: name.into(),
         r#type: AttributeType::Int as i32,
         i: v,
-        ..Default::default()
-    }
-}
-
-fn attr_float(name: &str, v: f32) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: AttributeType::Float as i32,
-        f: v,
         ..Default::default()
     }
 }

@@ -2,46 +2,77 @@
 //! GELU and LayerNorm. Written so that the compiler vectorizes them (no calls,
 //! no branches, sums over explicit lanes); `#[inline(always)]` so that they are
 //! compiled with the target features of the kernel that calls them.
+//!
+//! Each function is the same sequence of IEEE operations as the ONNX nodes
+//! that [`crate::onnx`] writes for it (a division there is a multiply by the
+//! reciprocal, as tract rewrites it), so tract and this kernel compute the
+//! same bits and an int8 activation never lands on the other side of a
+//! rounding step. The one reduction, the LayerNorm sums, accumulates in f64:
+//! f32 sums depend on the order (tract's SIMD order is not ours), a f64 sum
+//! of f32 values rounded once to f32 practically never does.
 
-/// Lanes of the explicit partial sums: four 512-bit registers of f32, so
-/// that the additions of a sum do not wait on each other. The sum order is
-/// fixed by this constant, not by the vector width the compiler picks, so
-/// every ISA path computes the same bits.
+/// Lanes of the explicit partial sums (eight 512-bit registers of f64), so
+/// that the additions of a sum do not wait on each other.
 const LANES: usize = 64;
 
-/// Exact GELU, `x * Phi(x)` with erf, as in the trainer and the ONNX export.
+/// The constants of the exported graphs, one place for both sides.
+pub mod consts {
+    /// `1 / sqrt 2`, the erf argument's scale.
+    pub const ERF_SCALE: f32 = core::f32::consts::FRAC_1_SQRT_2;
+    /// erf is +-1 in f32 beyond this.
+    pub const ERF_CLAMP: f32 = 4.0;
+    /// Numerator of erf's rational form in `x^2`, highest power first.
+    pub const ERF_P: [f32; 7] = [
+        -2.726_142_3e-10,
+        2.770_681_4e-8,
+        -2.101_024_1e-6,
+        -5.692_506_4e-5,
+        -7.349_906_3e-4,
+        -2.954_600_2e-3,
+        -1.609_603_3e-2,
+    ];
+    /// Denominator, highest power first.
+    pub const ERF_Q: [f32; 5] = [
+        -1.456_607_2e-5,
+        -2.133_740_6e-4,
+        -1.682_827e-3,
+        -7.373_329_2e-3,
+        -1.426_473_9e-2,
+    ];
+}
+use consts::*;
+
+/// Exact GELU, `(x / 2) (erf(x / sqrt 2) + 1)`, as in the trainer.
 #[inline(always)]
 pub fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + erf(x * core::f32::consts::FRAC_1_SQRT_2))
+    (x * 0.5) * (erf(x * ERF_SCALE) + 1.0)
 }
 
-/// erf as a branch-free rational function, x P(x^2) / Q(x^2) on [-4, 4]
-/// (beyond which erf is +-1 in f32): within 1e-6 of `libm::erff`, and it
-/// vectorizes, while the libm call per activation made GELU most of a
-/// decision's time.
+/// erf as a branch-free rational function, `x P(x^2) / Q(x^2)` on [-4, 4]:
+/// within 1e-6 of `libm::erff`, and it vectorizes, while the libm call per
+/// activation made GELU most of a decision's time.
 #[inline(always)]
 pub fn erf(x: f32) -> f32 {
-    let x = x.clamp(-4.0, 4.0);
+    let x = x.clamp(-ERF_CLAMP, ERF_CLAMP);
     let x2 = x * x;
-    let p = -2.726_142_3e-10_f32;
-    let p = p * x2 + 2.770_681_4e-8;
-    let p = p * x2 - 2.101_024_1e-6;
-    let p = p * x2 - 5.692_506_4e-5;
-    let p = p * x2 - 7.349_906_3e-4;
-    let p = p * x2 - 2.954_600_2e-3;
-    let p = p * x2 - 1.609_603_3e-2;
-    let q = -1.456_607_2e-5_f32;
-    let q = q * x2 - 2.133_740_6e-4;
-    let q = q * x2 - 1.682_827e-3;
-    let q = q * x2 - 7.373_329_2e-3;
-    let q = q * x2 - 1.426_473_9e-2;
-    x * p / q
+    (x * horner(&ERF_P, x2)) * (1.0 / horner(&ERF_Q, x2))
 }
 
-/// `sum_i f(x_i)` over [`LANES`] partial sums, then a fixed pairwise tree.
+/// `c[0] x^(k-1) + ... + c[k-1]`, one multiply and one add per step.
 #[inline(always)]
-fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f32 {
-    let mut acc = [0f32; LANES];
+fn horner(c: &[f32], x: f32) -> f32 {
+    let mut acc = c[0];
+    for &k in &c[1..] {
+        acc = acc * x + k;
+    }
+    acc
+}
+
+/// `sum_i f(x_i)` accumulated in f64 over [`LANES`] partial sums, rounded
+/// once to f32.
+#[inline(always)]
+fn sum_f64(xs: &[f32], f: impl Fn(f32) -> f64) -> f32 {
+    let mut acc = [0f64; LANES];
     let mut chunks = xs.chunks_exact(LANES);
     for c in &mut chunks {
         for l in 0..LANES {
@@ -51,34 +82,37 @@ fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     for (l, v) in chunks.remainder().iter().enumerate() {
         acc[l] += f(*v);
     }
-    // A fixed pairwise tree; constant bounds let every level vectorize.
+    // A pairwise tree; constant bounds let every level vectorize.
     fold::<32>(&mut acc);
     fold::<16>(&mut acc);
     fold::<8>(&mut acc);
     fold::<4>(&mut acc);
     fold::<2>(&mut acc);
     fold::<1>(&mut acc);
-    acc[0]
+    acc[0] as f32
 }
 
 /// `acc[l] += acc[l + H]` for `l < H`.
 #[inline(always)]
-fn fold<const H: usize>(acc: &mut [f32; LANES]) {
+fn fold<const H: usize>(acc: &mut [f64; LANES]) {
     for l in 0..H {
         acc[l] += acc[l + H];
     }
 }
 
 /// GELU in place on one row; returns the row's LayerNorm statistics, mean
-/// and `1 / sqrt(var + eps)` (biased variance).
+/// and `1 / sqrt(var + eps)` (biased variance), each sum times `1 / width`.
 #[inline(always)]
 pub fn gelu_stats(row: &mut [f32], eps: f32) -> (f32, f32) {
     for v in row.iter_mut() {
         *v = gelu(*v);
     }
-    let w = row.len() as f32;
-    let mean = lane_sum(row, |v| v) / w;
-    let var = lane_sum(row, |v| (v - mean) * (v - mean)) / w;
+    let inv_w = 1.0 / row.len() as f32;
+    let mean = sum_f64(row, |v| v as f64) * inv_w;
+    let var = sum_f64(row, |v| {
+        let d = (v - mean) as f64;
+        d * d
+    }) * inv_w;
     (mean, 1.0 / sqrt(var + eps))
 }
 

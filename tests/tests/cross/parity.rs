@@ -51,12 +51,11 @@ fn three_way(bundle: &Bundle, mut host: LocalDecider<CandleBackend>, min_int8_pi
     )
     .unwrap();
     eprintln!("{same:?}");
-    // Not the 99.9% and 1e-4 that issue 3 asks for yet: tract's erf and
-    // LayerNorm differ from the native ones by a few ulps, which now and then
-    // moves one quantized activation by one step (measured on the quickstart
-    // bundle: 99.7% same pick, 7.8e-3 largest action difference).
-    assert!(same.same_pick >= 0.99, "{same:?}");
-    assert!(same.max_action_diff <= 2e-2, "{same:?}");
+    // GELU and LayerNorm are the same IEEE operations on both sides, so the
+    // int8 backends differ only where a f64 sum rounds differently (never
+    // measured): issue 3's bar, 99.9% and 1e-4.
+    assert!(same.same_pick >= 0.999, "{same:?}");
+    assert!(same.max_action_diff <= 1e-4, "{same:?}");
     let host_int8 = compare(
         ("host-f32", "native-int8"),
         &mut host,
