@@ -86,6 +86,9 @@ enum Command {
         /// Timed decisions per backend and N.
         #[arg(long, default_value_t = 200)]
         rounds: usize,
+        /// Backends to time (default: all that the bundle has files for).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        backends: Vec<EdgeBackend>,
         /// Also run onnxruntime (Python, CPU, one thread) on the same ONNX
         /// files and batched decision, via scripts/ort_bench.py.
         #[arg(long)]
@@ -109,9 +112,10 @@ fn main() -> Result<()> {
             synth,
             n,
             rounds,
+            backends,
             with_onnxruntime,
             json,
-        } => bench_command(bundle, synth, &n, rounds, with_onnxruntime, json),
+        } => bench_command(bundle, synth, &n, rounds, &backends, with_onnxruntime, json),
         Command::Serve {
             bundle,
             service,
@@ -139,6 +143,7 @@ fn bench_command(
     synth: Option<Synth>,
     ns: &[usize],
     rounds: usize,
+    only: &[EdgeBackend],
     with_onnxruntime: bool,
     json: bool,
 ) -> Result<()> {
@@ -153,9 +158,22 @@ fn bench_command(
         (None, None) => bail!("give --bundle DIR or --synth paper"),
     };
     let b = Bundle::load(&dir).with_context(|| format!("loading bundle {}", dir.display()))?;
+    if let Some(e) = only.iter().find(|e| e.is_int8() && !b.has_int8()) {
+        bail!(
+            "{} needs int8 files, which {} has not",
+            e.name(),
+            dir.display()
+        );
+    }
     let backends: Vec<EdgeBackend> = EdgeBackend::ALL
         .into_iter()
-        .filter(|e| b.has_int8() || !e.is_int8())
+        .filter(|e| {
+            if only.is_empty() {
+                b.has_int8() || !e.is_int8()
+            } else {
+                only.contains(e)
+            }
+        })
         .collect();
     let isa = Isa::detect();
     let bar = indicatif::ProgressBar::new((ns.len() * (rounds + 5)) as u64);
