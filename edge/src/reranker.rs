@@ -120,6 +120,51 @@ impl<const N: usize> Reranker<N> {
         N
     }
 
+    /// `[obs, goal]` standardized with the bundle's statistics, after the
+    /// checks every request gets.
+    fn standardize(&self, obs: &[f32], goal: &[f32]) -> Result<[f32; 2 * MAX_DIM], DecideError> {
+        let (od, gd) = (self.obs_dim, self.goal_dim);
+        if obs.len() != od || goal.len() != gd {
+            return Err(DecideError::BadLength);
+        }
+        if !obs.iter().chain(goal).all(|x| x.is_finite()) {
+            return Err(DecideError::NonFinite);
+        }
+        let mut ctx = [0.0f32; 2 * MAX_DIM];
+        for i in 0..od {
+            ctx[i] = (obs[i] - self.obs_mean[i]) / self.obs_std[i];
+        }
+        for i in 0..gd {
+            ctx[od + i] = (goal[i] - self.goal_mean[i]) / self.goal_std[i];
+        }
+        Ok(ctx)
+    }
+
+    /// The critic's value of one action, min over members: what a decision
+    /// maximizes, for scoring another backend's pick with this one's critic.
+    pub fn value<B: Backend>(
+        &mut self,
+        backend: &mut B,
+        obs: &[f32],
+        goal: &[f32],
+        action: &[f32],
+    ) -> Result<f32, DecideError> {
+        let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.action_dim);
+        if action.len() != ad {
+            return Err(DecideError::BadLength);
+        }
+        if !action.iter().all(|x| x.is_finite()) {
+            return Err(DecideError::NonFinite);
+        }
+        let ctx = self.standardize(obs, goal)?;
+        let row = &mut self.rows[0][..od + gd + ad];
+        row[..od + gd].copy_from_slice(&ctx[..od + gd]);
+        row[od + gd..].copy_from_slice(action);
+        let q = &mut self.q[0][..self.members];
+        backend.critic(row, 1, q)?;
+        Ok(argmax_of_min(q, self.members).1)
+    }
+
     /// One decision for observation `obs` and goal `goal` among `n` candidates
     /// drawn from noise stream `key`.
     pub fn decide<B: Backend>(
@@ -132,21 +177,9 @@ impl<const N: usize> Reranker<N> {
         key: u64,
     ) -> Result<Decision, DecideError> {
         let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.action_dim);
-        if obs.len() != od || goal.len() != gd {
-            return Err(DecideError::BadLength);
-        }
-        if !obs.iter().chain(goal).all(|x| x.is_finite()) {
-            return Err(DecideError::NonFinite);
-        }
+        let ctx = self.standardize(obs, goal)?;
         if n == 0 || n > N {
             return Err(DecideError::BadN);
-        }
-        let mut ctx = [0.0f32; 2 * MAX_DIM];
-        for i in 0..od {
-            ctx[i] = (obs[i] - self.obs_mean[i]) / self.obs_std[i];
-        }
-        for i in 0..gd {
-            ctx[od + i] = (goal[i] - self.goal_mean[i]) / self.goal_std[i];
         }
         let ctx = &ctx[..od + gd];
 

@@ -21,6 +21,9 @@ pub struct Choice {
     pub action: Vec<f32>,
     /// Index of the chosen candidate.
     pub chosen: usize,
+    /// The decider's own critic value of it (min over members); NaN when
+    /// the critic was not asked.
+    pub score: f32,
 }
 
 /// Anything that turns (observation, goal) into an action.
@@ -62,6 +65,13 @@ impl<B: Backend> LocalDecider<B> {
             .decide(&mut self.backend, obs, goal, n, select, key)
             .map_err(|e| anyhow::anyhow!("{e}"))
     }
+
+    /// This decider's critic value of `action` (min over members).
+    pub fn value(&mut self, obs: &[f32], goal: &[f32], action: &[f32]) -> Result<f32> {
+        self.reranker
+            .value(&mut self.backend, obs, goal, action)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
 }
 
 impl<B: Backend> Decider for LocalDecider<B> {
@@ -77,6 +87,7 @@ impl<B: Backend> Decider for LocalDecider<B> {
         Ok(Choice {
             action: d.action().to_vec(),
             chosen: d.chosen,
+            score: d.score,
         })
     }
 }
@@ -134,6 +145,7 @@ impl Decider for IpcDecider {
         Ok(Choice {
             action: r.action[..r.action_len as usize].to_vec(),
             chosen: r.chosen as usize,
+            score: r.score,
         })
     }
 }

@@ -12,6 +12,7 @@ use dpx_trainer::data::Dataset;
 use dpx_trainer::env::PointMaze;
 use dpx_trainer::eval::{evaluate, EvalConfig, IpcDecider, LocalDecider};
 use dpx_trainer::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
+use dpx_trainer::parity;
 use dpx_trainer::quickstart::{self, QuickstartConfig};
 use dpx_trainer::train::Checkpoint;
 use dpx_trainer::train::{self, critic::CriticConfig, DataSource, RunConfig};
@@ -94,6 +95,39 @@ enum Command {
         #[arg(long, default_value_t = 20)]
         episodes: usize,
         /// Seed of starts, goals and noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Compare every backend on the same contexts and candidate noise.
+    ///
+    /// Backends: host-f32 (the trainer's networks in candle, the reference),
+    /// native-f32, native-int8, tract-f32, tract-int8 (int8 ones when the
+    /// bundle has int8 files). For every pair: identical-pick rate, largest
+    /// action and value differences where the picks agree, and the mean
+    /// regret (the host critic's value of the first one's action minus its
+    /// value of the second one's). Then success in the built-in environment,
+    /// native f32 and native int8 on the same episodes.
+    Parity {
+        /// Bundle folder.
+        #[arg(long)]
+        bundle: PathBuf,
+        /// Contexts (observation, goal) to compare on.
+        #[arg(long, default_value_t = 1000)]
+        contexts: usize,
+        /// Dataset to draw contexts from (default: a generated navigate
+        /// dataset of 20 episodes in the bundle's environment).
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Candidates per decision.
+        #[arg(long, default_value_t = 16)]
+        n: usize,
+        /// Episodes per task for the success comparison (0 skips it).
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Seed of the contexts and episodes.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Print JSON.
@@ -488,6 +522,15 @@ fn main() -> Result<()> {
                 );
             }
         }
+        Command::Parity {
+            bundle,
+            contexts,
+            data,
+            n,
+            episodes,
+            seed,
+            json,
+        } => parity_command(&bundle, contexts, data, n, episodes, seed, json)?,
         Command::Quickstart {
             out,
             env,
@@ -539,6 +582,108 @@ fn main() -> Result<()> {
                 print!("{}", quickstart::table(&summary));
                 eprintln!("wrote {}", cfg.out.join("summary.json").display());
             }
+        }
+    }
+    Ok(())
+}
+
+fn parity_command(
+    dir: &std::path::Path,
+    contexts: usize,
+    data: Option<PathBuf>,
+    n: usize,
+    episodes: usize,
+    seed: u64,
+    json: bool,
+) -> Result<()> {
+    let b = Bundle::load(dir).with_context(|| format!("loading bundle {}", dir.display()))?;
+    let env = b.manifest.env.as_str();
+    let maze = PointMaze::new(env)
+        .with_context(|| format!("bundle environment '{env}' is not a built-in one"))?;
+    let data = match data {
+        Some(path) => Dataset::load(&path)?,
+        None => generate(
+            &maze,
+            &GenConfig {
+                episodes: 20,
+                episode_len: 1001,
+                noise: 0.5,
+                seed,
+            },
+            || {},
+        ),
+    };
+    let ctx = parity::sample_contexts(&data, contexts, seed);
+    let isa = Isa::detect();
+    let bar = indicatif::ProgressBar::new_spinner();
+    let picks = parity::record_backends(&b, &ctx, n, isa, |name| {
+        bar.set_message(format!("deciding with {name}"));
+        bar.tick();
+    })?;
+    bar.finish_and_clear();
+    let pairs = parity::all_pairs(&picks);
+    let success = if episodes > 0 {
+        let cfg = EvalConfig {
+            episodes,
+            tasks: (1..=5).collect(),
+            seed,
+        };
+        let runs = if b.has_int8() { 2 } else { 1 };
+        let bar = indicatif::ProgressBar::new((runs * episodes * 5) as u64);
+        let s = parity::success(&b, &maze, n, &cfg, isa, || bar.inc(1))?;
+        bar.finish_and_clear();
+        Some(s)
+    } else {
+        None
+    };
+    if json {
+        let out = serde_json::json!({
+            "bundle": dir.display().to_string(),
+            "contexts": contexts,
+            "n": n,
+            "native_int8_path": isa.kind().name(),
+            "pairs": pairs,
+            "success": success.as_ref().map(|s| serde_json::json!({
+                "f32": s.f32.success,
+                "int8": s.int8.as_ref().map(|r| r.success),
+                "episodes": s.f32.episodes,
+                "per_task": { "f32": s.f32.per_task, "int8": s.int8.as_ref().map(|r| &r.per_task) },
+            })),
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!(
+        "{} contexts, N = {n}, native int8 path {}",
+        contexts,
+        isa.kind().name()
+    );
+    println!(
+        "{:<12} {:<12} {:>10} {:>16} {:>12} {:>12}",
+        "a", "b", "same pick", "max action diff", "max Q diff", "regret"
+    );
+    for p in &pairs {
+        println!(
+            "{:<12} {:<12} {:>9.1}% {:>16.2e} {:>12.2e} {:>12.2e}",
+            p.a,
+            p.b,
+            100.0 * p.same_pick,
+            p.max_action_diff,
+            p.max_q_diff,
+            p.regret_mean
+        );
+    }
+    if let Some(s) = success {
+        let pct = |r: &dpx_trainer::eval::EvalResult| {
+            format!("{:.1}% {:?}", 100.0 * r.success, r.per_task)
+        };
+        println!(
+            "success over {} episodes: f32 {}",
+            s.f32.episodes,
+            pct(&s.f32)
+        );
+        if let Some(i) = &s.int8 {
+            println!("{:>28} int8 {}", "", pct(i));
         }
     }
     Ok(())

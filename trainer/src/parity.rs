@@ -1,10 +1,18 @@
-//! Host/edge parity: two deciders on the same contexts and the same candidate
-//! noise must pick the same candidate and return (nearly) the same action.
+//! Host/edge parity: deciders on the same contexts and the same candidate
+//! noise, compared pair by pair: how often they pick the same candidate, how
+//! far their actions and values are apart, and what a different pick costs
+//! as the reference (host f32) critic sees it.
 
 use crate::data::Dataset;
-use crate::eval::Decider;
+use crate::env::PointMaze;
+use crate::eval::{evaluate, Choice, Decider, EvalConfig, EvalResult, LocalDecider};
+use crate::policy::CandleBackend;
 use anyhow::Result;
+use dpx_edge::backends::EdgeBackend;
+use dpx_edge::bundle::Bundle;
 pub use dpx_edge::export::Contexts;
+use dpx_edge::kernel::Isa;
+use dpx_edge::Backend;
 use dpx_shared::Selection;
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;
@@ -22,6 +30,64 @@ pub fn sample_contexts(data: &Dataset, count: usize, seed: u64) -> Contexts {
     ctx
 }
 
+/// One decider's critic-selected decisions on every context (noise stream =
+/// context index), with the reference critic's value of each chosen action.
+#[derive(Debug, Clone)]
+pub struct Picks {
+    /// The decider's name.
+    pub name: String,
+    /// Its decision per context.
+    pub choices: Vec<Choice>,
+    /// The reference critic's value of each chosen action.
+    pub values: Vec<f32>,
+}
+
+impl Picks {
+    /// Runs `d` on `ctx` with `n` candidates, then scores its actions with
+    /// `reference` (which may be the same decider, borrowed afterwards).
+    pub fn record<B: Backend>(
+        name: &str,
+        d: &mut dyn Decider,
+        reference: &mut LocalDecider<B>,
+        ctx: &Contexts,
+        n: usize,
+    ) -> Result<Self> {
+        let choices = decide_all(d, ctx, n)?;
+        Self::valued(name, choices, reference, ctx)
+    }
+
+    /// Scores already made `choices` with `reference`.
+    pub fn valued<B: Backend>(
+        name: &str,
+        choices: Vec<Choice>,
+        reference: &mut LocalDecider<B>,
+        ctx: &Contexts,
+    ) -> Result<Self> {
+        let values = ctx
+            .obs
+            .iter()
+            .zip(&ctx.goals)
+            .zip(&choices)
+            .map(|((o, g), c)| reference.value(o, g, &c.action))
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            name: name.into(),
+            choices,
+            values,
+        })
+    }
+}
+
+/// `d`'s decision on every context, critic selection among `n`.
+pub fn decide_all(d: &mut dyn Decider, ctx: &Contexts, n: usize) -> Result<Vec<Choice>> {
+    ctx.obs
+        .iter()
+        .zip(&ctx.goals)
+        .enumerate()
+        .map(|(k, (o, g))| d.decide(o, g, n, Selection::Critic, k as u64))
+        .collect()
+}
+
 /// How two deciders compare.
 #[derive(Debug, Clone, Serialize)]
 pub struct PairReport {
@@ -36,32 +102,108 @@ pub struct PairReport {
     /// Largest absolute difference of an action entry where both chose the
     /// same candidate (where they did not, the actions are different candidates).
     pub max_action_diff: f64,
+    /// Largest difference between the two deciders' own values of their
+    /// picks (min over critic members), where both chose the same candidate.
+    pub max_q_diff: f64,
+    /// Mean over contexts of the reference critic's value of `a`'s action
+    /// minus its value of `b`'s action: what choosing like `b` costs, as
+    /// the reference sees it (0 where they pick alike).
+    pub regret_mean: f64,
 }
 
-/// Compares `a` and `b` on every context with `n` candidates (critic selection).
-pub fn compare(
-    names: (&str, &str),
-    a: &mut dyn Decider,
-    b: &mut dyn Decider,
-    ctx: &Contexts,
-    n: usize,
-) -> Result<PairReport> {
-    let (mut same, mut max_diff) = (0usize, 0f64);
-    for (k, (o, g)) in ctx.obs.iter().zip(&ctx.goals).enumerate() {
-        let x = a.decide(o, g, n, Selection::Critic, k as u64)?;
-        let y = b.decide(o, g, n, Selection::Critic, k as u64)?;
+/// Compares two recorded deciders context by context.
+pub fn pair(a: &Picks, b: &Picks) -> PairReport {
+    let (mut same, mut max_action, mut max_q, mut regret) = (0usize, 0f64, 0f64, 0f64);
+    for k in 0..a.choices.len() {
+        let (x, y) = (&a.choices[k], &b.choices[k]);
         if x.chosen == y.chosen {
             same += 1;
             for (u, v) in x.action.iter().zip(&y.action) {
-                max_diff = max_diff.max((u - v).abs() as f64);
+                max_action = max_action.max((u - v).abs() as f64);
             }
+            max_q = max_q.max((x.score - y.score).abs() as f64);
+        }
+        regret += (a.values[k] - b.values[k]) as f64;
+    }
+    let count = a.choices.len().max(1) as f64;
+    PairReport {
+        a: a.name.clone(),
+        b: b.name.clone(),
+        contexts: a.choices.len(),
+        same_pick: same as f64 / count,
+        max_action_diff: max_action,
+        max_q_diff: max_q,
+        regret_mean: regret / count,
+    }
+}
+
+/// Every pair of `picks`, in order: (0, 1), (0, 2), ..., (1, 2), ...
+pub fn all_pairs(picks: &[Picks]) -> Vec<PairReport> {
+    let mut out = Vec::new();
+    for (i, a) in picks.iter().enumerate() {
+        for b in &picks[i + 1..] {
+            out.push(pair(a, b));
         }
     }
-    Ok(PairReport {
-        a: names.0.into(),
-        b: names.1.into(),
-        contexts: ctx.obs.len(),
-        same_pick: same as f64 / ctx.obs.len().max(1) as f64,
-        max_action_diff: max_diff,
-    })
+    out
+}
+
+/// Name of the reference backend, the trainer's own networks in candle.
+pub const HOST: &str = "host-f32";
+
+/// Records the host f32 reference (candle) and every edge backend the
+/// bundle has files for on `ctx`; `progress` is called once per backend.
+pub fn record_backends(
+    bundle: &Bundle,
+    ctx: &Contexts,
+    n: usize,
+    isa: Isa,
+    mut progress: impl FnMut(&str),
+) -> Result<Vec<Picks>> {
+    let m = &bundle.manifest;
+    let mut host = LocalDecider::new(m, CandleBackend::from_bundle(bundle)?)?;
+    progress(HOST);
+    let choices = decide_all(&mut host, ctx, n)?;
+    let mut picks = vec![Picks::valued(HOST, choices, &mut host, ctx)?];
+    for e in EdgeBackend::ALL {
+        if e.is_int8() && !bundle.has_int8() {
+            continue;
+        }
+        progress(e.name());
+        let mut d = LocalDecider::new(m, e.build(bundle, isa)?)?;
+        picks.push(Picks::record(e.name(), &mut d, &mut host, ctx, n)?);
+    }
+    Ok(picks)
+}
+
+/// Success in the built-in environment, f32 and int8 on the same episodes.
+#[derive(Debug, Clone, Serialize)]
+pub struct SuccessReport {
+    /// Native f32.
+    pub f32: EvalResult,
+    /// Native int8 (absent without int8 files).
+    pub int8: Option<EvalResult>,
+}
+
+/// Runs `dpx eval`'s protocol with native f32 and, if the bundle has it,
+/// native int8.
+pub fn success(
+    bundle: &Bundle,
+    maze: &PointMaze,
+    n: usize,
+    cfg: &EvalConfig,
+    isa: Isa,
+    mut progress: impl FnMut(),
+) -> Result<SuccessReport> {
+    let mut run = |e: EdgeBackend| -> Result<EvalResult> {
+        let mut d = LocalDecider::new(&bundle.manifest, e.build(bundle, isa)?)?;
+        evaluate(maze, &mut d, n, Selection::Critic, cfg, &mut progress)
+    };
+    let f32 = run(EdgeBackend::NativeF32)?;
+    let int8 = if bundle.has_int8() {
+        Some(run(EdgeBackend::NativeInt8)?)
+    } else {
+        None
+    };
+    Ok(SuccessReport { f32, int8 })
 }

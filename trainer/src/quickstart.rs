@@ -10,7 +10,7 @@ use crate::data::Dataset;
 use crate::env::PointMaze;
 use crate::eval::{evaluate, EvalConfig, EvalResult, IpcDecider, LocalDecider};
 use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
-use crate::parity::{compare, sample_contexts, PairReport};
+use crate::parity::{decide_all, pair, sample_contexts, PairReport, Picks, HOST};
 use crate::policy::CandleBackend;
 use crate::train::critic::CriticConfig;
 use crate::train::{self, DataSource, RunConfig};
@@ -241,13 +241,10 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     let mut host = LocalDecider::new(&manifest, CandleBackend::new(&proposer, &critic)?)?;
     let ctx = sample_contexts(&data, cfg.parity_contexts, cfg.seed ^ 0xc0de);
     let mut edge = IpcDecider::connect(&services[0])?;
-    let parity = compare(
-        ("host-f32", "edge-served"),
-        &mut host,
-        &mut edge,
-        &ctx,
-        cfg.n,
-    )?;
+    let choices = decide_all(&mut host, &ctx, cfg.n)?;
+    let host_picks = Picks::valued(HOST, choices, &mut host, &ctx)?;
+    let edge_picks = Picks::record("edge-served", &mut edge, &mut host, &ctx, cfg.n)?;
+    let parity = pair(&host_picks, &edge_picks);
 
     let summary = Summary {
         env: cfg.env.clone(),
