@@ -154,6 +154,8 @@ pub fn forward(
         // SAFETY: an `Isa` of these kinds exists only where the CPU has them,
         // and the lengths the kernels index with were checked above and in QNet::new.
         #[cfg(target_arch = "x86_64")]
+        IsaKind::Amx => unsafe { super::amx::forward_amx(net, input, n, out, act, y) },
+        #[cfg(target_arch = "x86_64")]
         IsaKind::Avx512Vnni => unsafe {
             super::x86::forward_avx512vnni(net, input, n, out, act, y)
         },
@@ -446,6 +448,8 @@ mod tests {
             (512, 512, 32),
             (2, 1, 1),
             (67, 64, 13),
+            (67, 64, 20),
+            (260, 40, 45),
         ] {
             let weight: Vec<i8> = (0..i * o).map(|k| (val(k, 1) * 127.0) as i8).collect();
             let act: Vec<u8> = (0..n * i)
@@ -489,11 +493,15 @@ mod tests {
                 }
             }
             #[cfg(target_arch = "x86_64")]
-            if Isa::if_supported(IsaKind::Avx512Vnni).is_some() {
-                let mut v = std::vec![0f32; n * op];
-                // SAFETY: the CPU has the features (checked above).
-                unsafe { super::super::x86::matmul_vnni_for_tests(&layer, &padded, n, &mut v) };
-                assert_eq!(v, y, "vnni {i}x{o} n={n}");
+            for kind in [IsaKind::Avx512Vnni, IsaKind::Amx] {
+                if Isa::if_supported(kind).is_some() {
+                    let mut v = std::vec![0f32; n * op];
+                    // SAFETY: the CPU has the features (checked above).
+                    unsafe {
+                        super::super::x86::matmul_for_tests(kind, &layer, &padded, n, &mut v)
+                    };
+                    assert_eq!(v, y, "{kind:?} {i}x{o} n={n}");
+                }
             }
         }
     }

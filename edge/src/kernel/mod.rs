@@ -6,12 +6,14 @@
 //! matmul: tract and onnxruntime need std and allocate on every run.
 //!
 //! The portable paths are the baseline and build for any target; [`x86`]
-//! overrides the int8 matmul with AVX-512 VNNI and compiles the rest for AVX2.
-//! The [`Isa`] chosen once at start says which path runs, and `DPX_KERNEL`
-//! forces one (`portable`, `avx2`, `avx512vnni`) so that paths can be
-//! compared on one machine.
+//! overrides the int8 matmul with AVX-512 VNNI and compiles the rest for AVX2,
+//! [`amx`] with AMX tiles. The [`Isa`] chosen once at start says which path
+//! runs, and `DPX_KERNEL` forces one (`portable`, `avx2`, `avx512vnni`,
+//! `amx`) so that paths can be compared on one machine.
 
 pub mod act;
+#[cfg(target_arch = "x86_64")]
+pub mod amx;
 pub mod f32;
 pub mod int8;
 #[cfg(target_arch = "x86_64")]
@@ -28,11 +30,19 @@ pub enum IsaKind {
     Avx2,
     /// VPDPBUSD matmul and AVX-512 GELU/LayerNorm (x86_64).
     Avx512Vnni,
+    /// AMX tile matmul and AVX-512 GELU/LayerNorm (x86_64; Linux grants the
+    /// tile state on detection).
+    Amx,
 }
 
 impl IsaKind {
     /// Every path, slowest first.
-    pub const ALL: [IsaKind; 3] = [IsaKind::Portable, IsaKind::Avx2, IsaKind::Avx512Vnni];
+    pub const ALL: [IsaKind; 4] = [
+        IsaKind::Portable,
+        IsaKind::Avx2,
+        IsaKind::Avx512Vnni,
+        IsaKind::Amx,
+    ];
 
     /// Short name, as `DPX_KERNEL` takes it.
     pub const fn name(self) -> &'static str {
@@ -40,6 +50,7 @@ impl IsaKind {
             Self::Portable => "portable",
             Self::Avx2 => "avx2",
             Self::Avx512Vnni => "avx512vnni",
+            Self::Amx => "amx",
         }
     }
 }
@@ -60,7 +71,7 @@ impl Isa {
     ///
     /// # Safety
     /// The CPU must support `kind`'s instructions (a bare-metal build that
-    /// knows its chip).
+    /// knows its chip), and for AMX the tile state must be enabled.
     pub const unsafe fn assume(kind: IsaKind) -> Self {
         Self(kind)
     }
@@ -84,6 +95,12 @@ impl Isa {
                 std::is_x86_feature_detected!("avx512f")
                     && std::is_x86_feature_detected!("avx512bw")
                     && std::is_x86_feature_detected!("avx512vnni")
+            }
+            #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+            IsaKind::Amx => {
+                Self::if_supported(IsaKind::Avx512Vnni).is_some()
+                    && amx::cpu_has_amx_int8()
+                    && amx::request_tile_state()
             }
             #[cfg(not(target_arch = "x86_64"))]
             _ => false,

@@ -1,7 +1,8 @@
 //! x86_64 overrides of the int8 kernel. [`forward_avx512vnni`] multiplies
 //! with VPDPBUSD (u8 x i8, four products per i32 lane, exact); both entry
-//! points compile the shared layer loop, GELU and LayerNorm for their target
-//! features, which is where the vectorized GELU gets its width.
+//! points (and [`super::amx`]'s) compile the shared layer loop, GELU and
+//! LayerNorm for their target features, which is where the vectorized GELU
+//! gets its width.
 //!
 //! The results equal the portable path's bit for bit: the integer sums are
 //! exact, the dequantization is the same multiply-then-add, and the f32
@@ -56,7 +57,7 @@ pub unsafe fn forward_avx2(
 /// The int8 matmul of one layer on `n` packed u8 rows: for each 32-column
 /// strip (16 KB of weights at width 512, which stays in L1), every 8-row tile.
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-unsafe fn matmul_vnni(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
+pub(crate) unsafe fn matmul_vnni(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
     let (ip, op) = (padded_input(l.input), padded_output(l.output));
     assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
     for c0 in (0..op).step_by(32) {
@@ -108,25 +109,49 @@ unsafe fn tile<const R: usize>(
                 acc[1] = _mm512_dpbusd_epi32(acc[1], a, w1);
             }
         }
-        // The epilogue is `int8::dequantize`, 16 lanes at a time.
         for (r, acc) in acc.iter().enumerate() {
             for (h, &a) in acc.iter().enumerate() {
                 let c = c0 + 16 * h;
-                let corr = _mm512_loadu_si512(l.correction.as_ptr().add(c) as *const __m512i);
-                let v = _mm512_cvtepi32_ps(_mm512_sub_epi32(a, corr));
-                let v = _mm512_mul_ps(v, _mm512_loadu_ps(l.out_scale.as_ptr().add(c)));
-                let v = _mm512_add_ps(v, _mm512_loadu_ps(l.bias.as_ptr().add(c)));
-                _mm512_storeu_ps(y.as_mut_ptr().add((r0 + r) * op + c), v);
+                dequantize_16(l, a, c, y.as_mut_ptr().add((r0 + r) * op + c));
             }
         }
     }
 }
 
-/// The VNNI matmul alone, for the kernel tests.
+/// `int8::dequantize` of 16 accumulators of columns `c..c + 16`, into `dst`.
 ///
 /// # Safety
-/// As [`forward_avx512vnni`].
+/// AVX-512 F; columns `c..c + 16` inside the layer's padded output, 16
+/// writable floats at `dst`.
+#[inline(always)]
+pub(crate) unsafe fn dequantize_16(l: &QLayer, acc: __m512i, c: usize, dst: *mut f32) {
+    unsafe {
+        let corr = _mm512_loadu_si512(l.correction.as_ptr().add(c) as *const __m512i);
+        let v = _mm512_cvtepi32_ps(_mm512_sub_epi32(acc, corr));
+        let v = _mm512_mul_ps(v, _mm512_loadu_ps(l.out_scale.as_ptr().add(c)));
+        let v = _mm512_add_ps(v, _mm512_loadu_ps(l.bias.as_ptr().add(c)));
+        _mm512_storeu_ps(dst, v);
+    }
+}
+
+/// The matmul of one x86 path alone, for the kernel tests.
+///
+/// # Safety
+/// The CPU must support `kind` (AMX: with the tile state granted).
 #[cfg(test)]
-pub unsafe fn matmul_vnni_for_tests(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
-    unsafe { matmul_vnni(l, act, n, y) }
+pub unsafe fn matmul_for_tests(
+    kind: super::IsaKind,
+    l: &QLayer,
+    act: &[u8],
+    n: usize,
+    y: &mut [f32],
+) {
+    use super::IsaKind;
+    unsafe {
+        match kind {
+            IsaKind::Avx512Vnni => matmul_vnni(l, act, n, y),
+            IsaKind::Amx => super::amx::matmul_amx(l, act, n, y),
+            _ => super::int8::matmul_portable(l, act, n, y),
+        }
+    }
 }
