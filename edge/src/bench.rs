@@ -184,18 +184,18 @@ pub fn run(
         for round in 0..warmup + rounds {
             let c = round % obs.len();
             for (k, (_, backend)) in built.iter_mut().enumerate() {
+                // An untimed decision first, so that the timed one finds the
+                // backend's weights in cache as in a loop that runs only it
+                // (the backend before it in the round has evicted them).
+                let mut decide = |key: u64| {
+                    reranker
+                        .decide(backend, &obs[c], &goals[c], n, Selection::Critic, key)
+                        .map_err(|e| invalid(std::format!("{e}")))
+                };
+                decide(u64::MAX - round as u64)?;
                 let a0 = allocations();
                 let t = Instant::now();
-                reranker
-                    .decide(
-                        backend,
-                        &obs[c],
-                        &goals[c],
-                        n,
-                        Selection::Critic,
-                        round as u64,
-                    )
-                    .map_err(|e| invalid(std::format!("{e}")))?;
+                decide(round as u64)?;
                 let dt = t.elapsed().as_secs_f64() * 1e6;
                 let da = allocations() - a0;
                 if round >= warmup {

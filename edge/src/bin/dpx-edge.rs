@@ -70,7 +70,8 @@ enum Command {
     ///
     /// Each round times one decision on every backend in turn (after 5
     /// warm-up rounds), so load from elsewhere falls on all of them; read the
-    /// ratios. Reports p50, p99, max and heap allocations per decision.
+    /// ratios. Each timed decision follows an untimed one on the same
+    /// backend, so that its weights are in cache as in a control loop. Reports p50, p99, max and heap allocations per decision.
     /// DPX_KERNEL=portable|avx2|avx512vnni forces the native int8 path.
     Bench {
         /// Bundle folder (or use --synth).
