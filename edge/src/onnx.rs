@@ -7,13 +7,14 @@
 //! LayerNormalization, whose approximation and sum order belong to each
 //! runtime: that is what makes tract and the native kernel agree to the bit
 //! (a few ulps apart, an int8 activation would sometimes round the other way).
-//! An int8 linear layer is QuantizeLinear (uint8, zero point 128) ->
-//! MatMulInteger (int8 weights) -> Cast -> Mul by `s_x * s_w` -> Add bias:
-//! tract and onnxruntime run the matmul on integers, and the graph computes
-//! the formulas of [`crate::quant`] that the native kernel computes.
+//! An int8 linear layer is Mul by `1 / s_x` -> QuantizeLinear (scale 1,
+//! uint8, zero point 128) -> MatMulInteger (int8 weights) -> Cast -> Mul by
+//! `s_x * s_w` -> Add bias: tract and onnxruntime run the matmul on
+//! integers, and the graph computes the formulas of [`crate::quant`] that
+//! the native kernel computes, in tract and onnxruntime alike.
 
 use crate::kernel::act::consts::*;
-use crate::quant::output_scale;
+use crate::quant::{inv_scale, output_scale};
 use dpx_shared::manifest::ACT_ZERO_POINT;
 use dpx_shared::weights::Int8Layer;
 use dpx_shared::NetSpec;
@@ -96,14 +97,19 @@ impl Builder {
         (i, o): (usize, usize),
         name: &str,
     ) -> String {
-        let sx = self.constant(&format!("{name}_act_scale"), &[], &[act_scale]);
+        // x * (1 / s_x), then QuantizeLinear with scale 1: QuantizeLinear
+        // itself divides in onnxruntime and multiplies by the reciprocal in
+        // tract, which differ in the last bit now and then.
+        let inv = self.scalar(&format!("{name}_act_inv_scale"), inv_scale(act_scale));
+        let one = self.scalar("one", 1.0);
         let zp = self.raw_constant(
             &format!("{name}_act_zero_point"),
             &[],
             DataType::Uint8,
             vec![ACT_ZERO_POINT],
         );
-        let xq = self.node("QuantizeLinear", &[x, &sx, &zp], vec![]);
+        let xs = self.node("Mul", &[x, &inv], vec![]);
+        let xq = self.node("QuantizeLinear", &[&xs, &one, &zp], vec![]);
         let raw = q.weight.iter().map(|&v| v as u8).collect();
         let w = self.raw_constant(&format!("{name}_weight_int8"), &[i, o], DataType::Int8, raw);
         let acc = self.node("MatMulInteger", &[&xq, &w, &zp], vec![]);
@@ -185,7 +191,9 @@ impl Builder {
         self.node("Mul", &[&h, &a], vec![])
     }
 
-    /// [`crate::kernel::act::erf`] of `x / sqrt 2`: clamp, two Horner chains, one division.
+    /// [`crate::kernel::act::erf`] of `x / sqrt 2`: clamp, two Horner chains,
+    /// a reciprocal (not Div, which tract turns into one and onnxruntime
+    /// does not).
     fn erf(&mut self, x: &str) -> String {
         let scale = self.scalar("erf_scale", ERF_SCALE);
         let lo = self.scalar("erf_lo", -ERF_CLAMP);
@@ -196,7 +204,8 @@ impl Builder {
         let p = self.horner(&ERF_P, &x2);
         let q = self.horner(&ERF_Q, &x2);
         let num = self.node("Mul", &[&xc, &p], vec![]);
-        self.node("Div", &[&num, &q], vec![])
+        let r = self.node("Reciprocal", &[&q], vec![]);
+        self.node("Mul", &[&num, &r], vec![])
     }
 
     fn horner(&mut self, c: &[f32], x: &str) -> String {

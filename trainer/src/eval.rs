@@ -14,8 +14,9 @@ use rand::SeedableRng;
 use serde::Serialize;
 use std::time::Duration;
 
-/// A decision as the caller sees it.
-#[derive(Debug, Clone, PartialEq)]
+/// A decision as the caller sees it; two are equal when they are the same
+/// bits (a NaN score, no critic asked, equals itself).
+#[derive(Debug, Clone)]
 pub struct Choice {
     /// The action.
     pub action: Vec<f32>,
@@ -24,6 +25,15 @@ pub struct Choice {
     /// The decider's own critic value of it (min over members); NaN when
     /// the critic was not asked.
     pub score: f32,
+}
+
+impl PartialEq for Choice {
+    fn eq(&self, other: &Self) -> bool {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        self.chosen == other.chosen
+            && bits(&self.action) == bits(&other.action)
+            && self.score.to_bits() == other.score.to_bits()
+    }
 }
 
 /// Anything that turns (observation, goal) into an action.

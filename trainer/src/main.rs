@@ -108,8 +108,12 @@ enum Command {
     /// bundle has int8 files). For every pair: identical-pick rate, largest
     /// action and value differences where the picks agree, and the mean
     /// regret (the host critic's value of the first one's action minus its
-    /// value of the second one's). Then success in the built-in environment,
-    /// native f32 and native int8 on the same episodes.
+    /// value of the second one's). Split rows compare host-f32 with a uniform
+    /// pick among its candidates (`random-pick`, the regret of no critic),
+    /// an int8 proposer and f32 critic (`int8-proposer`) and the other way
+    /// round (`int8-critic`), to show whose quantization moves the picks. Then
+    /// success in the built-in environment, native f32 and native int8 on
+    /// the same episodes.
     Parity {
         /// Bundle folder.
         #[arg(long)]
@@ -616,12 +620,17 @@ fn parity_command(
     let ctx = parity::sample_contexts(&data, contexts, seed);
     let isa = Isa::detect();
     let bar = indicatif::ProgressBar::new_spinner();
-    let picks = parity::record_backends(&b, &ctx, n, isa, |name| {
+    let recorded = parity::record_backends(&b, &ctx, n, isa, |name| {
         bar.set_message(format!("deciding with {name}"));
         bar.tick();
     })?;
     bar.finish_and_clear();
-    let pairs = parity::all_pairs(&picks);
+    let pairs = parity::all_pairs(&recorded.backends);
+    let split: Vec<_> = recorded
+        .split
+        .iter()
+        .map(|s| parity::pair(&recorded.backends[0], s))
+        .collect();
     let success = if episodes > 0 {
         let cfg = EvalConfig {
             episodes,
@@ -643,6 +652,7 @@ fn parity_command(
             "n": n,
             "native_int8_path": isa.kind().name(),
             "pairs": pairs,
+            "split": split,
             "success": success.as_ref().map(|s| serde_json::json!({
                 "f32": s.f32.success,
                 "int8": s.int8.as_ref().map(|r| r.success),
@@ -659,12 +669,12 @@ fn parity_command(
         isa.kind().name()
     );
     println!(
-        "{:<12} {:<12} {:>10} {:>16} {:>12} {:>12}",
+        "{:<12} {:<14} {:>10} {:>16} {:>12} {:>12}",
         "a", "b", "same pick", "max action diff", "max Q diff", "regret"
     );
-    for p in &pairs {
+    for p in pairs.iter().chain(&split) {
         println!(
-            "{:<12} {:<12} {:>9.1}% {:>16.2e} {:>12.2e} {:>12.2e}",
+            "{:<12} {:<14} {:>9.1}% {:>16.2e} {:>12.2e} {:>12.2e}",
             p.a,
             p.b,
             100.0 * p.same_pick,

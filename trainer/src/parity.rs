@@ -12,7 +12,7 @@ use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::Bundle;
 pub use dpx_edge::export::Contexts;
 use dpx_edge::kernel::Isa;
-use dpx_edge::Backend;
+use dpx_edge::{Backend, BackendError};
 use dpx_shared::Selection;
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;
@@ -52,7 +52,7 @@ impl Picks {
         ctx: &Contexts,
         n: usize,
     ) -> Result<Self> {
-        let choices = decide_all(d, ctx, n)?;
+        let choices = decide_all(d, ctx, n, Selection::Critic)?;
         Self::valued(name, choices, reference, ctx)
     }
 
@@ -78,13 +78,18 @@ impl Picks {
     }
 }
 
-/// `d`'s decision on every context, critic selection among `n`.
-pub fn decide_all(d: &mut dyn Decider, ctx: &Contexts, n: usize) -> Result<Vec<Choice>> {
+/// `d`'s decision on every context among `n` candidates.
+pub fn decide_all(
+    d: &mut dyn Decider,
+    ctx: &Contexts,
+    n: usize,
+    select: Selection,
+) -> Result<Vec<Choice>> {
     ctx.obs
         .iter()
         .zip(&ctx.goals)
         .enumerate()
-        .map(|(k, (o, g))| d.decide(o, g, n, Selection::Critic, k as u64))
+        .map(|(k, (o, g))| d.decide(o, g, n, select, k as u64))
         .collect()
 }
 
@@ -103,7 +108,8 @@ pub struct PairReport {
     /// same candidate (where they did not, the actions are different candidates).
     pub max_action_diff: f64,
     /// Largest difference between the two deciders' own values of their
-    /// picks (min over critic members), where both chose the same candidate.
+    /// picks (min over critic members), where both chose the same candidate;
+    /// NaN when one of them picks without its critic.
     pub max_q_diff: f64,
     /// Mean over contexts of the reference critic's value of `a`'s action
     /// minus its value of `b`'s action: what choosing like `b` costs, as
@@ -121,7 +127,9 @@ pub fn pair(a: &Picks, b: &Picks) -> PairReport {
             for (u, v) in x.action.iter().zip(&y.action) {
                 max_action = max_action.max((u - v).abs() as f64);
             }
-            max_q = max_q.max((x.score - y.score).abs() as f64);
+            // NaN (a decider that did not ask its critic) stays NaN.
+            let d = (x.score - y.score).abs() as f64;
+            max_q = if d > max_q || d.is_nan() { d } else { max_q };
         }
         regret += (a.values[k] - b.values[k]) as f64;
     }
@@ -151,29 +159,72 @@ pub fn all_pairs(picks: &[Picks]) -> Vec<PairReport> {
 /// Name of the reference backend, the trainer's own networks in candle.
 pub const HOST: &str = "host-f32";
 
-/// Records the host f32 reference (candle) and every edge backend the
-/// bundle has files for on `ctx`; `progress` is called once per backend.
+/// What [`record_backends`] returns.
+#[derive(Debug, Clone)]
+pub struct Recorded {
+    /// The host reference first, then every edge backend the bundle has files for.
+    pub backends: Vec<Picks>,
+    /// `random-pick` (the host's candidates, a uniform pick: the regret
+    /// that no critic at all costs) and, with int8 files, `int8-proposer`
+    /// (native int8 proposer, native f32 critic) and `int8-critic` (the other
+    /// way round), which tell whose quantization moves the picks.
+    pub split: Vec<Picks>,
+}
+
+/// Records the host f32 reference (candle), every edge backend the bundle
+/// has files for, and the split int8 backends on `ctx`; `progress` is
+/// called once per backend.
 pub fn record_backends(
     bundle: &Bundle,
     ctx: &Contexts,
     n: usize,
     isa: Isa,
     mut progress: impl FnMut(&str),
-) -> Result<Vec<Picks>> {
+) -> Result<Recorded> {
     let m = &bundle.manifest;
     let mut host = LocalDecider::new(m, CandleBackend::from_bundle(bundle)?)?;
     progress(HOST);
-    let choices = decide_all(&mut host, ctx, n)?;
-    let mut picks = vec![Picks::valued(HOST, choices, &mut host, ctx)?];
+    let choices = decide_all(&mut host, ctx, n, Selection::Critic)?;
+    let mut backends = vec![Picks::valued(HOST, choices, &mut host, ctx)?];
+    let random = decide_all(&mut host, ctx, n, Selection::Random)?;
+    let mut split = vec![Picks::valued("random-pick", random, &mut host, ctx)?];
     for e in EdgeBackend::ALL {
         if e.is_int8() && !bundle.has_int8() {
             continue;
         }
         progress(e.name());
         let mut d = LocalDecider::new(m, e.build(bundle, isa)?)?;
-        picks.push(Picks::record(e.name(), &mut d, &mut host, ctx, n)?);
+        backends.push(Picks::record(e.name(), &mut d, &mut host, ctx, n)?);
     }
-    Ok(picks)
+    if bundle.has_int8() {
+        let (f32, int8) = (EdgeBackend::NativeF32, EdgeBackend::NativeInt8);
+        for (name, p, c) in [("int8-proposer", int8, f32), ("int8-critic", f32, int8)] {
+            progress(name);
+            let backend = Split {
+                proposer: p.build(bundle, isa)?,
+                critic: c.build(bundle, isa)?,
+            };
+            let mut d = LocalDecider::new(m, backend)?;
+            split.push(Picks::record(name, &mut d, &mut host, ctx, n)?);
+        }
+    }
+    Ok(Recorded { backends, split })
+}
+
+/// One backend's proposer with another's critic.
+struct Split<'b> {
+    proposer: Box<dyn Backend + 'b>,
+    critic: Box<dyn Backend + 'b>,
+}
+
+impl Backend for Split<'_> {
+    fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        self.proposer.velocity(inputs, n, out)
+    }
+
+    fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
+        self.critic.critic(inputs, n, out)
+    }
 }
 
 /// Success in the built-in environment, f32 and int8 on the same episodes.

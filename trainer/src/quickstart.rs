@@ -241,7 +241,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     let mut host = LocalDecider::new(&manifest, CandleBackend::new(&proposer, &critic)?)?;
     let ctx = sample_contexts(&data, cfg.parity_contexts, cfg.seed ^ 0xc0de);
     let mut edge = IpcDecider::connect(&services[0])?;
-    let choices = decide_all(&mut host, &ctx, cfg.n)?;
+    let choices = decide_all(&mut host, &ctx, cfg.n, Selection::Critic)?;
     let host_picks = Picks::valued(HOST, choices, &mut host, &ctx)?;
     let edge_picks = Picks::record("edge-served", &mut edge, &mut host, &ctx, cfg.n)?;
     let parity = pair(&host_picks, &edge_picks);

@@ -4,6 +4,7 @@
 mod bad_input;
 mod ipc;
 mod learning;
+mod onnxruntime;
 mod parity;
 mod roundtrip;
 

@@ -14,8 +14,9 @@ use dpx_trainer::parity::{all_pairs, record_backends, sample_contexts};
 fn all_backends(bundle: &Bundle, min_int8_pick: f64) {
     let data = super::small_dataset(20, 101, 5);
     let ctx = sample_contexts(&data, 1000, 9);
-    let picks = record_backends(bundle, &ctx, 16, Isa::detect(), |_| {}).unwrap();
-    let pairs = all_pairs(&picks);
+    let recorded = record_backends(bundle, &ctx, 16, Isa::detect(), |_| {}).unwrap();
+    let pairs = all_pairs(&recorded.backends);
+    assert_eq!(recorded.split.len(), 3);
     assert_eq!(pairs.len(), 10);
     let find = |a: &str, b: &str| pairs.iter().find(|p| p.a == a && p.b == b).unwrap();
     for p in &pairs {
