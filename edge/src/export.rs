@@ -8,13 +8,17 @@
 //! input scale from the largest magnitude it takes on calibration contexts,
 //! run through the real reranker (normalization, every Euler step, every
 //! candidate), so the scales see the inputs a deployed decision produces.
+//! Hidden layers' inputs are smoothed per channel first
+//! ([`crate::quant::smooth_factor`]): LayerNorm outputs have channels of
+//! very different ranges, and one per-tensor scale left the narrow ones a
+//! few int8 steps.
 
 use crate::backend::{Backend, BackendError};
 use crate::bundle::{sha256, Bundle, BundleError, MANIFEST_BIN, MANIFEST_JSON};
 use crate::kernel::act::gelu_layer_norm;
 use crate::kernel::f32::linear;
 use crate::onnx::{self, Int8Net};
-use crate::quant::{act_scale, quantize_weight, weight_scale};
+use crate::quant::{act_scale, quantize_weight, smooth_factor, weight_scale};
 use crate::reranker::Reranker;
 use dpx_shared::manifest::{Calibration, FileEntry, FileRole, Int8Spec, Manifest, MAX_LINEAR};
 use dpx_shared::weights::{Int8Layer, Int8Weights, NativeWeights};
@@ -33,33 +37,58 @@ pub struct Contexts {
     pub goals: Vec<Vec<f32>>,
 }
 
-/// Symmetric per-channel int8 of every layer of one network.
-pub fn quantize_net(spec: &NetSpec, params: &[f32]) -> Vec<Int8Layer> {
+/// Symmetric per-channel int8 of every layer of one network, with the
+/// smoothing factors of every hidden-input layer from its calibrated
+/// largest magnitude per input channel (`max[k][c]`); returns the layers
+/// and the activation scale of each layer's (smoothed) input.
+pub fn quantize_net(
+    spec: &NetSpec,
+    params: &[f32],
+    max: &[Vec<f32>],
+) -> (Vec<Int8Layer>, Vec<f32>) {
     spec.layers()
-        .map(|s| {
+        .zip(max)
+        .enumerate()
+        .map(|(k, (s, max))| {
+            let max_all = max.iter().fold(0.0, |m: f32, v| m.max(*v));
+            let smooth: Vec<f32> = if k == 0 {
+                Vec::new()
+            } else {
+                max.iter().map(|&m| smooth_factor(m, max_all)).collect()
+            };
+            let f = |i: usize| smooth.get(i).copied().unwrap_or(1.0);
             let w = &params[s.offset..s.offset + s.input * s.output];
             let scale: Vec<f32> = (0..s.output)
                 .map(|o| {
                     let max = (0..s.input)
-                        .map(|i| w[i * s.output + o].abs())
+                        .map(|i| (w[i * s.output + o] * f(i)).abs())
                         .fold(0.0, f32::max);
                     weight_scale(max)
                 })
                 .collect();
             let weight = (0..w.len())
-                .map(|k| quantize_weight(w[k], scale[k % s.output]))
+                .map(|k| quantize_weight(w[k] * f(k / s.output), scale[k % s.output]))
                 .collect();
-            Int8Layer { weight, scale }
+            let input_max = (0..s.input).map(|i| max[i] / f(i)).fold(0.0, f32::max);
+            (
+                Int8Layer {
+                    weight,
+                    scale,
+                    smooth,
+                },
+                act_scale(input_max),
+            )
         })
-        .collect()
+        .unzip()
 }
 
-/// Runs the f32 networks while recording the largest input magnitude of every layer.
+/// Runs the f32 networks while recording the largest magnitude of every
+/// input channel of every layer.
 struct Recorder<'a> {
     manifest: &'a Manifest,
     weights: &'a NativeWeights,
-    proposer_max: Vec<f32>,
-    critic_max: Vec<Vec<f32>>,
+    proposer_max: Vec<Vec<f32>>,
+    critic_max: Vec<Vec<Vec<f32>>>,
 }
 
 fn run_recording(
@@ -68,11 +97,15 @@ fn run_recording(
     input: &[f32],
     n: usize,
     out: &mut [f32],
-    max: &mut [f32],
+    max: &mut [Vec<f32>],
 ) {
     let mut x = input[..n * spec.input as usize].to_vec();
     for (k, l) in spec.layers().enumerate() {
-        max[k] = x.iter().fold(max[k], |m, v| m.max(v.abs()));
+        for row in x.chunks_exact(l.input) {
+            for (m, v) in max[k].iter_mut().zip(row) {
+                *m = m.max(v.abs());
+            }
+        }
         let mut y = std::vec![0f32; n * l.output];
         linear(&l, params, &x, n, &mut y);
         if l.hidden {
@@ -142,12 +175,13 @@ pub fn quantize(
     let mut reranker = std::boxed::Box::new(
         Reranker::<MAX_N>::new(manifest).map_err(|e| invalid(std::format!("{e}")))?,
     );
-    let layers = |s: &NetSpec| s.layers().count();
+    let channels =
+        |s: &NetSpec| -> Vec<Vec<f32>> { s.layers().map(|l| std::vec![0.0; l.input]).collect() };
     let mut rec = Recorder {
         manifest,
         weights,
-        proposer_max: std::vec![0.0; layers(&manifest.proposer)],
-        critic_max: std::vec![std::vec![0.0; layers(&manifest.critic.net)]; weights.critics.len()],
+        proposer_max: channels(&manifest.proposer),
+        critic_max: std::vec![channels(&manifest.critic.net); weights.critics.len()],
     };
     // At least two candidates, or the critic is never asked and never calibrated.
     let candidates = candidates.clamp(2, MAX_N);
@@ -157,18 +191,22 @@ pub fn quantize(
             .decide(&mut rec, o, g, candidates, Selection::Critic, key)
             .map_err(|e| invalid(std::format!("calibration context {k}: {e}")))?;
     }
-    let scales = |max: &[f32]| -> Result<heapless::Vec<f32, MAX_LINEAR>, BundleError> {
-        heapless::Vec::from_slice(&max.iter().map(|&m| act_scale(m)).collect::<Vec<_>>())
-            .map_err(|_| invalid("more layers than MAX_LINEAR".into()))
+    let scales = |s: Vec<f32>| -> Result<heapless::Vec<f32, MAX_LINEAR>, BundleError> {
+        heapless::Vec::from_slice(&s).map_err(|_| invalid("more layers than MAX_LINEAR".into()))
     };
+    let (proposer, proposer_scales) =
+        quantize_net(&manifest.proposer, &weights.proposer, &rec.proposer_max);
+    let mut critics = Vec::new();
     let mut critic_scales = heapless::Vec::new();
-    for m in &rec.critic_max {
+    for (p, max) in weights.critics.iter().zip(&rec.critic_max) {
+        let (layers, s) = quantize_net(&manifest.critic.net, p, max);
+        critics.push(layers);
         critic_scales
-            .push(scales(m)?)
+            .push(scales(s)?)
             .map_err(|_| invalid("more critic members than MAX_ENSEMBLE".into()))?;
     }
     let spec = Int8Spec {
-        proposer_scales: scales(&rec.proposer_max)?,
+        proposer_scales: scales(proposer_scales)?,
         critic_scales,
         calibration: Calibration {
             source: heapless::String::try_from(source)
@@ -178,14 +216,7 @@ pub fn quantize(
             seed,
         },
     };
-    let int8 = Int8Weights {
-        proposer: quantize_net(&manifest.proposer, &weights.proposer),
-        critics: weights
-            .critics
-            .iter()
-            .map(|p| quantize_net(&manifest.critic.net, p))
-            .collect(),
-    };
+    let int8 = Int8Weights { proposer, critics };
     Ok((spec, int8))
 }
 

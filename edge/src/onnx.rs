@@ -7,14 +7,16 @@
 //! LayerNormalization, whose approximation and sum order belong to each
 //! runtime: that is what makes tract and the native kernel agree to the bit
 //! (a few ulps apart, an int8 activation would sometimes round the other way).
-//! An int8 linear layer is Mul by `1 / s_x` -> QuantizeLinear (scale 1,
-//! uint8, zero point 128) -> MatMulInteger (int8 weights) -> Cast -> Mul by
-//! `s_x * s_w` -> Add bias: tract and onnxruntime run the matmul on
-//! integers, and the graph computes the formulas of [`crate::quant`] that
-//! the native kernel computes, in tract and onnxruntime alike.
+//! An int8 linear layer is QuantizeLinear (scale 1, uint8, zero point 128)
+//! of its input in quantization units (the first layer multiplies by
+//! `1 / s_x`; a hidden layer's LayerNorm has it folded into gamma and beta)
+//! -> MatMulInteger (int8 weights) -> Cast -> Mul by `s_x * s_w` -> Add
+//! bias: tract and onnxruntime run the matmul on integers, and the graph
+//! computes the formulas of [`crate::quant`] that the native kernel
+//! computes, in tract and onnxruntime alike.
 
 use crate::kernel::act::consts::*;
-use crate::quant::{inv_scale, output_scale};
+use crate::quant::{fold_into_affine, inv_scale, output_scale};
 use dpx_shared::manifest::ACT_ZERO_POINT;
 use dpx_shared::weights::Int8Layer;
 use dpx_shared::NetSpec;
@@ -87,20 +89,22 @@ impl Builder {
         self.node("Add", &[&mm, &b], vec![])
     }
 
-    /// `x @ W + b` with the input quantized at `act_scale` and int8 weights.
+    /// `x @ W + b` with int8 weights and the input quantized: `x * (1 / s_x)`
+    /// for the first layer, `x` itself for hidden ones (their LayerNorm has
+    /// `1 / s_x` folded in), then QuantizeLinear with scale 1. QuantizeLinear
+    /// at scale `s_x` divides in onnxruntime and multiplies by the
+    /// reciprocal in tract, which differ in the last bit now and then.
+    #[allow(clippy::too_many_arguments)]
     fn linear_int8(
         &mut self,
         x: &str,
         q: &Int8Layer,
         act_scale: f32,
+        first: bool,
         b: &[f32],
         (i, o): (usize, usize),
         name: &str,
     ) -> String {
-        // x * (1 / s_x), then QuantizeLinear with scale 1: QuantizeLinear
-        // itself divides in onnxruntime and multiplies by the reciprocal in
-        // tract, which differ in the last bit now and then.
-        let inv = self.scalar(&format!("{name}_act_inv_scale"), inv_scale(act_scale));
         let one = self.scalar("one", 1.0);
         let zp = self.raw_constant(
             &format!("{name}_act_zero_point"),
@@ -108,7 +112,12 @@ impl Builder {
             DataType::Uint8,
             vec![ACT_ZERO_POINT],
         );
-        let xs = self.node("Mul", &[x, &inv], vec![]);
+        let xs = if first {
+            let inv = self.scalar(&format!("{name}_act_inv_scale"), inv_scale(act_scale));
+            self.node("Mul", &[x, &inv], vec![])
+        } else {
+            x.to_string()
+        };
         let xq = self.node("QuantizeLinear", &[&xs, &one, &zp], vec![]);
         let raw = q.weight.iter().map(|&v| v as u8).collect();
         let w = self.raw_constant(&format!("{name}_weight_int8"), &[i, o], DataType::Int8, raw);
@@ -157,20 +166,21 @@ impl Builder {
             let name = format!("{prefix}_l{k}");
             x = match int8 {
                 None => self.linear_f32(&x, w, b, (i, o), &name),
-                Some(q) => self.linear_int8(&x, &q.layers[k], q.act_scales[k], b, (i, o), &name),
+                Some(q) => {
+                    let (layer, scale) = (&q.layers[k], q.act_scales[k]);
+                    self.linear_int8(&x, layer, scale, k == 0, b, (i, o), &name)
+                }
             };
             if l.hidden {
                 x = self.gelu(&x);
-                let g = self.constant(
-                    &format!("{name}_ln_scale"),
-                    &[1, o],
-                    &params[off + i * o + o..off + i * o + 2 * o],
-                );
-                let bt = self.constant(
-                    &format!("{name}_ln_bias"),
-                    &[1, o],
-                    &params[off + i * o + 2 * o..off + i * o + 3 * o],
-                );
+                let mut gamma = params[off + i * o + o..off + i * o + 2 * o].to_vec();
+                let mut beta = params[off + i * o + 2 * o..off + i * o + 3 * o].to_vec();
+                if let Some(q) = int8 {
+                    let inv = inv_scale(q.act_scales[k + 1]);
+                    fold_into_affine(&mut gamma, &mut beta, &q.layers[k + 1].smooth, inv);
+                }
+                let g = self.constant(&format!("{name}_ln_scale"), &[1, o], &gamma);
+                let bt = self.constant(&format!("{name}_ln_bias"), &[1, o], &beta);
                 x = self.layer_norm(&x, o, &g, &bt, spec.layer_norm_eps);
             }
         }

@@ -51,6 +51,42 @@ pub fn output_scale(act_scale: f32, weight_scale: f32) -> f32 {
     act_scale * weight_scale
 }
 
+/// Smallest channel range the smoothing assumes, as a fraction of the layer
+/// input's largest channel: a channel that calibration never saw move would
+/// otherwise blow its weight row up past every other one in its column.
+pub const SMOOTH_FLOOR: f32 = 1e-2;
+
+/// Smoothing divisor of one input channel from its calibrated largest
+/// magnitude `max_c` and the largest of all channels `max_all`: the int8
+/// input is `x_c / f_c` and the weight row `c` is multiplied by `f_c`. The
+/// geometric mean of the two (SmoothQuant's alpha = 0.5) halves the range
+/// differences between channels. Dividing by `max_c` itself (alpha = 1)
+/// picked like f32 a little more often on the quickstart bundle but much
+/// less often on a bundle calibrated on fewer contexts: its narrow channels
+/// saturate on inputs calibration did not see.
+pub fn smooth_factor(max_c: f32, max_all: f32) -> f32 {
+    let f = libm::sqrtf(max_c.max(max_all * SMOOTH_FLOOR) * max_all);
+    if f > 0.0 {
+        f
+    } else {
+        1.0
+    }
+}
+
+/// Folds a hidden layer's input quantization into the LayerNorm that feeds
+/// it: gamma and beta are divided by the layer's smoothing factors (when it
+/// has them) and multiplied by `1 / s_x`, so that the LayerNorm writes the
+/// int8 input in quantization units, which [`quantize_unit`] rounds. No
+/// multiply is left between the LayerNorm and the rounding for a graph
+/// optimizer to fold into the affine constants in another order.
+pub fn fold_into_affine(gamma: &mut [f32], beta: &mut [f32], smooth: &[f32], inv_scale: f32) {
+    for (c, (g, b)) in gamma.iter_mut().zip(beta.iter_mut()).enumerate() {
+        let f = smooth.get(c).copied().unwrap_or(1.0);
+        *g = *g / f * inv_scale;
+        *b = *b / f * inv_scale;
+    }
+}
+
 /// Symmetric int8 of one weight.
 pub fn quantize_weight(w: f32, scale: f32) -> i8 {
     round_ties_even((w / scale).clamp(-WEIGHT_MAX, WEIGHT_MAX)) as i8
@@ -59,9 +95,15 @@ pub fn quantize_weight(w: f32, scale: f32) -> i8 {
 /// uint8 of one activation, given `inv_scale = 1 / s_x` computed in f32.
 #[inline(always)]
 pub fn quantize_act(x: f32, inv_scale: f32) -> u8 {
+    quantize_unit(x * inv_scale)
+}
+
+/// uint8 of a value already in quantization units (`x / s_x`).
+#[inline(always)]
+pub fn quantize_unit(x: f32) -> u8 {
     // max/min (not clamp) map NaN to a bound, so that the value is always
     // in range for the rounding trick and the unchecked conversion below.
-    let v = round_ties_even((x * inv_scale).max(-256.0).min(256.0));
+    let v = round_ties_even(x.max(-256.0).min(256.0));
     // SAFETY: v is an integer in [-256, 256]. The checked `as` would keep
     // the quantization loop scalar (it must handle NaN and overflow).
     let i: i32 = unsafe { v.to_int_unchecked() };

@@ -11,7 +11,7 @@ use heapless::{String, Vec};
 use serde::{Deserialize, Serialize};
 
 /// Bumped whenever a field changes meaning; the edge refuses other versions.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 /// Largest observation or goal dimension a bundle may have.
 pub const MAX_DIM: usize = 64;
 /// Largest action dimension a bundle may have.
@@ -208,8 +208,12 @@ pub struct Calibration {
 /// with `acc = sum_i (q_x[i] - 128) * q_w[i][o]` in i32, where
 /// `q_x = clamp(round_ties_even(x * (1 / s_x)) + 128, 0, 255)` (uint8,
 /// zero point [`ACT_ZERO_POINT`]) and `q_w` is symmetric int8 per output
-/// channel with scales `s_w`. GELU and LayerNorm stay f32. The activation
-/// scales `s_x` are written here; weights and `s_w` are in the
+/// channel with scales `s_w`. GELU and LayerNorm stay f32. A hidden layer's
+/// input `x` is the previous LayerNorm's output divided per channel by the
+/// layer's smoothing factors (the weights carry them); the exported graphs
+/// and the kernel fold both the factors and `1 / s_x` into that LayerNorm's
+/// gamma and beta. The activation scales `s_x` are written here;
+/// weights, `s_w` and the smoothing factors are in the
 /// [`FileRole::Int8Weights`] file.
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct Int8Spec {

@@ -16,13 +16,18 @@ pub struct NativeWeights {
 }
 
 /// One linear layer's int8 weights: symmetric, one scale per output channel,
-/// so that `w[i][o] ~ weight[i * out + o] * scale[o]`.
+/// so that `w[i][o] * smooth[i] ~ weight[i * out + o] * scale[o]`.
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct Int8Layer {
     /// `[in][out]` row-major, values in `-127..=127`.
     pub weight: Vec<i8>,
     /// Per output channel.
     pub scale: Vec<f32>,
+    /// Per input channel, the divisor of this layer's int8 input (the
+    /// previous LayerNorm's gamma and beta are divided by it, the weight rows
+    /// multiplied), so that channels of different ranges quantize alike;
+    /// empty for the first layer, whose input is not a LayerNorm's.
+    pub smooth: Vec<f32>,
 }
 
 /// The int8 weights of the proposer and each critic member, layer by layer

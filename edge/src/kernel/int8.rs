@@ -14,7 +14,7 @@ use super::Isa;
 #[cfg(target_arch = "x86_64")]
 use super::IsaKind;
 use crate::backend::BackendError;
-use crate::quant::{packed_len, padded_input, padded_output, quantize_act};
+use crate::quant::{packed_len, padded_input, padded_output, quantize_act, quantize_unit};
 use dpx_shared::manifest::{ACT_ZERO_POINT, MAX_LINEAR};
 
 /// One packed int8 linear layer, borrowed.
@@ -26,7 +26,9 @@ pub struct QLayer<'a> {
     pub output: usize,
     /// Whether GELU and LayerNorm follow.
     pub hidden: bool,
-    /// `1 / s_x` of this layer's input, computed in f32.
+    /// `1 / s_x` of this layer's input, computed in f32. The kernel uses it
+    /// for the first layer only: hidden layers have it folded into the
+    /// previous LayerNorm ([`crate::quant::fold_into_affine`]).
     pub inv_scale: f32,
     /// Weights in the [`crate::quant::pack`] layout.
     pub packed: &'a [i8],
@@ -36,7 +38,8 @@ pub struct QLayer<'a> {
     pub out_scale: &'a [f32],
     /// Bias, [`padded_output`] entries (zero past `output`).
     pub bias: &'a [f32],
-    /// LayerNorm gamma (`output` entries; empty for the last layer).
+    /// LayerNorm gamma (`output` entries; empty for the last layer), with the
+    /// next layer's input quantization folded in.
     pub gamma: &'a [f32],
     /// LayerNorm beta.
     pub beta: &'a [f32],
@@ -198,7 +201,7 @@ pub(crate) fn forward_with(
                 // LayerNorm and quantization in one pass: the normalized row is never stored.
                 let (q, pad) = act[r * ip..(r + 1) * ip].split_at_mut(l.output);
                 for (((q, v), g), b) in q.iter_mut().zip(row.iter()).zip(l.gamma).zip(l.beta) {
-                    *q = quantize_act(normalize(*v, stats, *g, *b), next.inv_scale);
+                    *q = quantize_unit(normalize(*v, stats, *g, *b));
                 }
                 pad.fill(ACT_ZERO_POINT);
             }
@@ -292,7 +295,9 @@ pub use packed::{PackedLayer, PackedNet};
 mod packed {
     use super::{QLayer, QNet};
     use crate::backend::BackendError;
-    use crate::quant::{inv_scale, output_scale, pack, packed_len, padded_output};
+    use crate::quant::{
+        fold_into_affine, inv_scale, output_scale, pack, packed_len, padded_output,
+    };
     use dpx_shared::weights::Int8Layer;
     use dpx_shared::NetSpec;
     use std::vec::Vec;
@@ -336,9 +341,16 @@ mod packed {
                 return Err(BackendError::Params);
             }
             let mut layers = Vec::with_capacity(shapes.len());
-            for ((s, q), &sx) in shapes.iter().zip(int8).zip(act_scales) {
+            for (k, ((s, q), &sx)) in shapes.iter().zip(int8).zip(act_scales).enumerate() {
                 let (i, o) = (s.input, s.output);
-                if q.weight.len() != i * o || q.scale.len() != o || !(sx.is_finite() && sx > 0.0) {
+                // Smoothing divides a LayerNorm's output: none before the first layer.
+                let smooth_ok = (q.smooth.is_empty() || (k > 0 && q.smooth.len() == i))
+                    && q.smooth.iter().all(|f| f.is_finite() && *f > 0.0);
+                if q.weight.len() != i * o
+                    || q.scale.len() != o
+                    || !smooth_ok
+                    || !(sx.is_finite() && sx > 0.0)
+                {
                     return Err(BackendError::Params);
                 }
                 let op = padded_output(o);
@@ -372,6 +384,11 @@ mod packed {
                     gamma,
                     beta,
                 });
+            }
+            for (k, q) in int8.iter().enumerate().skip(1) {
+                let prev = &mut layers[k - 1];
+                let inv = inv_scale(act_scales[k]);
+                fold_into_affine(&mut prev.gamma, &mut prev.beta, &q.smooth, inv);
             }
             let net = Self {
                 layers,
@@ -418,9 +435,11 @@ mod tests {
         ((k.wrapping_mul(2_654_435_761).wrapping_add(salt * 97) >> 7) % 2001) as f32 / 1000.0 - 1.0
     }
 
+    /// Symmetric int8 layers, with smoothing factors on every hidden input.
     fn int8_layers(spec: &NetSpec, params: &[f32]) -> Vec<Int8Layer> {
         spec.layers()
-            .map(|s| {
+            .enumerate()
+            .map(|(k, s)| {
                 let w = &params[s.offset..s.offset + s.input * s.output];
                 let scale: Vec<f32> = (0..s.output)
                     .map(|o| {
@@ -434,7 +453,16 @@ mod tests {
                 let weight = (0..s.input * s.output)
                     .map(|k| quantize_weight(w[k], scale[k % s.output]))
                     .collect();
-                Int8Layer { weight, scale }
+                let smooth = if k == 0 {
+                    Vec::new()
+                } else {
+                    (0..s.input).map(|c| 0.5 + (val(c, 5) + 1.0)).collect()
+                };
+                Int8Layer {
+                    weight,
+                    scale,
+                    smooth,
+                }
             })
             .collect()
     }
@@ -543,5 +571,12 @@ mod tests {
         assert!(PackedNet::new(&spec, &params, &int8[..1], &[1.0]).is_err());
         assert!(PackedNet::new(&spec, &params, &int8, &[1.0, f32::NAN]).is_err());
         assert!(PackedNet::new(&spec, &params[1..], &int8, &[1.0, 1.0]).is_err());
+        let mut first_smoothed = int8.clone();
+        first_smoothed[0].smooth = std::vec![1.0; 6];
+        assert!(PackedNet::new(&spec, &params, &first_smoothed, &[1.0, 1.0]).is_err());
+        let mut zero_factor = int8.clone();
+        zero_factor[1].smooth[3] = 0.0;
+        assert!(PackedNet::new(&spec, &params, &zero_factor, &[1.0, 1.0]).is_err());
+        assert!(PackedNet::new(&spec, &params, &int8, &[1.0, 1.0]).is_ok());
     }
 }

@@ -44,18 +44,17 @@ fn all_backends(bundle: &Bundle, min_int8_pick: f64) {
 fn every_backend_pair_on_a_fresh_bundle() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[64, 64], 3).unwrap();
-    // Untrained critics score candidates nearly alike, so int8 flips more
-    // picks than on a trained bundle (87% measured).
-    all_backends(&Bundle::load(dir.path()).unwrap(), 0.8);
+    // 88.9% measured.
+    all_backends(&Bundle::load(dir.path()).unwrap(), 0.85);
 }
 
 #[test]
 fn every_backend_pair_on_the_committed_quickstart_bundle() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium");
-    // Issue 3 asks 95%; the quickstart bundle gets 49.7% with max-abs
-    // calibrated int8 (its critic's candidate values differ by less than
-    // the quantization error): this pins the measured state, not the goal.
-    all_backends(&Bundle::load(&dir).unwrap(), 0.4);
+    // Issue 3 asks 95%; the quickstart bundle gets 58.4% here (its critic's best
+    // candidates differ by less than the int8 error; `dpx parity` shows the
+    // int8 critic alone costs that much): this pins the measured state.
+    all_backends(&Bundle::load(&dir).unwrap(), 0.55);
 }
 
 #[test]
