@@ -625,12 +625,6 @@ fn parity_command(
         bar.tick();
     })?;
     bar.finish_and_clear();
-    let pairs = parity::all_pairs(&recorded.backends);
-    let split: Vec<_> = recorded
-        .split
-        .iter()
-        .map(|s| parity::pair(&recorded.backends[0], s))
-        .collect();
     let success = if episodes > 0 {
         let cfg = EvalConfig {
             episodes,
@@ -645,34 +639,20 @@ fn parity_command(
     } else {
         None
     };
+    let report = parity::ParityReport::new(&b, n, isa, &recorded, success);
     if json {
-        let out = serde_json::json!({
-            "bundle": dir.display().to_string(),
-            "contexts": contexts,
-            "n": n,
-            "native_int8_path": isa.kind().name(),
-            "pairs": pairs,
-            "split": split,
-            "success": success.as_ref().map(|s| serde_json::json!({
-                "f32": s.f32.success,
-                "int8": s.int8.as_ref().map(|r| r.success),
-                "episodes": s.f32.episodes,
-                "per_task": { "f32": s.f32.per_task, "int8": s.int8.as_ref().map(|r| &r.per_task) },
-            })),
-        });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
     println!(
-        "{} contexts, N = {n}, native int8 path {}",
-        contexts,
-        isa.kind().name()
+        "{contexts} contexts, N = {n}, native int8 path {}",
+        report.native_int8_path
     );
     println!(
         "{:<12} {:<14} {:>10} {:>16} {:>12} {:>12}",
         "a", "b", "same pick", "max action diff", "max Q diff", "regret"
     );
-    for p in pairs.iter().chain(&split) {
+    for p in report.pairs.iter().chain(&report.split) {
         println!(
             "{:<12} {:<14} {:>9.1}% {:>16.2e} {:>12.2e} {:>12.2e}",
             p.a,
@@ -683,17 +663,15 @@ fn parity_command(
             p.regret_mean
         );
     }
-    if let Some(s) = success {
-        let pct = |r: &dpx_trainer::eval::EvalResult| {
-            format!("{:.1}% {:?}", 100.0 * r.success, r.per_task)
-        };
+    if let Some(s) = &report.success {
         println!(
-            "success over {} episodes: f32 {}",
-            s.f32.episodes,
-            pct(&s.f32)
+            "success over {} episodes: f32 {:.1}% {:?}",
+            s.episodes,
+            100.0 * s.f32,
+            s.per_task.f32
         );
-        if let Some(i) = &s.int8 {
-            println!("{:>28} int8 {}", "", pct(i));
+        if let (Some(i), Some(t)) = (s.int8, &s.per_task.int8) {
+            println!("{:>30} int8 {:.1}% {t:?}", "", 100.0 * i);
         }
     }
     Ok(())

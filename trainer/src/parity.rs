@@ -44,7 +44,8 @@ pub struct Picks {
 
 impl Picks {
     /// Runs `d` on `ctx` with `n` candidates, then scores its actions with
-    /// `reference` (which may be the same decider, borrowed afterwards).
+    /// `reference` (for the reference's own picks: [`decide_all`], then
+    /// [`Picks::valued`]).
     pub fn record<B: Backend>(
         name: &str,
         d: &mut dyn Decider,
@@ -227,17 +228,31 @@ impl Backend for Split<'_> {
     }
 }
 
-/// Success in the built-in environment, f32 and int8 on the same episodes.
+/// Success in the built-in environment, native f32 and native int8 on the
+/// same episodes.
 #[derive(Debug, Clone, Serialize)]
 pub struct SuccessReport {
+    /// Mean success, native f32.
+    pub f32: f64,
+    /// Mean success, native int8 (absent without int8 files).
+    pub int8: Option<f64>,
+    /// Episodes per backend.
+    pub episodes: usize,
+    /// Success per task.
+    pub per_task: PerTask,
+}
+
+/// Success per task of each backend.
+#[derive(Debug, Clone, Serialize)]
+pub struct PerTask {
     /// Native f32.
-    pub f32: EvalResult,
-    /// Native int8 (absent without int8 files).
-    pub int8: Option<EvalResult>,
+    pub f32: Vec<f64>,
+    /// Native int8.
+    pub int8: Option<Vec<f64>>,
 }
 
 /// Runs `dpx eval`'s protocol with native f32 and, if the bundle has it,
-/// native int8.
+/// native int8; `progress` is called once per episode.
 pub fn success(
     bundle: &Bundle,
     maze: &PointMaze,
@@ -256,5 +271,54 @@ pub fn success(
     } else {
         None
     };
-    Ok(SuccessReport { f32, int8 })
+    Ok(SuccessReport {
+        f32: f32.success,
+        int8: int8.as_ref().map(|r| r.success),
+        episodes: f32.episodes,
+        per_task: PerTask {
+            f32: f32.per_task,
+            int8: int8.map(|r| r.per_task),
+        },
+    })
+}
+
+/// What `dpx parity --json` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct ParityReport {
+    /// Bundle folder.
+    pub bundle: String,
+    /// Contexts compared.
+    pub contexts: usize,
+    /// Candidates per decision.
+    pub n: usize,
+    /// The native int8 kernel path that ran.
+    pub native_int8_path: &'static str,
+    /// Every pair of backends.
+    pub pairs: Vec<PairReport>,
+    /// The host reference against each split row of [`Recorded::split`].
+    pub split: Vec<PairReport>,
+    /// Success in the built-in environment, when asked for.
+    pub success: Option<SuccessReport>,
+}
+
+impl ParityReport {
+    /// Pairs up what [`record_backends`] recorded.
+    pub fn new(
+        bundle: &Bundle,
+        n: usize,
+        isa: Isa,
+        recorded: &Recorded,
+        success: Option<SuccessReport>,
+    ) -> Self {
+        let host = &recorded.backends[0];
+        Self {
+            bundle: bundle.dir.display().to_string(),
+            contexts: host.choices.len(),
+            n,
+            native_int8_path: isa.kind().name(),
+            pairs: all_pairs(&recorded.backends),
+            split: recorded.split.iter().map(|s| pair(host, s)).collect(),
+            success,
+        }
+    }
 }

@@ -6,7 +6,9 @@ use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::Bundle;
 use dpx_edge::kernel::Isa;
 use dpx_tests::random_bundle;
-use dpx_trainer::parity::{all_pairs, record_backends, sample_contexts};
+use dpx_trainer::env::PointMaze;
+use dpx_trainer::eval::EvalConfig;
+use dpx_trainer::parity::{all_pairs, record_backends, sample_contexts, success, ParityReport};
 
 /// Every backend on `bundle` over 1000 contexts (N = 16): the f32 ones
 /// pick alike and agree to 1e-4, the two int8 ones agree to the bit, and
@@ -90,4 +92,48 @@ fn native_int8_and_tract_int8_compute_the_same_batch() {
     );
     // ...and int8 is an approximation of f32, not a copy of it.
     assert!(diff(&outs[0], &outs[2]) > 1e-4);
+}
+
+#[test]
+fn the_parity_report_has_the_documented_json_shape() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[32, 32], 8).unwrap();
+    let bundle = Bundle::load(dir.path()).unwrap();
+    let ctx = sample_contexts(&super::small_dataset(5, 101, 2), 40, 1);
+    let isa = Isa::detect();
+    let recorded = record_backends(&bundle, &ctx, 8, isa, |_| {}).unwrap();
+    let maze = PointMaze::new("pointmaze-medium").unwrap();
+    let cfg = EvalConfig {
+        episodes: 1,
+        tasks: (1..=5).collect(),
+        seed: 3,
+    };
+    let success = success(&bundle, &maze, 8, &cfg, isa, || {}).unwrap();
+    let report = ParityReport::new(&bundle, 8, isa, &recorded, Some(success));
+    let json = serde_json::to_value(&report).unwrap();
+    let names = [
+        "host-f32",
+        "native-f32",
+        "native-int8",
+        "tract-f32",
+        "tract-int8",
+    ];
+    let pairs = json["pairs"].as_array().unwrap();
+    assert_eq!(pairs.len(), 10);
+    for (k, p) in pairs.iter().enumerate() {
+        let (a, b) = (p["a"].as_str().unwrap(), p["b"].as_str().unwrap());
+        assert!(names.contains(&a) && names.contains(&b) && a != b, "{p}");
+        assert!(pairs[..k]
+            .iter()
+            .all(|q| (q["a"] != p["a"]) || (q["b"] != p["b"])));
+        for key in ["same_pick", "max_action_diff", "max_q_diff", "regret_mean"] {
+            assert!(p[key].as_f64().unwrap().is_finite(), "{key} in {p}");
+        }
+    }
+    assert_eq!(json["split"].as_array().unwrap().len(), 3);
+    for key in ["f32", "int8"] {
+        let s = json["success"][key].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&s), "{json}");
+    }
+    assert_eq!(json["success"]["episodes"], 5);
 }
