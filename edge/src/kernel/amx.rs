@@ -98,12 +98,12 @@ pub unsafe fn forward_amx(
     )
 }
 
-/// The int8 matmul of one layer on `n` packed u8 rows (any `n`; the
-/// forward pass sends it 8 or more). Per block of up to
-/// 32 rows, one tile configuration; per 32-column strip, every full K step
-/// of 64 inputs is two weight tile loads and four TDPBUSD. The remaining
-/// inputs (fewer than 64: the ragged first layer) are added with VPDPBUSD
-/// to the stored sums before they are dequantized.
+/// The int8 matmul of one layer on `n` packed u8 rows (any `n`; the forward
+/// pass sends it 8 or more). Per block of up to 32 rows, one tile
+/// configuration; per 32-column strip, every full K step of 64 inputs is two
+/// weight tile loads and four TDPBUSD. The remaining inputs (fewer than 64:
+/// the ragged first layer) are added with VPDPBUSD to the stored sums before
+/// they are dequantized.
 ///
 /// # Safety
 /// As [`forward_amx`].
