@@ -25,6 +25,8 @@ use std::vec::Vec;
 pub struct BenchRow {
     /// Backend name (`native-int8`, `tract-f32`, ...).
     pub backend: String,
+    /// The int8 kernel path of a `native-int8` row (`amx`, `avx512vnni`, ...).
+    pub kernel: Option<&'static str>,
     /// Candidates per decision.
     pub n: usize,
     /// Median decision time.
@@ -141,15 +143,25 @@ pub fn run(
     backends: &[EdgeBackend],
     ns: &[usize],
     rounds: usize,
-    isa: Isa,
+    kernels: &[Isa],
     allocations: &dyn Fn() -> u64,
     mut progress: impl FnMut(),
 ) -> Result<Vec<BenchRow>, BundleError> {
     let m = &bundle.manifest;
     let invalid = |reason: String| BundleError::Invalid { reason };
+    let first = *kernels
+        .first()
+        .ok_or_else(|| invalid("no kernel path to time".into()))?;
+    // native-int8 once per kernel path, side by side like the backends.
     let mut built = Vec::new();
     for &b in backends {
-        built.push((b, b.build(bundle, isa)?));
+        if b == EdgeBackend::NativeInt8 {
+            for &isa in kernels {
+                built.push((b, Some(isa.kind().name()), b.build(bundle, isa)?));
+            }
+        } else {
+            built.push((b, None, b.build(bundle, first)?));
+        }
     }
     let mut reranker =
         std::boxed::Box::new(Reranker::<MAX_N>::new(m).map_err(|e| invalid(std::format!("{e}")))?);
@@ -183,7 +195,7 @@ pub fn run(
         let warmup = 5;
         for round in 0..warmup + rounds {
             let c = round % obs.len();
-            for (k, (_, backend)) in built.iter_mut().enumerate() {
+            for (k, (_, _, backend)) in built.iter_mut().enumerate() {
                 // An untimed decision first, so that the timed one finds the
                 // backend's weights in cache as in a loop that runs only it
                 // (the backend before it in the round has evicted them).
@@ -205,12 +217,13 @@ pub fn run(
             }
             progress();
         }
-        for (k, (b, _)) in built.iter().enumerate() {
+        for (k, (b, kernel, _)) in built.iter().enumerate() {
             let t = &mut times[k];
             t.sort_by(f64::total_cmp);
             let pct = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
             rows.push(BenchRow {
                 backend: b.name().into(),
+                kernel: *kernel,
                 n,
                 p50_us: pct(0.5),
                 p99_us: pct(0.99),

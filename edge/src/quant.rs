@@ -59,8 +59,8 @@ pub const SMOOTH_FLOOR: f32 = 1e-2;
 /// Smoothing divisor of one input channel from its calibrated largest
 /// magnitude `max_c` and the largest of all channels `max_all`: the int8
 /// input is `x_c / f_c` and the weight row `c` is multiplied by `f_c`. The
-/// geometric mean of the two (SmoothQuant's alpha = 0.5) halves the range
-/// differences between channels. Dividing by `max_c` itself (alpha = 1)
+/// geometric mean of the two (SmoothQuant's alpha = 0.5) takes the square root
+/// of the range ratios between channels. Dividing by `max_c` itself (alpha = 1)
 /// picked like f32 a little more often on the quickstart bundle but much
 /// less often on a bundle calibrated on fewer contexts: its narrow channels
 /// saturate on inputs calibration did not see.

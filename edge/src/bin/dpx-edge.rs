@@ -6,7 +6,7 @@ use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bench::{self, BenchRow};
 use dpx_edge::bundle::Bundle;
 use dpx_edge::ipc::Server;
-use dpx_edge::kernel::Isa;
+use dpx_edge::kernel::{Isa, IsaKind};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -90,6 +90,10 @@ enum Command {
         /// Backends to time (default: all that the bundle has files for).
         #[arg(long, value_enum, value_delimiter = ',')]
         backends: Vec<EdgeBackend>,
+        /// Native int8 kernel paths to time side by side, one row each
+        /// (portable, avx2, avx512vnni, amx; default: the one detected).
+        #[arg(long, value_delimiter = ',')]
+        kernels: Vec<String>,
         /// Also run onnxruntime (Python, CPU, one thread) on the same ONNX
         /// files and batched decision, via scripts/ort_bench.py.
         #[arg(long)]
@@ -115,8 +119,18 @@ fn main() -> Result<()> {
             rounds,
             backends,
             with_onnxruntime,
+            kernels,
             json,
-        } => bench_command(bundle, synth, &n, rounds, &backends, with_onnxruntime, json),
+        } => bench_command(
+            bundle,
+            synth,
+            &n,
+            rounds,
+            &backends,
+            &kernels,
+            with_onnxruntime,
+            json,
+        ),
         Command::Serve {
             bundle,
             service,
@@ -145,6 +159,7 @@ fn bench_command(
     ns: &[usize],
     rounds: usize,
     only: &[EdgeBackend],
+    kernels: &[String],
     with_onnxruntime: bool,
     json: bool,
 ) -> Result<()> {
@@ -177,13 +192,30 @@ fn bench_command(
         })
         .collect();
     let isa = Isa::detect();
+    let kernels = if kernels.is_empty() {
+        vec![isa]
+    } else {
+        kernels
+            .iter()
+            .map(|name| {
+                IsaKind::ALL
+                    .into_iter()
+                    .find(|k| k.name() == name)
+                    .with_context(|| format!("unknown kernel path '{name}'"))
+                    .and_then(|k| {
+                        Isa::if_supported(k)
+                            .with_context(|| format!("this CPU cannot run the {name} path"))
+                    })
+            })
+            .collect::<Result<Vec<_>>>()?
+    };
     let bar = indicatif::ProgressBar::new((ns.len() * (rounds + 5)) as u64);
     let mut rows = bench::run(
         &b,
         &backends,
         ns,
         rounds,
-        isa,
+        &kernels,
         &|| ALLOCATIONS.load(Ordering::Relaxed),
         || bar.inc(1),
     )?;
@@ -204,13 +236,17 @@ fn bench_command(
     } else {
         println!("native int8 path: {}", isa.kind().name());
         println!(
-            "{:<16} {:>4} {:>10} {:>10} {:>10} {:>12}",
+            "{:<24} {:>4} {:>10} {:>10} {:>10} {:>12}",
             "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec"
         );
         for r in &rows {
+            let name = match r.kernel {
+                Some(k) if kernels.len() > 1 => format!("{} ({k})", r.backend),
+                _ => r.backend.clone(),
+            };
             println!(
-                "{:<16} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1}",
-                r.backend, r.n, r.p50_us, r.p99_us, r.max_us, r.allocs_per_decision
+                "{:<24} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1}",
+                name, r.n, r.p50_us, r.p99_us, r.max_us, r.allocs_per_decision
             );
         }
     }
@@ -250,6 +286,7 @@ fn onnxruntime_rows(dir: &std::path::Path, ns: &[usize], rounds: usize) -> Resul
         .into_iter()
         .map(|r| BenchRow {
             backend: r.backend,
+            kernel: None,
             n: r.n,
             p50_us: r.p50_us,
             p99_us: r.p99_us,

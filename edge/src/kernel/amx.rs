@@ -23,9 +23,10 @@ const TILE_ROWS: usize = 16;
 const BLOCK_ROWS: usize = 2 * TILE_ROWS;
 
 /// Fewer rows than this go to the VPDPBUSD matmul: a tile pass costs its
-/// weight loads whatever its rows, and below 8 rows VNNI was faster
-/// (measured with `dpx-edge bench --synth paper --n 1,2,4,8,16`, both paths).
-const AMX_MIN_ROWS: usize = 8;
+/// weight loads whatever its rows, and VNNI was faster at 8 rows and slower
+/// at 12 (`dpx-edge bench --synth paper --n 8,12,16 --backends native-int8
+/// --kernels amx,avx512vnni`, before this threshold).
+const AMX_MIN_ROWS: usize = 12;
 
 /// Columns of one output strip: two 16-column accumulator tiles.
 const STRIP: usize = 32;
