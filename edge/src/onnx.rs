@@ -191,7 +191,7 @@ impl Builder {
         self.constant(hint, &[], &[v])
     }
 
-    /// [`crate::kernel::act::gelu`] node for operation: `(x * 0.5) * (erf(x) + 1)`.
+    /// [`crate::kernel::act::gelu`], one node per operation: `(x * 0.5) * (erf(x) + 1)`.
     fn gelu(&mut self, x: &str) -> String {
         let e = self.erf(x);
         let one = self.scalar("one", 1.0);
@@ -239,7 +239,7 @@ impl Builder {
         self.node("Cast", &[x], vec![attr_int("to", to as i64)])
     }
 
-    /// [`crate::kernel::act::gelu_stats`] and [`crate::kernel::act::normalize`] node for operation over
+    /// [`crate::kernel::act::gelu_stats`] and [`crate::kernel::act::normalize`], one node per operation, over
     /// rows of width `w`, instead of one LayerNormalization node whose sum
     /// order is the runtime's.
     fn layer_norm(&mut self, x: &str, w: usize, gamma: &str, beta: &str, eps: f32) -> String {
