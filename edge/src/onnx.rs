@@ -239,9 +239,9 @@ impl Builder {
         self.node("Cast", &[x], vec![attr_int("to", to as i64)])
     }
 
-    /// [`crate::kernel::act::gelu_stats`] and [`crate::kernel::act::normalize`], one node per operation, over
-    /// rows of width `w`, instead of one LayerNormalization node whose sum
-    /// order is the runtime's.
+    /// [`crate::kernel::act::gelu_stats`] and [`crate::kernel::act::normalize`],
+    /// one node per operation, over rows of width `w`, instead of one
+    /// LayerNormalization node whose sum order is the runtime's.
     fn layer_norm(&mut self, x: &str, w: usize, gamma: &str, beta: &str, eps: f32) -> String {
         let inv_w = self.scalar("inv_width", 1.0 / w as f32);
         let x64 = self.cast(x, DataType::Double);
