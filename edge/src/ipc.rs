@@ -72,6 +72,35 @@ fn quiet_logs() {
 /// Ports every client and server may hold at once.
 const MAX_PORTS: usize = 32;
 
+/// `CLOCK_MONOTONIC` now, in nanoseconds: the clock of
+/// [`DecisionRequest::deadline_ns`], the same in every process on the
+/// machine (Python: `time.monotonic_ns()`).
+pub fn monotonic_ns() -> u64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec, which `t` is.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+/// Recent decision time per N, to answer [`Status::WouldMiss`] before
+/// computing: a moving average (weight 1/8 for the newest), 0 until the
+/// first decision at that N.
+struct ComputeTimes([u64; MAX_N + 1]);
+
+impl ComputeTimes {
+    fn estimate(&self, n: usize) -> u64 {
+        self.0[n]
+    }
+
+    fn record(&mut self, n: usize, ns: u64) {
+        let e = &mut self.0[n];
+        *e = if *e == 0 { ns } else { (*e * 7 + ns) / 8 };
+    }
+}
+
 /// Serves decisions for one bundle until the process is signalled.
 pub struct Server<B: Backend> {
     node: Node<ipc::Service>,
@@ -83,6 +112,7 @@ pub struct Server<B: Backend> {
     obs_dim: usize,
     goal_dim: usize,
     default_n: usize,
+    compute: ComputeTimes,
     served: u64,
 }
 
@@ -123,6 +153,7 @@ impl<B: Backend> Server<B> {
             obs_dim: manifest.obs_dim as usize,
             goal_dim: manifest.goal_dim as usize,
             default_n: manifest.default_n as usize,
+            compute: ComputeTimes([0; MAX_N + 1]),
             served: 0,
         })
     }
@@ -168,23 +199,38 @@ impl<B: Backend> Server<B> {
             Ok(v) => v,
             Err(status) => return DecisionResponse::status_only(req.seq, status),
         };
+        let deadline = req.deadline_ns;
+        let start = monotonic_ns();
+        if deadline != 0 {
+            if start >= deadline {
+                return DecisionResponse::status_only(req.seq, Status::DeadlinePassed);
+            }
+            if self.compute.estimate(n) > deadline - start {
+                return DecisionResponse::status_only(req.seq, Status::WouldMiss);
+            }
+        }
         let obs = &req.obs[..self.obs_dim];
         let goal = &req.goal[..self.goal_dim];
-        match self
+        let decided = self
             .reranker
-            .decide(&mut self.backend, obs, goal, n, select, req.noise_key)
-        {
-            Ok(d) => DecisionResponse {
-                version: WIRE_VERSION,
-                status: Status::Ok as u32,
-                seq: req.seq,
-                action_len: d.action_len as u32,
-                chosen: d.chosen as u32,
-                n: d.n as u32,
-                score: d.score,
-                compute_ns: 0,
-                action: d.action,
-            },
+            .decide(&mut self.backend, obs, goal, n, select, req.noise_key);
+        let done = monotonic_ns();
+        match decided {
+            Ok(d) => {
+                self.compute.record(n, done - start);
+                let late = deadline != 0 && done > deadline;
+                DecisionResponse {
+                    version: WIRE_VERSION,
+                    status: if late { Status::Late } else { Status::Ok } as u32,
+                    seq: req.seq,
+                    action_len: d.action_len as u32,
+                    chosen: d.chosen as u32,
+                    n: d.n as u32,
+                    score: d.score,
+                    compute_ns: 0,
+                    action: d.action,
+                }
+            }
             Err(e) => DecisionResponse::status_only(req.seq, decide_status(e)),
         }
     }

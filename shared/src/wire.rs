@@ -11,7 +11,7 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use crate::manifest::{MAX_ACTION, MAX_DIM};
 
 /// Version of the wire layout; a request with another version is refused.
-pub const WIRE_VERSION: u32 = 1;
+pub const WIRE_VERSION: u32 = 2;
 /// Largest number of candidates a request may ask for.
 pub const MAX_N: usize = 64;
 
@@ -54,6 +54,15 @@ pub enum Status {
     BadSelect = 5,
     /// The server failed to compute (backend error).
     Internal = 6,
+    /// `deadline_ns` had passed when the server took the request; nothing
+    /// was computed.
+    DeadlinePassed = 7,
+    /// The server's recent decisions at this N took longer than the time
+    /// left before `deadline_ns`; nothing was computed (answered at once, so
+    /// that the client can fall back in time).
+    WouldMiss = 8,
+    /// The action is valid but was finished after `deadline_ns`.
+    Late = 9,
 }
 
 impl Status {
@@ -66,6 +75,9 @@ impl Status {
             3 => Self::NonFinite,
             4 => Self::BadN,
             5 => Self::BadSelect,
+            7 => Self::DeadlinePassed,
+            8 => Self::WouldMiss,
+            9 => Self::Late,
             _ => Self::Internal,
         }
     }
@@ -92,6 +104,10 @@ pub struct DecisionRequest {
     pub seq: u64,
     /// Stream of the candidate noise (see [`crate::noise`]).
     pub noise_key: u64,
+    /// When the answer stops being useful: `CLOCK_MONOTONIC` time in
+    /// nanoseconds (the clock every process on the machine shares); 0 for
+    /// no deadline.
+    pub deadline_ns: u64,
     /// Observation, first `obs_len` entries valid.
     pub obs: [f32; MAX_DIM],
     /// Goal, first `goal_len` entries valid.
@@ -149,12 +165,19 @@ impl DecisionRequest {
             reserved: 0,
             seq,
             noise_key,
+            deadline_ns: 0,
             obs: [0.0; MAX_DIM],
             goal: [0.0; MAX_DIM],
         };
         r.obs[..obs.len()].copy_from_slice(obs);
         r.goal[..goal.len()].copy_from_slice(goal);
         Some(r)
+    }
+
+    /// The same request with a deadline (`CLOCK_MONOTONIC` nanoseconds).
+    pub const fn with_deadline(mut self, deadline_ns: u64) -> Self {
+        self.deadline_ns = deadline_ns;
+        self
     }
 
     /// Checks the request against a bundle's dims and the server's largest N.
@@ -212,7 +235,7 @@ impl DecisionResponse {
 }
 
 // The layout is a contract with other languages: pin it.
-const _: () = assert!(core::mem::size_of::<DecisionRequest>() == 40 + 2 * 4 * MAX_DIM);
+const _: () = assert!(core::mem::size_of::<DecisionRequest>() == 48 + 2 * 4 * MAX_DIM);
 const _: () = assert!(core::mem::size_of::<DecisionResponse>() == 40 + 4 * MAX_ACTION);
 const _: () = assert!(core::mem::align_of::<DecisionRequest>() == 8);
 
@@ -259,6 +282,9 @@ mod tests {
             Status::BadN,
             Status::BadSelect,
             Status::Internal,
+            Status::DeadlinePassed,
+            Status::WouldMiss,
+            Status::Late,
         ] {
             assert_eq!(Status::from_u32(s as u32), s);
         }

@@ -3,7 +3,7 @@
 //! bit; every kind of bad request gets its status and the server goes on.
 
 use dpx_edge::bundle::Bundle;
-use dpx_edge::ipc::Client;
+use dpx_edge::ipc::{monotonic_ns, Client};
 use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
 use dpx_tests::{edge_binary, random_bundle, unique_service};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
@@ -85,4 +85,58 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     assert!(out.status.success(), "{:?}", out.status);
     let line: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(line["served"], 150 + 7);
+}
+
+/// A served network slow enough (3 x 512, N = 64) that a decision takes
+/// milliseconds, so that deadlines around it are not a race with the IPC.
+#[test]
+fn deadlines_get_their_statuses_and_the_server_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[512, 512, 512], 4).unwrap();
+    let service = unique_service("deadline");
+    let mut child = Command::new(edge_binary())
+        .args(["serve", "--service", &service, "--bundle"])
+        .arg(dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("dpx-edge built by cargo test");
+    let mut client = Client::connect(&service, Duration::from_secs(10)).unwrap();
+    let wait = Duration::from_secs(10);
+    let req = |seq, deadline| {
+        DecisionRequest::new(seq, &[1.0, 2.0], &[3.0, 4.0], 64, Selection::Critic, 1)
+            .unwrap()
+            .with_deadline(deadline)
+    };
+
+    // No estimate yet at N = 64: the server computes, and finishes late.
+    let late = client
+        .decide(&req(1, monotonic_ns() + 2_000_000), wait)
+        .unwrap();
+    assert_eq!(late.status(), Status::Late, "{late:?}");
+    assert!(late.compute_ns > 2_000_000 && late.action_len == 2);
+    // Now it knows: half that time left is refused at once.
+    let t0 = monotonic_ns();
+    let refused = client
+        .decide(&req(2, t0 + late.compute_ns / 2), wait)
+        .unwrap();
+    assert_eq!(refused.status(), Status::WouldMiss, "{refused:?}");
+    assert!(
+        monotonic_ns() - t0 < late.compute_ns / 2,
+        "answered before the deadline"
+    );
+    let passed = client.decide(&req(3, 1), wait).unwrap();
+    assert_eq!(passed.status(), Status::DeadlinePassed);
+    let ok = client
+        .decide(&req(4, monotonic_ns() + 10_000_000_000), wait)
+        .unwrap();
+    assert_eq!(ok.status(), Status::Ok);
+    assert_eq!(
+        ok.action[..2],
+        late.action[..2],
+        "same request, same action"
+    );
+
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    assert!(child.wait().unwrap().success());
 }

@@ -29,11 +29,64 @@ fn manifest_round_trips_through_postcard_and_json() {
 
 #[test]
 fn wire_layout_is_pinned() {
-    assert_eq!(std::mem::size_of::<DecisionRequest>(), 552);
-    assert_eq!(std::mem::size_of::<DecisionResponse>(), 104);
-    assert_eq!(std::mem::offset_of!(DecisionRequest, seq), 24);
-    assert_eq!(std::mem::offset_of!(DecisionRequest, obs), 40);
-    assert_eq!(std::mem::offset_of!(DecisionResponse, action), 40);
+    // docs/wire.md lists these; a change here is a new wire version.
+    use std::mem::{align_of, offset_of, size_of};
+    assert_eq!(
+        (size_of::<DecisionRequest>(), align_of::<DecisionRequest>()),
+        (560, 8)
+    );
+    assert_eq!(
+        [
+            offset_of!(DecisionRequest, version),
+            offset_of!(DecisionRequest, obs_len),
+            offset_of!(DecisionRequest, goal_len),
+            offset_of!(DecisionRequest, n),
+            offset_of!(DecisionRequest, select),
+            offset_of!(DecisionRequest, reserved),
+            offset_of!(DecisionRequest, seq),
+            offset_of!(DecisionRequest, noise_key),
+            offset_of!(DecisionRequest, deadline_ns),
+            offset_of!(DecisionRequest, obs),
+            offset_of!(DecisionRequest, goal),
+        ],
+        [0, 4, 8, 12, 16, 20, 24, 32, 40, 48, 304]
+    );
+    assert_eq!(
+        (
+            size_of::<DecisionResponse>(),
+            align_of::<DecisionResponse>()
+        ),
+        (104, 8)
+    );
+    assert_eq!(
+        [
+            offset_of!(DecisionResponse, version),
+            offset_of!(DecisionResponse, status),
+            offset_of!(DecisionResponse, seq),
+            offset_of!(DecisionResponse, action_len),
+            offset_of!(DecisionResponse, chosen),
+            offset_of!(DecisionResponse, n),
+            offset_of!(DecisionResponse, score),
+            offset_of!(DecisionResponse, compute_ns),
+            offset_of!(DecisionResponse, action),
+        ],
+        [0, 4, 8, 16, 20, 24, 28, 32, 40]
+    );
+    assert_eq!(dpx_shared::wire::WIRE_VERSION, 2);
+    for (code, status) in [
+        (0, Status::Ok),
+        (1, Status::BadVersion),
+        (2, Status::BadLength),
+        (3, Status::NonFinite),
+        (4, Status::BadN),
+        (5, Status::BadSelect),
+        (6, Status::Internal),
+        (7, Status::DeadlinePassed),
+        (8, Status::WouldMiss),
+        (9, Status::Late),
+    ] {
+        assert_eq!(status as u32, code);
+    }
     let r = DecisionRequest::new(1, &[0.5; 2], &[1.5; 2], 4, Selection::Random, 7).unwrap();
     let copy: DecisionRequest = unsafe { std::ptr::read(&r as *const DecisionRequest) };
     assert_eq!(copy, r);
