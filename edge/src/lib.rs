@@ -6,7 +6,8 @@
 //! trait; [`reranker`] draws N candidates from the shared noise, integrates
 //! the flow and picks the best. The core is `#![no_std]`; the `std` feature
 //! adds bundle loading, `tract` the tract-onnx backend and bundle writing,
-//! `ipc` the iceoryx2 service and client.
+//! `ipc` the iceoryx2 service and client, and [`control`] the client for
+//! control loops.
 #![no_std]
 #![deny(missing_docs)]
 
@@ -24,6 +25,8 @@ pub mod backends;
 pub mod bench;
 #[cfg(feature = "std")]
 pub mod bundle;
+#[cfg(feature = "ipc")]
+pub mod control;
 #[cfg(feature = "tract")]
 pub mod export;
 #[cfg(feature = "ipc")]

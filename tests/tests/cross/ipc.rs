@@ -3,6 +3,7 @@
 //! bit; every kind of bad request gets its status and the server goes on.
 
 use dpx_edge::bundle::Bundle;
+use dpx_edge::control::{ControlClient, Source};
 use dpx_edge::ipc::{monotonic_ns, Client};
 use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
 use dpx_tests::{edge_binary, random_bundle, unique_service};
@@ -139,4 +140,82 @@ fn deadlines_get_their_statuses_and_the_server_goes_on() {
 
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
     assert!(child.wait().unwrap().success());
+}
+
+/// Starts `dpx-edge serve` on `service` and returns once it says it serves;
+/// the stderr reader stays with the caller, so that the server's last words
+/// do not hit a closed pipe.
+fn serve(dir: &std::path::Path, service: &str) -> (std::process::Child, impl std::io::BufRead) {
+    use std::io::BufRead;
+    let mut child = Command::new(edge_binary())
+        .args(["serve", "--service", service, "--bundle"])
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("dpx-edge built by cargo test");
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    err.read_line(&mut line).unwrap();
+    assert!(line.contains("serving"), "{line}");
+    (child, err)
+}
+
+#[test]
+fn a_1khz_loop_holds_through_a_server_kill_and_reconnects_after_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[32, 32], 6).unwrap();
+    let service = unique_service("kill");
+    let (mut first, _first_err) = serve(dir.path(), &service);
+    let period = Duration::from_millis(1);
+    let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
+    let (obs, goal) = ([3.0, 4.0], [12.0, 8.0]);
+    let mut tick = std::time::Instant::now();
+    let mut step = |ctl: &mut ControlClient, k: u64| {
+        let s = ctl.act(&obs, &goal, 4, k, period);
+        let out = (s.source, s.action.to_vec());
+        tick += period;
+        std::thread::sleep(tick.saturating_duration_since(std::time::Instant::now()));
+        out
+    };
+
+    let (mut fresh, mut last) = (0, Vec::new());
+    for k in 0..300 {
+        let (source, action) = step(&mut ctl, k);
+        if source == Source::Fresh {
+            fresh += 1;
+            last = action;
+        }
+    }
+    assert!(fresh >= 270, "{fresh} of 300 answered in time");
+    assert!(ctl.server_alive());
+
+    first.kill().unwrap();
+    first.wait().unwrap();
+    for k in 0..2 {
+        let (source, action) = step(&mut ctl, 1000 + k);
+        assert!(matches!(source, Source::Held(_)), "{source:?}");
+        assert_eq!(action, last, "the last action is held");
+    }
+    assert!(!ctl.server_alive(), "dead within two periods");
+    for k in 0..50 {
+        let (source, action) = step(&mut ctl, 2000 + k);
+        assert!(matches!(source, Source::Held(_)) && action == last);
+    }
+
+    let (mut second, _second_err) = serve(dir.path(), &service);
+    let ready = std::time::Instant::now();
+    let mut k = 3000;
+    while step(&mut ctl, k).0 != Source::Fresh {
+        assert!(
+            ready.elapsed() < Duration::from_millis(100),
+            "no answer 100 ms after the restart"
+        );
+        k += 1;
+    }
+    eprintln!("reconnected {:?} after the restart", ready.elapsed());
+    assert!(ctl.server_alive());
+    assert!(ctl.latency().len() >= 271);
+    unsafe { libc::kill(second.id() as libc::pid_t, libc::SIGTERM) };
+    assert!(second.wait().unwrap().success());
 }
