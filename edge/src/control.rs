@@ -5,8 +5,9 @@
 //! periods in a row without an answer mark the server dead; the next answer,
 //! from the same server or a restarted one, marks it alive again.
 //!
-//! A connected call allocates nothing; reconnecting (at most every
-//! [`RETRY`]) does, once per attempt.
+//! A connected call allocates nothing of its own; iceoryx2 0.10 allocates
+//! one small `Rc` per loaned request (test `alloc.rs`). Reconnecting (at
+//! most every [`RETRY`]) allocates once per attempt.
 
 use crate::ipc::{monotonic_ns, Client, IpcError};
 use dpx_shared::manifest::MAX_ACTION;

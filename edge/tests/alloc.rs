@@ -1,6 +1,9 @@
 //! A decision on the native backends allocates nothing: a counting global
 //! allocator over 1000 decisions per backend and kernel path, every N, critic
-//! and random selection.
+//! and random selection. A connected control client's call allocates only
+//! what iceoryx2 does per request.
+//! The count is per thread, so that tests running side by side do not add to
+//! each other's.
 
 use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::Bundle;
@@ -9,23 +12,35 @@ use dpx_edge::Reranker;
 use dpx_shared::wire::MAX_N;
 use dpx_shared::Selection;
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::cell::Cell;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count() {
+    // try_with: a thread being torn down may still free and allocate.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+/// Allocations made by this thread so far.
+fn allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
+}
 
 // SAFETY: forwards every call to the system allocator unchanged.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(ptr, layout, size) }
     }
 }
@@ -50,11 +65,11 @@ fn native_decisions_allocate_nothing() {
         let kind = isa.kind();
         let mut backend = which.build(&bundle, isa).unwrap();
         // The count must move at all, or the allocator is not installed.
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         drop(std::hint::black_box(vec![0u8; 16]));
-        assert!(ALLOCATIONS.load(Ordering::SeqCst) > before);
+        assert!(allocations() > before);
 
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         let mut decisions = 0;
         for k in 0..1000u64 {
             let n = [1, 2, 7, 16, 32, MAX_N][k as usize % 6];
@@ -69,7 +84,7 @@ fn native_decisions_allocate_nothing() {
             assert!(d.action().iter().all(|a| a.is_finite()));
             decisions += 1;
         }
-        let allocs = ALLOCATIONS.load(Ordering::SeqCst) - before;
+        let allocs = allocations() - before;
         assert_eq!(
             allocs,
             0,
@@ -78,4 +93,43 @@ fn native_decisions_allocate_nothing() {
             kind.name()
         );
     }
+}
+
+#[test]
+fn a_connected_control_client_call_allocates_nothing() {
+    use dpx_edge::control::{ControlClient, Source};
+    use std::io::BufRead;
+    let dir = tempfile::tempdir().unwrap();
+    dpx_edge::bench::synth(dir.path(), 2, 4, 2, &[32, 32]).unwrap();
+    let service = format!("dpx-test-alloc-{}", std::process::id());
+    let mut server = std::process::Command::new(env!("CARGO_BIN_EXE_dpx-edge"))
+        .args(["serve", "--service", &service, "--bundle"])
+        .arg(dir.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = std::io::BufReader::new(server.stderr.take().unwrap());
+    let mut line = String::new();
+    err.read_line(&mut line).unwrap();
+    assert!(line.contains("serving"), "{line}");
+
+    let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
+    let (obs, goal) = ([0.1f32, -0.2, 0.3, 0.0], [1.0f32, 0.5, -0.5, 0.2]);
+    let wait = std::time::Duration::from_millis(200);
+    // First calls may set up iceoryx2's per-port state.
+    for k in 0..50 {
+        assert_eq!(ctl.act(&obs, &goal, 8, k, wait).source, Source::Fresh);
+    }
+    let before = allocations();
+    for k in 0..1000 {
+        assert_eq!(ctl.act(&obs, &goal, 8, k, wait).source, Source::Fresh);
+    }
+    assert_eq!(
+        allocations() - before,
+        0,
+        "allocations in 1000 connected calls"
+    );
+    unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGTERM) };
+    assert!(server.wait().unwrap().success());
 }
