@@ -32,6 +32,9 @@ pub enum IpcError {
     /// No server serves this name.
     #[error("no decision service named '{0}' is running")]
     NoServer(String),
+    /// Another live server already serves this name.
+    #[error("a decision service named '{0}' is already running: stop it, or serve under another --service")]
+    AlreadyServed(String),
 }
 
 fn ice<E: core::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
@@ -130,9 +133,18 @@ impl<B: Backend> Server<B> {
             .service_builder(&service_name(&names.decide)?)
             .request_response::<DecisionRequest, DecisionResponse>()
             .max_clients(MAX_PORTS)
+            .max_servers(1)
             .open_or_create()
             .map_err(ice("decision service"))?;
-        let server = rr.server_builder().create().map_err(ice("server port"))?;
+        // One server per name: a second one would take every other request.
+        // Dead servers' ports were cleaned up above, so a taken slot is a live one.
+        let server = rr.server_builder().create().map_err(|e| {
+            if rr.dynamic_config().number_of_servers() > 0 {
+                IpcError::AlreadyServed(name.to_string())
+            } else {
+                IpcError::Iceoryx(format!("server port: {e:?}"))
+            }
+        })?;
         let requested = event(&node, &names.requested)?
             .listener_builder()
             .create()

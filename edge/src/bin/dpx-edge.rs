@@ -50,8 +50,10 @@ enum Command {
     /// Serve decisions for a bundle until SIGINT/SIGTERM.
     ///
     /// Clients send a DecisionRequest (observation, goal, N, selection, noise
-    /// key) on the service NAME and get a DecisionResponse back; see
-    /// dpx_shared::wire for the layout.
+    /// key, deadline) on the service NAME and get a DecisionResponse back;
+    /// docs/wire.md gives the layout and the status codes. A bad request gets
+    /// its status and the server goes on; one server per NAME (a second one
+    /// is refused while the first lives).
     Serve {
         /// Bundle folder written by `dpx export`.
         #[arg(long)]

@@ -219,3 +219,50 @@ fn a_1khz_loop_holds_through_a_server_kill_and_reconnects_after_restart() {
     unsafe { libc::kill(second.id() as libc::pid_t, libc::SIGTERM) };
     assert!(second.wait().unwrap().success());
 }
+
+#[test]
+fn a_second_server_of_the_same_name_is_refused_and_eight_clients_share_the_first() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[32, 32], 9).unwrap();
+    let service = unique_service("eight");
+    let (mut first, _first_err) = serve(dir.path(), &service);
+
+    let second = Command::new(edge_binary())
+        .args(["serve", "--service", &service, "--bundle"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "{said}");
+    assert!(said.contains("already running"), "{said}");
+
+    let clients: Vec<_> = (0..8)
+        .map(|_| {
+            let service = service.clone();
+            std::thread::spawn(move || {
+                let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
+                (0..200u64)
+                    .map(|k| {
+                        let s = ctl.act(
+                            &[k as f32 * 0.1, 3.0],
+                            &[9.0, 9.0],
+                            8,
+                            k,
+                            Duration::from_secs(2),
+                        );
+                        assert_eq!(s.source, Source::Fresh);
+                        s.action.to_vec()
+                    })
+                    .collect::<Vec<_>>()
+            })
+        })
+        .collect();
+    let actions: Vec<_> = clients.into_iter().map(|c| c.join().unwrap()).collect();
+    assert!(
+        actions.iter().all(|a| a == &actions[0]),
+        "same requests, same actions"
+    );
+
+    unsafe { libc::kill(first.id() as libc::pid_t, libc::SIGTERM) };
+    assert!(first.wait().unwrap().success());
+}
