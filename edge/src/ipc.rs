@@ -72,8 +72,12 @@ fn quiet_logs() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
-/// Ports every client and server may hold at once.
+/// Clients one service takes at once (each in its own process or node),
+/// and so ports and nodes per iceoryx2 service (plus the server's).
 const MAX_PORTS: usize = 32;
+
+/// How often a running server removes the resources of dead processes.
+pub const CLEANUP_EVERY: Duration = Duration::from_secs(1);
 
 /// `CLOCK_MONOTONIC` now, in nanoseconds: the clock of
 /// [`DecisionRequest::deadline_ns`], the same in every process on the
@@ -134,6 +138,7 @@ impl<B: Backend> Server<B> {
             .request_response::<DecisionRequest, DecisionResponse>()
             .max_clients(MAX_PORTS)
             .max_servers(1)
+            .max_nodes(MAX_PORTS + 1)
             .open_or_create()
             .map_err(ice("decision service"))?;
         // One server per name: a second one would take every other request.
@@ -171,8 +176,17 @@ impl<B: Backend> Server<B> {
     }
 
     /// Answers requests until SIGINT/SIGTERM; returns how many were answered.
+    /// Every [`CLEANUP_EVERY`] it removes what dead processes left behind, so
+    /// that killed clients do not hold client slots or shared memory. (With
+    /// iceoryx2's default config every new node does that too; the server
+    /// does not rely on a config it does not own.)
     pub fn run(&mut self) -> Result<u64, IpcError> {
+        let mut cleaned = Instant::now();
         while self.node.wait(Duration::ZERO).is_ok() {
+            if cleaned.elapsed() >= CLEANUP_EVERY {
+                let _ = self.node.try_cleanup_dead_nodes();
+                cleaned = Instant::now();
+            }
             match self
                 .requested
                 .timed_wait(|_| {}, Duration::from_millis(100))
@@ -265,6 +279,7 @@ fn event(
         .event()
         .max_listeners(MAX_PORTS)
         .max_notifiers(MAX_PORTS)
+        .max_nodes(MAX_PORTS + 1)
         .open_or_create()
         .map_err(ice("event service"))
 }

@@ -4,7 +4,7 @@
 
 use dpx_edge::bundle::Bundle;
 use dpx_edge::control::{ControlClient, Source};
-use dpx_edge::ipc::{monotonic_ns, Client};
+use dpx_edge::ipc::{monotonic_ns, Client, CLEANUP_EVERY};
 use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
 use dpx_tests::{edge_binary, random_bundle, unique_service};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
@@ -265,4 +265,76 @@ fn a_second_server_of_the_same_name_is_refused_and_eight_clients_share_the_first
 
     unsafe { libc::kill(first.id() as libc::pid_t, libc::SIGTERM) };
     assert!(first.wait().unwrap().success());
+}
+
+/// Not a test of its own: the client process that
+/// `killed_clients_neither_block_the_server_nor_keep_their_slots` starts
+/// (this test binary again) and kills mid-request.
+#[test]
+#[ignore = "a helper process, started by another test"]
+fn client_process() {
+    let Ok(service) = std::env::var("DPX_TEST_CLIENT_OF") else {
+        return;
+    };
+    let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
+    println!("connected");
+    for k in 0.. {
+        // Deadlines too short to wait for: requests stay pending when killed.
+        ctl.act(&[1.0, 1.0], &[2.0, 2.0], 64, k, Duration::from_micros(1));
+    }
+}
+
+#[test]
+fn killed_clients_neither_block_the_server_nor_keep_their_slots() {
+    use std::io::BufRead;
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[32, 32], 12).unwrap();
+    let service = unique_service("killclient");
+    let (mut server, _server_err) = serve(dir.path(), &service);
+    let helpers: Vec<_> = (0..3)
+        .map(|_| {
+            let mut c = Command::new(std::env::current_exe().unwrap())
+                .args(["--ignored", "--exact", "ipc::client_process", "--nocapture"])
+                .env("DPX_TEST_CLIENT_OF", &service)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap();
+            let mut out = std::io::BufReader::new(c.stdout.take().unwrap());
+            let mut line = String::new();
+            while !line.contains("connected") {
+                line.clear();
+                assert!(out.read_line(&mut line).unwrap() > 0, "helper exited");
+            }
+            (c, out)
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(100));
+    for (mut c, _) in helpers {
+        c.kill().unwrap();
+        c.wait().unwrap();
+    }
+
+    let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
+    let start = std::time::Instant::now();
+    let mut k = 0;
+    // Past the server's cleanup period, every call is answered.
+    while start.elapsed() < CLEANUP_EVERY * 2 {
+        let s = ctl.act(&[1.0, 1.0], &[2.0, 2.0], 8, k, Duration::from_secs(1));
+        assert_eq!(s.source, Source::Fresh, "call {k}");
+        k += 1;
+    }
+    // The dead clients' slots are free again: as many new clients as the
+    // service takes, minus the one above, all connect and are answered.
+    let more: Vec<_> = (0..31)
+        .map(|j| {
+            let mut c = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
+            let s = c.act(&[1.0, 1.0], &[2.0, 2.0], 8, j, Duration::from_secs(1));
+            assert_eq!(s.source, Source::Fresh, "client {j}");
+            c
+        })
+        .collect();
+    drop(more);
+    unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGTERM) };
+    assert!(server.wait().unwrap().success());
 }
