@@ -92,19 +92,50 @@ pub fn monotonic_ns() -> u64 {
     t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
 }
 
-/// Recent decision time per N, to answer [`Status::WouldMiss`] before
-/// computing: a moving average (weight 1/8 for the newest), 0 until the
-/// first decision at that N.
-struct ComputeTimes([u64; MAX_N + 1]);
+/// Recent decision times per N, to answer [`Status::WouldMiss`] before
+/// computing. The test is the fastest of the last [`SAMPLES`] at that N, so
+/// that one preempted decision does not refuse the ones after it; and every
+/// [`PROBE_EVERY`]th refusal in a row computes anyway, so that a server that
+/// got fast again finds out.
+struct ComputeTimes {
+    recent: [[u64; SAMPLES]; MAX_N + 1],
+    next: [usize; MAX_N + 1],
+    refusals: [u32; MAX_N + 1],
+}
+
+/// Decision times kept per N.
+const SAMPLES: usize = 8;
+
+/// Refusals in a row after which a request at that N is computed anyway.
+const PROBE_EVERY: u32 = 16;
 
 impl ComputeTimes {
-    fn estimate(&self, n: usize) -> u64 {
-        self.0[n]
+    const fn new() -> Self {
+        Self {
+            recent: [[0; SAMPLES]; MAX_N + 1],
+            next: [0; MAX_N + 1],
+            refusals: [0; MAX_N + 1],
+        }
+    }
+
+    /// Whether a decision at `n` cannot finish in `left` nanoseconds, as far
+    /// as the recent ones tell (never before the first one).
+    fn would_miss(&mut self, n: usize, left: u64) -> bool {
+        let fastest = self.recent[n].iter().copied().filter(|&t| t > 0).min();
+        let miss = fastest.is_some_and(|t| t > left);
+        if miss {
+            self.refusals[n] += 1;
+            if self.refusals[n] % PROBE_EVERY == 0 {
+                return false;
+            }
+        }
+        miss
     }
 
     fn record(&mut self, n: usize, ns: u64) {
-        let e = &mut self.0[n];
-        *e = if *e == 0 { ns } else { (*e * 7 + ns) / 8 };
+        self.recent[n][self.next[n]] = ns.max(1);
+        self.next[n] = (self.next[n] + 1) % SAMPLES;
+        self.refusals[n] = 0;
     }
 }
 
@@ -170,7 +201,7 @@ impl<B: Backend> Server<B> {
             obs_dim: manifest.obs_dim as usize,
             goal_dim: manifest.goal_dim as usize,
             default_n: manifest.default_n as usize,
-            compute: ComputeTimes([0; MAX_N + 1]),
+            compute: ComputeTimes::new(),
             served: 0,
         })
     }
@@ -231,7 +262,7 @@ impl<B: Backend> Server<B> {
             if start >= deadline {
                 return DecisionResponse::status_only(req.seq, Status::DeadlinePassed);
             }
-            if self.compute.estimate(n) > deadline - start {
+            if self.compute.would_miss(n, deadline - start) {
                 return DecisionResponse::status_only(req.seq, Status::WouldMiss);
             }
         }

@@ -23,6 +23,8 @@ pub mod reranker;
 pub mod backends;
 #[cfg(feature = "tract")]
 pub mod bench;
+#[cfg(feature = "ipc")]
+pub mod bench_ipc;
 #[cfg(feature = "std")]
 pub mod bundle;
 #[cfg(feature = "ipc")]

@@ -57,9 +57,9 @@ pub enum Status {
     /// `deadline_ns` had passed when the server took the request; nothing
     /// was computed.
     DeadlinePassed = 7,
-    /// The server's recent decisions at this N took longer than the time
-    /// left before `deadline_ns`; nothing was computed (answered at once, so
-    /// that the client can fall back in time).
+    /// Even the fastest of the server's recent decisions at this N took
+    /// longer than the time left before `deadline_ns`; nothing was computed
+    /// (answered at once, so that the client can fall back in time).
     WouldMiss = 8,
     /// The action is valid but was finished after `deadline_ns`.
     Late = 9,

@@ -47,6 +47,22 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Time the IPC of a control loop against a served bundle.
+    ///
+    /// Starts `dpx-edge serve` on the bundle and a Unix-domain-socket echo
+    /// process, then runs a loop at --rate for --seconds: each period one
+    /// decision over iceoryx2 (deadline: the period) and one socket round
+    /// trip of the same sizes. Reports the round trip minus the server's
+    /// compute time (p50, p99, p99.9, max), lost answers (none within ten
+    /// periods), late ones (after the period) and the socket's round trip.
+    BenchIpc(BenchIpcArgs),
+    /// The socket peer of `bench-ipc` (not for direct use).
+    #[command(hide = true)]
+    UdsEcho {
+        /// Socket path to listen on.
+        #[arg(long)]
+        path: std::path::PathBuf,
+    },
     /// Serve decisions for a bundle until SIGINT/SIGTERM.
     ///
     /// Clients send a DecisionRequest (observation, goal, N, selection, noise
@@ -106,6 +122,28 @@ enum Command {
     },
 }
 
+#[derive(clap::Args)]
+struct BenchIpcArgs {
+    /// Bundle folder to serve.
+    #[arg(long)]
+    bundle: std::path::PathBuf,
+    /// Control loop rate.
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// How long the loop runs.
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    /// Candidates per decision (0: the bundle's default).
+    #[arg(long, default_value_t = 0)]
+    n: u32,
+    /// Backend of the served bundle.
+    #[arg(long, value_enum, default_value_t = EdgeBackend::NativeInt8)]
+    backend: EdgeBackend,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum Synth {
     /// The paper's network size.
@@ -114,6 +152,8 @@ enum Synth {
 
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::BenchIpc(args) => bench_ipc_command(&args),
+        Command::UdsEcho { path } => Ok(dpx_edge::bench_ipc::uds_echo(&path)?),
         Command::Bench {
             bundle,
             synth,
@@ -309,4 +349,118 @@ fn run<B: dpx_edge::Backend>(service: &str, b: &Bundle, backend: B) -> Result<u6
         b.manifest.default_n
     );
     Ok(server.run()?)
+}
+
+/// A child process of this binary, stopped with SIGTERM when dropped.
+struct Child(std::process::Child);
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts this binary with `args` and waits for a stdout or stderr line
+/// containing `ready`.
+fn start(args: &[&std::ffi::OsStr], ready: &str, from_stderr: bool) -> Result<Child> {
+    use std::io::BufRead;
+    use std::process::Stdio;
+    let piped = || Stdio::piped();
+    let mut cmd = std::process::Command::new(std::env::current_exe()?);
+    cmd.args(args);
+    if from_stderr {
+        cmd.stdout(Stdio::null()).stderr(piped());
+    } else {
+        cmd.stdout(piped()).stderr(Stdio::null());
+    }
+    let mut child = cmd.spawn()?;
+    let out: Box<dyn std::io::Read + Send> = if from_stderr {
+        Box::new(child.stderr.take().context("child stderr")?)
+    } else {
+        Box::new(child.stdout.take().context("child stdout")?)
+    };
+    let mut lines = std::io::BufReader::new(out);
+    let mut line = String::new();
+    while !line.contains(ready) {
+        line.clear();
+        if lines.read_line(&mut line)? == 0 {
+            bail!("{:?} exited before it was ready", args);
+        }
+    }
+    // Keep draining, so that the child never writes into a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut lines, &mut std::io::sink()));
+    Ok(Child(child))
+}
+
+fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
+    let b = Bundle::load(&a.bundle)
+        .with_context(|| format!("loading bundle {}", a.bundle.display()))?;
+    let id = std::process::id();
+    let service = format!("dpx-bench-ipc-{id}");
+    let dir = tempfile_dir(&format!("dpx-bench-ipc-{id}"))?;
+    let sock = dir.join("echo.sock");
+    let backend = a.backend.name();
+    let _server = start(
+        &[
+            "serve".as_ref(),
+            "--bundle".as_ref(),
+            a.bundle.as_os_str(),
+            "--service".as_ref(),
+            service.as_ref(),
+            "--backend".as_ref(),
+            backend.as_ref(),
+        ],
+        "serving",
+        true,
+    )?;
+    let _echo = start(
+        &["uds-echo".as_ref(), "--path".as_ref(), sock.as_os_str()],
+        "listening",
+        false,
+    )?;
+    let norm = &b.manifest.normalization;
+    let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64);
+    let report = dpx_edge::bench_ipc::run(
+        &service,
+        &sock,
+        a.rate,
+        a.seconds,
+        a.n,
+        (&norm.obs_mean, &norm.goal_mean),
+        || bar.inc(1),
+    );
+    bar.finish_and_clear();
+    std::fs::remove_dir_all(&dir).ok();
+    let r = report?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    let row = |name: &str, p: &dpx_edge::bench_ipc::Percentiles| {
+        println!(
+            "{name:<28} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            p.p50, p.p99, p.p999, p.max
+        )
+    };
+    println!(
+        "{} Hz, {} requests ({backend}, N {}): {} lost, {} late, {} refused",
+        r.rate_hz, r.sent, r.n, r.lost, r.late, r.refused
+    );
+    println!(
+        "{:<28} {:>9} {:>9} {:>9} {:>9}",
+        "us", "p50", "p99", "p99.9", "max"
+    );
+    row("iceoryx2 overhead", &r.overhead_us);
+    row("unix socket round trip", &r.uds_us);
+    row("server compute", &r.compute_us);
+    Ok(())
+}
+
+/// A fresh private folder under the system's temporary directory.
+fn tempfile_dir(name: &str) -> Result<std::path::PathBuf> {
+    let dir = std::env::temp_dir().join(name);
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
 }

@@ -1,0 +1,148 @@
+//! `dpx-edge bench-ipc`: a control loop at a fixed rate against a served
+//! bundle, reporting what the shared-memory round trip adds to the decision
+//! (round trip minus the server's compute time), lost and late answers, and a
+//! Unix-domain-socket round trip of the same payload sizes in the same loop,
+//! to another process, as the baseline.
+
+use crate::ipc::{monotonic_ns, Client, IpcError};
+use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::io::{Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::Path;
+use std::println;
+use std::time::{Duration, Instant};
+
+/// Percentiles of one latency, in microseconds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Percentiles {
+    fn of(h: &Histogram<u64>) -> Self {
+        let us = |ns: u64| ns as f64 / 1000.0;
+        Self {
+            p50: us(h.value_at_quantile(0.5)),
+            p99: us(h.value_at_quantile(0.99)),
+            p999: us(h.value_at_quantile(0.999)),
+            max: us(h.max()),
+        }
+    }
+}
+
+/// What `bench-ipc --json` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct IpcBenchReport {
+    /// Loop rate.
+    pub rate_hz: f64,
+    /// Requests sent.
+    pub sent: u64,
+    /// Requests never answered (waited for ten periods).
+    pub lost: u64,
+    /// Requests answered after their period.
+    pub late: u64,
+    /// Requests answered with a status other than Ok or Late (such as
+    /// WouldMiss: the decision does not fit the period at this N).
+    pub refused: u64,
+    /// Candidates per decision.
+    pub n: u32,
+    /// Round trip minus the server's compute time.
+    pub overhead_us: Percentiles,
+    /// The server's compute time.
+    pub compute_us: Percentiles,
+    /// Unix-domain-socket round trip of a request-sized message and a
+    /// response-sized answer.
+    pub uds_us: Percentiles,
+}
+
+const REQUEST: usize = core::mem::size_of::<DecisionRequest>();
+const RESPONSE: usize = core::mem::size_of::<DecisionResponse>();
+
+/// Answers every request-sized message on `path` with a response-sized one,
+/// until the peer closes; prints `listening` once bound.
+pub fn uds_echo(path: &Path) -> std::io::Result<()> {
+    let listener = UnixListener::bind(path)?;
+    println!("listening");
+    std::io::stdout().flush()?;
+    let (mut s, _) = listener.accept()?;
+    let (mut req, resp) = ([0u8; REQUEST], [0u8; RESPONSE]);
+    while s.read_exact(&mut req).is_ok() {
+        s.write_all(&resp)?;
+    }
+    Ok(())
+}
+
+/// Runs the loop for `seconds` at `rate_hz` against the decision service
+/// `service` and the echo socket `uds`; `obs` and `goal` are sent each time.
+pub fn run(
+    service: &str,
+    uds: &Path,
+    rate_hz: f64,
+    seconds: f64,
+    n: u32,
+    (obs, goal): (&[f32], &[f32]),
+    mut progress: impl FnMut(),
+) -> Result<IpcBenchReport, IpcError> {
+    let io = |e: std::io::Error| IpcError::Iceoryx(std::format!("unix socket: {e}"));
+    let mut client = Client::connect(service, Duration::from_secs(10))?;
+    let mut sock = UnixStream::connect(uds).map_err(io)?;
+    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    let wait = period * 10;
+    let hist = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
+    let (mut overhead, mut compute, mut uds_rtt) = (hist(), hist(), hist());
+    let (mut sent, mut lost, mut late, mut refused) = (0u64, 0u64, 0u64, 0u64);
+    let ticks = (seconds * rate_hz).round() as u64;
+    let (req_bytes, mut resp_bytes) = ([1u8; REQUEST], [0u8; RESPONSE]);
+    let start = Instant::now();
+    for k in 0..ticks {
+        let tick = start + period.mul_f64(k as f64);
+        std::thread::sleep(tick.saturating_duration_since(Instant::now()));
+        let t0 = monotonic_ns();
+        let req = DecisionRequest::new(k, obs, goal, n, Selection::Critic, k)
+            .ok_or_else(|| IpcError::Iceoryx("observation or goal too wide".into()))?
+            .with_deadline(t0 + period.as_nanos() as u64);
+        sent += 1;
+        match client.decide(&req, wait) {
+            Ok(resp) => {
+                let rtt = monotonic_ns() - t0;
+                if resp.status() == Status::Late || rtt > period.as_nanos() as u64 {
+                    late += 1;
+                }
+                if !matches!(resp.status(), Status::Ok | Status::Late) {
+                    refused += 1;
+                }
+                overhead.saturating_record(rtt.saturating_sub(resp.compute_ns).max(1));
+                compute.saturating_record(resp.compute_ns.max(1));
+            }
+            Err(IpcError::Timeout(_)) => lost += 1,
+            Err(e) => return Err(e),
+        }
+        let t1 = monotonic_ns();
+        sock.write_all(&req_bytes).map_err(io)?;
+        sock.read_exact(&mut resp_bytes).map_err(io)?;
+        uds_rtt.saturating_record((monotonic_ns() - t1).max(1));
+        if k % rate_hz.max(1.0) as u64 == 0 {
+            progress();
+        }
+    }
+    Ok(IpcBenchReport {
+        rate_hz,
+        sent,
+        lost,
+        late,
+        refused,
+        n,
+        overhead_us: Percentiles::of(&overhead),
+        compute_us: Percentiles::of(&compute),
+        uds_us: Percentiles::of(&uds_rtt),
+    })
+}
