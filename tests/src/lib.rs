@@ -96,3 +96,28 @@ pub fn unique_service(tag: &str) -> String {
         .unwrap_or(0);
     format!("dpx-test-{tag}-{}-{nanos}", std::process::id())
 }
+
+/// A child process that is killed when dropped, so that a test that fails
+/// half way leaves no server behind.
+pub struct KillOnDrop(pub std::process::Child);
+
+impl std::ops::Deref for KillOnDrop {
+    type Target = std::process::Child;
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for KillOnDrop {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.0
+    }
+}
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        // Both fail harmlessly when the test already stopped it.
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

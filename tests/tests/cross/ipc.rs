@@ -6,7 +6,7 @@ use dpx_edge::bundle::Bundle;
 use dpx_edge::control::{ControlClient, Source};
 use dpx_edge::ipc::{monotonic_ns, Client, CLEANUP_EVERY};
 use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
-use dpx_tests::{edge_binary, random_bundle, unique_service};
+use dpx_tests::{edge_binary, random_bundle, unique_service, KillOnDrop};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -16,13 +16,15 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[32, 32], 11).unwrap();
     let service = unique_service("ipc");
-    let child = Command::new(edge_binary())
-        .args(["serve", "--json", "--service", &service, "--bundle"])
-        .arg(dir.path())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("dpx-edge built by cargo test");
+    let mut child = KillOnDrop(
+        Command::new(edge_binary())
+            .args(["serve", "--json", "--service", &service, "--bundle"])
+            .arg(dir.path())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("dpx-edge built by cargo test"),
+    );
 
     let bundle = Bundle::load(dir.path()).unwrap();
     let m = &bundle.manifest;
@@ -82,9 +84,11 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
 
     // SIGTERM ends the server cleanly, with its count of answered requests.
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
-    let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "{:?}", out.status);
-    let line: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut stdout = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut stdout).unwrap();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+    let line: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(line["served"], 150 + 7);
 }
 
@@ -95,13 +99,15 @@ fn deadlines_get_their_statuses_and_the_server_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[512, 512, 512], 4).unwrap();
     let service = unique_service("deadline");
-    let mut child = Command::new(edge_binary())
-        .args(["serve", "--service", &service, "--bundle"])
-        .arg(dir.path())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("dpx-edge built by cargo test");
+    let mut child = KillOnDrop(
+        Command::new(edge_binary())
+            .args(["serve", "--service", &service, "--bundle"])
+            .arg(dir.path())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("dpx-edge built by cargo test"),
+    );
     let mut client = Client::connect(&service, Duration::from_secs(10)).unwrap();
     let wait = Duration::from_secs(10);
     let req = |seq, deadline| {
@@ -145,7 +151,7 @@ fn deadlines_get_their_statuses_and_the_server_goes_on() {
 /// Starts `dpx-edge serve` on `service` and returns once it says it serves;
 /// the stderr reader stays with the caller, so that the server's last words
 /// do not hit a closed pipe.
-fn serve(dir: &std::path::Path, service: &str) -> (std::process::Child, impl std::io::BufRead) {
+fn serve(dir: &std::path::Path, service: &str) -> (KillOnDrop, impl std::io::BufRead) {
     use std::io::BufRead;
     let mut child = Command::new(edge_binary())
         .args(["serve", "--service", service, "--bundle"])
@@ -158,7 +164,7 @@ fn serve(dir: &std::path::Path, service: &str) -> (std::process::Child, impl std
     let mut line = String::new();
     err.read_line(&mut line).unwrap();
     assert!(line.contains("serving"), "{line}");
-    (child, err)
+    (KillOnDrop(child), err)
 }
 
 #[test]
@@ -293,13 +299,15 @@ fn killed_clients_neither_block_the_server_nor_keep_their_slots() {
     let (mut server, _server_err) = serve(dir.path(), &service);
     let helpers: Vec<_> = (0..3)
         .map(|_| {
-            let mut c = Command::new(std::env::current_exe().unwrap())
-                .args(["--ignored", "--exact", "ipc::client_process", "--nocapture"])
-                .env("DPX_TEST_CLIENT_OF", &service)
-                .stdout(Stdio::piped())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap();
+            let mut c = KillOnDrop(
+                Command::new(std::env::current_exe().unwrap())
+                    .args(["--ignored", "--exact", "ipc::client_process", "--nocapture"])
+                    .env("DPX_TEST_CLIENT_OF", &service)
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap(),
+            );
             let mut out = std::io::BufReader::new(c.stdout.take().unwrap());
             let mut line = String::new();
             while !line.contains("connected") {
