@@ -6,6 +6,7 @@ mod ipc;
 mod learning;
 mod onnxruntime;
 mod parity;
+mod python;
 mod roundtrip;
 
 use dpx_trainer::data::gen::{generate, GenConfig};

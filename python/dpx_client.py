@@ -1,0 +1,163 @@
+"""A Python client of `dpx-edge serve`, over iceoryx2 (the wheel of the
+crate's version, 0.10.0).
+
+The ctypes structs mirror `dpx_shared::wire` field for field (docs/wire.md):
+the same iceoryx2 type names, sizes and alignment, checked at import.
+
+    client = DpxClient("my-service")
+    resp = client.decide(obs, goal, n=16, deadline_s=0.001)
+    if resp.status == Status.OK: apply(resp.action[: resp.action_len])
+"""
+import ctypes
+import enum
+import time
+
+import iceoryx2 as iox2
+
+WIRE_VERSION = 2
+MAX_DIM = 64
+MAX_ACTION = 16
+# Clients, listeners, notifiers and nodes per service (the server's settings).
+MAX_PORTS = 32
+
+
+class Status(enum.IntEnum):
+    """`DecisionResponse.status` (docs/wire.md)."""
+
+    OK = 0
+    BAD_VERSION = 1
+    BAD_LENGTH = 2
+    NON_FINITE = 3
+    BAD_N = 4
+    BAD_SELECT = 5
+    INTERNAL = 6
+    DEADLINE_PASSED = 7
+    WOULD_MISS = 8
+    LATE = 9
+
+
+class DecisionRequest(ctypes.Structure):
+    """`dpx_shared::wire::DecisionRequest`."""
+
+    _fields_ = [
+        ("version", ctypes.c_uint32),
+        ("obs_len", ctypes.c_uint32),
+        ("goal_len", ctypes.c_uint32),
+        ("n", ctypes.c_uint32),
+        ("select", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),
+        ("noise_key", ctypes.c_uint64),
+        ("deadline_ns", ctypes.c_uint64),
+        ("obs", ctypes.c_float * MAX_DIM),
+        ("goal", ctypes.c_float * MAX_DIM),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "DpxDecisionRequest"
+
+
+class DecisionResponse(ctypes.Structure):
+    """`dpx_shared::wire::DecisionResponse`."""
+
+    _fields_ = [
+        ("version", ctypes.c_uint32),
+        ("status", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),
+        ("action_len", ctypes.c_uint32),
+        ("chosen", ctypes.c_uint32),
+        ("n", ctypes.c_uint32),
+        ("score", ctypes.c_float),
+        ("compute_ns", ctypes.c_uint64),
+        ("action", ctypes.c_float * MAX_ACTION),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "DpxDecisionResponse"
+
+
+# The layout is a contract with the Rust side (docs/wire.md).
+assert (ctypes.sizeof(DecisionRequest), ctypes.alignment(DecisionRequest)) == (560, 8)
+assert (ctypes.sizeof(DecisionResponse), ctypes.alignment(DecisionResponse)) == (104, 8)
+assert DecisionRequest.deadline_ns.offset == 40 and DecisionRequest.obs.offset == 48
+assert DecisionResponse.action.offset == 40
+
+
+class NoAnswer(Exception):
+    """No response before the deadline (or the timeout)."""
+
+
+class DpxClient:
+    """One connection to the decision service `name`."""
+
+    def __init__(self, name, connect_timeout_s=10.0):
+        iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
+        self._node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+        service = f"dpx/{name}/decide"
+        end = time.monotonic() + connect_timeout_s
+        while True:
+            try:
+                rr = (
+                    self._node.service_builder(iox2.ServiceName.new(service))
+                    .request_response(DecisionRequest, DecisionResponse)
+                    .open()
+                )
+                if rr.dynamic_config.number_of_servers > 0:
+                    break
+            except Exception:
+                pass
+            if time.monotonic() > end:
+                raise ConnectionError(f"no decision service named '{name}' is running")
+            time.sleep(0.02)
+        self._client = rr.client_builder().create()
+        self._requested = self._event(f"dpx/{name}/requested").notifier_builder().create()
+        self._answered = self._event(f"dpx/{name}/answered").listener_builder().create()
+        self._seq = 0
+
+    def _event(self, name):
+        return (
+            self._node.service_builder(iox2.ServiceName.new(name))
+            .event()
+            .max_listeners(MAX_PORTS)
+            .max_notifiers(MAX_PORTS)
+            .max_nodes(MAX_PORTS + 1)
+            .open_or_create()
+        )
+
+    def decide(self, obs, goal, n=0, select=0, noise_key=0, deadline_s=None, timeout_s=1.0):
+        """One decision; returns the `DecisionResponse` (check `.status`), or
+        raises `NoAnswer` when none came within `deadline_s` (or `timeout_s`
+        without a deadline)."""
+        self._seq += 1
+        req = DecisionRequest(
+            version=WIRE_VERSION,
+            obs_len=len(obs),
+            goal_len=len(goal),
+            n=n,
+            select=select,
+            seq=self._seq,
+            noise_key=noise_key,
+        )
+        for i, v in enumerate(obs):
+            req.obs[i] = v
+        for i, v in enumerate(goal):
+            req.goal[i] = v
+        wait = timeout_s if deadline_s is None else deadline_s
+        end_ns = time.monotonic_ns() + int(wait * 1e9)
+        if deadline_s is not None:
+            # The server reads CLOCK_MONOTONIC, which time.monotonic_ns() is.
+            req.deadline_ns = end_ns
+        pending = self._client.send_copy(req)
+        self._requested.notify()
+        while True:
+            resp = pending.receive()
+            if resp is not None:
+                answer = DecisionResponse.from_buffer_copy(resp.payload().contents)
+                if answer.seq == self._seq:
+                    return answer
+            left = end_ns - time.monotonic_ns()
+            if left <= 0:
+                raise NoAnswer(f"no answer within {wait} s")
+            self._answered.timed_wait(iox2.Duration.from_micros(max(1, left // 1000)))
