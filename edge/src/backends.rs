@@ -69,3 +69,48 @@ impl EdgeBackend {
         })
     }
 }
+
+/// A boxed backend borrowing its bundle.
+type BoxedBackend<'b> = Box<dyn Backend + 'b>;
+
+self_cell::self_cell!(
+    /// A loaded bundle and one backend built on it, as one owned value, so
+    /// that a server can hold it and swap it for another.
+    pub struct Served {
+        owner: Bundle,
+        #[not_covariant]
+        dependent: BoxedBackend,
+    }
+);
+
+impl Served {
+    /// Loads (and verifies) the bundle in `dir` and builds `which` on it.
+    pub fn load(dir: &std::path::Path, which: EdgeBackend, isa: Isa) -> Result<Self, BundleError> {
+        Self::try_new(Bundle::load(dir)?, |b| which.build(b, isa))
+    }
+
+    /// The bundle.
+    pub fn bundle(&self) -> &Bundle {
+        self.borrow_owner()
+    }
+}
+
+impl Backend for Served {
+    fn velocity(
+        &mut self,
+        inputs: &[f32],
+        n: usize,
+        out: &mut [f32],
+    ) -> Result<(), crate::BackendError> {
+        self.with_dependent_mut(|_, b| b.velocity(inputs, n, out))
+    }
+
+    fn critic(
+        &mut self,
+        inputs: &[f32],
+        n: usize,
+        out: &mut [f32],
+    ) -> Result<(), crate::BackendError> {
+        self.with_dependent_mut(|_, b| b.critic(inputs, n, out))
+    }
+}

@@ -32,6 +32,9 @@ pub enum IpcError {
     /// No server serves this name.
     #[error("no decision service named '{0}' is running")]
     NoServer(String),
+    /// A new bundle does not fit the served one.
+    #[error("bundle swap refused: {0}")]
+    Swap(String),
     /// Another live server already serves this name.
     #[error("a decision service named '{0}' is already running: stop it, or serve under another --service")]
     AlreadyServed(String),
@@ -147,8 +150,8 @@ pub struct Server<B: Backend> {
     answered: Notifier<ipc::Service>,
     reranker: Box<Reranker<MAX_N>>,
     backend: B,
-    obs_dim: usize,
-    goal_dim: usize,
+    /// Observation, goal and action dimensions of the served bundle.
+    dims: (u32, u32, u32),
     default_n: usize,
     compute: ComputeTimes,
     served: u64,
@@ -198,8 +201,7 @@ impl<B: Backend> Server<B> {
             answered,
             reranker,
             backend,
-            obs_dim: manifest.obs_dim as usize,
-            goal_dim: manifest.goal_dim as usize,
+            dims: (manifest.obs_dim, manifest.goal_dim, manifest.action_dim),
             default_n: manifest.default_n as usize,
             compute: ComputeTimes::new(),
             served: 0,
@@ -207,29 +209,55 @@ impl<B: Backend> Server<B> {
     }
 
     /// Answers requests until SIGINT/SIGTERM; returns how many were answered.
-    /// Every [`CLEANUP_EVERY`] it removes what dead processes left behind, so
-    /// that killed clients do not hold client slots or shared memory. (With
-    /// iceoryx2's default config every new node does that too; the server
-    /// does not rely on a config it does not own.)
     pub fn run(&mut self) -> Result<u64, IpcError> {
+        self.run_with(|_| {})
+    }
+
+    /// [`Server::run`], calling `between` between requests and at least
+    /// every 100 ms (where a bundle swap can happen without dropping a
+    /// request). Every [`CLEANUP_EVERY`] it removes what dead processes
+    /// left behind, so that killed clients do not hold client slots or
+    /// shared memory. (With iceoryx2's default config every new node does
+    /// that too; the server does not rely on a config it does not own.)
+    pub fn run_with(&mut self, mut between: impl FnMut(&mut Self)) -> Result<u64, IpcError> {
         let mut cleaned = Instant::now();
+        // Ends on SIGINT/SIGTERM, which iceoryx2 records for `wait`.
         while self.node.wait(Duration::ZERO).is_ok() {
             if cleaned.elapsed() >= CLEANUP_EVERY {
                 let _ = self.node.try_cleanup_dead_nodes();
                 cleaned = Instant::now();
             }
+            between(self);
             match self
                 .requested
                 .timed_wait(|_| {}, Duration::from_millis(100))
             {
-                Ok(_) => {}
-                // SIGINT/SIGTERM interrupt the wait: shut down cleanly.
-                Err(ListenerWaitError::InterruptSignal) => break,
+                // Any signal interrupts the wait; the loop test tells which.
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
                 Err(e) => return Err(IpcError::Iceoryx(format!("wait: {e:?}"))),
             }
             self.answer_pending()?;
         }
         Ok(self.served)
+    }
+
+    /// Serves `backend` for `manifest` from the next request on. Refused,
+    /// and the current one kept, when its observation, goal or action
+    /// dimension differs: clients are built for those.
+    pub fn swap(&mut self, manifest: &Manifest, backend: B) -> Result<(), IpcError> {
+        let dims = (manifest.obs_dim, manifest.goal_dim, manifest.action_dim);
+        if dims != self.dims {
+            return Err(IpcError::Swap(format!(
+                "dimensions (obs, goal, action) {dims:?}, served {:?}",
+                self.dims
+            )));
+        }
+        let reranker = Reranker::new(manifest).map_err(|e| IpcError::Swap(e.to_string()))?;
+        *self.reranker = reranker;
+        self.backend = backend;
+        self.default_n = manifest.default_n as usize;
+        self.compute = ComputeTimes::new();
+        Ok(())
     }
 
     /// Answers every request waiting now.
@@ -252,7 +280,8 @@ impl<B: Backend> Server<B> {
     }
 
     fn respond(&mut self, req: &DecisionRequest) -> DecisionResponse {
-        let (select, n) = match req.validate(self.obs_dim, self.goal_dim, self.default_n, MAX_N) {
+        let (od, gd) = (self.dims.0 as usize, self.dims.1 as usize);
+        let (select, n) = match req.validate(od, gd, self.default_n, MAX_N) {
             Ok(v) => v,
             Err(status) => return DecisionResponse::status_only(req.seq, status),
         };
@@ -266,8 +295,7 @@ impl<B: Backend> Server<B> {
                 return DecisionResponse::status_only(req.seq, Status::WouldMiss);
             }
         }
-        let obs = &req.obs[..self.obs_dim];
-        let goal = &req.goal[..self.goal_dim];
+        let (obs, goal) = (&req.obs[..od], &req.goal[..gd]);
         let decided = self
             .reranker
             .decide(&mut self.backend, obs, goal, n, select, req.noise_key);

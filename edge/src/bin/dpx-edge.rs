@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use dpx_edge::backends::EdgeBackend;
+use dpx_edge::backends::{EdgeBackend, Served};
 use dpx_edge::bench::{self, BenchRow};
 use dpx_edge::bundle::Bundle;
 use dpx_edge::ipc::Server;
@@ -69,7 +69,9 @@ enum Command {
     /// key, deadline) on the service NAME and get a DecisionResponse back;
     /// docs/wire.md gives the layout and the status codes. A bad request gets
     /// its status and the server goes on; one server per NAME (a second one
-    /// is refused while the first lives).
+    /// is refused while the first lives). SIGHUP loads the bundle folder
+    /// again and swaps it in between two requests if it verifies (manifest,
+    /// checksums, the same dims); otherwise the served one stays.
     Serve {
         /// Bundle folder written by `dpx export`.
         #[arg(long)]
@@ -179,9 +181,7 @@ fn main() -> Result<()> {
             backend,
             json,
         } => {
-            let b = Bundle::load(&bundle)
-                .with_context(|| format!("loading bundle {}", bundle.display()))?;
-            let served = run(&service, &b, backend.build(&b, Isa::detect())?)?;
+            let served = serve(&service, &bundle, backend)?;
             if json {
                 println!(
                     "{}",
@@ -193,6 +193,41 @@ fn main() -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Serves the bundle in `dir` until SIGINT/SIGTERM; on SIGHUP loads it again
+/// (manifest, checksums, dims) and swaps it in between two requests, or
+/// keeps the served one if the new one is refused.
+fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend) -> Result<u64> {
+    let isa = Isa::detect();
+    let load = || {
+        Served::load(dir, backend, isa).with_context(|| format!("loading bundle {}", dir.display()))
+    };
+    let first = load()?;
+    let manifest = first.bundle().manifest.clone();
+    let mut server = Server::new(service, &manifest, first)?;
+    eprintln!(
+        "dpx-edge: serving '{}' ({}, N default {}) on '{service}'",
+        dir.display(),
+        manifest.env,
+        manifest.default_n
+    );
+    let hup = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, hup.clone())?;
+    let served = server.run_with(|s| {
+        if !hup.swap(false, Ordering::Relaxed) {
+            return;
+        }
+        let swapped = load().and_then(|new| {
+            let m = new.bundle().manifest.clone();
+            Ok(s.swap(&m, new)?)
+        });
+        match swapped {
+            Ok(()) => eprintln!("dpx-edge: reloaded '{}' on SIGHUP", dir.display()),
+            Err(e) => eprintln!("dpx-edge: {e:#}; still serving the previous bundle"),
+        }
+    })?;
+    Ok(served)
 }
 
 fn bench_command(
@@ -338,17 +373,6 @@ fn onnxruntime_rows(dir: &std::path::Path, ns: &[usize], rounds: usize) -> Resul
             decisions: r.decisions,
         })
         .collect())
-}
-
-fn run<B: dpx_edge::Backend>(service: &str, b: &Bundle, backend: B) -> Result<u64> {
-    let mut server = Server::new(service, &b.manifest, backend)?;
-    eprintln!(
-        "dpx-edge: serving '{}' ({}, N default {}) on '{service}'",
-        b.dir.display(),
-        b.manifest.env,
-        b.manifest.default_n
-    );
-    Ok(server.run()?)
 }
 
 /// A child process of this binary, stopped with SIGTERM when dropped.

@@ -346,3 +346,57 @@ fn killed_clients_neither_block_the_server_nor_keep_their_slots() {
     unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGTERM) };
     assert!(server.wait().unwrap().success());
 }
+
+#[test]
+fn sighup_swaps_in_a_valid_bundle_without_dropping_a_request_and_refuses_a_corrupt_one() {
+    use std::io::BufRead;
+    let (served, other) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    random_bundle(served.path(), &[32, 32], 21).unwrap();
+    random_bundle(other.path(), &[32, 32], 22).unwrap();
+    let service = unique_service("swap");
+    let (server, mut err) = serve(served.path(), &service);
+    let hup = |said: &str, err: &mut dyn BufRead| {
+        unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGHUP) };
+        let mut line = String::new();
+        err.read_line(&mut line).unwrap();
+        assert!(line.contains(said), "{line}");
+    };
+    // A 1 kHz loop that runs through both swaps, then returns what it saw.
+    let looped = {
+        let service = service.clone();
+        std::thread::spawn(move || {
+            let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
+            let (mut held, mut actions) = (0, Vec::new());
+            for _ in 0..600 {
+                let s = ctl.act(&[4.0, 4.0], &[16.0, 12.0], 8, 7, Duration::from_millis(50));
+                if s.source != Source::Fresh {
+                    held += 1;
+                }
+                actions.push(s.action.to_vec());
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            (held, actions)
+        })
+    };
+    std::thread::sleep(Duration::from_millis(150));
+    // A corrupt weights file: the checksum refuses it, the old bundle serves on.
+    let weights = served.path().join("weights.postcard");
+    let good = std::fs::read(&weights).unwrap();
+    std::fs::write(&weights, &good[..good.len() / 2]).unwrap();
+    hup("still serving the previous bundle", &mut err);
+    std::thread::sleep(Duration::from_millis(150));
+    // Another valid bundle of the same dims, copied in: swapped in.
+    for entry in std::fs::read_dir(other.path()).unwrap() {
+        let path = entry.unwrap().path();
+        std::fs::copy(&path, served.path().join(path.file_name().unwrap())).unwrap();
+    }
+    hup("reloaded", &mut err);
+    let (held, actions) = looped.join().unwrap();
+    assert_eq!(held, 0, "no request dropped or held across the swaps");
+    // Same request throughout: one action before the swap, another after.
+    let (first, last) = (&actions[0], &actions[actions.len() - 1]);
+    assert_ne!(first, last, "the new bundle answers after the swap");
+    let changes = actions.windows(2).filter(|w| w[0] != w[1]).count();
+    assert_eq!(changes, 1, "the corrupt bundle never served");
+    drop(server);
+}
