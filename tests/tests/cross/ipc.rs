@@ -400,3 +400,32 @@ fn sighup_swaps_in_a_valid_bundle_without_dropping_a_request_and_refuses_a_corru
     assert_eq!(changes, 1, "the corrupt bundle never served");
     drop(server);
 }
+
+#[test]
+fn the_servers_shared_memory_and_sockets_are_not_world_writable() {
+    use std::os::unix::fs::MetadataExt;
+    let started = std::time::SystemTime::now() - Duration::from_secs(1);
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[16, 16], 13).unwrap();
+    let service = unique_service("perm");
+    let (server, _err) = serve(dir.path(), &service);
+    let uid = unsafe { libc::getuid() };
+    let mut seen = 0;
+    for folder in ["/dev/shm", "/tmp/iceoryx2"] {
+        let Ok(entries) = std::fs::read_dir(folder) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Ok(meta) = e.metadata() else { continue };
+            let new = meta.modified().is_ok_and(|t| t >= started);
+            if !name.starts_with("iox2_") || meta.uid() != uid || !new {
+                continue;
+            }
+            seen += 1;
+            assert_eq!(meta.mode() & 0o002, 0, "{folder}/{name} is world-writable");
+        }
+    }
+    assert!(seen > 0, "the server created no iceoryx2 files to check");
+    drop(server);
+}
