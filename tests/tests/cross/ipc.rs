@@ -1,6 +1,9 @@
-//! Two processes over iceoryx2: `dpx-edge serve` as a child process, this
+//! Real processes over iceoryx2: `dpx-edge serve` as a child process, this
 //! test as the control process. Served decisions equal local ones bit for
-//! bit; every kind of bad request gets its status and the server goes on.
+//! bit; every kind of bad request and deadline gets its status and the server
+//! goes on; a 1 kHz loop survives kill -9 and restart of the server; killed
+//! clients, eight clients, a second server, hot swaps on SIGHUP and file
+//! permissions.
 
 use dpx_edge::bundle::Bundle;
 use dpx_edge::control::{ControlClient, Source};
