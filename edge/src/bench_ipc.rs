@@ -92,9 +92,8 @@ pub fn run(
     (obs, goal): (&[f32], &[f32]),
     mut progress: impl FnMut(),
 ) -> Result<IpcBenchReport, IpcError> {
-    let io = |e: std::io::Error| IpcError::Iceoryx(std::format!("unix socket: {e}"));
     let mut client = Client::connect(service, Duration::from_secs(10))?;
-    let mut sock = UnixStream::connect(uds).map_err(io)?;
+    let mut sock = UnixStream::connect(uds)?;
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let wait = period * 10;
     let hist = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
@@ -108,7 +107,7 @@ pub fn run(
         std::thread::sleep(tick.saturating_duration_since(Instant::now()));
         let t0 = monotonic_ns();
         let req = DecisionRequest::new(k, obs, goal, n, Selection::Critic, k)
-            .ok_or_else(|| IpcError::Iceoryx("observation or goal too wide".into()))?
+            .ok_or_else(|| IpcError::Invalid("observation or goal too wide".into()))?
             .with_deadline(t0 + period.as_nanos() as u64);
         sent += 1;
         match client.decide(&req, wait) {
@@ -127,8 +126,8 @@ pub fn run(
             Err(e) => return Err(e),
         }
         let t1 = monotonic_ns();
-        sock.write_all(&req_bytes).map_err(io)?;
-        sock.read_exact(&mut resp_bytes).map_err(io)?;
+        sock.write_all(&req_bytes)?;
+        sock.read_exact(&mut resp_bytes)?;
         uds_rtt.saturating_record((monotonic_ns() - t1).max(1));
         if k % rate_hz.max(1.0) as u64 == 0 {
             progress();

@@ -73,7 +73,7 @@ impl ControlClient {
     /// otherwise [`ControlClient::act`] keeps trying.
     pub fn new(name: &str, fallback: &[f32]) -> Result<Self, IpcError> {
         if fallback.len() > MAX_ACTION {
-            return Err(IpcError::Iceoryx(std::format!(
+            return Err(IpcError::Invalid(std::format!(
                 "action of {} entries, at most {MAX_ACTION}",
                 fallback.len()
             )));
@@ -88,8 +88,7 @@ impl ControlClient {
             action_len: fallback.len(),
             seq: 0,
             misses: 0,
-            latency: Histogram::new_with_bounds(1, 60_000_000, 3)
-                .map_err(|e| IpcError::Iceoryx(std::format!("histogram: {e}")))?,
+            latency: Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid bounds"),
         };
         c.reconnect();
         Ok(c)

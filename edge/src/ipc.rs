@@ -32,6 +32,12 @@ pub enum IpcError {
     /// No server serves this name.
     #[error("no decision service named '{0}' is running")]
     NoServer(String),
+    /// A caller's mistake: an argument or manifest the service cannot use.
+    #[error("{0}")]
+    Invalid(String),
+    /// A socket or file operation failed.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
     /// A new bundle does not fit the served one.
     #[error("bundle swap refused: {0}")]
     Swap(String),
@@ -193,7 +199,7 @@ impl<B: Backend> Server<B> {
             .create()
             .map_err(ice("notifier"))?;
         let reranker =
-            Box::new(Reranker::new(manifest).map_err(|e| IpcError::Iceoryx(e.to_string()))?);
+            Box::new(Reranker::new(manifest).map_err(|e| IpcError::Invalid(e.to_string()))?);
         Ok(Self {
             node,
             server,

@@ -121,3 +121,37 @@ impl Drop for KillOnDrop {
         let _ = self.0.wait();
     }
 }
+
+/// Starts `dpx-edge serve` on the bundle in `dir` under `service` (with
+/// `extra` arguments) and returns once it says it serves; the stderr reader
+/// stays with the caller, so that the server's later lines (and last words)
+/// do not hit a closed pipe.
+pub fn serve_with(
+    dir: &Path,
+    service: &str,
+    extra: &[&str],
+) -> (KillOnDrop, impl std::io::BufRead) {
+    use std::io::BufRead;
+    use std::process::{Command, Stdio};
+    let mut child = KillOnDrop(
+        Command::new(edge_binary())
+            .arg("serve")
+            .args(extra)
+            .args(["--service", service, "--bundle"])
+            .arg(dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("dpx-edge built by cargo test"),
+    );
+    let mut err = std::io::BufReader::new(child.stderr.take().expect("piped stderr"));
+    let mut line = String::new();
+    err.read_line(&mut line).expect("server stderr");
+    assert!(line.contains("serving"), "{line}");
+    (child, err)
+}
+
+/// [`serve_with`] without extra arguments.
+pub fn serve(dir: &Path, service: &str) -> (KillOnDrop, impl std::io::BufRead) {
+    serve_with(dir, service, &[])
+}

@@ -9,7 +9,7 @@ use dpx_edge::bundle::Bundle;
 use dpx_edge::control::{ControlClient, Source};
 use dpx_edge::ipc::{monotonic_ns, Client, CLEANUP_EVERY};
 use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
-use dpx_tests::{edge_binary, random_bundle, unique_service, KillOnDrop};
+use dpx_tests::{edge_binary, random_bundle, serve, unique_service, KillOnDrop};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -149,25 +149,6 @@ fn deadlines_get_their_statuses_and_the_server_goes_on() {
 
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
     assert!(child.wait().unwrap().success());
-}
-
-/// Starts `dpx-edge serve` on `service` and returns once it says it serves;
-/// the stderr reader stays with the caller, so that the server's last words
-/// do not hit a closed pipe.
-fn serve(dir: &std::path::Path, service: &str) -> (KillOnDrop, impl std::io::BufRead) {
-    use std::io::BufRead;
-    let mut child = Command::new(edge_binary())
-        .args(["serve", "--service", service, "--bundle"])
-        .arg(dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("dpx-edge built by cargo test");
-    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    err.read_line(&mut line).unwrap();
-    assert!(line.contains("serving"), "{line}");
-    (KillOnDrop(child), err)
 }
 
 #[test]

@@ -2,35 +2,19 @@
 //! types on the iceoryx2 wheel) drives the served quickstart policy through
 //! OGBench's MuJoCo point maze (python/maze_loop.py).
 
-use dpx_tests::{edge_binary, unique_service, KillOnDrop};
-use std::io::BufRead;
+use dpx_tests::{serve_with, unique_service};
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 #[test]
 fn the_python_example_loop_reaches_the_goal_through_the_served_policy() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let service = unique_service("python");
-    let mut server = KillOnDrop(
-        Command::new(edge_binary())
-            .args([
-                "serve",
-                "--backend",
-                "native-int8",
-                "--service",
-                &service,
-                "--bundle",
-            ])
-            .arg(root.join("models/pointmaze-medium"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("dpx-edge built by cargo test"),
+    let _server = serve_with(
+        &root.join("models/pointmaze-medium"),
+        &service,
+        &["--backend", "native-int8"],
     );
-    let mut err = std::io::BufReader::new(server.stderr.take().unwrap());
-    let mut line = String::new();
-    err.read_line(&mut line).unwrap();
-    assert!(line.contains("serving"), "{line}");
 
     let out = Command::new("python3")
         .arg(root.join("python/maze_loop.py"))
