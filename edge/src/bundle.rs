@@ -100,6 +100,8 @@ pub struct Bundle {
 struct PackedInt8 {
     proposer: PackedNet,
     critics: Vec<PackedNet>,
+    /// The weights as the file holds them, for reports that need them unpacked.
+    unpacked: Int8Weights,
 }
 
 impl Bundle {
@@ -225,7 +227,11 @@ impl Bundle {
                 {
                     return Err(bad("a weight scale (zero or not finite)"));
                 }
-                Some(PackedInt8 { proposer, critics })
+                Some(PackedInt8 {
+                    proposer,
+                    critics,
+                    unpacked: q,
+                })
             }
         };
         Ok(Self {
@@ -234,6 +240,11 @@ impl Bundle {
             weights,
             int8,
         })
+    }
+
+    /// The int8 weights as written (not packed), when the bundle has them.
+    pub fn int8_weights(&self) -> Option<&Int8Weights> {
+        self.int8.as_ref().map(|q| &q.unpacked)
     }
 
     /// Whether the bundle carries int8 models.

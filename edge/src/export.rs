@@ -82,6 +82,21 @@ pub fn quantize_net(
         .unzip()
 }
 
+/// `params` with every layer's weight replaced by what its int8 weights
+/// stand for (`weight * scale[o] / smooth[i]`, see [`Int8Layer`]): the f32
+/// network that int8 weights alone make, before any activation is quantized.
+pub fn dequantize_net(spec: &NetSpec, params: &[f32], layers: &[Int8Layer]) -> Vec<f32> {
+    let mut out = params.to_vec();
+    for (s, q) in spec.layers().zip(layers) {
+        let f = |i: usize| q.smooth.get(i).copied().unwrap_or(1.0);
+        let w = &mut out[s.offset..s.offset + s.input * s.output];
+        for (k, (w, &q8)) in w.iter_mut().zip(&q.weight).enumerate() {
+            *w = q8 as f32 * q.scale[k % s.output] / f(k / s.output);
+        }
+    }
+    out
+}
+
 /// Runs the f32 networks while recording the largest magnitude of every
 /// input channel of every layer.
 struct Recorder<'a> {
@@ -322,4 +337,39 @@ fn encode<T: serde::Serialize>(v: &T) -> Result<Vec<u8>, BundleError> {
     postcard::to_allocvec(v).map_err(|e| BundleError::Invalid {
         reason: std::format!("{e}"),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dpx_shared::CandidateNoise;
+
+    #[test]
+    fn dequantized_weights_are_within_half_a_step_of_the_float_ones() {
+        let spec = NetSpec::new(6, &[32, 16], 1).unwrap();
+        let mut params = std::vec![0f32; spec.param_count()];
+        CandidateNoise::new(3).fill_normal(0, &mut params);
+        // Channels of unequal ranges, so that the hidden layers are smoothed.
+        let max: Vec<Vec<f32>> = spec
+            .layers()
+            .map(|l| (0..l.input).map(|i| 0.1 + i as f32).collect())
+            .collect();
+        let (layers, _) = quantize_net(&spec, &params, &max);
+        let back = dequantize_net(&spec, &params, &layers);
+        for (l, q) in spec.layers().zip(&layers) {
+            assert_eq!(q.smooth.is_empty(), l.offset == 0);
+            for k in 0..l.input * l.output {
+                let f = q.smooth.get(k / l.output).copied().unwrap_or(1.0);
+                let step = q.scale[k % l.output] / f;
+                let err = (back[l.offset + k] - params[l.offset + k]).abs();
+                assert!(
+                    err <= 0.5 * step * (1.0 + 1e-5),
+                    "weight {k}: {err} > {step} / 2"
+                );
+            }
+            // Biases and LayerNorm parameters are the float ones.
+            let rest = l.offset + l.input * l.output..l.offset + l.param_count();
+            assert_eq!(back[rest.clone()], params[rest]);
+        }
+    }
 }

@@ -649,12 +649,12 @@ fn parity_command(
         report.native_int8_path
     );
     println!(
-        "{:<12} {:<14} {:>10} {:>16} {:>12} {:>12}",
+        "{:<12} {:<20} {:>10} {:>16} {:>12} {:>12}",
         "a", "b", "same pick", "max action diff", "max Q diff", "regret"
     );
     for p in report.pairs.iter().chain(&report.split) {
         println!(
-            "{:<12} {:<14} {:>9.1}% {:>16.2e} {:>12.2e} {:>12.2e}",
+            "{:<12} {:<20} {:>9.1}% {:>16.2e} {:>12.2e} {:>12.2e}",
             p.a,
             p.b,
             100.0 * p.same_pick,

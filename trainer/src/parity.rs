@@ -9,10 +9,12 @@ use crate::eval::{evaluate, Choice, Decider, EvalConfig, EvalResult, LocalDecide
 use crate::policy::CandleBackend;
 use anyhow::Result;
 use dpx_edge::backends::EdgeBackend;
-use dpx_edge::bundle::Bundle;
+use dpx_edge::bundle::{Bundle, MAX_WIDTH};
+use dpx_edge::export::dequantize_net;
 pub use dpx_edge::export::Contexts;
 use dpx_edge::kernel::Isa;
-use dpx_edge::{Backend, BackendError};
+use dpx_edge::{Backend, BackendError, NativeBackend};
+use dpx_shared::wire::MAX_N;
 use dpx_shared::Selection;
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;
@@ -167,8 +169,10 @@ pub struct Recorded {
     pub backends: Vec<Picks>,
     /// `random-pick` (the host's candidates, a uniform pick: the regret
     /// that no critic at all costs) and, with int8 files, `int8-proposer`
-    /// (native int8 proposer, native f32 critic) and `int8-critic` (the other
-    /// way round), which tell whose quantization moves the picks.
+    /// (native int8 proposer, native f32 critic), `int8-critic` (the other
+    /// way round) and `int8-critic-weights` (f32 everywhere but the critic's
+    /// weights, which are what its int8 weights stand for), which tell whose
+    /// quantization, and which part of it, moves the picks.
     pub split: Vec<Picks>,
 }
 
@@ -197,7 +201,7 @@ pub fn record_backends(
         let mut d = LocalDecider::new(m, e.build(bundle, isa)?)?;
         backends.push(Picks::record(e.name(), &mut d, &mut host, ctx, n)?);
     }
-    if bundle.has_int8() {
+    if let Some(q) = bundle.int8_weights() {
         let (f32, int8) = (EdgeBackend::NativeF32, EdgeBackend::NativeInt8);
         for (name, p, c) in [("int8-proposer", int8, f32), ("int8-critic", f32, int8)] {
             progress(name);
@@ -208,6 +212,25 @@ pub fn record_backends(
             let mut d = LocalDecider::new(m, backend)?;
             split.push(Picks::record(name, &mut d, &mut host, ctx, n)?);
         }
+        let name = "int8-critic-weights";
+        progress(name);
+        let cspec = &m.critic.net;
+        let critics: Vec<Vec<f32>> = bundle
+            .weights
+            .critics
+            .iter()
+            .zip(&q.critics)
+            .map(|(p, layers)| dequantize_net(cspec, p, layers))
+            .collect();
+        let members: Vec<&[f32]> = critics.iter().map(|c| c.as_slice()).collect();
+        let backend = Box::new(NativeBackend::<MAX_N, MAX_WIDTH>::new(
+            &m.proposer,
+            &bundle.weights.proposer,
+            cspec,
+            &members,
+        )?);
+        let mut d = LocalDecider::new(m, backend)?;
+        split.push(Picks::record(name, &mut d, &mut host, ctx, n)?);
     }
     Ok(Recorded { backends, split })
 }
