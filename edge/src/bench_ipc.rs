@@ -4,7 +4,7 @@
 //! Unix-domain-socket round trip of the same payload sizes in the same loop,
 //! to another process, as the baseline.
 
-use crate::ipc::{monotonic_ns, Client, IpcError};
+use crate::ipc::{monotonic_ns, Client, IpcError, Wait};
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status};
 use hdrhistogram::Histogram;
 use serde::Serialize;
@@ -55,6 +55,8 @@ pub struct IpcBenchReport {
     pub refused: u64,
     /// Candidates per decision.
     pub n: u32,
+    /// How the server and the loop waited (`block` or `spin`).
+    pub wait: &'static str,
     /// Round trip minus the server's compute time.
     pub overhead_us: Percentiles,
     /// The server's compute time.
@@ -82,20 +84,22 @@ pub fn uds_echo(path: &Path) -> std::io::Result<()> {
 }
 
 /// Runs the loop for `seconds` at `rate_hz` against the decision service
-/// `service` and the echo socket `uds`; `obs` and `goal` are sent each time.
+/// `service` and the echo socket `uds`, waiting for each answer as `wait`
+/// says; `obs` and `goal` are sent each time.
 pub fn run(
     service: &str,
     uds: &Path,
     rate_hz: f64,
     seconds: f64,
     n: u32,
+    wait: Wait,
     (obs, goal): (&[f32], &[f32]),
     mut progress: impl FnMut(),
 ) -> Result<IpcBenchReport, IpcError> {
-    let mut client = Client::connect(service, Duration::from_secs(10))?;
+    let mut client = Client::connect_with(service, Duration::from_secs(10), wait)?;
     let mut sock = UnixStream::connect(uds)?;
     let period = Duration::from_secs_f64(1.0 / rate_hz);
-    let wait = period * 10;
+    let patience = period * 10;
     let hist = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
     let (mut overhead, mut compute, mut uds_rtt) = (hist(), hist(), hist());
     let (mut sent, mut lost, mut late, mut refused) = (0u64, 0u64, 0u64, 0u64);
@@ -110,7 +114,7 @@ pub fn run(
             .ok_or_else(|| IpcError::Invalid("observation or goal too wide".into()))?
             .with_deadline(t0 + period.as_nanos() as u64);
         sent += 1;
-        match client.decide(&req, wait) {
+        match client.decide(&req, patience) {
             Ok(resp) => {
                 let rtt = monotonic_ns() - t0;
                 if resp.status() == Status::Late || rtt > period.as_nanos() as u64 {
@@ -140,6 +144,7 @@ pub fn run(
         late,
         refused,
         n,
+        wait: wait.name(),
         overhead_us: Percentiles::of(&overhead),
         compute_us: Percentiles::of(&compute),
         uds_us: Percentiles::of(&uds_rtt),

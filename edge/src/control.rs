@@ -9,7 +9,7 @@
 //! one small `Rc` per loaned request (test `alloc.rs`). Reconnecting (at
 //! most every [`RETRY`]) allocates once per attempt.
 
-use crate::ipc::{monotonic_ns, Client, IpcError};
+use crate::ipc::{monotonic_ns, Client, IpcError, Wait};
 use dpx_shared::manifest::MAX_ACTION;
 use dpx_shared::wire::{DecisionRequest, Selection, Status};
 use hdrhistogram::Histogram;
@@ -58,6 +58,7 @@ pub struct Step<'a> {
 /// A control loop's connection to `dpx-edge serve`.
 pub struct ControlClient {
     service: String,
+    wait: Wait,
     client: Option<Client>,
     last_attempt: Option<Instant>,
     action: [f32; MAX_ACTION],
@@ -70,8 +71,15 @@ pub struct ControlClient {
 impl ControlClient {
     /// A client of the service `name`, holding `fallback` (the action
     /// dimension) until the first answer. Connects if the server is up;
-    /// otherwise [`ControlClient::act`] keeps trying.
+    /// otherwise [`ControlClient::act`] keeps trying. Sleeps while a request
+    /// is out ([`Wait::Block`]).
     pub fn new(name: &str, fallback: &[f32]) -> Result<Self, IpcError> {
+        Self::with_wait(name, fallback, Wait::Block)
+    }
+
+    /// [`ControlClient::new`], waiting for answers as `wait` says
+    /// ([`Wait::Spin`]: the loop's core polls until the answer or the deadline).
+    pub fn with_wait(name: &str, fallback: &[f32], wait: Wait) -> Result<Self, IpcError> {
         if fallback.len() > MAX_ACTION {
             return Err(IpcError::Invalid(std::format!(
                 "action of {} entries, at most {MAX_ACTION}",
@@ -82,6 +90,7 @@ impl ControlClient {
         action[..fallback.len()].copy_from_slice(fallback);
         let mut c = Self {
             service: name.into(),
+            wait,
             client: None,
             last_attempt: None,
             action,
@@ -171,7 +180,7 @@ impl ControlClient {
             return;
         }
         self.last_attempt = Some(now);
-        self.client = Client::connect(&self.service, Duration::ZERO).ok();
+        self.client = Client::connect_with(&self.service, Duration::ZERO, self.wait).ok();
     }
 
     /// False after [`DEAD_AFTER`] calls in a row without an answer.

@@ -3,8 +3,11 @@
 //! Request-response carries [`DecisionRequest`] / [`DecisionResponse`]; since
 //! request-response cannot be waited on directly, each direction is paired
 //! with an event service: the client notifies `<name>/requested` after
-//! sending, the server notifies `<name>/answered` after responding, and both
-//! sides block on a listener instead of spinning.
+//! sending, the server notifies `<name>/answered` after responding, and a
+//! side that [`Wait::Block`]s sleeps on its listener until then. A side that
+//! [`Wait::Spin`]s has no listener and polls the shared memory instead: no
+//! wake-up to wait for, one core busy (the server's all the time, a client's
+//! while its request is out). Either side may spin whatever the other does.
 
 use crate::backend::Backend;
 use crate::reranker::{DecideError, Reranker};
@@ -81,6 +84,33 @@ fn quiet_logs() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
+/// How a server waits for requests, or a client for its response.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "ipc", derive(clap::ValueEnum))]
+pub enum Wait {
+    /// Sleep on the event until the other side notifies: no CPU while
+    /// waiting; each wake-up costs the scheduler's latency (tens of
+    /// microseconds on a busy machine).
+    #[default]
+    Block,
+    /// Poll the shared memory in a loop: the lowest latency, a core kept busy.
+    Spin,
+}
+
+impl Wait {
+    /// The name `--wait` takes.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Block => "block",
+            Self::Spin => "spin",
+        }
+    }
+}
+
+/// How often a spinning server looks up from polling: signals, the
+/// `between` hook of [`Server::run_with`].
+const SPIN_CHECK_EVERY: Duration = Duration::from_millis(1);
+
 /// Clients one service takes at once (each in its own process or node),
 /// and so ports and nodes per iceoryx2 service (plus the server's).
 const MAX_PORTS: usize = 32;
@@ -152,7 +182,8 @@ impl ComputeTimes {
 pub struct Server<B: Backend> {
     node: Node<ipc::Service>,
     server: RrServer<ipc::Service, DecisionRequest, (), DecisionResponse, ()>,
-    requested: Listener<ipc::Service>,
+    /// `None` when spinning: no notification is waited for.
+    requested: Option<Listener<ipc::Service>>,
     answered: Notifier<ipc::Service>,
     reranker: Box<Reranker<MAX_N>>,
     backend: B,
@@ -164,8 +195,9 @@ pub struct Server<B: Backend> {
 }
 
 impl<B: Backend> Server<B> {
-    /// Creates the services for `name` and a reranker for `manifest`.
-    pub fn new(name: &str, manifest: &Manifest, backend: B) -> Result<Self, IpcError> {
+    /// Creates the services for `name` and a reranker for `manifest`; the
+    /// server waits for requests as `wait` says.
+    pub fn new(name: &str, manifest: &Manifest, backend: B, wait: Wait) -> Result<Self, IpcError> {
         quiet_logs();
         let node = NodeBuilder::new()
             .create::<ipc::Service>()
@@ -190,10 +222,16 @@ impl<B: Backend> Server<B> {
                 IpcError::Iceoryx(format!("server port: {e:?}"))
             }
         })?;
-        let requested = event(&node, &names.requested)?
-            .listener_builder()
-            .create()
-            .map_err(ice("listener"))?;
+        let requested = event(&node, &names.requested)?;
+        let requested = match wait {
+            Wait::Block => Some(
+                requested
+                    .listener_builder()
+                    .create()
+                    .map_err(ice("listener"))?,
+            ),
+            Wait::Spin => None,
+        };
         let answered = event(&node, &names.answered)?
             .notifier_builder()
             .create()
@@ -220,8 +258,9 @@ impl<B: Backend> Server<B> {
     }
 
     /// [`Server::run`], calling `between` between requests and at least
-    /// every 100 ms (where a bundle swap can happen without dropping a
-    /// request). Every [`CLEANUP_EVERY`] it removes what dead processes
+    /// every 100 ms (spinning: every [`SPIN_CHECK_EVERY`]), where a bundle
+    /// swap can happen without dropping a request. Every [`CLEANUP_EVERY`]
+    /// it removes what dead processes
     /// left behind, so that killed clients do not hold client slots or
     /// shared memory. (With iceoryx2's default config every new node does
     /// that too; the server does not rely on a config it does not own.)
@@ -234,15 +273,24 @@ impl<B: Backend> Server<B> {
                 cleaned = Instant::now();
             }
             between(self);
-            match self
-                .requested
-                .timed_wait(|_| {}, Duration::from_millis(100))
-            {
-                // Any signal interrupts the wait; the loop test tells which.
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(IpcError::Iceoryx(format!("wait: {e:?}"))),
+            match &self.requested {
+                Some(listener) => {
+                    match listener.timed_wait(|_| {}, Duration::from_millis(100)) {
+                        // Any signal interrupts the wait; the loop test tells which.
+                        Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                        Err(e) => return Err(IpcError::Iceoryx(format!("wait: {e:?}"))),
+                    }
+                    self.answer_pending()?;
+                }
+                None => {
+                    let polled = Instant::now();
+                    while polled.elapsed() < SPIN_CHECK_EVERY {
+                        if !self.answer_pending()? {
+                            core::hint::spin_loop();
+                        }
+                    }
+                }
             }
-            self.answer_pending()?;
         }
         Ok(self.served)
     }
@@ -266,8 +314,8 @@ impl<B: Backend> Server<B> {
         Ok(())
     }
 
-    /// Answers every request waiting now.
-    pub fn answer_pending(&mut self) -> Result<(), IpcError> {
+    /// Answers every request waiting now; returns whether there was one.
+    pub fn answer_pending(&mut self) -> Result<bool, IpcError> {
         let mut any = false;
         while let Some(active) = self.server.receive().map_err(ice("receive"))? {
             let t0 = Instant::now();
@@ -282,7 +330,7 @@ impl<B: Backend> Server<B> {
         if any {
             let _ = self.answered.notify();
         }
-        Ok(())
+        Ok(any)
     }
 
     fn respond(&mut self, req: &DecisionRequest) -> DecisionResponse {
@@ -354,12 +402,19 @@ pub struct Client {
     _node: Node<ipc::Service>,
     client: RrClient<ipc::Service, DecisionRequest, (), DecisionResponse, ()>,
     requested: Notifier<ipc::Service>,
-    answered: Listener<ipc::Service>,
+    /// `None` when spinning.
+    answered: Option<Listener<ipc::Service>>,
 }
 
 impl Client {
-    /// Connects to the service `name`, retrying until `timeout` while the server starts.
+    /// Connects to the service `name`, retrying until `timeout` while the
+    /// server starts; waits for responses as [`Wait::Block`] does.
     pub fn connect(name: &str, timeout: Duration) -> Result<Self, IpcError> {
+        Self::connect_with(name, timeout, Wait::Block)
+    }
+
+    /// [`Client::connect`], waiting for responses as `wait` says.
+    pub fn connect_with(name: &str, timeout: Duration, wait: Wait) -> Result<Self, IpcError> {
         quiet_logs();
         let node = NodeBuilder::new()
             .create::<ipc::Service>()
@@ -382,10 +437,15 @@ impl Client {
             .notifier_builder()
             .create()
             .map_err(ice("notifier"))?;
-        let answered = event(&node, &names.answered)?
-            .listener_builder()
-            .create()
-            .map_err(ice("listener"))?;
+        let answered = match wait {
+            Wait::Block => Some(
+                event(&node, &names.answered)?
+                    .listener_builder()
+                    .create()
+                    .map_err(ice("listener"))?,
+            ),
+            Wait::Spin => None,
+        };
         Ok(Self {
             _node: node,
             client,
@@ -411,9 +471,14 @@ impl Client {
             if now >= deadline {
                 return Err(IpcError::Timeout(timeout));
             }
-            self.answered
-                .timed_wait(|_| {}, deadline - now)
-                .map_err(ice("wait"))?;
+            match &self.answered {
+                Some(listener) => {
+                    listener
+                        .timed_wait(|_| {}, deadline - now)
+                        .map_err(ice("wait"))?;
+                }
+                None => core::hint::spin_loop(),
+            }
         }
     }
 }

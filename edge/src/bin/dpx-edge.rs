@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use dpx_edge::backends::{EdgeBackend, Served};
 use dpx_edge::bench::{self, BenchRow};
 use dpx_edge::bundle::Bundle;
-use dpx_edge::ipc::Server;
+use dpx_edge::ipc::{Server, Wait};
 use dpx_edge::kernel::{Isa, IsaKind};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -82,6 +82,11 @@ enum Command {
         /// Which backend computes the networks.
         #[arg(long, value_enum, default_value_t = EdgeBackend::NativeF32)]
         backend: EdgeBackend,
+        /// How to wait for requests: `block` sleeps until a client notifies
+        /// (no CPU while idle), `spin` polls shared memory and keeps one core
+        /// busy for the lowest latency (give it a core of its own).
+        #[arg(long, value_enum, default_value_t = Wait::Block)]
+        wait: Wait,
         /// Print a JSON line with the number of answered requests on exit.
         #[arg(long)]
         json: bool,
@@ -141,6 +146,10 @@ struct BenchIpcArgs {
     /// Backend of the served bundle.
     #[arg(long, value_enum, default_value_t = EdgeBackend::NativeInt8)]
     backend: EdgeBackend,
+    /// How the server and the loop wait for each other (see `serve --wait`);
+    /// `spin` keeps two cores busy.
+    #[arg(long, value_enum, default_value_t = Wait::Block)]
+    wait: Wait,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -179,9 +188,10 @@ fn main() -> Result<()> {
             bundle,
             service,
             backend,
+            wait,
             json,
         } => {
-            let served = serve(&service, &bundle, backend)?;
+            let served = serve(&service, &bundle, backend, wait)?;
             if json {
                 println!(
                     "{}",
@@ -198,14 +208,14 @@ fn main() -> Result<()> {
 /// Serves the bundle in `dir` until SIGINT/SIGTERM; on SIGHUP loads it again
 /// (manifest, checksums, dims) and swaps it in between two requests, or
 /// keeps the served one if the new one is refused.
-fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend) -> Result<u64> {
+fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend, wait: Wait) -> Result<u64> {
     let isa = Isa::detect();
     let load = || {
         Served::load(dir, backend, isa).with_context(|| format!("loading bundle {}", dir.display()))
     };
     let first = load()?;
     let manifest = first.bundle().manifest.clone();
-    let mut server = Server::new(service, &manifest, first)?;
+    let mut server = Server::new(service, &manifest, first, wait)?;
     eprintln!(
         "dpx-edge: serving '{}' ({}, N default {}) on '{service}'",
         dir.display(),
@@ -435,6 +445,8 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
             service.as_ref(),
             "--backend".as_ref(),
             backend.as_ref(),
+            "--wait".as_ref(),
+            a.wait.name().as_ref(),
         ],
         "serving",
         true,
@@ -452,6 +464,7 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
         a.rate,
         a.seconds,
         a.n,
+        a.wait,
         (&norm.obs_mean, &norm.goal_mean),
         || bar.inc(1),
     );
@@ -469,8 +482,8 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
         )
     };
     println!(
-        "{} Hz, {} requests ({backend}, N {}): {} lost, {} late, {} refused",
-        r.rate_hz, r.sent, r.n, r.lost, r.late, r.refused
+        "{} Hz, {} requests ({backend}, N {}, {}): {} lost, {} late, {} refused",
+        r.rate_hz, r.sent, r.n, r.wait, r.lost, r.late, r.refused
     );
     println!(
         "{:<28} {:>9} {:>9} {:>9} {:>9}",

@@ -2,14 +2,14 @@
 //! test as the control process. Served decisions equal local ones bit for
 //! bit; every kind of bad request and deadline gets its status and the server
 //! goes on; a 1 kHz loop survives kill -9 and restart of the server; killed
-//! clients, eight clients, a second server, hot swaps on SIGHUP and file
-//! permissions.
+//! clients, eight clients, a second server, hot swaps on SIGHUP, file
+//! permissions, and spinning servers and clients beside blocking ones.
 
 use dpx_edge::bundle::Bundle;
 use dpx_edge::control::{ControlClient, Source};
-use dpx_edge::ipc::{monotonic_ns, Client, CLEANUP_EVERY};
+use dpx_edge::ipc::{monotonic_ns, Client, Wait, CLEANUP_EVERY};
 use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
-use dpx_tests::{edge_binary, random_bundle, serve, unique_service, KillOnDrop};
+use dpx_tests::{edge_binary, random_bundle, serve, serve_with, unique_service, KillOnDrop};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -412,4 +412,51 @@ fn the_servers_shared_memory_and_sockets_are_not_world_writable() {
     }
     assert!(seen > 0, "the server created no iceoryx2 files to check");
     drop(server);
+}
+
+#[test]
+fn spinning_and_blocking_sides_answer_each_other_alike_and_a_spinning_server_stops_on_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[32, 32], 13).unwrap();
+    let service = unique_service("spin");
+    let run = |block: &mut ControlClient, spin: &mut ControlClient| {
+        for k in 0..500u64 {
+            let obs = [k as f32 * 0.05, 4.0];
+            let act = |c: &mut ControlClient| {
+                let s = c.act(&obs, &[9.0, 9.0], 8, k, Duration::from_secs(2));
+                assert_eq!(s.source, Source::Fresh, "k={k}");
+                s.action.to_vec()
+            };
+            assert_eq!(act(block), act(spin), "k={k}");
+        }
+    };
+
+    let (mut server, _err) = serve_with(dir.path(), &service, &["--wait", "spin"]);
+    let mut block = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
+    let mut spin = ControlClient::with_wait(&service, &[0.0, 0.0], Wait::Spin).unwrap();
+    run(&mut block, &mut spin);
+    let asked = std::time::Instant::now();
+    unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGTERM) };
+    assert!(server.wait().unwrap().success());
+    assert!(
+        asked.elapsed() < Duration::from_secs(1),
+        "{:?}",
+        asked.elapsed()
+    );
+
+    // The same clients, once reconnected, against a blocking server of the same name.
+    let (mut server, _err) = serve(dir.path(), &service);
+    for c in [&mut block, &mut spin] {
+        let t = std::time::Instant::now();
+        while c
+            .act(&[0.0, 4.0], &[9.0, 9.0], 8, 0, Duration::from_millis(5))
+            .source
+            != Source::Fresh
+        {
+            assert!(t.elapsed() < Duration::from_secs(2), "no reconnect");
+        }
+    }
+    run(&mut block, &mut spin);
+    unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGTERM) };
+    assert!(server.wait().unwrap().success());
 }
