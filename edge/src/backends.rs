@@ -55,7 +55,7 @@ impl EdgeBackend {
         self,
         bundle: &'b Bundle,
         isa: Isa,
-    ) -> Result<Box<dyn Backend + 'b>, BundleError> {
+    ) -> Result<Box<dyn Backend + Send + 'b>, BundleError> {
         let invalid = |e: crate::BackendError| BundleError::Invalid {
             reason: std::format!("{e}"),
         };
@@ -71,7 +71,7 @@ impl EdgeBackend {
 }
 
 /// A boxed backend borrowing its bundle.
-type BoxedBackend<'b> = Box<dyn Backend + 'b>;
+type BoxedBackend<'b> = Box<dyn Backend + Send + 'b>;
 
 self_cell::self_cell!(
     /// A loaded bundle and one backend built on it, as one owned value, so

@@ -70,8 +70,9 @@ enum Command {
     /// docs/wire.md gives the layout and the status codes. A bad request gets
     /// its status and the server goes on; one server per NAME (a second one
     /// is refused while the first lives). SIGHUP loads the bundle folder
-    /// again and swaps it in between two requests if it verifies (manifest,
-    /// checksums, the same dims); otherwise the served one stays.
+    /// again (on another thread, while requests are answered) and swaps it
+    /// in between two requests if it verifies (manifest, checksums, the same
+    /// dims); otherwise the served one stays.
     Serve {
         /// Bundle folder written by `dpx export`.
         #[arg(long)]
@@ -206,14 +207,15 @@ fn main() -> Result<()> {
 }
 
 /// Serves the bundle in `dir` until SIGINT/SIGTERM; on SIGHUP loads it again
-/// (manifest, checksums, dims) and swaps it in between two requests, or
-/// keeps the served one if the new one is refused.
+/// (manifest, checksums, dims) on another thread, so that requests are
+/// answered meanwhile, and swaps it in between two requests, or keeps the
+/// served one if the new one is refused.
 fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend, wait: Wait) -> Result<u64> {
     let isa = Isa::detect();
-    let load = || {
+    let load = move |dir: &std::path::Path| {
         Served::load(dir, backend, isa).with_context(|| format!("loading bundle {}", dir.display()))
     };
-    let first = load()?;
+    let first = load(dir)?;
     let manifest = first.bundle().manifest.clone();
     let mut server = Server::new(service, &manifest, first, wait)?;
     eprintln!(
@@ -224,11 +226,20 @@ fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend, wait: Wait)
     );
     let hup = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGHUP, hup.clone())?;
+    let (loaded_tx, loaded) = std::sync::mpsc::channel::<Result<Served>>();
+    let mut loading = false;
     let served = server.run_with(|s| {
-        if !hup.swap(false, Ordering::Relaxed) {
-            return;
+        // A SIGHUP during a load stays pending and starts the next one.
+        if !loading && hup.swap(false, Ordering::Relaxed) {
+            loading = true;
+            let (tx, dir) = (loaded_tx.clone(), dir.to_path_buf());
+            std::thread::spawn(move || tx.send(load(&dir)));
         }
-        let swapped = load().and_then(|new| {
+        let Ok(new) = loaded.try_recv() else {
+            return;
+        };
+        loading = false;
+        let swapped = new.and_then(|new| {
             let m = new.bundle().manifest.clone();
             Ok(s.swap(&m, new)?)
         });
