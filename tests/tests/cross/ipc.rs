@@ -7,10 +7,11 @@
 
 use dpx_edge::bundle::Bundle;
 use dpx_edge::control::{ControlClient, Source};
-use dpx_edge::ipc::{monotonic_ns, Client, Wait, CLEANUP_EVERY};
-use dpx_shared::wire::{DecisionRequest, Selection, Status, MAX_N};
+use dpx_edge::ipc::{monotonic_ns, Client, ServiceNames, Wait, CLEANUP_EVERY};
+use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status, MAX_N};
 use dpx_tests::{edge_binary, random_bundle, serve, serve_with, unique_service, KillOnDrop};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
+use iceoryx2::prelude::*;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -302,10 +303,32 @@ fn killed_clients_neither_block_the_server_nor_keep_their_slots() {
         })
         .collect();
     std::thread::sleep(Duration::from_millis(100));
+    // Watch the client slots through a node made before the kill: iceoryx2
+    // also cleans dead nodes up whenever a node is created, so a node made
+    // later would do the server's job.
+    let watcher = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let name = ServiceNames::new(&service).decide;
+    let rr = watcher
+        .service_builder(&name.as_str().try_into().unwrap())
+        .request_response::<DecisionRequest, DecisionResponse>()
+        .open()
+        .unwrap();
+    assert_eq!(rr.dynamic_config().number_of_clients(), 3);
     for (mut c, _) in helpers {
         c.kill().unwrap();
         c.wait().unwrap();
     }
+    let killed = std::time::Instant::now();
+    while rr.dynamic_config().number_of_clients() > 0 {
+        assert!(
+            killed.elapsed() < CLEANUP_EVERY * 3,
+            "the server did not free the killed clients' slots"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    eprintln!("slots freed {:?} after the kill", killed.elapsed());
+    // Its node would take one of the service's node slots used below.
+    drop((rr, watcher));
 
     let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
     let start = std::time::Instant::now();
