@@ -85,8 +85,7 @@ fn quiet_logs() {
 }
 
 /// How a server waits for requests, or a client for its response.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-#[cfg_attr(feature = "ipc", derive(clap::ValueEnum))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Wait {
     /// Sleep on the event until the other side notifies: no CPU while
     /// waiting; each wake-up costs the scheduler's latency (tens of
@@ -260,9 +259,8 @@ impl<B: Backend> Server<B> {
     /// [`Server::run`], calling `between` between requests and at least
     /// every 100 ms (spinning: every [`SPIN_CHECK_EVERY`]), where a bundle
     /// swap can happen without dropping a request. Every [`CLEANUP_EVERY`]
-    /// it removes what dead processes
-    /// left behind, so that killed clients do not hold client slots or
-    /// shared memory. (With iceoryx2's default config every new node does
+    /// it removes what dead processes left behind, so that killed clients
+    /// do not hold client slots or shared memory. (With iceoryx2's default config every new node does
     /// that too; the server does not rely on a config it does not own.)
     pub fn run_with(&mut self, mut between: impl FnMut(&mut Self)) -> Result<u64, IpcError> {
         let mut cleaned = Instant::now();
