@@ -64,6 +64,11 @@ pub struct IpcBenchReport {
     /// Unix-domain-socket round trip of a request-sized message and a
     /// response-sized answer.
     pub uds_us: Percentiles,
+    /// How late the loop itself woke up for its periods: the machine's
+    /// scheduling, which no IPC can do better than.
+    pub wake_late_us: Percentiles,
+    /// Periods for which the loop woke up more than a period late.
+    pub stalls: u64,
 }
 
 const REQUEST: usize = core::mem::size_of::<DecisionRequest>();
@@ -101,14 +106,19 @@ pub fn run(
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let patience = period * 10;
     let hist = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
-    let (mut overhead, mut compute, mut uds_rtt) = (hist(), hist(), hist());
-    let (mut sent, mut lost, mut late, mut refused) = (0u64, 0u64, 0u64, 0u64);
+    let (mut overhead, mut compute, mut uds_rtt, mut wake) = (hist(), hist(), hist(), hist());
+    let (mut sent, mut lost, mut late, mut refused, mut stalls) = (0u64, 0u64, 0u64, 0u64, 0u64);
     let ticks = (seconds * rate_hz).round() as u64;
     let (req_bytes, mut resp_bytes) = ([1u8; REQUEST], [0u8; RESPONSE]);
     let start = Instant::now();
     for k in 0..ticks {
         let tick = start + period.mul_f64(k as f64);
         std::thread::sleep(tick.saturating_duration_since(Instant::now()));
+        let woke = Instant::now().saturating_duration_since(tick);
+        wake.saturating_record((woke.as_nanos() as u64).max(1));
+        if woke > period {
+            stalls += 1;
+        }
         let t0 = monotonic_ns();
         let req = DecisionRequest::new(k, obs, goal, n, Selection::Critic, k)
             .ok_or_else(|| IpcError::Invalid("observation or goal too wide".into()))?
@@ -148,5 +158,7 @@ pub fn run(
         overhead_us: Percentiles::of(&overhead),
         compute_us: Percentiles::of(&compute),
         uds_us: Percentiles::of(&uds_rtt),
+        wake_late_us: Percentiles::of(&wake),
+        stalls,
     })
 }

@@ -19,6 +19,8 @@ pub mod kernel;
 pub mod quant;
 pub mod reranker;
 
+#[cfg(feature = "ipc")]
+pub mod affinity;
 #[cfg(feature = "tract")]
 pub mod backends;
 #[cfg(feature = "tract")]

@@ -1,5 +1,5 @@
-//! The `dpx-edge` command line: help that explains, `bench-ipc`'s JSON, and a readable refusal
-//! of a folder that is not a bundle. (Also makes `cargo test` build the
+//! The `dpx-edge` command line: help that explains, `bench-ipc`'s JSON (blocking and spinning),
+//! and readable refusals of a folder that is not a bundle and of a CPU that does not exist. (Also makes `cargo test` build the
 //! binary that the cross-crate IPC tests start.)
 
 use std::process::Command;
@@ -28,19 +28,32 @@ fn serve_refuses_a_folder_without_manifest() {
 }
 
 #[test]
-fn bench_ipc_prints_the_documented_json() {
+fn serve_refuses_a_cpu_the_machine_lacks() {
+    let out = Command::new(env!("CARGO_BIN_EXE_dpx-edge"))
+        .args([
+            "serve",
+            "--service",
+            "never-started",
+            "--cpu",
+            "100000",
+            "--bundle",
+        ])
+        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("CPU 100000 does not exist"), "{err}");
+}
+
+/// Runs `bench-ipc` for 100 requests at 200 Hz with `extra` arguments.
+fn bench_ipc(extra: &[&str]) -> serde_json::Value {
     let bundle =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium");
     let out = Command::new(env!("CARGO_BIN_EXE_dpx-edge"))
-        .args([
-            "bench-ipc",
-            "--seconds",
-            "0.5",
-            "--rate",
-            "200",
-            "--json",
-            "--bundle",
-        ])
+        .args(["bench-ipc", "--seconds", "0.5", "--rate", "200", "--json"])
+        .args(extra)
+        .arg("--bundle")
         .arg(&bundle)
         .output()
         .unwrap();
@@ -49,17 +62,31 @@ fn bench_ipc_prints_the_documented_json() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(r["rate_hz"], 200.0);
-    assert_eq!(r["sent"], 100);
-    for key in ["lost", "late", "refused"] {
-        assert!(r[key].as_u64().unwrap() <= 100, "{key}: {r}");
-    }
-    for table in ["overhead_us", "uds_us", "compute_us"] {
-        for p in ["p50", "p99", "p999", "max"] {
-            let v = r[table][p].as_f64().unwrap();
-            assert!(v > 0.0 && v.is_finite(), "{table}.{p}: {r}");
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn bench_ipc_prints_the_documented_json_blocking_and_spinning() {
+    let two_cpus = std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2;
+    let spin: &[&str] = if two_cpus {
+        &["--wait", "spin", "--server-cpu", "1", "--loop-cpu", "0"]
+    } else {
+        &["--wait", "spin"]
+    };
+    for (extra, wait) in [(&[][..], "block"), (spin, "spin")] {
+        let r = bench_ipc(extra);
+        assert_eq!(r["rate_hz"], 200.0);
+        assert_eq!(r["sent"], 100);
+        assert_eq!(r["wait"], wait);
+        for key in ["lost", "late", "refused", "stalls"] {
+            assert!(r[key].as_u64().unwrap() <= 100, "{key}: {r}");
         }
-        assert!(r[table]["p50"].as_f64() <= r[table]["max"].as_f64());
+        for table in ["overhead_us", "uds_us", "compute_us", "wake_late_us"] {
+            for p in ["p50", "p99", "p999", "max"] {
+                let v = r[table][p].as_f64().unwrap();
+                assert!(v > 0.0 && v.is_finite(), "{table}.{p}: {r}");
+            }
+            assert!(r[table]["p50"].as_f64() <= r[table]["max"].as_f64());
+        }
     }
 }

@@ -2,6 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use dpx_edge::affinity::{pin_current_thread, unpin_current_thread};
 use dpx_edge::backends::{EdgeBackend, Served};
 use dpx_edge::bench::{self, BenchRow};
 use dpx_edge::bundle::Bundle;
@@ -88,6 +89,10 @@ enum Command {
         /// busy for the lowest latency (give it a core of its own).
         #[arg(long, value_enum, default_value_t = Wait::Block)]
         wait: Wait,
+        /// Pin the serving thread to this CPU (with `--wait spin`, keep the
+        /// control loop off it).
+        #[arg(long)]
+        cpu: Option<usize>,
         /// Print a JSON line with the number of answered requests on exit.
         #[arg(long)]
         json: bool,
@@ -151,6 +156,12 @@ struct BenchIpcArgs {
     /// `spin` keeps two cores busy.
     #[arg(long, value_enum, default_value_t = Wait::Block)]
     wait: Wait,
+    /// Pin the server's serving thread to this CPU.
+    #[arg(long)]
+    server_cpu: Option<usize>,
+    /// Pin the control loop to this CPU.
+    #[arg(long)]
+    loop_cpu: Option<usize>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -190,8 +201,12 @@ fn main() -> Result<()> {
             service,
             backend,
             wait,
+            cpu,
             json,
         } => {
+            if let Some(cpu) = cpu {
+                pin_current_thread(cpu).with_context(|| format!("pinning to CPU {cpu}"))?;
+            }
             let served = serve(&service, &bundle, backend, wait)?;
             if json {
                 println!(
@@ -233,7 +248,11 @@ fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend, wait: Wait)
         if !loading && hup.swap(false, Ordering::Relaxed) {
             loading = true;
             let (tx, dir) = (loaded_tx.clone(), dir.to_path_buf());
-            std::thread::spawn(move || tx.send(load(&dir)));
+            std::thread::spawn(move || {
+                // Off the serving thread's CPU, if it has one.
+                let _ = unpin_current_thread();
+                tx.send(load(&dir))
+            });
         }
         let Ok(new) = loaded.try_recv() else {
             return;
@@ -447,26 +466,26 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
     let dir = tempfile_dir(&format!("dpx-bench-ipc-{id}"))?;
     let sock = dir.join("echo.sock");
     let backend = a.backend.name();
-    let _server = start(
-        &[
-            "serve".as_ref(),
-            "--bundle".as_ref(),
-            a.bundle.as_os_str(),
-            "--service".as_ref(),
-            service.as_ref(),
-            "--backend".as_ref(),
-            backend.as_ref(),
-            "--wait".as_ref(),
-            a.wait.name().as_ref(),
-        ],
-        "serving",
-        true,
-    )?;
+    let mut args: Vec<std::ffi::OsString> = ["serve", "--service", &service, "--backend", backend]
+        .iter()
+        .map(|s| s.into())
+        .collect();
+    args.extend(["--bundle".into(), a.bundle.clone().into()]);
+    args.extend(["--wait".into(), a.wait.name().into()]);
+    if let Some(cpu) = a.server_cpu {
+        args.extend(["--cpu".into(), cpu.to_string().into()]);
+    }
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|s| s.as_os_str()).collect();
+    let _server = start(&args, "serving", true)?;
     let _echo = start(
         &["uds-echo".as_ref(), "--path".as_ref(), sock.as_os_str()],
         "listening",
         false,
     )?;
+    // After starting the echo process, which would inherit it.
+    if let Some(cpu) = a.loop_cpu {
+        pin_current_thread(cpu).with_context(|| format!("pinning the loop to CPU {cpu}"))?;
+    }
     let norm = &b.manifest.normalization;
     let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64);
     let report = dpx_edge::bench_ipc::run(
@@ -503,6 +522,11 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
     row("iceoryx2 overhead", &r.overhead_us);
     row("unix socket round trip", &r.uds_us);
     row("server compute", &r.compute_us);
+    row("loop woke late by", &r.wake_late_us);
+    println!(
+        "{} periods the loop itself woke more than a period late",
+        r.stalls
+    );
     Ok(())
 }
 
