@@ -53,7 +53,8 @@ pub struct IpcBenchReport {
     /// Requests answered with a status other than Ok or Late (such as
     /// WouldMiss: the decision does not fit the period at this N).
     pub refused: u64,
-    /// Candidates per decision.
+    /// Candidates per decision, as the server answered (the requested N
+    /// when none was answered).
     pub n: u32,
     /// How the server and the loop waited (`block` or `spin`).
     pub wait: &'static str,
@@ -110,6 +111,7 @@ pub fn run(
     let (mut sent, mut lost, mut late, mut refused, mut stalls) = (0u64, 0u64, 0u64, 0u64, 0u64);
     let ticks = (seconds * rate_hz).round() as u64;
     let (req_bytes, mut resp_bytes) = ([1u8; REQUEST], [0u8; RESPONSE]);
+    let mut answered_n = n;
     let start = Instant::now();
     for k in 0..ticks {
         let tick = start + period.mul_f64(k as f64);
@@ -130,7 +132,9 @@ pub fn run(
                 if resp.status() == Status::Late || rtt > period.as_nanos() as u64 {
                     late += 1;
                 }
-                if !matches!(resp.status(), Status::Ok | Status::Late) {
+                if matches!(resp.status(), Status::Ok | Status::Late) {
+                    answered_n = resp.n;
+                } else {
                     refused += 1;
                 }
                 overhead.saturating_record(rtt.saturating_sub(resp.compute_ns).max(1));
@@ -153,7 +157,7 @@ pub fn run(
         lost,
         late,
         refused,
-        n,
+        n: answered_n,
         wait: wait.name(),
         overhead_us: Percentiles::of(&overhead),
         compute_us: Percentiles::of(&compute),
