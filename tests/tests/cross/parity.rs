@@ -18,7 +18,16 @@ fn all_backends(bundle: &Bundle, min_int8_pick: f64) {
     let ctx = sample_contexts(&data, 1000, 9);
     let recorded = record_backends(bundle, &ctx, 16, Isa::detect(), |_| {}).unwrap();
     let pairs = all_pairs(&recorded.backends);
-    assert_eq!(recorded.split.len(), 3);
+    let split: Vec<&str> = recorded.split.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(
+        split,
+        [
+            "random-pick",
+            "int8-proposer",
+            "int8-critic",
+            "int8-critic-weights"
+        ]
+    );
     assert_eq!(pairs.len(), 10);
     let find = |a: &str, b: &str| pairs.iter().find(|p| p.a == a && p.b == b).unwrap();
     for p in &pairs {
@@ -40,6 +49,24 @@ fn all_backends(bundle: &Bundle, min_int8_pick: f64) {
     // The host critic's own pick is its best candidate; int8 picks among
     // slightly different candidates, so its regret is small, not signed.
     assert!(host_int8.regret_mean.abs() < 0.05, "{host_int8:?}");
+    // Rounding only the critic's weights moves its values less than
+    // quantizing its activations too.
+    let host = &recorded.backends[0];
+    let row = |name: &str| {
+        let p = recorded.split.iter().find(|p| p.name == name).unwrap();
+        dpx_trainer::parity::pair(host, p)
+    };
+    let (critic, weights) = (row("int8-critic"), row("int8-critic-weights"));
+    eprintln!("{critic:?}\n{weights:?}");
+    assert!(weights.max_q_diff > 0.0, "{weights:?}");
+    assert!(
+        weights.max_q_diff < critic.max_q_diff,
+        "{weights:?} {critic:?}"
+    );
+    assert!(
+        weights.same_pick >= critic.same_pick,
+        "{weights:?} {critic:?}"
+    );
 }
 
 #[test]
@@ -130,7 +157,7 @@ fn the_parity_report_has_the_documented_json_shape() {
             assert!(p[key].as_f64().unwrap().is_finite(), "{key} in {p}");
         }
     }
-    assert_eq!(json["split"].as_array().unwrap().len(), 3);
+    assert_eq!(json["split"].as_array().unwrap().len(), 4);
     for key in ["f32", "int8"] {
         let s = json["success"][key].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&s), "{json}");
