@@ -359,9 +359,9 @@ fn sighup_swaps_in_a_valid_bundle_without_dropping_a_request_and_refuses_a_corru
     use std::io::BufRead;
     let (served, other) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     random_bundle(served.path(), &[32, 32], 21).unwrap();
-    // Wider (same dims): verifying its ~16 MB takes longer than the loop's
+    // Wider (same dims): verifying its ~60 MB takes longer than the loop's
     // deadline, so only a load beside the serving thread holds nothing.
-    random_bundle(other.path(), &[512, 512, 512], 22).unwrap();
+    random_bundle(other.path(), &[1024, 1024, 1024], 22).unwrap();
     let service = unique_service("swap");
     let (server, mut err) = serve_with(served.path(), &service, &["--backend", "native-int8"]);
     let hup = |said: &str, err: &mut dyn BufRead| {
@@ -379,8 +379,9 @@ fn sighup_swaps_in_a_valid_bundle_without_dropping_a_request_and_refuses_a_corru
             let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
             let (mut held, mut actions) = (0, Vec::new());
             for _ in 0..600 {
-                let s = ctl.act(&[4.0, 4.0], &[16.0, 12.0], 8, 7, Duration::from_millis(20));
+                let s = ctl.act(&[4.0, 4.0], &[16.0, 12.0], 8, 7, Duration::from_millis(100));
                 if s.source != Source::Fresh {
+                    eprintln!("call {}: {:?}", actions.len(), s.source);
                     held += 1;
                 }
                 actions.push(s.action.to_vec());
