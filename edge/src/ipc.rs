@@ -462,10 +462,12 @@ impl Client {
         let pending = self.client.send_copy(*req).map_err(ice("send"))?;
         self.requested.notify().map_err(ice("notify"))?;
         loop {
+            // The clock before the poll: a stall between the two then makes
+            // the poll late, not an answer that came in time look missing.
+            let now = Instant::now();
             if let Some(resp) = pending.receive().map_err(ice("receive"))? {
                 return Ok(*resp.payload());
             }
-            let now = Instant::now();
             if now >= deadline {
                 return Err(IpcError::Timeout(timeout));
             }
