@@ -443,7 +443,7 @@ fn the_servers_shared_memory_and_sockets_are_not_world_writable() {
 }
 
 #[test]
-fn spinning_and_blocking_sides_answer_each_other_alike_and_a_spinning_server_stops_on_sigterm() {
+fn spinning_and_blocking_sides_answer_each_other_alike_and_servers_stop_on_sigterm_and_sigint() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[32, 32], 13).unwrap();
     let service = unique_service("spin");
@@ -485,6 +485,7 @@ fn spinning_and_blocking_sides_answer_each_other_alike_and_a_spinning_server_sto
         }
     }
     run(&mut block, &mut spin);
-    unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGTERM) };
+    // Ctrl-C stops it as cleanly as SIGTERM.
+    unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGINT) };
     assert!(server.wait().unwrap().success());
 }
