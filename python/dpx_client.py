@@ -90,9 +90,11 @@ class NoAnswer(Exception):
 
 
 class DpxClient:
-    """One connection to the decision service `name`."""
+    """One connection to the decision service `name`. With `spin=True` it
+    polls for its answer instead of sleeping on the `answered` event (lower
+    latency, a core busy while it waits; docs/wire.md)."""
 
-    def __init__(self, name, connect_timeout_s=10.0):
+    def __init__(self, name, connect_timeout_s=10.0, spin=False):
         iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
         self._node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
         service = f"dpx/{name}/decide"
@@ -113,7 +115,7 @@ class DpxClient:
             time.sleep(0.02)
         self._client = rr.client_builder().create()
         self._requested = self._event(f"dpx/{name}/requested").notifier_builder().create()
-        self._answered = self._event(f"dpx/{name}/answered").listener_builder().create()
+        self._answered = None if spin else self._event(f"dpx/{name}/answered").listener_builder().create()
         self._seq = 0
 
     def _event(self, name):
@@ -152,12 +154,15 @@ class DpxClient:
         pending = self._client.send_copy(req)
         self._requested.notify()
         while True:
+            # The clock before the poll, so that a stall between the two
+            # cannot make an answer that came in time look missing.
+            left = end_ns - time.monotonic_ns()
             resp = pending.receive()
             if resp is not None:
                 answer = DecisionResponse.from_buffer_copy(resp.payload().contents)
                 if answer.seq == self._seq:
                     return answer
-            left = end_ns - time.monotonic_ns()
             if left <= 0:
                 raise NoAnswer(f"no answer within {wait} s")
-            self._answered.timed_wait(iox2.Duration.from_micros(max(1, left // 1000)))
+            if self._answered is not None:
+                self._answered.timed_wait(iox2.Duration.from_micros(max(1, left // 1000)))

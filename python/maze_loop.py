@@ -25,12 +25,13 @@ def main():
     p.add_argument("--n", type=int, default=16)
     p.add_argument("--deadline-ms", type=float, default=50.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--spin", action="store_true", help="poll for each answer instead of sleeping on the event")
     args = p.parse_args()
 
     env = ogbench.make_env_and_datasets(args.env, env_only=True)
     obs, info = env.reset(seed=args.seed, options=dict(task_id=args.task))
     goal = info["goal"]
-    client = DpxClient(args.service)
+    client = DpxClient(args.service, spin=args.spin)
     action = np.zeros(env.action_space.shape, dtype=np.float32)
     held, latencies, success, steps = 0, [], False, 0
     # The env's time limit (1000 steps for pointmaze) ends the episode.
