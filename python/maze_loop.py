@@ -28,6 +28,9 @@ def main():
     p.add_argument("--spin", action="store_true", help="poll for each answer instead of sleeping on the event")
     args = p.parse_args()
 
+    # OGBench's maze draws its start and goal noise from numpy's global
+    # generator, not from the env's seeded one: seed both, or runs differ.
+    np.random.seed(args.seed)
     env = ogbench.make_env_and_datasets(args.env, env_only=True)
     obs, info = env.reset(seed=args.seed, options=dict(task_id=args.task))
     goal = info["goal"]

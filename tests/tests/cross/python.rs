@@ -10,6 +10,7 @@ use std::process::Command;
 fn the_python_example_loop_reaches_the_goal_through_the_served_policy() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     // Both sides blocking, then both spinning.
+    let mut runs = Vec::new();
     for (server_wait, client_flags) in [("block", &[][..]), ("spin", &["--spin"][..])] {
         let service = unique_service("python");
         let _server = serve_with(
@@ -37,5 +38,11 @@ fn the_python_example_loop_reaches_the_goal_through_the_served_policy() {
             held * 10 <= steps,
             "{server_wait}: {held} of {steps} steps held the last action"
         );
+        runs.push((steps, held));
+    }
+    // The same seed and the same decisions: the same episode, unless a held
+    // action (a late answer) changed its course.
+    if runs.iter().all(|&(_, held)| held == 0) {
+        assert_eq!(runs[0].0, runs[1].0, "steps, blocking and spinning");
     }
 }
