@@ -478,11 +478,24 @@ mod tests {
             (67, 64, 13),
             (67, 64, 20),
             (260, 40, 45),
+            // Extremes only (below): where a u8 x i8 pair sum in i16 would saturate.
+            (64, 32, 4),
         ] {
-            let weight: Vec<i8> = (0..i * o).map(|k| (val(k, 1) * 127.0) as i8).collect();
-            let act: Vec<u8> = (0..n * i)
-                .map(|k| ((val(k, 2) + 1.0) * 127.5) as u8)
-                .collect();
+            let extremes = (i, o, n) == (64, 32, 4);
+            let weight: Vec<i8> = if extremes {
+                // Pairs of inputs of one sign: (127, 127) and (-127, -127).
+                (0..i * o).map(|k| [127, -127][(k / o / 2) % 2]).collect()
+            } else {
+                (0..i * o).map(|k| (val(k, 1) * 127.0) as i8).collect()
+            };
+            let act: Vec<u8> = if extremes {
+                // Against them (255, 255) and (0, 0): 2 x 255 x 127 > i16::MAX.
+                (0..n * i).map(|k| [255, 255, 0, 0][k % i % 4]).collect()
+            } else {
+                (0..n * i)
+                    .map(|k| ((val(k, 2) + 1.0) * 127.5) as u8)
+                    .collect()
+            };
             let mut want = std::vec![0i32; n * o];
             matmul_reference(&weight, i, o, &act, n, &mut want);
 
@@ -521,7 +534,7 @@ mod tests {
                 }
             }
             #[cfg(target_arch = "x86_64")]
-            for kind in [IsaKind::Avx512Vnni, IsaKind::Amx] {
+            for kind in [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx] {
                 if Isa::if_supported(kind).is_some() {
                     let mut v = std::vec![0f32; n * op];
                     // SAFETY: the CPU has the features (checked above).

@@ -6,8 +6,8 @@
 //! matmul: tract and onnxruntime need std and allocate on every run.
 //!
 //! The portable paths are the baseline and build for any target; [`x86`]
-//! overrides the int8 matmul with AVX-512 VNNI and compiles the rest for AVX2,
-//! [`amx`] with AMX tiles. The [`Isa`] chosen once at start says which path
+//! overrides the int8 matmul with AVX-512 VNNI or with AVX2 (and compiles
+//! the rest for those features), [`amx`] with AMX tiles. The [`Isa`] chosen once at start says which path
 //! runs, and `DPX_KERNEL` forces one (`portable`, `avx2`, `avx512vnni`,
 //! `amx`) so that paths can be compared on one machine.
 
@@ -26,7 +26,7 @@ pub use self::f32::mlp_forward;
 pub enum IsaKind {
     /// Plain Rust, any target.
     Portable,
-    /// The portable code compiled for AVX2 + FMA (x86_64).
+    /// VPMADDUBSW matmul and AVX2 + FMA GELU/LayerNorm (x86_64).
     Avx2,
     /// VPDPBUSD matmul and AVX-512 GELU/LayerNorm (x86_64).
     Avx512Vnni,

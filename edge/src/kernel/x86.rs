@@ -1,14 +1,15 @@
 //! x86_64 overrides of the int8 kernel. [`forward_avx512vnni`] multiplies
-//! with VPDPBUSD (u8 x i8, four products per i32 lane, exact); both entry
-//! points (and [`super::amx`]'s) compile the shared layer loop, GELU and
-//! LayerNorm for their target features, which is where the vectorized GELU
-//! gets its width.
+//! with VPDPBUSD (u8 x i8, four products per i32 lane, exact);
+//! [`forward_avx2`] with VPMADDUBSW on the activations' distance from the
+//! zero point (exact, see [`matmul_avx2`]). Both entry points (and
+//! [`super::amx`]'s) compile the shared layer loop, GELU and LayerNorm for
+//! their target features, which is where the vectorized GELU gets its width.
 //!
 //! The results equal the portable path's bit for bit: the integer sums are
 //! exact, the dequantization is the same multiply-then-add, and the f32
 //! parts keep their operation order whatever the vector width.
 
-use super::int8::{forward_with, matmul_portable, QLayer, QNet};
+use super::int8::{forward_with, QLayer, QNet};
 use crate::quant::{padded_input, padded_output};
 use core::arch::x86_64::*;
 
@@ -51,7 +52,98 @@ pub unsafe fn forward_avx2(
     act: &mut [u8],
     y: &mut [f32],
 ) {
-    forward_with(matmul_portable, net, input, n, out, act, y)
+    // SAFETY: same features as this function; lengths checked by the caller.
+    forward_with(
+        |l, a, n, y| unsafe { matmul_avx2(l, a, n, y) },
+        net,
+        input,
+        n,
+        out,
+        act,
+        y,
+    )
+}
+
+/// Rows of one AVX2 tile: 2 rows x 32 columns = 8 ymm accumulators, leaving
+/// registers for the broadcasts and the weights (3 rows ran no faster).
+const AVX2_ROWS: usize = 2;
+
+/// The int8 matmul of one layer on `n` packed u8 rows, with AVX2 only.
+///
+/// VPMADDUBSW (u8 x i8, pairs summed into i16) saturates on u8 activations
+/// times int8 weights (2 x 255 x 127 > 32767), so it multiplies the
+/// activation's signed distance from the zero point instead: `a = x - 128`
+/// in -128..=127, as `|a|` (u8) times `w` carrying `a`'s sign (VPSIGNB),
+/// which is `a * w` exactly and whose pair sums stay within 2 x 128 x 127.
+/// VPMADDWD then sums the pairs into i32. The sums are `sum (x - 128) * w`,
+/// the other paths' `acc - correction`, so the same integers dequantize to
+/// the same bits.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn matmul_avx2(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
+    let (ip, op) = (padded_input(l.input), padded_output(l.output));
+    assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
+    for c0 in (0..op).step_by(32) {
+        let mut r0 = 0;
+        while r0 < n {
+            let rows = (n - r0).min(AVX2_ROWS);
+            // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside
+            // act, y and the packed weights (asserted above).
+            unsafe {
+                match rows {
+                    2 => tile_avx2::<2>(l, act, y, ip, op, r0, c0),
+                    _ => tile_avx2::<1>(l, act, y, ip, op, r0, c0),
+                }
+            }
+            r0 += rows;
+        }
+    }
+}
+
+/// One `R x 32` output tile of [`matmul_avx2`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_avx2<const R: usize>(
+    l: &QLayer,
+    act: &[u8],
+    y: &mut [f32],
+    ip: usize,
+    op: usize,
+    r0: usize,
+    c0: usize,
+) {
+    unsafe {
+        let mut acc = [[_mm256_setzero_si256(); 4]; R];
+        let ones = _mm256_set1_epi16(1);
+        let zero_point = _mm256_set1_epi8(i8::MIN);
+        let w = l.packed.as_ptr();
+        let x = act.as_ptr().add(r0 * ip);
+        for g in 0..ip / 4 {
+            let wp = w.add((g * op + c0) * 4);
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let quad = (x.add(r * ip + 4 * g) as *const i32).read_unaligned();
+                // x ^ 0x80 is x - 128 as an i8.
+                let a = _mm256_xor_si256(_mm256_set1_epi32(quad), zero_point);
+                let magnitude = _mm256_abs_epi8(a);
+                for (v, acc) in acc.iter_mut().enumerate() {
+                    let wv = _mm256_loadu_si256(wp.add(32 * v) as *const __m256i);
+                    let pairs = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(wv, a));
+                    *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(pairs, ones));
+                }
+            }
+        }
+        for (r, acc) in acc.iter().enumerate() {
+            for (v, &a) in acc.iter().enumerate() {
+                let c = c0 + 8 * v;
+                // `int8::dequantize` with the correction already out.
+                let f = _mm256_mul_ps(
+                    _mm256_cvtepi32_ps(a),
+                    _mm256_loadu_ps(l.out_scale.as_ptr().add(c)),
+                );
+                let f = _mm256_add_ps(f, _mm256_loadu_ps(l.bias.as_ptr().add(c)));
+                _mm256_storeu_ps(y.as_mut_ptr().add((r0 + r) * op + c), f);
+            }
+        }
+    }
 }
 
 /// The int8 matmul of one layer on `n` packed u8 rows: for each 32-column
@@ -149,6 +241,7 @@ pub unsafe fn matmul_for_tests(
     use super::IsaKind;
     unsafe {
         match kind {
+            IsaKind::Avx2 => matmul_avx2(l, act, n, y),
             IsaKind::Avx512Vnni => matmul_vnni(l, act, n, y),
             IsaKind::Amx => super::amx::matmul_amx(l, act, n, y),
             _ => super::int8::matmul_portable(l, act, n, y),
