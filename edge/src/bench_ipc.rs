@@ -89,19 +89,34 @@ pub fn uds_echo(path: &Path) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Runs the loop for `seconds` at `rate_hz` against the decision service
-/// `service` and the echo socket `uds`, waiting for each answer as `wait`
-/// says; `obs` and `goal` are sent each time.
+/// The control loop `run` times.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopSettings {
+    /// Periods per second.
+    pub rate_hz: f64,
+    /// How long it runs.
+    pub seconds: f64,
+    /// Candidates per decision (0: the bundle's default).
+    pub n: u32,
+    /// How it waits for each answer.
+    pub wait: Wait,
+}
+
+/// Runs the loop `settings` describe against the decision service `service`
+/// and the echo socket `uds`; `obs` and `goal` are sent each time.
 pub fn run(
     service: &str,
     uds: &Path,
-    rate_hz: f64,
-    seconds: f64,
-    n: u32,
-    wait: Wait,
+    settings: LoopSettings,
     (obs, goal): (&[f32], &[f32]),
     mut progress: impl FnMut(),
 ) -> Result<IpcBenchReport, IpcError> {
+    let LoopSettings {
+        rate_hz,
+        seconds,
+        n,
+        wait,
+    } = settings;
     let mut client = Client::connect_with(service, Duration::from_secs(10), wait)?;
     let mut sock = UnixStream::connect(uds)?;
     let period = Duration::from_secs_f64(1.0 / rate_hz);

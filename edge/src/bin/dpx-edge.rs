@@ -488,13 +488,16 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
     }
     let norm = &b.manifest.normalization;
     let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64);
+    let settings = dpx_edge::bench_ipc::LoopSettings {
+        rate_hz: a.rate,
+        seconds: a.seconds,
+        n: a.n,
+        wait: a.wait,
+    };
     let report = dpx_edge::bench_ipc::run(
         &service,
         &sock,
-        a.rate,
-        a.seconds,
-        a.n,
-        a.wait,
+        settings,
         (&norm.obs_mean, &norm.goal_mean),
         || bar.inc(1),
     );
