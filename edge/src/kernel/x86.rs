@@ -82,18 +82,28 @@ const AVX2_ROWS: usize = 2;
 pub(crate) unsafe fn matmul_avx2(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
     let (ip, op) = (padded_input(l.input), padded_output(l.output));
     assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
+    for_each_tile(n, op, AVX2_ROWS, |r0, rows, c0| {
+        // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside act,
+        // y and the packed weights (asserted above).
+        unsafe {
+            match rows {
+                2 => tile_avx2::<2>(l, act, y, ip, op, r0, c0),
+                _ => tile_avx2::<1>(l, act, y, ip, op, r0, c0),
+            }
+        }
+    });
+}
+
+/// Calls `tile(r0, rows, c0)` on every tile of at most `max_rows` rows and 32
+/// columns, a column strip at a time, so that a strip's weights stay in L1
+/// while every row passes.
+#[inline(always)]
+fn for_each_tile(n: usize, op: usize, max_rows: usize, mut tile: impl FnMut(usize, usize, usize)) {
     for c0 in (0..op).step_by(32) {
         let mut r0 = 0;
         while r0 < n {
-            let rows = (n - r0).min(AVX2_ROWS);
-            // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside
-            // act, y and the packed weights (asserted above).
-            unsafe {
-                match rows {
-                    2 => tile_avx2::<2>(l, act, y, ip, op, r0, c0),
-                    _ => tile_avx2::<1>(l, act, y, ip, op, r0, c0),
-                }
-            }
+            let rows = (n - r0).min(max_rows);
+            tile(r0, rows, c0);
             r0 += rows;
         }
     }
@@ -152,27 +162,22 @@ unsafe fn tile_avx2<const R: usize>(
 pub(crate) unsafe fn matmul_vnni(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
     let (ip, op) = (padded_input(l.input), padded_output(l.output));
     assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
-    for c0 in (0..op).step_by(32) {
-        let mut r0 = 0;
-        while r0 < n {
-            let rows = (n - r0).min(ROWS);
-            // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside
-            // act, y and the packed weights (asserted above).
-            unsafe {
-                match rows {
-                    8 => tile::<8>(l, act, y, ip, op, r0, c0),
-                    7 => tile::<7>(l, act, y, ip, op, r0, c0),
-                    6 => tile::<6>(l, act, y, ip, op, r0, c0),
-                    5 => tile::<5>(l, act, y, ip, op, r0, c0),
-                    4 => tile::<4>(l, act, y, ip, op, r0, c0),
-                    3 => tile::<3>(l, act, y, ip, op, r0, c0),
-                    2 => tile::<2>(l, act, y, ip, op, r0, c0),
-                    _ => tile::<1>(l, act, y, ip, op, r0, c0),
-                }
+    for_each_tile(n, op, ROWS, |r0, rows, c0| {
+        // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside act,
+        // y and the packed weights (asserted above).
+        unsafe {
+            match rows {
+                8 => tile::<8>(l, act, y, ip, op, r0, c0),
+                7 => tile::<7>(l, act, y, ip, op, r0, c0),
+                6 => tile::<6>(l, act, y, ip, op, r0, c0),
+                5 => tile::<5>(l, act, y, ip, op, r0, c0),
+                4 => tile::<4>(l, act, y, ip, op, r0, c0),
+                3 => tile::<3>(l, act, y, ip, op, r0, c0),
+                2 => tile::<2>(l, act, y, ip, op, r0, c0),
+                _ => tile::<1>(l, act, y, ip, op, r0, c0),
             }
-            r0 += rows;
         }
-    }
+    });
 }
 
 /// One `R x 32` output tile.
