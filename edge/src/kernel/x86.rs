@@ -167,23 +167,23 @@ pub(crate) unsafe fn matmul_vnni(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]
         // y and the packed weights (asserted above).
         unsafe {
             match rows {
-                8 => tile::<8>(l, act, y, ip, op, r0, c0),
-                7 => tile::<7>(l, act, y, ip, op, r0, c0),
-                6 => tile::<6>(l, act, y, ip, op, r0, c0),
-                5 => tile::<5>(l, act, y, ip, op, r0, c0),
-                4 => tile::<4>(l, act, y, ip, op, r0, c0),
-                3 => tile::<3>(l, act, y, ip, op, r0, c0),
-                2 => tile::<2>(l, act, y, ip, op, r0, c0),
-                _ => tile::<1>(l, act, y, ip, op, r0, c0),
+                8 => tile_vnni::<8>(l, act, y, ip, op, r0, c0),
+                7 => tile_vnni::<7>(l, act, y, ip, op, r0, c0),
+                6 => tile_vnni::<6>(l, act, y, ip, op, r0, c0),
+                5 => tile_vnni::<5>(l, act, y, ip, op, r0, c0),
+                4 => tile_vnni::<4>(l, act, y, ip, op, r0, c0),
+                3 => tile_vnni::<3>(l, act, y, ip, op, r0, c0),
+                2 => tile_vnni::<2>(l, act, y, ip, op, r0, c0),
+                _ => tile_vnni::<1>(l, act, y, ip, op, r0, c0),
             }
         }
     });
 }
 
-/// One `R x 32` output tile.
+/// One `R x 32` output tile of [`matmul_vnni`].
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile<const R: usize>(
+unsafe fn tile_vnni<const R: usize>(
     l: &QLayer,
     act: &[u8],
     y: &mut [f32],
