@@ -6,7 +6,7 @@
 use crate::backend::{BackendError, NativeBackend, NativeInt8Backend};
 use crate::kernel::int8::{PackedNet, QNet};
 use crate::kernel::Isa;
-use dpx_shared::manifest::{FileRole, Manifest, ManifestError, Sha256};
+use dpx_shared::manifest::{FileEntry, FileRole, Manifest, ManifestError, Sha256};
 use dpx_shared::weights::{Int8Weights, NativeWeights};
 use sha2::Digest;
 use std::path::{Path, PathBuf};
@@ -100,8 +100,6 @@ pub struct Bundle {
 struct PackedInt8 {
     proposer: PackedNet,
     critics: Vec<PackedNet>,
-    /// The weights as the file holds them, for reports that need them unpacked.
-    unpacked: Int8Weights,
 }
 
 impl Bundle {
@@ -115,18 +113,7 @@ impl Bundle {
             source,
         })?;
         for entry in &manifest.files {
-            let path = dir.join(entry.name.as_str());
-            let data = read(&path)?;
-            let found = sha256(&data);
-            if data.len() as u64 != entry.bytes || found != entry.sha256 {
-                return Err(BundleError::Checksum {
-                    path,
-                    expected_bytes: entry.bytes,
-                    found_bytes: data.len() as u64,
-                    expected: entry.sha256,
-                    found,
-                });
-            }
+            read_verified(&dir, entry)?;
         }
         let wentry =
             manifest
@@ -188,11 +175,7 @@ impl Bundle {
                     }
                 })?;
                 let qpath = dir.join(e.name.as_str());
-                let q: Int8Weights =
-                    postcard::from_bytes(&read(&qpath)?).map_err(|e| BundleError::Weights {
-                        path: qpath.clone(),
-                        reason: std::format!("not postcard Int8Weights: {e}"),
-                    })?;
+                let q = decode_int8(&qpath, &read(&qpath)?)?;
                 let bad = |what: &str| {
                     BundleError::Weights {
                     path: qpath.clone(),
@@ -227,11 +210,7 @@ impl Bundle {
                 {
                     return Err(bad("a weight scale (zero or not finite)"));
                 }
-                Some(PackedInt8 {
-                    proposer,
-                    critics,
-                    unpacked: q,
-                })
+                Some(PackedInt8 { proposer, critics })
             }
         };
         Ok(Self {
@@ -242,9 +221,22 @@ impl Bundle {
         })
     }
 
-    /// The int8 weights as written (not packed), when the bundle has them.
-    pub fn int8_weights(&self) -> Option<&Int8Weights> {
-        self.int8.as_ref().map(|q| &q.unpacked)
+    /// The int8 weights as written (not packed), when the bundle has them,
+    /// read from the file again (and checked against the manifest again) for
+    /// reports: a served bundle keeps only the packed ones.
+    pub fn int8_weights(&self) -> Result<Option<Int8Weights>, BundleError> {
+        if self.int8.is_none() {
+            return Ok(None);
+        }
+        let entry = self
+            .manifest
+            .file(FileRole::Int8Weights)
+            .map_err(|source| BundleError::Manifest {
+                path: self.dir.join(MANIFEST_BIN),
+                source,
+            })?;
+        let bytes = read_verified(&self.dir, entry)?;
+        decode_int8(&self.dir.join(entry.name.as_str()), &bytes).map(Some)
     }
 
     /// Whether the bundle carries int8 models.
@@ -304,6 +296,30 @@ impl Bundle {
                 .map_err(invalid)?,
         ))
     }
+}
+
+/// The file of `entry` in `dir`, if its size and SHA-256 are the manifest's.
+fn read_verified(dir: &Path, entry: &FileEntry) -> Result<Vec<u8>, BundleError> {
+    let path = dir.join(entry.name.as_str());
+    let data = read(&path)?;
+    let found = sha256(&data);
+    if data.len() as u64 != entry.bytes || found != entry.sha256 {
+        return Err(BundleError::Checksum {
+            path,
+            expected_bytes: entry.bytes,
+            found_bytes: data.len() as u64,
+            expected: entry.sha256,
+            found,
+        });
+    }
+    Ok(data)
+}
+
+fn decode_int8(path: &Path, bytes: &[u8]) -> Result<Int8Weights, BundleError> {
+    postcard::from_bytes(bytes).map_err(|e| BundleError::Weights {
+        path: path.to_path_buf(),
+        reason: std::format!("not postcard Int8Weights: {e}"),
+    })
 }
 
 fn read(path: &Path) -> Result<Vec<u8>, BundleError> {

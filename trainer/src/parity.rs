@@ -201,7 +201,7 @@ pub fn record_backends(
         let mut d = LocalDecider::new(m, e.build(bundle, isa)?)?;
         backends.push(Picks::record(e.name(), &mut d, &mut host, ctx, n)?);
     }
-    if let Some(q) = bundle.int8_weights() {
+    if let Some(q) = bundle.int8_weights()? {
         let (f32, int8) = (EdgeBackend::NativeF32, EdgeBackend::NativeInt8);
         for (name, p, c) in [("int8-proposer", int8, f32), ("int8-critic", f32, int8)] {
             progress(name);
