@@ -428,7 +428,11 @@ impl Drop for Child {
 
 /// Starts this binary with `args` and waits for a stdout or stderr line
 /// containing `ready`.
-fn start(args: &[&std::ffi::OsStr], ready: &str, from_stderr: bool) -> Result<Child> {
+fn start<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(
+    args: &[S],
+    ready: &str,
+    from_stderr: bool,
+) -> Result<Child> {
     use std::io::BufRead;
     use std::process::Stdio;
     let piped = || Stdio::piped();
@@ -475,7 +479,6 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
     if let Some(cpu) = a.server_cpu {
         args.extend(["--cpu".into(), cpu.to_string().into()]);
     }
-    let args: Vec<&std::ffi::OsStr> = args.iter().map(|s| s.as_os_str()).collect();
     let _server = start(&args, "serving", true)?;
     let _echo = start(
         &["uds-echo".as_ref(), "--path".as_ref(), sock.as_os_str()],
