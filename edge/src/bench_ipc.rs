@@ -46,10 +46,13 @@ pub struct IpcBenchReport {
     pub rate_hz: f64,
     /// Requests sent.
     pub sent: u64,
-    /// Requests never answered (waited for ten periods).
+    /// Requests never answered: no answer within [`LOST_AFTER`].
     pub lost: u64,
     /// Requests answered after their period.
     pub late: u64,
+    /// Of the late ones, those answered more than ten periods after they
+    /// were sent: too late for any control loop to use.
+    pub very_late: u64,
     /// Requests answered with a status other than Ok or Late (such as
     /// WouldMiss: the decision does not fit the period at this N).
     pub refused: u64,
@@ -71,6 +74,12 @@ pub struct IpcBenchReport {
     /// Periods for which the loop woke up more than a period late.
     pub stalls: u64,
 }
+
+/// How long the loop waits for an answer before it counts the request as
+/// lost. Far longer than any period, so that an answer held up by the
+/// machine (this VM stops its CPUs for up to about 0.1 s) counts as late,
+/// and lost means what it says: the answer never came.
+pub const LOST_AFTER: Duration = Duration::from_secs(1);
 
 const REQUEST: usize = core::mem::size_of::<DecisionRequest>();
 const RESPONSE: usize = core::mem::size_of::<DecisionResponse>();
@@ -120,10 +129,9 @@ pub fn run(
     let mut client = Client::connect_with(service, Duration::from_secs(10), wait)?;
     let mut sock = UnixStream::connect(uds)?;
     let period = Duration::from_secs_f64(1.0 / rate_hz);
-    let patience = period * 10;
     let hist = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
     let (mut overhead, mut compute, mut uds_rtt, mut wake) = (hist(), hist(), hist(), hist());
-    let (mut sent, mut lost, mut late, mut refused, mut stalls) = (0u64, 0u64, 0u64, 0u64, 0u64);
+    let (mut sent, mut lost, mut late, mut very_late, mut refused, mut stalls) = (0, 0, 0, 0, 0, 0);
     let ticks = (seconds * rate_hz).round() as u64;
     let (req_bytes, mut resp_bytes) = ([1u8; REQUEST], [0u8; RESPONSE]);
     let mut answered_n = n;
@@ -141,11 +149,14 @@ pub fn run(
             .ok_or_else(|| IpcError::Invalid("observation or goal too wide".into()))?
             .with_deadline(t0 + period.as_nanos() as u64);
         sent += 1;
-        match client.decide(&req, patience) {
+        match client.decide(&req, LOST_AFTER) {
             Ok(resp) => {
                 let rtt = monotonic_ns() - t0;
                 if resp.status() == Status::Late || rtt > period.as_nanos() as u64 {
                     late += 1;
+                }
+                if rtt > 10 * period.as_nanos() as u64 {
+                    very_late += 1;
                 }
                 if matches!(resp.status(), Status::Ok | Status::Late) {
                     answered_n = resp.n;
@@ -171,6 +182,7 @@ pub fn run(
         sent,
         lost,
         late,
+        very_late,
         refused,
         n: answered_n,
         wait: wait.name(),

@@ -78,7 +78,7 @@ fn bench_ipc_prints_the_documented_json_blocking_and_spinning() {
         assert_eq!(r["rate_hz"], 200.0);
         assert_eq!(r["sent"], 100);
         assert_eq!(r["wait"], wait);
-        for key in ["lost", "late", "refused", "stalls"] {
+        for key in ["lost", "late", "very_late", "refused", "stalls"] {
             assert!(r[key].as_u64().unwrap() <= 100, "{key}: {r}");
         }
         for table in ["overhead_us", "uds_us", "compute_us", "wake_late_us"] {

@@ -54,8 +54,9 @@ enum Command {
     /// process, then runs a loop at --rate for --seconds: each period one
     /// decision over iceoryx2 (deadline: the period) and one socket round
     /// trip of the same sizes. Reports the round trip minus the server's
-    /// compute time (p50, p99, p99.9, max), lost answers (none within ten
-    /// periods), late ones (after the period) and the socket's round trip.
+    /// compute time (p50, p99, p99.9, max), lost answers (none within one
+    /// second), late ones (after the period; very late: after ten periods)
+    /// and the socket's round trip.
     BenchIpc(BenchIpcArgs),
     /// The socket peer of `bench-ipc` (not for direct use).
     #[command(hide = true)]
@@ -518,8 +519,8 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
         )
     };
     println!(
-        "{} Hz, {} requests ({backend}, N {}, {}): {} lost, {} late, {} refused",
-        r.rate_hz, r.sent, r.n, r.wait, r.lost, r.late, r.refused
+        "{} Hz, {} requests ({backend}, N {}, {}): {} lost, {} late ({} very late), {} refused",
+        r.rate_hz, r.sent, r.n, r.wait, r.lost, r.late, r.very_late, r.refused
     );
     println!(
         "{:<28} {:>9} {:>9} {:>9} {:>9}",
