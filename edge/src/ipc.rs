@@ -10,6 +10,7 @@
 //! while its request is out). Either side may spin whatever the other does.
 
 use crate::backend::Backend;
+use crate::recycled::Recycled;
 use crate::reranker::{DecideError, Reranker};
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Status, MAX_N, WIRE_VERSION};
 use dpx_shared::Manifest;
@@ -18,6 +19,7 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server as RrServer;
 use iceoryx2::prelude::*;
+use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
 use std::boxed::Box;
 use std::format;
 use std::string::{String, ToString};
@@ -48,6 +50,40 @@ pub enum IpcError {
     #[error("a decision service named '{0}' is already running: stop it, or serve under another --service")]
     AlreadyServed(String),
 }
+
+/// The iceoryx2 service type of every port here: iceoryx2's `ipc::Service`
+/// in all but the shared state of loaned requests and responses, which
+/// lives in [`Recycled`] blocks instead of a fresh `Rc` per loan. Shared
+/// memory, names and layout are `ipc::Service`'s, so that processes on
+/// either type (the Python client's is `ipc::Service`) talk to each other.
+#[derive(Debug, Clone)]
+pub struct Service;
+
+type Ipc = iceoryx2::service::ipc::Service;
+
+impl iceoryx2::service::Service for Service {
+    type ServiceNameHasher = <Ipc as iceoryx2::service::Service>::ServiceNameHasher;
+    type StaticStorage = <Ipc as iceoryx2::service::Service>::StaticStorage;
+    type ConfigSerializer = <Ipc as iceoryx2::service::Service>::ConfigSerializer;
+    type PersistentDynamicStorage<T: core::fmt::Debug + Send + Sync + ZeroCopySend + 'static> =
+        <Ipc as iceoryx2::service::Service>::PersistentDynamicStorage<T>;
+    type Bag = <Ipc as iceoryx2::service::Service>::Bag;
+    type DynamicStorage<T: core::fmt::Debug + Send + Sync + ZeroCopySend + 'static> =
+        <Ipc as iceoryx2::service::Service>::DynamicStorage<T>;
+    type SharedMemory = <Ipc as iceoryx2::service::Service>::SharedMemory;
+    type ResizableSharedMemory = <Ipc as iceoryx2::service::Service>::ResizableSharedMemory;
+    type Connection = <Ipc as iceoryx2::service::Service>::Connection;
+    type Event = <Ipc as iceoryx2::service::Service>::Event;
+    type Monitoring = <Ipc as iceoryx2::service::Service>::Monitoring;
+    type Reactor = <Ipc as iceoryx2::service::Service>::Reactor;
+    type ArcThreadSafetyPolicy<T: Send + core::fmt::Debug + Abandonable> = Recycled<T>;
+    type BlackboardMgmt<T: Send + Sync + core::fmt::Debug + ZeroCopySend + 'static> =
+        <Ipc as iceoryx2::service::Service>::BlackboardMgmt<T>;
+    type BlackboardPayload = <Ipc as iceoryx2::service::Service>::BlackboardPayload;
+    type UniqueId = <Ipc as iceoryx2::service::Service>::UniqueId;
+}
+
+impl iceoryx2::service::internal::ServiceInternal<Service> for Service {}
 
 fn ice<E: core::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
     move |e| IpcError::Iceoryx(format!("{what}: {e:?}"))
@@ -179,11 +215,11 @@ impl ComputeTimes {
 
 /// Serves decisions for one bundle until the process is signalled.
 pub struct Server<B: Backend> {
-    node: Node<ipc::Service>,
-    server: RrServer<ipc::Service, DecisionRequest, (), DecisionResponse, ()>,
+    node: Node<Service>,
+    server: RrServer<Service, DecisionRequest, (), DecisionResponse, ()>,
     /// `None` when spinning: no notification is waited for.
-    requested: Option<Listener<ipc::Service>>,
-    answered: Notifier<ipc::Service>,
+    requested: Option<Listener<Service>>,
+    answered: Notifier<Service>,
     reranker: Box<Reranker<MAX_N>>,
     backend: B,
     /// Observation, goal and action dimensions of the served bundle.
@@ -199,7 +235,7 @@ impl<B: Backend> Server<B> {
     pub fn new(name: &str, manifest: &Manifest, backend: B, wait: Wait) -> Result<Self, IpcError> {
         quiet_logs();
         let node = NodeBuilder::new()
-            .create::<ipc::Service>()
+            .create::<Service>()
             .map_err(ice("node"))?;
         // Resources of crashed processes would otherwise hold ports forever.
         let _ = node.try_cleanup_dead_nodes();
@@ -383,9 +419,9 @@ fn decide_status(e: DecideError) -> Status {
 }
 
 fn event(
-    node: &Node<ipc::Service>,
+    node: &Node<Service>,
     name: &str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, IpcError> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_listeners(MAX_PORTS)
@@ -397,11 +433,11 @@ fn event(
 
 /// A client of a running decision service.
 pub struct Client {
-    _node: Node<ipc::Service>,
-    client: RrClient<ipc::Service, DecisionRequest, (), DecisionResponse, ()>,
-    requested: Notifier<ipc::Service>,
+    _node: Node<Service>,
+    client: RrClient<Service, DecisionRequest, (), DecisionResponse, ()>,
+    requested: Notifier<Service>,
     /// `None` when spinning.
-    answered: Option<Listener<ipc::Service>>,
+    answered: Option<Listener<Service>>,
 }
 
 impl Client {
@@ -415,7 +451,7 @@ impl Client {
     pub fn connect_with(name: &str, timeout: Duration, wait: Wait) -> Result<Self, IpcError> {
         quiet_logs();
         let node = NodeBuilder::new()
-            .create::<ipc::Service>()
+            .create::<Service>()
             .map_err(ice("node"))?;
         let names = ServiceNames::new(name);
         let start = Instant::now();

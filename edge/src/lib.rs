@@ -37,6 +37,8 @@ pub mod export;
 pub mod ipc;
 #[cfg(feature = "tract")]
 pub mod onnx;
+#[cfg(feature = "ipc")]
+pub mod recycled;
 #[cfg(feature = "tract")]
 pub mod tract_backend;
 

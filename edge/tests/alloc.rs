@@ -1,7 +1,7 @@
 //! A decision on the native backends allocates nothing: a counting global
 //! allocator over 1000 decisions per backend and kernel path, every N, critic
-//! and random selection. A connected control client's call allocates only
-//! what iceoryx2 does per request.
+//! and random selection. Nor does a connected control client's call; a
+//! warm server allocates only what iceoryx2 itself does per request.
 //! The count is per thread, so that tests running side by side do not add to
 //! each other's.
 
@@ -125,13 +125,71 @@ fn a_connected_control_client_call_allocates_nothing() {
     for k in 0..1000 {
         assert_eq!(ctl.act(&obs, &goal, 8, k, wait).source, Source::Fresh);
     }
-    // iceoryx2 0.10 allocates one Rc per loaned request (the chunk's shared
-    // state, in Client::loan_uninit); the client itself adds nothing.
+    // iceoryx2 0.10's ipc::Service would allocate one Rc per loaned request
+    // here; dpx_edge::ipc::Service recycles those blocks.
     assert_eq!(
         allocations() - before,
-        1000,
+        0,
         "allocations in 1000 connected calls"
     );
     unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGTERM) };
     assert!(server.wait().unwrap().success());
+}
+
+#[test]
+fn a_warm_server_allocates_only_iceoryx2s_loan_counter_per_request() {
+    use dpx_edge::ipc::{Client, Server, Wait};
+    use dpx_shared::wire::{DecisionRequest, Status};
+    use std::sync::atomic::{AtomicU8, Ordering};
+    use std::sync::Arc;
+    const WARMING: u8 = 0;
+    const COUNTING: u8 = 1;
+    const DONE: u8 = 2;
+    let dir = tempfile::tempdir().unwrap();
+    dpx_edge::bench::synth(dir.path(), 2, 4, 2, &[32, 32]).unwrap();
+    let service = format!("dpx-test-alloc-server-{}", std::process::id());
+    let phase = Arc::new(AtomicU8::new(WARMING));
+    let (path, name, seen) = (dir.path().to_path_buf(), service.clone(), phase.clone());
+    // The server on a thread of its own, so that the per-thread count is its alone.
+    let server = std::thread::spawn(move || {
+        let bundle = Bundle::load(&path).unwrap();
+        let backend = EdgeBackend::NativeInt8
+            .build(&bundle, Isa::detect())
+            .unwrap();
+        let mut server = Server::new(&name, &bundle.manifest, backend, Wait::Spin).unwrap();
+        let mut before = None;
+        loop {
+            let now = seen.load(Ordering::Acquire);
+            if now == DONE {
+                break;
+            }
+            if now == COUNTING && before.is_none() {
+                before = Some(allocations());
+            }
+            server.answer_pending().unwrap();
+        }
+        allocations() - before.unwrap()
+    });
+    let mut client =
+        Client::connect_with(&service, std::time::Duration::from_secs(10), Wait::Spin).unwrap();
+    let (obs, goal) = ([0.1f32, -0.2, 0.3, 0.0], [1.0f32, 0.5, -0.5, 0.2]);
+    for k in 0..1050u64 {
+        if k == 50 {
+            phase.store(COUNTING, Ordering::Release);
+        }
+        let req = DecisionRequest::new(k, &obs, &goal, 8, Selection::Critic, k).unwrap();
+        let resp = client
+            .decide(&req, std::time::Duration::from_secs(5))
+            .unwrap();
+        assert_eq!(resp.status(), Status::Ok);
+    }
+    phase.store(DONE, Ordering::Release);
+    let allocs = server.join().unwrap();
+    // iceoryx2 0.10's Server::receive gives every request an Arc loan counter
+    // (ActiveRequest), whatever the service type; the response's shared
+    // state, a second allocation with ipc::Service, is recycled here.
+    assert_eq!(
+        allocs, 1000,
+        "server allocations while answering 1000 requests"
+    );
 }
