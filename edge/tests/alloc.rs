@@ -142,9 +142,12 @@ fn a_warm_server_allocates_only_iceoryx2s_loan_counter_per_request() {
     use dpx_shared::wire::{DecisionRequest, Status};
     use std::sync::atomic::{AtomicU8, Ordering};
     use std::sync::Arc;
+    // The client asks the server to start counting and waits until it has,
+    // so that every request from then on, and none before, is counted.
     const WARMING: u8 = 0;
-    const COUNTING: u8 = 1;
-    const DONE: u8 = 2;
+    const COUNT: u8 = 1;
+    const COUNTING: u8 = 2;
+    const DONE: u8 = 3;
     let dir = tempfile::tempdir().unwrap();
     dpx_edge::bench::synth(dir.path(), 2, 4, 2, &[32, 32]).unwrap();
     let service = format!("dpx-test-alloc-server-{}", std::process::id());
@@ -163,8 +166,9 @@ fn a_warm_server_allocates_only_iceoryx2s_loan_counter_per_request() {
             if now == DONE {
                 break;
             }
-            if now == COUNTING && before.is_none() {
+            if now == COUNT {
                 before = Some(allocations());
+                seen.store(COUNTING, Ordering::Release);
             }
             server.answer_pending().unwrap();
         }
@@ -175,7 +179,10 @@ fn a_warm_server_allocates_only_iceoryx2s_loan_counter_per_request() {
     let (obs, goal) = ([0.1f32, -0.2, 0.3, 0.0], [1.0f32, 0.5, -0.5, 0.2]);
     for k in 0..1050u64 {
         if k == 50 {
-            phase.store(COUNTING, Ordering::Release);
+            phase.store(COUNT, Ordering::Release);
+            while phase.load(Ordering::Acquire) != COUNTING {
+                std::hint::spin_loop();
+            }
         }
         let req = DecisionRequest::new(k, &obs, &goal, 8, Selection::Critic, k).unwrap();
         let resp = client
