@@ -13,6 +13,7 @@
 
 use crate::bf16::{
     k_padded, n_padded, pack_pairs, pack_pairs_transposed, pack_rows, pack_rows_transposed,
+    row_pairs,
 };
 use crate::isa::Kernels;
 use crate::matmul::{self, Packed, View};
@@ -63,8 +64,8 @@ struct LayerActs {
     /// bf16, hidden layers: `y` as the next layer's A operand
     /// (`[E][rows][kp(out)]`), and transposed as its weight gradient's
     /// (`[E][out][kp(rows)]`, training only).
-    y_rows: Vec<u16>,
-    y_t: Vec<u16>,
+    y_rows: Vec<u32>,
+    y_t: Vec<u32>,
 }
 
 /// One forward pass's buffers.
@@ -73,8 +74,8 @@ struct Acts {
     rows: usize,
     /// The input `[rows][in]`, and in bf16 as rows and transposed.
     x: Vec<f32>,
-    x_rows: Vec<u16>,
-    x_t: Vec<u16>,
+    x_rows: Vec<u32>,
+    x_t: Vec<u32>,
     layers: Vec<LayerActs>,
 }
 
@@ -86,8 +87,8 @@ struct Back {
     /// dL/d(output) of the layer below, `[E][rows][in]`.
     d_below: Vec<f32>,
     /// bf16 forms of one member's `d`: rows (A of dX) and pairs (B of dW).
-    d_rows: Vec<u16>,
-    d_pairs: Vec<u16>,
+    d_rows: Vec<u32>,
+    d_pairs: Vec<u32>,
 }
 
 /// bf16 packs of one layer's weights for every member, tagged with the
@@ -95,10 +96,10 @@ struct Back {
 #[derive(Default)]
 struct PackedWeights {
     /// `[E][kp(in) * np(out)]`: B of the forward matmul.
-    fwd: Vec<u16>,
+    fwd: Vec<u32>,
     fwd_version: Option<u64>,
     /// `[E][kp(out) * np(in)]`: B of the input-gradient matmul (W transposed).
-    bwd: Vec<u16>,
+    bwd: Vec<u32>,
     bwd_version: Option<u64>,
 }
 
@@ -237,11 +238,14 @@ impl Mlp {
             &mut self.infer
         };
         acts.shape(&self.layers, e_count, rows, train, bf16);
-        acts.x.copy_from_slice(x);
+        if train && !bf16 {
+            // The f32 weight gradient of the first layer reads it.
+            acts.x.copy_from_slice(x);
+        }
         if bf16 {
-            pack_rows(simd, x, rows, input, &mut acts.x_rows, k_padded(input));
+            pack_rows(simd, x, rows, input, &mut acts.x_rows, row_pairs(input));
             if train {
-                pack_rows_transposed(simd, x, rows, input, &mut acts.x_t, k_padded(rows));
+                pack_rows_transposed(simd, x, rows, input, &mut acts.x_t, row_pairs(rows));
             }
         }
         let count = self.spec.param_count();
@@ -257,14 +261,14 @@ impl Mlp {
                 let y = &mut here.y[e * rows * out..(e + 1) * rows * out];
                 if bf16 {
                     let (a, lda) = match below.last() {
-                        None => (&acts.x_rows[..], k_padded(inp)),
+                        None => (&acts.x_rows[..], row_pairs(inp)),
                         Some(b) => {
-                            let lda = k_padded(inp);
+                            let lda = row_pairs(inp);
                             (&b.y_rows[e * rows * lda..(e + 1) * rows * lda], lda)
                         }
                     };
                     let (kp, np) = (k_padded(inp), n_padded(out));
-                    let b = &self.packed[l].fwd[e * kp * np..(e + 1) * kp * np];
+                    let b = &self.packed[l].fwd[e * lda * np..(e + 1) * lda * np];
                     matmul::bf16(
                         self.kernels.bf16(),
                         rows,
@@ -275,7 +279,7 @@ impl Mlp {
                     );
                 } else {
                     let a = match below.last() {
-                        None => &acts.x[..],
+                        None => x,
                         Some(b) => &b.y[e * rows * inp..(e + 1) * rows * inp],
                     };
                     matmul::f32(rows, out, inp, View::rows(a, inp), View::rows(w, out), y);
@@ -303,7 +307,7 @@ impl Mlp {
                     rows::hidden_forward(simd, y, out, bias, gamma, beta, eps);
                 }
                 if bf16 {
-                    let ld = k_padded(out);
+                    let ld = row_pairs(out);
                     pack_rows(
                         simd,
                         y,
@@ -313,7 +317,7 @@ impl Mlp {
                         ld,
                     );
                     if train {
-                        let ld = k_padded(rows);
+                        let ld = row_pairs(rows);
                         pack_rows_transposed(
                             simd,
                             y,
@@ -358,11 +362,18 @@ impl Mlp {
             buf.resize(e_count * rows * widest, 0.0);
         }
         if bf16 {
-            back.d_rows.resize(rows * k_padded(widest), 0);
-            back.d_pairs.resize(k_padded(rows) * n_padded(widest), 0);
+            back.d_rows.resize(rows * row_pairs(widest), 0);
+            back.d_pairs.resize(row_pairs(rows) * n_padded(widest), 0);
         }
         back.d[..d_out.len()].copy_from_slice(d_out);
-        self.grads.fill(0.0);
+        // Weight gradients are written whole by their matmul; the bias and
+        // LayerNorm ones are sums.
+        for e in 0..e_count {
+            for shape in &self.layers {
+                let at = e * self.spec.param_count() + shape.offset + shape.input * shape.output;
+                self.grads[at..at + shape.param_count() - shape.input * shape.output].fill(0.0);
+            }
+        }
         let count = self.spec.param_count();
         let acts = &self.train;
         for (l, shape) in self.layers.iter().enumerate().rev() {
@@ -399,11 +410,11 @@ impl Mlp {
                     pack_pairs(simd, d, rows, out, &mut back.d_pairs, np);
                     let a = match l {
                         0 => &acts.x_t[..],
-                        _ => &acts.layers[l - 1].y_t[e * inp * kp..(e + 1) * inp * kp],
+                        _ => &acts.layers[l - 1].y_t[e * inp * kp / 2..(e + 1) * inp * kp / 2],
                     };
                     let packed = Packed {
                         a,
-                        lda: kp,
+                        lda: kp / 2,
                         b: &back.d_pairs,
                         np,
                         kp,
@@ -411,11 +422,11 @@ impl Mlp {
                     matmul::bf16(self.kernels.bf16(), inp, out, packed, dw, out);
                     if l > 0 {
                         let (kp, np) = (k_padded(out), n_padded(inp));
-                        pack_rows(simd, d, rows, out, &mut back.d_rows, kp);
-                        let b = &self.packed[l].bwd[e * kp * np..(e + 1) * kp * np];
+                        pack_rows(simd, d, rows, out, &mut back.d_rows, kp / 2);
+                        let b = &self.packed[l].bwd[e * kp / 2 * np..(e + 1) * kp / 2 * np];
                         let packed = Packed {
                             a: &back.d_rows,
-                            lda: kp,
+                            lda: kp / 2,
                             b,
                             np,
                             kp,
@@ -464,7 +475,7 @@ impl Mlp {
                 continue;
             }
             let (kp, np) = (k_padded(shape.input), n_padded(shape.output));
-            pw.fwd.resize(self.members * kp * np, 0);
+            pw.fwd.resize(self.members * kp / 2 * np, 0);
             for e in 0..self.members {
                 let w = &self.params[e * count + shape.offset..][..shape.input * shape.output];
                 pack_pairs(
@@ -472,7 +483,7 @@ impl Mlp {
                     w,
                     shape.input,
                     shape.output,
-                    &mut pw.fwd[e * kp * np..(e + 1) * kp * np],
+                    &mut pw.fwd[e * kp / 2 * np..(e + 1) * kp / 2 * np],
                     np,
                 );
             }
@@ -488,7 +499,7 @@ impl Mlp {
                 continue;
             }
             let (kp, np) = (k_padded(shape.output), n_padded(shape.input));
-            pw.bwd.resize(self.members * kp * np, 0);
+            pw.bwd.resize(self.members * kp / 2 * np, 0);
             for e in 0..self.members {
                 let w = &self.params[e * count + shape.offset..][..shape.input * shape.output];
                 pack_pairs_transposed(
@@ -496,7 +507,7 @@ impl Mlp {
                     w,
                     shape.input,
                     shape.output,
-                    &mut pw.bwd[e * kp * np..(e + 1) * kp * np],
+                    &mut pw.bwd[e * kp / 2 * np..(e + 1) * kp / 2 * np],
                     np,
                 );
             }
@@ -510,11 +521,13 @@ impl Acts {
     fn shape(&mut self, layers: &[LayerShape], e: usize, rows: usize, train: bool, bf16: bool) {
         self.rows = rows;
         let input = layers[0].input;
-        self.x.resize(rows * input, 0.0);
+        if train && !bf16 {
+            self.x.resize(rows * input, 0.0);
+        }
         if bf16 {
-            self.x_rows.resize(rows * k_padded(input), 0);
+            self.x_rows.resize(rows * row_pairs(input), 0);
             if train {
-                self.x_t.resize(input * k_padded(rows), 0);
+                self.x_t.resize(input * row_pairs(rows), 0);
             }
         }
         self.layers.resize_with(layers.len(), LayerActs::default);
@@ -527,9 +540,9 @@ impl Acts {
                 a.rstd.resize(e * rows, 0.0);
             }
             if s.hidden && bf16 {
-                a.y_rows.resize(e * rows * k_padded(s.output), 0);
+                a.y_rows.resize(e * rows * row_pairs(s.output), 0);
                 if train {
-                    a.y_t.resize(e * s.output * k_padded(rows), 0);
+                    a.y_t.resize(e * s.output * row_pairs(rows), 0);
                 }
             }
         }

@@ -30,18 +30,16 @@ multiversion! {
         let inv_w = 1.0 / w as f32;
         let rows = y.chunks_exact_mut(w).zip(xhat.chunks_exact_mut(w)).zip(dgelu.chunks_exact_mut(w));
         for (((y, xh), dg), rs) in rows.zip(rstd.iter_mut()) {
-            for c in 0..w {
-                let (g, d) = gelu_with_grad(y[c] + bias[c]);
-                xh[c] = g;
-                dg[c] = d;
+            for ((xh, dg), (&y, &b)) in xh.iter_mut().zip(dg.iter_mut()).zip(y.iter().zip(bias)) {
+                (*xh, *dg) = gelu_with_grad(y + b);
             }
             let mean = sum(xh) * inv_w;
             let var = sum_of(xh, |v| (v - mean) * (v - mean)) * inv_w;
             let r = 1.0 / (var + eps).sqrt();
-            for c in 0..w {
-                let n = (xh[c] - mean) * r;
-                xh[c] = n;
-                y[c] = n * gamma[c] + beta[c];
+            for ((y, xh), (&g, &b)) in y.iter_mut().zip(xh.iter_mut()).zip(gamma.iter().zip(beta)) {
+                let n = (*xh - mean) * r;
+                *xh = n;
+                *y = n * g + b;
             }
             *rs = r;
         }
@@ -53,14 +51,14 @@ multiversion! {
     pub(crate) fn hidden_forward(y: &mut [f32], w: usize, bias: &[f32], gamma: &[f32], beta: &[f32], eps: f32) {
         let inv_w = 1.0 / w as f32;
         for y in y.chunks_exact_mut(w) {
-            for c in 0..w {
-                y[c] = gelu(y[c] + bias[c]);
+            for (y, &b) in y.iter_mut().zip(bias) {
+                *y = gelu(*y + b);
             }
             let mean = sum(y) * inv_w;
             let var = sum_of(y, |v| (v - mean) * (v - mean)) * inv_w;
             let r = 1.0 / (var + eps).sqrt();
-            for c in 0..w {
-                y[c] = (y[c] - mean) * r * gamma[c] + beta[c];
+            for (y, (&g, &b)) in y.iter_mut().zip(gamma.iter().zip(beta)) {
+                *y = (*y - mean) * r * g + b;
             }
         }
     }
@@ -84,17 +82,16 @@ multiversion! {
         let inv_w = 1.0 / w as f32;
         let rows = d.chunks_exact_mut(w).zip(xhat.chunks_exact(w)).zip(dgelu.chunks_exact(w));
         for (((d, xh), dg), &r) in rows.zip(rstd) {
-            for c in 0..w {
-                dbeta[c] += d[c];
-                dgamma[c] += d[c] * xh[c];
-                d[c] *= gamma[c];
+            for ((d, &xh), ((db, dg), &g)) in d.iter_mut().zip(xh).zip(dbeta.iter_mut().zip(dgamma.iter_mut()).zip(gamma)) {
+                *db += *d;
+                *dg += *d * xh;
+                *d *= g;
             }
             let a = sum(d) * inv_w;
             let b = dot(d, xh) * inv_w;
-            for c in 0..w {
-                let dz = r * (d[c] - a - xh[c] * b) * dg[c];
-                d[c] = dz;
-                dbias[c] += dz;
+            for ((d, db), (&xh, &dg)) in d.iter_mut().zip(dbias.iter_mut()).zip(xh.iter().zip(dg)) {
+                *d = r * (*d - a - xh * b) * dg;
+                *db += *d;
             }
         }
     }
@@ -104,8 +101,8 @@ multiversion! {
     /// `y += bias` on every row (the last, plain linear layer).
     pub(crate) fn add_bias(y: &mut [f32], w: usize, bias: &[f32]) {
         for y in y.chunks_exact_mut(w) {
-            for c in 0..w {
-                y[c] += bias[c];
+            for (y, &b) in y.iter_mut().zip(bias) {
+                *y += b;
             }
         }
     }
@@ -115,8 +112,8 @@ multiversion! {
     /// `out += sum over rows of d` (the last layer's bias gradient).
     pub(crate) fn add_column_sums(d: &[f32], w: usize, out: &mut [f32]) {
         for d in d.chunks_exact(w) {
-            for c in 0..w {
-                out[c] += d[c];
+            for (o, &d) in out.iter_mut().zip(d) {
+                *o += d;
             }
         }
     }
@@ -125,16 +122,7 @@ multiversion! {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::isa::Simd;
-    use crate::testing::{erf64, values};
-
-    fn levels() -> Vec<Simd> {
-        let best = crate::Kernels::detect().simd();
-        [Simd::Portable, Simd::Avx2, Simd::Avx512]
-            .into_iter()
-            .filter(|s| *s <= best)
-            .collect()
-    }
+    use crate::testing::{erf64, levels, values};
 
     /// The block's output as a function of its pre-activation, in f64.
     fn block_f64(z: &[f64], gamma: &[f32], beta: &[f32], eps: f64) -> Vec<f64> {

@@ -46,3 +46,16 @@ fn erf64_is_erf() {
         assert!((erf64(-x) + want).abs() < 1e-12);
     }
 }
+
+/// Every SIMD level this CPU runs, portable first.
+pub fn levels() -> Vec<crate::Simd> {
+    let best = crate::Kernels::detect().simd();
+    [
+        crate::Simd::Portable,
+        crate::Simd::Avx2,
+        crate::Simd::Avx512,
+    ]
+    .into_iter()
+    .filter(|s| *s <= best)
+    .collect()
+}

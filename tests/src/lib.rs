@@ -5,8 +5,9 @@
 use anyhow::Result;
 use dpx_shared::{CriticKind, Manifest, NetSpec};
 use dpx_trainer::export::{export, ExportOptions, Int8Calibration};
-use dpx_trainer::nets::Mlp;
+use dpx_trainer::nets::glorot;
 use dpx_trainer::parity::Contexts;
+use dpx_trainer::train::engine::Engine;
 use dpx_trainer::train::{Checkpoint, NetParams, Normalizer, Role, RunConfig};
 use rand::SeedableRng;
 use std::path::{Path, PathBuf};
@@ -19,7 +20,6 @@ pub fn random_bundle(
     hidden: &[usize],
     seed: u64,
 ) -> Result<(Checkpoint, Checkpoint, Manifest)> {
-    let dev = candle_core::Device::Cpu;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let config = RunConfig {
         steps: 0,
@@ -30,6 +30,7 @@ pub fn random_bundle(
         gamma: 0.99,
         tau: 0.005,
         checkpoint_every: 1,
+        engine: Engine::CANDLE,
     };
     let normalizer = Normalizer {
         mean: vec![10.0, 9.0],
@@ -37,11 +38,8 @@ pub fn random_bundle(
     };
     let mut net = |input, output| -> Result<NetParams> {
         let spec = NetSpec::new(input, hidden, output).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let m = Mlp::new(spec.clone(), &mut rng, &dev)?;
-        Ok(NetParams {
-            spec,
-            params: m.flat()?,
-        })
+        let params = glorot(&spec, &mut rng);
+        Ok(NetParams { spec, params })
     };
     let ckpt = |role, nets| Checkpoint {
         role,

@@ -14,6 +14,7 @@ use dpx_trainer::eval::{evaluate, EvalConfig, IpcDecider, LocalDecider};
 use dpx_trainer::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
 use dpx_trainer::parity;
 use dpx_trainer::quickstart::{self, QuickstartConfig};
+use dpx_trainer::train::engine::{Backend, Engine, Precision};
 use dpx_trainer::train::Checkpoint;
 use dpx_trainer::train::{self, critic::CriticConfig, DataSource, RunConfig};
 use std::path::PathBuf;
@@ -182,6 +183,8 @@ enum Command {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        #[command(flatten)]
+        engine: EngineArgs,
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
@@ -247,6 +250,52 @@ enum DataCmd {
     },
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum BackendArg {
+    /// dpx's fused CPU kernels (dpx-mlp): the fast one.
+    Fused,
+    /// candle, the reference implementation.
+    Candle,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum PrecisionArg {
+    /// bf16 matmuls where the CPU has AMX, f32 elsewhere.
+    Auto,
+    /// f32 matmuls.
+    F32,
+    /// bf16 matmuls with f32 sums and f32 master weights (slow without AMX).
+    Bf16,
+}
+
+/// How networks are trained.
+#[derive(Args, Clone)]
+struct EngineArgs {
+    /// Training backend.
+    #[arg(long, value_enum, default_value_t = BackendArg::Fused)]
+    backend: BackendArg,
+    /// Matmul precision of the fused backend (candle is f32).
+    #[arg(long, value_enum, default_value_t = PrecisionArg::Auto)]
+    precision: PrecisionArg,
+}
+
+impl EngineArgs {
+    fn engine(&self) -> Engine {
+        let auto = Engine::default_for_this_cpu();
+        match self.backend {
+            BackendArg::Candle => Engine::CANDLE,
+            BackendArg::Fused => Engine {
+                backend: Backend::Fused,
+                precision: match self.precision {
+                    PrecisionArg::Auto => auto.precision,
+                    PrecisionArg::F32 => Precision::F32,
+                    PrecisionArg::Bf16 => Precision::Bf16,
+                },
+            },
+        }
+    }
+}
+
 #[derive(Args, Clone)]
 struct RunArgs {
     /// Dataset (`.npz`, OGBench format).
@@ -279,6 +328,8 @@ struct RunArgs {
     /// Checkpoint every this many steps.
     #[arg(long, default_value_t = 10_000)]
     checkpoint_every: u64,
+    #[command(flatten)]
+    engine: EngineArgs,
 }
 
 impl RunArgs {
@@ -292,6 +343,7 @@ impl RunArgs {
             gamma: self.gamma,
             tau: self.tau,
             checkpoint_every: self.checkpoint_every,
+            engine: self.engine.engine(),
         }
     }
 }
@@ -550,8 +602,10 @@ fn main() -> Result<()> {
             eval_episodes,
             parity_contexts,
             seed,
+            engine,
             json,
         } => {
+            let engine = engine.engine();
             let mut critic_config = CriticConfig::default_for(critic.into());
             critic_config.goals = critic_goals.try_into().map_err(|g: Vec<f64>| {
                 anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len())
@@ -565,6 +619,7 @@ fn main() -> Result<()> {
                 gamma: 0.99,
                 tau,
                 checkpoint_every: 10_000,
+                engine,
             };
             let cfg = QuickstartConfig {
                 out,

@@ -1,4 +1,5 @@
-//! The MLP every dpx network is made of, in candle: hidden layers are
+//! The MLP every dpx network is made of, in candle (the reference backend
+//! and the host policy): hidden layers are
 //! Linear -> exact GELU -> LayerNorm, the last layer plain Linear; weights
 //! are stored `[in, out]` so that their flat form is exactly the layout
 //! [`dpx_shared::NetSpec`] documents and the edge kernels read.
@@ -24,18 +25,9 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    /// Glorot-uniform weights, zero biases, unit LayerNorm gain.
+    /// Glorot-uniform weights, zero biases, unit LayerNorm gain ([`glorot`]).
     pub fn new(spec: NetSpec, rng: &mut impl rand::Rng, dev: &Device) -> Result<Self> {
-        let mut flat = Vec::with_capacity(spec.param_count());
-        for l in spec.layers() {
-            let limit = (6.0 / (l.input + l.output) as f32).sqrt();
-            flat.extend((0..l.input * l.output).map(|_| rng.random_range(-limit..limit)));
-            flat.extend(std::iter::repeat_n(0.0, l.output));
-            if l.hidden {
-                flat.extend(std::iter::repeat_n(1.0, l.output));
-                flat.extend(std::iter::repeat_n(0.0, l.output));
-            }
-        }
+        let flat = glorot(&spec, rng);
         Self::from_flat(spec, &flat, dev)
     }
 
@@ -131,6 +123,23 @@ impl Mlp {
     pub fn duplicate(&self, dev: &Device) -> Result<Self> {
         Self::from_flat(self.spec.clone(), &self.flat()?, dev)
     }
+}
+
+/// Initial flat parameters of a network: Glorot-uniform weights, zero
+/// biases, unit LayerNorm gain and zero shift, in the shared layout. Every
+/// training backend starts from these.
+pub fn glorot(spec: &NetSpec, rng: &mut impl rand::Rng) -> Vec<f32> {
+    let mut flat = Vec::with_capacity(spec.param_count());
+    for l in spec.layers() {
+        let limit = (6.0 / (l.input + l.output) as f32).sqrt();
+        flat.extend((0..l.input * l.output).map(|_| rng.random_range(-limit..limit)));
+        flat.extend(std::iter::repeat_n(0.0, l.output));
+        if l.hidden {
+            flat.extend(std::iter::repeat_n(1.0, l.output));
+            flat.extend(std::iter::repeat_n(0.0, l.output));
+        }
+    }
+    flat
 }
 
 /// A `[rows, width]` f32 tensor from a row-major vector.

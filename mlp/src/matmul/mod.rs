@@ -88,15 +88,15 @@ pub fn f32(m: usize, n: usize, k: usize, a: View<'_>, b: View<'_>, c: &mut [f32]
     }
 }
 
-/// The packed operands of one bf16 matmul.
+/// The packed operands of one bf16 matmul (layouts: [`crate::bf16`]).
 #[derive(Clone, Copy)]
 pub struct Packed<'a> {
-    /// `A`: `m` rows of `lda` bf16 (the first `kp` used, zero beyond `k`).
-    pub a: &'a [u16],
-    /// Row stride of `a`, at least `kp`.
+    /// `A`: `m` rows of `lda` pairs (the first `kp / 2` used, zero beyond `k`).
+    pub a: &'a [u32],
+    /// Row stride of `a` in pairs, at least `kp / 2`.
     pub lda: usize,
-    /// `B` as pairs, `[kp / 2][np][2]`.
-    pub b: &'a [u16],
+    /// `B`: `[kp / 2][np]` pairs.
+    pub b: &'a [u32],
     /// Columns of `b`, a multiple of 16.
     pub np: usize,
     /// K, padded: a multiple of 32.
@@ -109,8 +109,8 @@ pub fn bf16(kernel: Bf16Matmul, m: usize, n: usize, p: Packed<'_>, c: &mut [f32]
     if m == 0 || n == 0 {
         return;
     }
-    assert!(p.kp % 32 == 0 && p.np % 16 == 0 && n <= p.np && p.lda >= p.kp);
-    assert!(p.a.len() >= (m - 1) * p.lda + p.kp && p.b.len() >= p.kp * p.np);
+    assert!(p.kp % 32 == 0 && p.np % 16 == 0 && n <= p.np && 2 * p.lda >= p.kp);
+    assert!(p.a.len() >= (m - 1) * p.lda + p.kp / 2 && p.b.len() >= p.kp / 2 * p.np);
     assert!(ldc >= n && c.len() >= (m - 1) * ldc + n);
     match kernel {
         Bf16Matmul::Portable => reference::matmul(m, n, p, c, ldc),
@@ -183,7 +183,7 @@ mod tests {
     /// values, over ragged shapes (partial tiles in m, n and k).
     #[test]
     fn bf16_kernels_match_the_product_of_rounded_values() {
-        let simd = crate::bf16::simd();
+        let simd = crate::Kernels::detect().simd();
         let mut kernels = vec![Bf16Matmul::Portable];
         if crate::Kernels::detect().bf16() == Bf16Matmul::Amx {
             kernels.push(Bf16Matmul::Amx);
@@ -204,10 +204,10 @@ mod tests {
             let round = |v: &[f32]| v.iter().map(|&x| from_bf16(to_bf16(x))).collect::<Vec<_>>();
             let want = naive(m, n, k, &round(&a), &round(&b));
             let (kp, np) = (k_padded(k), n_padded(n));
-            let lda = kp + 32; // a stride wider than K, as views of bigger buffers have
-            let mut pa = vec![0u16; m * lda];
+            let lda = kp / 2 + 16; // a stride wider than K, as views of bigger buffers have
+            let mut pa = vec![0u32; m * lda];
             pack_rows(simd, &a, m, k, &mut pa, lda);
-            let mut pb = vec![0u16; kp * np];
+            let mut pb = vec![0u32; kp / 2 * np];
             pack_pairs(simd, &b, k, n, &mut pb, np);
             let p = Packed {
                 a: &pa,

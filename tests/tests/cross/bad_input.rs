@@ -59,7 +59,7 @@ fn datasets_with_problems_are_refused_by_name() {
     let d = Dataset::load(&p).unwrap();
     assert_eq!(
         (d.rows(), d.valid.clone(), d.final_index[0]),
-        (3, vec![0, 1], 1)
+        (3, vec![0, 1], 2)
     );
 
     write_npz(&p, None, None, Some(&act), &term);

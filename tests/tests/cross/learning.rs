@@ -10,6 +10,7 @@ use dpx_trainer::eval::LocalDecider;
 use dpx_trainer::export::{manifest_for, ExportOptions};
 use dpx_trainer::policy::CandleBackend;
 use dpx_trainer::train::critic::CriticConfig;
+use dpx_trainer::train::engine::Engine;
 use dpx_trainer::train::{self, DataSource, RunConfig};
 use rand::{RngExt, SeedableRng};
 
@@ -39,6 +40,7 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         gamma: 0.99,
         tau: 0.05,
         checkpoint_every: 4000,
+        engine: Engine::default_for_this_cpu(),
     };
     let proposer = train::proposer::train(&data, &src, &cfg, &dir.path().join("p"), None).unwrap();
     let ccfg = CriticConfig::default_for(CriticKind::Transitive);

@@ -3,8 +3,9 @@
 //! extra keys (`qpos`, `qvel`, `button_states`, ...) are allowed and ignored.
 //!
 //! Read in OGBench's compact form: a row is a valid start when it is not an
-//! episode's last row, its next observation is the following row, and its
-//! episode's final index is that episode's last valid row.
+//! episode's last row, and its next observation is the following row. Any
+//! row of an episode can be a goal, its last one included: that observation
+//! is where the last valid row's action led.
 
 use npyz::npz::{NpzArchive, NpzWriter};
 use npyz::{TypeChar, WriterBuilder};
@@ -83,7 +84,8 @@ pub struct Dataset {
     pub actions: Vec<f32>,
     /// 1 on each episode's last row.
     pub terminals: Vec<bool>,
-    /// For each row, the last valid row of its episode.
+    /// For each row, the last row of its episode (the latest goal a start
+    /// in that episode can have).
     pub final_index: Vec<usize>,
     /// Rows that can start a transition.
     pub valid: Vec<usize>,
@@ -160,8 +162,7 @@ impl Dataset {
             if terminals[i] {
                 end = i;
             }
-            // The last valid row of an episode is the one before its end.
-            final_index[i] = end.saturating_sub(1);
+            final_index[i] = end;
         }
         let valid: Vec<usize> = (0..rows)
             .filter(|&i| !terminals[i] && i + 1 < rows)

@@ -81,3 +81,85 @@ impl<'d> Sampler<'d> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// Two episodes: rows 0..=4 (terminal at 4) and 5..=8 (terminal at 8),
+    /// observation = row index.
+    fn two_episodes() -> Dataset {
+        let rows = 9;
+        let obs: Vec<f32> = (0..rows).map(|r| r as f32).collect();
+        let mut terminals = vec![false; rows];
+        terminals[4] = true;
+        terminals[8] = true;
+        Dataset::from_arrays(
+            std::path::Path::new("t"),
+            1,
+            obs,
+            1,
+            vec![0.0; rows],
+            terminals,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn an_episodes_last_observation_is_its_final_goal() {
+        let d = two_episodes();
+        assert_eq!(d.valid, vec![0, 1, 2, 3, 5, 6, 7]);
+        assert_eq!(d.final_index, vec![4, 4, 4, 4, 4, 8, 8, 8, 8]);
+        let s = Sampler::new(&d, 0.5);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+        let traj = GoalMix {
+            cur: 0.0,
+            geom: 0.0,
+            traj: 1.0,
+            rand: 0.0,
+        };
+        let mut reached_end = false;
+        for _ in 0..2000 {
+            let i = s.start(&mut rng);
+            let g = s.goal(i, traj, &mut rng);
+            let end = if i < 5 { 4 } else { 8 };
+            assert!(g > i && g <= end, "trajectory goal {g} for start {i}");
+            reached_end |= i == 3 && g == 4;
+            let geo = s.geometric(i, &mut rng);
+            assert!(geo > i && geo <= end, "geometric goal {geo} for start {i}");
+        }
+        assert!(
+            reached_end,
+            "the last row before the end never got the end as its goal"
+        );
+    }
+
+    #[test]
+    fn mixtures_draw_each_kind() {
+        let d = two_episodes();
+        let s = Sampler::new(&d, 0.99);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+        let cur = GoalMix {
+            cur: 1.0,
+            geom: 0.0,
+            traj: 0.0,
+            rand: 0.0,
+        };
+        let rand = GoalMix {
+            cur: 0.0,
+            geom: 0.0,
+            traj: 0.0,
+            rand: 1.0,
+        };
+        let mut crossed = false;
+        for _ in 0..500 {
+            let i = s.start(&mut rng);
+            assert_eq!(s.goal(i, cur, &mut rng), i);
+            let g = s.goal(i, rand, &mut rng);
+            assert!(d.valid.contains(&g));
+            crossed |= (g < 5) != (i < 5);
+        }
+        assert!(crossed, "random goals never came from the other episode");
+    }
+}

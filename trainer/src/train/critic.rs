@@ -1,23 +1,25 @@
 //! Critics, trained apart from the frozen proposer:
 //!
 //! - *transitive* (TRL): Q = sigmoid(logit) ~ gamma^distance on in-trajectory
-//!   geometric goals, target = Qbar(s_i, a_i, s_w) * Qbar(s_w, a_w, g) through
-//!   a midpoint w (exact gamma^m for one-step halves), weighted by an expectile
-//!   and by (1 / (1 + d))^lambda; no rewards, no long bootstrap chains;
+//!   goals, target = Qbar(s_i, a_i, s_w) * Qbar(s_w, a_w, g) through a
+//!   midpoint w strictly between start and goal (exact gamma^m for one-step
+//!   halves), weighted by an expectile and by (1 / (1 + d))^lambda; no
+//!   rewards, no long bootstrap chains;
 //! - *IQL*: V by expectile regression toward min Qbar on dataset actions, Q
 //!   toward r + gamma * mask * V(s', g), with rewards from goal indices.
 //!
 //! Both keep a twin ensemble with Polyak-averaged targets.
 
-use super::{progress, Checkpoint, DataSource, Normalizer, Role, RunConfig, RunDir};
+use super::batch::{IqlBatch, TransitiveBatch};
+use super::engine::{Backend, CandleNets, Ensemble, Fused};
+use super::loss::{self, TransitiveWeights};
+use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
 use crate::data::sampler::{GoalMix, Sampler};
 use crate::data::Dataset;
-use crate::nets::{column, matrix, Mlp};
+use crate::nets::glorot;
 use anyhow::Result;
-use candle_core::{Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use dpx_shared::{CriticKind, NetSpec};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -58,12 +60,184 @@ impl CriticConfig {
             },
         }
     }
+
+    fn mix(&self) -> GoalMix {
+        let [cur, geom, traj, rand] = self.goals;
+        GoalMix {
+            cur,
+            geom,
+            traj,
+            rand,
+        }
+    }
 }
 
 #[derive(Serialize)]
 struct FullConfig<'a> {
     run: &'a RunConfig,
     critic: &'a CriticConfig,
+}
+
+/// Named values of one step, for the metrics log.
+pub type Metrics = heapless::Vec<(&'static str, f32), 4>;
+
+/// What each critic kind keeps besides the twin and its targets.
+enum Extra<E> {
+    Transitive {
+        batch: TransitiveBatch,
+        /// Sigmoid of the targets' values of the halves, `[E][2 rows]`.
+        halves_q: Vec<f32>,
+    },
+    Iql {
+        batch: IqlBatch,
+        value: E,
+        qmin: Vec<f32>,
+        y: Vec<f32>,
+        dv: Vec<f32>,
+    },
+}
+
+/// One critic training run's state.
+pub struct CriticTrainer<'d, E> {
+    sampler: Sampler<'d>,
+    norm: Normalizer,
+    cfg: RunConfig,
+    ccfg: CriticConfig,
+    online: E,
+    targets: E,
+    extra: Extra<E>,
+    d: Vec<f32>,
+    rng: rand::rngs::StdRng,
+}
+
+impl<'d, E: Ensemble> CriticTrainer<'d, E> {
+    /// Fresh networks for `data`; the Q-learning critic is refused.
+    pub fn new(data: &'d Dataset, cfg: &RunConfig, ccfg: &CriticConfig) -> Result<Self> {
+        if ccfg.kind == CriticKind::QLearning {
+            anyhow::bail!(
+                "the Q-learning critic is not implemented yet; use --critic transitive or --critic iql"
+            );
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_c417);
+        let (od, ad) = (data.obs_dim, data.action_dim);
+        let spec = |input| NetSpec::new(input, &cfg.hidden, 1).map_err(|e| anyhow::anyhow!("{e}"));
+        let qspec = spec(2 * od + ad)?;
+        let init: Vec<Vec<f32>> = (0..ccfg.ensemble)
+            .map(|_| glorot(&qspec, &mut rng))
+            .collect();
+        let online = E::build(&cfg.engine, &qspec, &init, Some(cfg.lr))?;
+        let targets = E::build(&cfg.engine, &qspec, &init, None)?;
+        let extra = match ccfg.kind {
+            CriticKind::Iql => {
+                let vspec = spec(2 * od)?;
+                let v0 = glorot(&vspec, &mut rng);
+                Extra::Iql {
+                    batch: IqlBatch::default(),
+                    value: E::build(&cfg.engine, &vspec, &[v0], Some(cfg.lr))?,
+                    qmin: Vec::new(),
+                    y: Vec::new(),
+                    dv: Vec::new(),
+                }
+            }
+            _ => Extra::Transitive {
+                batch: TransitiveBatch::default(),
+                halves_q: Vec::new(),
+            },
+        };
+        Ok(Self {
+            sampler: Sampler::new(data, cfg.gamma),
+            norm: Normalizer::of(data),
+            cfg: cfg.clone(),
+            ccfg: ccfg.clone(),
+            online,
+            targets,
+            extra,
+            d: Vec::new(),
+            rng,
+        })
+    }
+
+    /// One gradient step of every network, then the Polyak update.
+    pub fn step(&mut self) -> Result<Metrics> {
+        let b = self.cfg.batch;
+        let gamma = self.cfg.gamma as f32;
+        let mut m = Metrics::new();
+        let mut put = |k, v| {
+            let _ = m.push((k, v));
+        };
+        match &mut self.extra {
+            Extra::Transitive { batch, halves_q } => {
+                batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
+                let tq = self.targets.forward(&batch.halves, 2 * b)?;
+                halves_q.clear();
+                halves_q.extend(tq.iter().map(|&x| dpx_mlp::sigmoid(x)));
+                let logits = self.online.forward_train(&batch.main, b)?;
+                self.d.resize(logits.len(), 0.0);
+                let weights = TransitiveWeights {
+                    gamma,
+                    expectile: self.ccfg.expectile as f32,
+                    distance_lambda: self.ccfg.distance_lambda as f32,
+                };
+                let (l, q_mean) =
+                    loss::transitive(logits, halves_q, &batch.splits, weights, &mut self.d);
+                self.online.backward_step(&self.d)?;
+                put("loss", l);
+                put("q_mean", q_mean);
+            }
+            Extra::Iql {
+                batch,
+                value,
+                qmin,
+                y,
+                dv,
+            } => {
+                batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
+                let tq = self.targets.forward(&batch.qa, b)?;
+                qmin.clear();
+                qmin.extend_from_slice(&tq[..b]);
+                for members in tq.chunks_exact(b).skip(1) {
+                    for (m, &q) in qmin.iter_mut().zip(members) {
+                        *m = m.min(q);
+                    }
+                }
+                let vn = value.forward(&batch.v_next, b)?;
+                y.clear();
+                y.extend(
+                    batch
+                        .reward
+                        .iter()
+                        .zip(&batch.mask)
+                        .zip(vn)
+                        .map(|((r, m), v)| r + gamma * m * v),
+                );
+                let v = value.forward_train(&batch.v_in, b)?;
+                let v_mean = v.iter().sum::<f32>() / b as f32;
+                dv.resize(b, 0.0);
+                let v_loss = loss::expectile(v, qmin, self.ccfg.expectile as f32, dv);
+                value.backward_step(dv)?;
+                let q = self.online.forward_train(&batch.qa, b)?;
+                self.d.resize(q.len(), 0.0);
+                let q_loss = loss::regression(q, y, &mut self.d);
+                self.online.backward_step(&self.d)?;
+                put("loss", v_loss + q_loss);
+                put("v_loss", v_loss);
+                put("q_loss", q_loss);
+                put("v_mean", v_mean);
+            }
+        }
+        self.targets.polyak_from(&self.online, self.cfg.tau)?;
+        Ok(m)
+    }
+
+    /// The critic members as checkpoint entries.
+    pub fn nets(&self) -> Result<Vec<NetParams>> {
+        self.online.params()
+    }
+
+    /// The observation standardization it trains with.
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.norm
+    }
 }
 
 /// Trains a critic and returns its last checkpoint.
@@ -75,44 +249,34 @@ pub fn train(
     dir: &Path,
     multi: Option<&indicatif::MultiProgress>,
 ) -> Result<Checkpoint> {
-    if ccfg.kind == CriticKind::QLearning {
-        anyhow::bail!(
-            "the Q-learning critic is not implemented yet; use --critic transitive or --critic iql"
-        );
+    match cfg.engine.backend {
+        Backend::Fused => run(
+            CriticTrainer::<Fused>::new(data, cfg, ccfg)?,
+            source,
+            cfg,
+            ccfg,
+            dir,
+            multi,
+        ),
+        Backend::Candle => run(
+            CriticTrainer::<CandleNets>::new(data, cfg, ccfg)?,
+            source,
+            cfg,
+            ccfg,
+            dir,
+            multi,
+        ),
     }
-    let dev = Device::Cpu;
-    let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_c417);
-    let (od, ad) = (data.obs_dim, data.action_dim);
-    let qspec = NetSpec::new(2 * od + ad, &cfg.hidden, 1).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let members: Vec<Mlp> = (0..ccfg.ensemble)
-        .map(|_| Mlp::new(qspec.clone(), &mut rng, &dev))
-        .collect::<candle_core::Result<_>>()?;
-    let targets: Vec<Mlp> = members
-        .iter()
-        .map(|m| m.duplicate(&dev))
-        .collect::<candle_core::Result<_>>()?;
-    let value = match ccfg.kind {
-        CriticKind::Iql => Some(Mlp::new(
-            NetSpec::new(2 * od, &cfg.hidden, 1).map_err(|e| anyhow::anyhow!("{e}"))?,
-            &mut rng,
-            &dev,
-        )?),
-        _ => None,
-    };
-    let mut vars: Vec<_> = members.iter().flat_map(|m| m.vars()).collect();
-    if let Some(v) = &value {
-        vars.extend(v.vars());
-    }
-    let mut opt = AdamW::new(
-        vars,
-        ParamsAdamW {
-            lr: cfg.lr,
-            weight_decay: 0.0,
-            ..Default::default()
-        },
-    )?;
-    let norm = Normalizer::of(data);
-    let sampler = Sampler::new(data, cfg.gamma);
+}
+
+fn run<E: Ensemble>(
+    mut t: CriticTrainer<'_, E>,
+    source: &DataSource,
+    cfg: &RunConfig,
+    ccfg: &CriticConfig,
+    dir: &Path,
+    multi: Option<&indicatif::MultiProgress>,
+) -> Result<Checkpoint> {
     let mut run = RunDir::create(
         dir,
         &FullConfig {
@@ -127,26 +291,7 @@ pub fn train(
     let bar = progress(multi, cfg.steps, label);
     let role = Role::Critic(ccfg.kind);
     for step in 1..=cfg.steps {
-        let metrics = match ccfg.kind {
-            CriticKind::Transitive => trl_step(
-                &sampler, &norm, &members, &targets, ccfg, cfg, &mut opt, &mut rng, &dev,
-            )?,
-            _ => iql_step(
-                &sampler,
-                &norm,
-                &members,
-                &targets,
-                value.as_ref().expect("IQL has V"),
-                ccfg,
-                cfg,
-                &mut opt,
-                &mut rng,
-                &dev,
-            )?,
-        };
-        for (t, m) in targets.iter().zip(&members) {
-            t.polyak(m, cfg.tau)?;
-        }
+        let metrics = t.step()?;
         bar.inc(1);
         if step % 100 == 0 || step == cfg.steps {
             bar.set_message(format!("loss {:.4}", metrics[0].1));
@@ -157,178 +302,17 @@ pub fn train(
             run.log(line)?;
         }
         if step % cfg.checkpoint_every == 0 || step == cfg.steps {
-            let nets: Vec<&Mlp> = members.iter().collect();
-            run.checkpoint(
-                &Checkpoint::new(role, step, &nets, &norm, source, cfg)?,
-                step == cfg.steps,
-            )?;
+            let ckpt = Checkpoint::new(role, step, t.nets()?, t.normalizer(), source, cfg);
+            run.checkpoint(&ckpt, step == cfg.steps)?;
         }
     }
     bar.finish();
-    let nets: Vec<&Mlp> = members.iter().collect();
-    Checkpoint::new(role, cfg.steps, &nets, &norm, source, cfg)
-}
-
-type Metrics = Vec<(&'static str, f32)>;
-
-fn row(norm: &Normalizer, x: &mut Vec<f32>, s: &[f32], g: &[f32], a: &[f32]) {
-    norm.push(s, x);
-    norm.push(g, x);
-    x.extend_from_slice(a);
-}
-
-/// Numerically stable binary cross-entropy on logits, per element.
-fn bce_with_logits(logit: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
-    let soft = (logit.abs()?.neg()?.exp()? + 1.0)?.log()?;
-    (logit.relu()? - (logit * target)?)? + soft
-}
-
-#[allow(clippy::too_many_arguments)]
-fn trl_step(
-    s: &Sampler,
-    norm: &Normalizer,
-    members: &[Mlp],
-    targets: &[Mlp],
-    c: &CriticConfig,
-    cfg: &RunConfig,
-    opt: &mut AdamW,
-    rng: &mut impl rand::Rng,
-    dev: &Device,
-) -> Result<Metrics> {
-    let d = s.data;
-    let w = 2 * d.obs_dim + d.action_dim;
-    let b = cfg.batch;
-    let mix = GoalMix {
-        cur: c.goals[0],
-        geom: c.goals[1],
-        traj: c.goals[2],
-        rand: 0.0,
-    };
-    let (mut main, mut halves) = (Vec::with_capacity(b * w), Vec::with_capacity(2 * b * w));
-    let mut dist = Vec::with_capacity(b);
-    for _ in 0..b {
-        let i = s.start(rng);
-        let j = s.goal(i, mix, rng);
-        let k = j - i;
-        let mid = if k > 0 { rng.random_range(i..j) } else { i };
-        row(norm, &mut main, d.obs(i), d.obs(j), d.action(i));
-        row(norm, &mut halves, d.obs(i), d.obs(mid), d.action(i));
-        row(norm, &mut halves, d.obs(mid), d.obs(j), d.action(mid));
-        dist.push((mid - i, k - (mid - i)));
-    }
-    let main = matrix(main, w, dev)?;
-    let halves = matrix(halves, w, dev)?;
-    let gamma = cfg.gamma as f32;
-    let mut loss = Tensor::zeros((), candle_core::DType::F32, dev)?;
-    let mut q_mean = 0.0;
-    for (m, t) in members.iter().zip(targets) {
-        let tq = column(&candle_nn::ops::sigmoid(&t.forward(&halves)?)?)?;
-        let logit = m.forward(&main)?.flatten_all()?;
-        let q = column(&candle_nn::ops::sigmoid(&logit)?)?;
-        let mut target = Vec::with_capacity(b);
-        let mut weight = Vec::with_capacity(b);
-        for (r, &(m1, m2)) in dist.iter().enumerate() {
-            let first = if m1 <= 1 {
-                gamma.powi(m1 as i32)
-            } else {
-                tq[2 * r]
-            };
-            let second = if m2 <= 1 {
-                gamma.powi(m2 as i32)
-            } else {
-                tq[2 * r + 1]
-            };
-            let y = (first * second).clamp(1e-6, 1.0);
-            let dd = y.ln() / gamma.ln();
-            let expectile = if y > q[r] {
-                c.expectile
-            } else {
-                1.0 - c.expectile
-            } as f32;
-            weight.push(expectile * (1.0 / (1.0 + dd)).powf(c.distance_lambda as f32));
-            target.push(y);
-        }
-        q_mean += q.iter().sum::<f32>() / b as f32;
-        let target = Tensor::from_vec(target, b, dev)?;
-        let weight = Tensor::from_vec(weight, b, dev)?;
-        loss = (loss + (bce_with_logits(&logit, &target)? * weight)?.mean_all()?)?;
-    }
-    opt.backward_step(&loss)?;
-    Ok(vec![
-        ("loss", loss.to_scalar::<f32>()?),
-        ("q_mean", q_mean / members.len() as f32),
-    ])
-}
-
-#[allow(clippy::too_many_arguments)]
-fn iql_step(
-    s: &Sampler,
-    norm: &Normalizer,
-    members: &[Mlp],
-    targets: &[Mlp],
-    value: &Mlp,
-    c: &CriticConfig,
-    cfg: &RunConfig,
-    opt: &mut AdamW,
-    rng: &mut impl rand::Rng,
-    dev: &Device,
-) -> Result<Metrics> {
-    let d = s.data;
-    let (od, ad) = (d.obs_dim, d.action_dim);
-    let b = cfg.batch;
-    let mix = GoalMix {
-        cur: c.goals[0],
-        geom: c.goals[1],
-        traj: c.goals[2],
-        rand: c.goals[3],
-    };
-    let (mut qa, mut v_in, mut v_next) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut reward, mut mask) = (Vec::with_capacity(b), Vec::with_capacity(b));
-    for _ in 0..b {
-        let i = s.start(rng);
-        let g = s.goal(i, mix, rng);
-        let success = g == i;
-        row(norm, &mut qa, d.obs(i), d.obs(g), d.action(i));
-        row(norm, &mut v_in, d.obs(i), d.obs(g), &[]);
-        row(norm, &mut v_next, d.obs(i + 1), d.obs(g), &[]);
-        reward.push(success as u8 as f32 - 1.0);
-        mask.push(1.0 - success as u8 as f32);
-    }
-    let qa = matrix(qa, 2 * od + ad, dev)?;
-    let v_in = matrix(v_in, 2 * od, dev)?;
-    let v_next = matrix(v_next, 2 * od, dev)?;
-    // V toward min over target members, by expectile regression.
-    let mut qmin: Option<Tensor> = None;
-    for t in targets {
-        let q = t.forward(&qa)?.flatten_all()?.detach();
-        qmin = Some(match qmin {
-            None => q,
-            Some(m) => m.minimum(&q)?,
-        });
-    }
-    let qmin = qmin.expect("at least one member");
-    let v = value.forward(&v_in)?.flatten_all()?;
-    let diff = (&qmin - &v)?;
-    let below = diff.lt(0.0)?.to_dtype(candle_core::DType::F32)?;
-    let tau = c.expectile;
-    // |tau - 1(diff < 0)| = tau + (1 - 2 tau) * below
-    let weight = ((below * (1.0 - 2.0 * tau))? + tau)?;
-    let v_loss = (weight * diff.sqr()?)?.mean_all()?;
-    // Q toward r + gamma * mask * V(s', g).
-    let vn = value.forward(&v_next)?.flatten_all()?.detach();
-    let y = (Tensor::from_vec(reward, b, dev)?
-        + (Tensor::from_vec(mask, b, dev)? * vn)?.affine(cfg.gamma, 0.0)?)?;
-    let mut q_loss = Tensor::zeros((), candle_core::DType::F32, dev)?;
-    for m in members {
-        let q = m.forward(&qa)?.flatten_all()?;
-        q_loss = (q_loss + (q - &y)?.sqr()?.mean_all()?)?;
-    }
-    let loss = (&v_loss + &q_loss)?;
-    opt.backward_step(&loss)?;
-    Ok(vec![
-        ("loss", loss.to_scalar::<f32>()?),
-        ("v_loss", v_loss.to_scalar::<f32>()?),
-        ("q_loss", q_loss.to_scalar::<f32>()?),
-        ("v_mean", v.mean_all()?.to_scalar::<f32>()?),
-    ])
+    Ok(Checkpoint::new(
+        role,
+        cfg.steps,
+        t.nets()?,
+        t.normalizer(),
+        source,
+        cfg,
+    ))
 }

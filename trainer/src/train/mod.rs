@@ -1,14 +1,19 @@
 //! Training: the flow-matching proposer ([`proposer`]) and the critics
 //! ([`critic`]), each in its own run directory with a config, a metrics log
-//! (`metrics.jsonl`) and checkpoints.
+//! (`metrics.jsonl`) and checkpoints. Batches come from [`batch`], losses
+//! and their output gradients from [`loss`], and the networks train on one
+//! of the backends of [`engine`].
 
+pub mod batch;
 pub mod critic;
+pub mod engine;
+pub mod loss;
 pub mod proposer;
 
 use crate::data::Dataset;
-use crate::nets::Mlp;
 use anyhow::{Context, Result};
 use dpx_shared::{CriticKind, NetSpec};
+use engine::Engine;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -32,6 +37,8 @@ pub struct RunConfig {
     pub tau: f64,
     /// Checkpoint every this many steps (and at the end).
     pub checkpoint_every: u64,
+    /// Which backend trains, in which precision.
+    pub engine: Engine,
 }
 
 /// Observation standardization, computed from the dataset.
@@ -106,21 +113,12 @@ impl Checkpoint {
     pub fn new(
         role: Role,
         step: u64,
-        nets: &[&Mlp],
+        nets: Vec<NetParams>,
         normalizer: &Normalizer,
         source: &DataSource,
         config: &RunConfig,
-    ) -> Result<Self> {
-        let nets = nets
-            .iter()
-            .map(|m| {
-                Ok(NetParams {
-                    spec: m.spec().clone(),
-                    params: m.flat()?,
-                })
-            })
-            .collect::<Result<_>>()?;
-        Ok(Self {
+    ) -> Self {
+        Self {
             role,
             step,
             nets,
@@ -128,7 +126,7 @@ impl Checkpoint {
             dataset: source.name.clone(),
             dataset_sha256: source.sha256.clone(),
             config: config.clone(),
-        })
+        }
     }
 
     /// Reads a checkpoint file, or a run directory's last checkpoint.

@@ -2,17 +2,71 @@
 //! matching on dataset actions with trajectory goals, then frozen. It never
 //! sees a critic value.
 
-use super::{progress, Checkpoint, DataSource, Normalizer, Role, RunConfig, RunDir};
-use crate::data::sampler::{GoalMix, Sampler};
+use super::batch::FlowBatch;
+use super::engine::{Backend, CandleNets, Ensemble, Fused};
+use super::{
+    loss, progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir,
+};
+use crate::data::sampler::Sampler;
 use crate::data::Dataset;
-use crate::nets::{matrix, Mlp};
+use crate::nets::glorot;
 use anyhow::Result;
-use candle_core::Device;
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use dpx_shared::NetSpec;
-use rand::{RngExt, SeedableRng};
-use rand_distr::{Distribution, StandardNormal};
+use rand::SeedableRng;
 use std::path::Path;
+
+/// One proposer training run's state: the network, its batch and gradient
+/// buffers, the sampler and the random stream.
+pub struct ProposerTrainer<'d, E> {
+    sampler: Sampler<'d>,
+    norm: Normalizer,
+    batch_rows: usize,
+    net: E,
+    batch: FlowBatch,
+    d: Vec<f32>,
+    rng: rand::rngs::StdRng,
+}
+
+impl<'d, E: Ensemble> ProposerTrainer<'d, E> {
+    /// A fresh network for `data` under `cfg`.
+    pub fn new(data: &'d Dataset, cfg: &RunConfig) -> Result<Self> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
+        let (od, ad) = (data.obs_dim, data.action_dim);
+        let spec =
+            NetSpec::new(2 * od + ad + 1, &cfg.hidden, ad).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let init = glorot(&spec, &mut rng);
+        Ok(Self {
+            sampler: Sampler::new(data, cfg.gamma),
+            norm: Normalizer::of(data),
+            batch_rows: cfg.batch,
+            net: E::build(&cfg.engine, &spec, &[init], Some(cfg.lr))?,
+            batch: FlowBatch::default(),
+            d: Vec::new(),
+            rng,
+        })
+    }
+
+    /// One gradient step; returns the flow-matching loss.
+    pub fn step(&mut self) -> Result<f32> {
+        self.batch
+            .sample(&self.sampler, &self.norm, self.batch_rows, &mut self.rng);
+        let v = self.net.forward_train(&self.batch.x, self.batch_rows)?;
+        self.d.resize(v.len(), 0.0);
+        let l = loss::flow_matching(v, &self.batch.target, &mut self.d);
+        self.net.backward_step(&self.d)?;
+        Ok(l)
+    }
+
+    /// The network as checkpoint entries.
+    pub fn nets(&self) -> Result<Vec<NetParams>> {
+        self.net.params()
+    }
+
+    /// The observation standardization it trains with.
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.norm
+    }
+}
 
 /// Trains the proposer and returns its last checkpoint.
 pub fn train(
@@ -22,57 +76,53 @@ pub fn train(
     dir: &Path,
     multi: Option<&indicatif::MultiProgress>,
 ) -> Result<Checkpoint> {
-    let dev = Device::Cpu;
-    let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
-    let (od, ad) = (data.obs_dim, data.action_dim);
-    let spec =
-        NetSpec::new(2 * od + ad + 1, &cfg.hidden, ad).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let net = Mlp::new(spec, &mut rng, &dev)?;
-    let mut opt = AdamW::new(
-        net.vars(),
-        ParamsAdamW {
-            lr: cfg.lr,
-            weight_decay: 0.0,
-            ..Default::default()
-        },
-    )?;
-    let norm = Normalizer::of(data);
-    let sampler = Sampler::new(data, cfg.gamma);
+    match cfg.engine.backend {
+        Backend::Fused => run(
+            ProposerTrainer::<Fused>::new(data, cfg)?,
+            source,
+            cfg,
+            dir,
+            multi,
+        ),
+        Backend::Candle => run(
+            ProposerTrainer::<CandleNets>::new(data, cfg)?,
+            source,
+            cfg,
+            dir,
+            multi,
+        ),
+    }
+}
+
+fn run<E: Ensemble>(
+    mut t: ProposerTrainer<'_, E>,
+    source: &DataSource,
+    cfg: &RunConfig,
+    dir: &Path,
+    multi: Option<&indicatif::MultiProgress>,
+) -> Result<Checkpoint> {
     let mut run = RunDir::create(dir, cfg)?;
     let bar = progress(multi, cfg.steps, "proposer");
-    let width = 2 * od + ad + 1;
     for step in 1..=cfg.steps {
-        let mut x = Vec::with_capacity(cfg.batch * width);
-        let mut target = Vec::with_capacity(cfg.batch * ad);
-        for _ in 0..cfg.batch {
-            let i = sampler.start(&mut rng);
-            let g = sampler.goal(i, GoalMix::ACTOR, &mut rng);
-            norm.push(data.obs(i), &mut x);
-            norm.push(data.obs(g), &mut x);
-            let t: f32 = rng.random::<f32>();
-            for &x1 in data.action(i) {
-                let x0: f32 = StandardNormal.sample(&mut rng);
-                x.push((1.0 - t) * x0 + t * x1);
-                target.push(x1 - x0);
-            }
-            x.push(t);
-        }
-        let v = net.forward(&matrix(x, width, &dev)?)?;
-        let loss = (v - matrix(target, ad, &dev)?)?.sqr()?.mean_all()?;
-        opt.backward_step(&loss)?;
+        let l = t.step()?;
         bar.inc(1);
         if step % 100 == 0 || step == cfg.steps {
-            let l = loss.to_scalar::<f32>()?;
             bar.set_message(format!("loss {l:.4}"));
             run.log(serde_json::json!({ "step": step, "flow_loss": l }))?;
         }
         if step % cfg.checkpoint_every == 0 || step == cfg.steps {
-            run.checkpoint(
-                &Checkpoint::new(Role::Proposer, step, &[&net], &norm, source, cfg)?,
-                step == cfg.steps,
-            )?;
+            let ckpt =
+                Checkpoint::new(Role::Proposer, step, t.nets()?, t.normalizer(), source, cfg);
+            run.checkpoint(&ckpt, step == cfg.steps)?;
         }
     }
     bar.finish();
-    Checkpoint::new(Role::Proposer, cfg.steps, &[&net], &norm, source, cfg)
+    Ok(Checkpoint::new(
+        Role::Proposer,
+        cfg.steps,
+        t.nets()?,
+        t.normalizer(),
+        source,
+        cfg,
+    ))
 }

@@ -1,0 +1,273 @@
+//! The two ways a network is trained, behind one trait: [`Fused`] (the
+//! default: dpx-mlp's fused CPU kernels, f32 or bf16 matmuls) and
+//! [`CandleNets`] (candle, the reference implementation). The training loops
+//! in [`super::proposer`] and [`super::critic`] compute each loss and its
+//! gradient with respect to the network outputs themselves ([`super::loss`])
+//! and hand that gradient to the backend, so both backends run the very
+//! same step.
+
+use crate::nets::{self, Mlp as CandleMlp};
+use crate::train::NetParams;
+use anyhow::{Context, Result};
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use dpx_shared::NetSpec;
+use serde::{Deserialize, Serialize};
+
+/// Which implementation trains the networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Backend {
+    /// dpx-mlp: fused blocks, reused buffers, AMX or gemm matmuls.
+    Fused,
+    /// candle: the reference.
+    Candle,
+}
+
+/// The arithmetic of the fused backend's matmuls (candle is always f32).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Precision {
+    /// f32 operands and sums.
+    F32,
+    /// bf16 operands, f32 sums, f32 master weights.
+    Bf16,
+}
+
+/// A backend and its precision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Engine {
+    /// Which implementation.
+    pub backend: Backend,
+    /// Matmul precision (fused backend).
+    pub precision: Precision,
+}
+
+impl Engine {
+    /// The default: the fused backend, in bf16 where the CPU multiplies bf16
+    /// natively (AMX), f32 elsewhere.
+    pub fn default_for_this_cpu() -> Self {
+        let precision = if dpx_mlp::Kernels::detect().has_fast_bf16() {
+            Precision::Bf16
+        } else {
+            Precision::F32
+        };
+        Self {
+            backend: Backend::Fused,
+            precision,
+        }
+    }
+
+    /// The candle reference.
+    pub const CANDLE: Self = Self {
+        backend: Backend::Candle,
+        precision: Precision::F32,
+    };
+
+    /// Short description for logs and reports.
+    pub fn describe(&self) -> String {
+        match self.backend {
+            Backend::Candle => "candle f32".into(),
+            Backend::Fused => format!(
+                "fused {} ({})",
+                match self.precision {
+                    Precision::F32 => "f32",
+                    Precision::Bf16 => "bf16",
+                },
+                dpx_mlp::Kernels::detect().describe()
+            ),
+        }
+    }
+}
+
+/// An ensemble of networks of one shape that see the same input, with its
+/// optimizer (Adam) when it is trained.
+pub trait Ensemble: Sized {
+    /// The members from their flat parameters; `lr` gives them an optimizer
+    /// (target networks have none).
+    fn build(
+        engine: &Engine,
+        spec: &NetSpec,
+        members: &[Vec<f32>],
+        lr: Option<f64>,
+    ) -> Result<Self>;
+    /// Inference on `rows` rows: `[E][rows][output]`.
+    fn forward(&mut self, x: &[f32], rows: usize) -> Result<&[f32]>;
+    /// The training forward pass, remembered for [`Ensemble::backward_step`].
+    fn forward_train(&mut self, x: &[f32], rows: usize) -> Result<&[f32]>;
+    /// Backpropagates dL/d(output) (`[E][rows][output]`) of the last training
+    /// forward pass and takes one Adam step.
+    fn backward_step(&mut self, d_out: &[f32]) -> Result<()>;
+    /// `self <- (1 - tau) self + tau online`, in place.
+    fn polyak_from(&mut self, online: &Self, tau: f64) -> Result<()>;
+    /// Every member's shape and parameters.
+    fn params(&self) -> Result<Vec<NetParams>>;
+}
+
+/// The fused backend.
+pub struct Fused {
+    net: dpx_mlp::Mlp,
+    adam: Option<dpx_mlp::Adam>,
+}
+
+impl Ensemble for Fused {
+    fn build(
+        engine: &Engine,
+        spec: &NetSpec,
+        members: &[Vec<f32>],
+        lr: Option<f64>,
+    ) -> Result<Self> {
+        let precision = match engine.precision {
+            Precision::F32 => dpx_mlp::Precision::F32,
+            Precision::Bf16 => dpx_mlp::Precision::Bf16,
+        };
+        let refs: Vec<&[f32]> = members.iter().map(|m| &m[..]).collect();
+        let net = dpx_mlp::Mlp::new(spec.clone(), &refs, precision, dpx_mlp::Kernels::detect())?;
+        let adam = lr.map(|lr| dpx_mlp::Adam::new(&net, dpx_mlp::AdamConfig::with_lr(lr as f32)));
+        Ok(Self { net, adam })
+    }
+
+    fn forward(&mut self, x: &[f32], rows: usize) -> Result<&[f32]> {
+        Ok(self.net.forward(x, rows)?)
+    }
+
+    fn forward_train(&mut self, x: &[f32], rows: usize) -> Result<&[f32]> {
+        Ok(self.net.forward_train(x, rows)?)
+    }
+
+    fn backward_step(&mut self, d_out: &[f32]) -> Result<()> {
+        self.net.backward(d_out)?;
+        let adam = self
+            .adam
+            .as_mut()
+            .context("a target network is not trained")?;
+        adam.step(&mut self.net);
+        Ok(())
+    }
+
+    fn polyak_from(&mut self, online: &Self, tau: f64) -> Result<()> {
+        dpx_mlp::polyak(&mut self.net, &online.net, tau as f32);
+        Ok(())
+    }
+
+    fn params(&self) -> Result<Vec<NetParams>> {
+        Ok((0..self.net.members())
+            .map(|e| NetParams {
+                spec: self.net.spec().clone(),
+                params: self.net.params(e).to_vec(),
+            })
+            .collect())
+    }
+}
+
+/// The candle backend. Gradients come from candle's autograd through the
+/// surrogate `sum(d_out * output)`, whose gradient is the loss's.
+pub struct CandleNets {
+    members: Vec<CandleMlp>,
+    opt: Option<AdamW>,
+    /// The training forward pass's outputs, one `[rows, output]` per member.
+    outputs: Vec<Tensor>,
+    /// The last outputs as values.
+    values: Vec<f32>,
+    dev: Device,
+}
+
+impl CandleNets {
+    fn run(&mut self, x: &[f32], rows: usize, keep: bool) -> Result<&[f32]> {
+        let input = self.members[0].spec().input as usize;
+        anyhow::ensure!(
+            x.len() == rows * input,
+            "input has {} values, expected {}",
+            x.len(),
+            rows * input
+        );
+        let x = nets::matrix(x.to_vec(), input, &self.dev)?;
+        self.outputs.clear();
+        self.values.clear();
+        for m in &self.members {
+            let y = m.forward(&x)?;
+            self.values.extend(nets::column(&y)?);
+            if keep {
+                self.outputs.push(y);
+            }
+        }
+        Ok(&self.values)
+    }
+}
+
+impl Ensemble for CandleNets {
+    fn build(
+        _engine: &Engine,
+        spec: &NetSpec,
+        members: &[Vec<f32>],
+        lr: Option<f64>,
+    ) -> Result<Self> {
+        let dev = Device::Cpu;
+        let members = members
+            .iter()
+            .map(|p| CandleMlp::from_flat(spec.clone(), p, &dev))
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        let opt = match lr {
+            Some(lr) => Some(AdamW::new(
+                members.iter().flat_map(|m| m.vars()).collect(),
+                ParamsAdamW {
+                    lr,
+                    weight_decay: 0.0,
+                    ..Default::default()
+                },
+            )?),
+            None => None,
+        };
+        Ok(Self {
+            members,
+            opt,
+            outputs: Vec::new(),
+            values: Vec::new(),
+            dev,
+        })
+    }
+
+    fn forward(&mut self, x: &[f32], rows: usize) -> Result<&[f32]> {
+        self.run(x, rows, false)
+    }
+
+    fn forward_train(&mut self, x: &[f32], rows: usize) -> Result<&[f32]> {
+        self.run(x, rows, true)
+    }
+
+    fn backward_step(&mut self, d_out: &[f32]) -> Result<()> {
+        anyhow::ensure!(
+            !self.outputs.is_empty(),
+            "backward needs a forward_train first"
+        );
+        let per = d_out.len() / self.outputs.len();
+        let mut surrogate = Tensor::zeros((), candle_core::DType::F32, &self.dev)?;
+        for (y, d) in self.outputs.iter().zip(d_out.chunks_exact(per)) {
+            let d = Tensor::from_slice(d, y.shape(), &self.dev)?;
+            surrogate = (surrogate + (y * d)?.sum_all()?)?;
+        }
+        self.opt
+            .as_mut()
+            .context("a target network is not trained")?
+            .backward_step(&surrogate)?;
+        self.outputs.clear();
+        Ok(())
+    }
+
+    fn polyak_from(&mut self, online: &Self, tau: f64) -> Result<()> {
+        for (t, m) in self.members.iter().zip(&online.members) {
+            t.polyak(m, tau)?;
+        }
+        Ok(())
+    }
+
+    fn params(&self) -> Result<Vec<NetParams>> {
+        self.members
+            .iter()
+            .map(|m| {
+                Ok(NetParams {
+                    spec: m.spec().clone(),
+                    params: m.flat()?,
+                })
+            })
+            .collect()
+    }
+}

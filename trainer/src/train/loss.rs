@@ -1,0 +1,363 @@
+//! Every training loss, with its gradient with respect to the network
+//! outputs, written out by hand: the backends only backpropagate that
+//! gradient through their networks. Each function writes dL/d(output) into
+//! `d` (same layout as the outputs) and returns the loss. The gradient tests
+//! in this module compare them with candle's autograd on the same formulas.
+
+use super::batch::Split;
+use dpx_mlp::sigmoid;
+
+/// Flow matching: `mean((v - target)^2)` over every row and action entry.
+pub fn flow_matching(v: &[f32], target: &[f32], d: &mut [f32]) -> f32 {
+    let scale = 1.0 / v.len() as f32;
+    let mut loss = 0.0;
+    for ((d, &v), &t) in d.iter_mut().zip(v).zip(target) {
+        let e = v - t;
+        loss += e * e;
+        *d = 2.0 * e * scale;
+    }
+    loss * scale
+}
+
+/// The transitive target for one row: the product of the halves, each the
+/// exact `gamma^steps` when it is at most one step and the target network's
+/// value otherwise, clamped to `[1e-6, 1]`.
+pub fn transitive_target(split: Split, q_first: f32, q_second: f32, gamma: f32) -> f32 {
+    let half = |steps: u32, q: f32| {
+        if steps <= 1 {
+            gamma.powi(steps as i32)
+        } else {
+            q
+        }
+    };
+    (half(split.first, q_first) * half(split.second, q_second)).clamp(1e-6, 1.0)
+}
+
+/// The transitive critic's settings.
+#[derive(Debug, Clone, Copy)]
+pub struct TransitiveWeights {
+    /// Discount.
+    pub gamma: f32,
+    /// Weight of rows whose target lies above the value (`1 - expectile`
+    /// below).
+    pub expectile: f32,
+    /// Exponent of the distance weight `(1 / (1 + d))^lambda`.
+    pub distance_lambda: f32,
+}
+
+/// Transitive critic: for each member `e` and row `r`, BCE of
+/// `logits[e][r]` against [`transitive_target`] from that member's target
+/// values of the two halves (`halves_q[e][2r]`, `halves_q[e][2r + 1]`,
+/// already through the sigmoid), weighted by the expectile and by
+/// `(1 / (1 + d))^lambda` with `d = log(target) / log(gamma)`; the mean over
+/// rows, summed over members. Returns the loss and the members' mean value.
+pub fn transitive(
+    logits: &[f32],
+    halves_q: &[f32],
+    splits: &[Split],
+    w: TransitiveWeights,
+    d: &mut [f32],
+) -> (f32, f32) {
+    let rows = splits.len();
+    let (scale, log_gamma) = (1.0 / rows as f32, w.gamma.ln());
+    let (mut loss, mut q_sum) = (0.0, 0.0);
+    for (e, (logits, d)) in logits
+        .chunks_exact(rows)
+        .zip(d.chunks_exact_mut(rows))
+        .enumerate()
+    {
+        let hq = &halves_q[e * 2 * rows..(e + 1) * 2 * rows];
+        for (r, ((&x, d), &split)) in logits.iter().zip(d.iter_mut()).zip(splits).enumerate() {
+            let y = transitive_target(split, hq[2 * r], hq[2 * r + 1], w.gamma);
+            let q = sigmoid(x);
+            let dist = y.ln() / log_gamma;
+            let up = if y > q {
+                w.expectile
+            } else {
+                1.0 - w.expectile
+            };
+            let weight = up * (1.0 / (1.0 + dist)).powf(w.distance_lambda);
+            // BCE on logits, stable form: max(x, 0) - x y + log(1 + exp(-|x|)).
+            let bce = x.max(0.0) - x * y + (-x.abs()).exp().ln_1p();
+            loss += weight * bce * scale;
+            *d = weight * (q - y) * scale;
+            q_sum += q;
+        }
+    }
+    (loss, q_sum / logits.len() as f32)
+}
+
+/// IQL's value loss: `mean(|tau - 1(diff < 0)| diff^2)`, `diff = qmin - v`.
+pub fn expectile(v: &[f32], qmin: &[f32], tau: f32, d: &mut [f32]) -> f32 {
+    let scale = 1.0 / v.len() as f32;
+    let mut loss = 0.0;
+    for ((d, &v), &q) in d.iter_mut().zip(v).zip(qmin) {
+        let diff = q - v;
+        let weight = if diff < 0.0 { 1.0 - tau } else { tau };
+        loss += weight * diff * diff * scale;
+        *d = -2.0 * weight * diff * scale;
+    }
+    loss
+}
+
+/// IQL's Q loss: `mean((q_e - y)^2)` per member `e` (`q` is `[E][rows]`),
+/// summed over members.
+pub fn regression(q: &[f32], y: &[f32], d: &mut [f32]) -> f32 {
+    let scale = 1.0 / y.len() as f32;
+    let mut loss = 0.0;
+    for (q, d) in q.chunks_exact(y.len()).zip(d.chunks_exact_mut(y.len())) {
+        for ((d, &q), &y) in d.iter_mut().zip(q).zip(y) {
+            let e = q - y;
+            loss += e * e * scale;
+            *d = 2.0 * e * scale;
+        }
+    }
+    loss
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_step_halves_are_exact_and_longer_ones_come_from_the_target() {
+        let g = 0.99f32;
+        let t = |first, second, q1, q2| transitive_target(Split { first, second }, q1, q2, g);
+        // Goal = start: both halves empty.
+        assert_eq!(t(0, 0, 0.3, 0.3), 1.0);
+        // One step, no midpoint: gamma exactly, whatever the target says.
+        assert_eq!(t(0, 1, 0.3, 0.3), g);
+        // Two steps through the midpoint between them: gamma^2 exactly.
+        assert_eq!(t(1, 1, 0.3, 0.3), g * g);
+        // Longer halves read the target network.
+        assert_eq!(t(1, 5, 0.3, 0.4), g * 0.4);
+        assert_eq!(t(4, 1, 0.3, 0.4), 0.3 * g);
+        assert_eq!(t(4, 5, 0.3, 0.4), 0.3 * 0.4);
+        assert_eq!(t(4, 5, 0.0, 0.4), 1e-6);
+    }
+
+    use crate::nets::{glorot, Mlp as CandleMlp};
+    use candle_core::{Device, Tensor};
+    use dpx_shared::NetSpec;
+    use rand::{RngExt, SeedableRng};
+
+    /// A batch of `rows` inputs, `members` initial networks, and random values.
+    struct Case {
+        spec: NetSpec,
+        members: Vec<Vec<f32>>,
+        x: Vec<f32>,
+        rows: usize,
+        rng: rand::rngs::StdRng,
+    }
+
+    impl Case {
+        fn new(input: usize, output: usize, members: usize, seed: u64) -> Self {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+            let spec = NetSpec::new(input, &[48, 40, 32], output).unwrap();
+            let members = (0..members).map(|_| glorot(&spec, &mut rng)).collect();
+            let rows = 77;
+            let x = (0..rows * input)
+                .map(|_| rng.random_range(-2.0f32..2.0))
+                .collect();
+            Self {
+                spec,
+                members,
+                x,
+                rows,
+                rng,
+            }
+        }
+
+        fn uniform(&mut self, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+            (0..n).map(|_| self.rng.random_range(lo..hi)).collect()
+        }
+
+        /// dpx-mlp in f32: outputs through `loss` (which writes dL/d(output)),
+        /// then backward; the loss and every member's flat gradient.
+        fn fused(&self, loss: impl Fn(&[f32], &mut [f32]) -> f32) -> (f32, Vec<Vec<f32>>) {
+            let refs: Vec<&[f32]> = self.members.iter().map(|m| &m[..]).collect();
+            let mut net = dpx_mlp::Mlp::new(
+                self.spec.clone(),
+                &refs,
+                dpx_mlp::Precision::F32,
+                dpx_mlp::Kernels::detect(),
+            )
+            .unwrap();
+            let out = net.forward_train(&self.x, self.rows).unwrap().to_vec();
+            let mut d = vec![0.0; out.len()];
+            let l = loss(&out, &mut d);
+            net.backward(&d).unwrap();
+            (
+                l,
+                (0..self.members.len())
+                    .map(|e| net.grads(e).to_vec())
+                    .collect(),
+            )
+        }
+
+        /// candle's autograd of the loss written in candle ops on the
+        /// members' `[rows, output]` outputs.
+        fn candle(
+            &self,
+            loss: impl Fn(&[Tensor]) -> candle_core::Result<Tensor>,
+        ) -> (f32, Vec<Vec<f32>>) {
+            let dev = Device::Cpu;
+            let nets: Vec<CandleMlp> = self
+                .members
+                .iter()
+                .map(|p| CandleMlp::from_flat(self.spec.clone(), p, &dev).unwrap())
+                .collect();
+            let x =
+                Tensor::from_slice(&self.x, (self.rows, self.spec.input as usize), &dev).unwrap();
+            let outs: Vec<Tensor> = nets.iter().map(|n| n.forward(&x).unwrap()).collect();
+            let l = loss(&outs).unwrap();
+            let grads = l.backward().unwrap();
+            let flat = nets
+                .iter()
+                .map(|n| {
+                    n.vars()
+                        .iter()
+                        .flat_map(|v| {
+                            grads
+                                .get(v)
+                                .unwrap()
+                                .flatten_all()
+                                .unwrap()
+                                .to_vec1::<f32>()
+                                .unwrap()
+                        })
+                        .collect()
+                })
+                .collect();
+            (l.to_scalar::<f32>().unwrap(), flat)
+        }
+    }
+
+    /// Each parameter tensor's gradient within 1e-4 of candle's, relative
+    /// to its norm, and the same loss.
+    fn assert_same(
+        what: &str,
+        spec: &NetSpec,
+        fused: (f32, Vec<Vec<f32>>),
+        candle: (f32, Vec<Vec<f32>>),
+    ) {
+        assert!(
+            (fused.0 - candle.0).abs() <= 1e-5 * (1.0 + candle.0.abs()),
+            "{what}: loss {} vs {}",
+            fused.0,
+            candle.0
+        );
+        for (e, (f, c)) in fused.1.iter().zip(&candle.1).enumerate() {
+            for l in spec.layers() {
+                let parts = [
+                    ("weight", l.input * l.output),
+                    ("bias", l.output),
+                    ("gamma", if l.hidden { l.output } else { 0 }),
+                    ("beta", if l.hidden { l.output } else { 0 }),
+                ];
+                let mut at = l.offset;
+                for (name, n) in parts {
+                    let (f, c) = (&f[at..at + n], &c[at..at + n]);
+                    let err: f64 = f
+                        .iter()
+                        .zip(c)
+                        .map(|(a, b)| ((a - b) as f64).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    let norm: f64 = c.iter().map(|b| (*b as f64).powi(2)).sum::<f64>().sqrt();
+                    assert!(err <= 1e-4 * norm.max(1e-6), "{what}: member {e}, layer at {}, {name}: |fused - candle| = {err:e}, |candle| = {norm:e}", l.offset);
+                    at += n;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn flow_matching_gradients_match_candle() {
+        let mut case = Case::new(7, 2, 1, 10);
+        let target = case.uniform(case.rows * 2, -2.0, 2.0);
+        let fused = case.fused(|v, d| flow_matching(v, &target, d));
+        let t = Tensor::from_slice(&target, (case.rows, 2), &Device::Cpu).unwrap();
+        let candle = case.candle(|o| (&o[0] - &t)?.sqr()?.mean_all());
+        assert_same("flow matching", &case.spec, fused, candle);
+    }
+
+    #[test]
+    fn transitive_gradients_match_candle() {
+        let mut case = Case::new(6, 1, 2, 11);
+        let rows = case.rows;
+        let halves_q = case.uniform(2 * 2 * rows, 0.05, 0.99);
+        let splits: Vec<Split> = (0..rows)
+            .map(|r| Split {
+                first: (r % 4) as u32,
+                second: (r % 7) as u32,
+            })
+            .collect();
+        let w = TransitiveWeights {
+            gamma: 0.99,
+            expectile: 0.7,
+            distance_lambda: 0.7,
+        };
+        let fused = case.fused(|logits, d| transitive(logits, &halves_q, &splits, w, d).0);
+        let dev = Device::Cpu;
+        let candle = case.candle(|outs| {
+            let mut loss = Tensor::zeros((), candle_core::DType::F32, &dev)?;
+            for (e, out) in outs.iter().enumerate() {
+                let logit = out.flatten_all()?;
+                let q = logit.to_vec1::<f32>()?;
+                // Target and weight are constants of the loss (no gradient).
+                let (mut target, mut weight) = (Vec::new(), Vec::new());
+                for (r, &split) in splits.iter().enumerate() {
+                    let hq = &halves_q[e * 2 * rows..];
+                    let y = transitive_target(split, hq[2 * r], hq[2 * r + 1], w.gamma);
+                    let dist = y.ln() / w.gamma.ln();
+                    let up = if y > 1.0 / (1.0 + (-q[r]).exp()) {
+                        w.expectile
+                    } else {
+                        1.0 - w.expectile
+                    };
+                    weight.push(up * (1.0 / (1.0 + dist)).powf(w.distance_lambda));
+                    target.push(y);
+                }
+                let y = Tensor::from_vec(target, rows, &dev)?;
+                let weight = Tensor::from_vec(weight, rows, &dev)?;
+                let soft = (logit.abs()?.neg()?.exp()? + 1.0)?.log()?;
+                let bce = ((logit.relu()? - (&logit * &y)?)? + soft)?;
+                loss = (loss + (bce * weight)?.mean_all()?)?;
+            }
+            Ok(loss)
+        });
+        assert_same("transitive", &case.spec, fused, candle);
+    }
+
+    #[test]
+    fn iql_value_gradients_match_candle() {
+        let mut case = Case::new(4, 1, 1, 12);
+        let qmin = case.uniform(case.rows, -3.0, 3.0);
+        let fused = case.fused(|v, d| expectile(v, &qmin, 0.9, d));
+        let q = Tensor::from_slice(&qmin, case.rows, &Device::Cpu).unwrap();
+        let candle = case.candle(|o| {
+            let diff = (&q - o[0].flatten_all()?)?;
+            let below = diff.lt(0.0)?.to_dtype(candle_core::DType::F32)?;
+            let weight = ((below * (1.0 - 2.0 * 0.9))? + 0.9)?;
+            (weight * diff.sqr()?)?.mean_all()
+        });
+        assert_same("IQL value", &case.spec, fused, candle);
+    }
+
+    #[test]
+    fn iql_q_gradients_match_candle() {
+        let mut case = Case::new(6, 1, 2, 13);
+        let y = case.uniform(case.rows, -3.0, 0.0);
+        let fused = case.fused(|q, d| regression(q, &y, d));
+        let t = Tensor::from_slice(&y, case.rows, &Device::Cpu).unwrap();
+        let candle = case.candle(|outs| {
+            let mut loss = Tensor::zeros((), candle_core::DType::F32, &Device::Cpu)?;
+            for o in outs {
+                loss = (loss + (o.flatten_all()? - &t)?.sqr()?.mean_all()?)?;
+            }
+            Ok(loss)
+        });
+        assert_same("IQL Q", &case.spec, fused, candle);
+    }
+}
