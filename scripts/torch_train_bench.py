@@ -175,11 +175,15 @@ def critic_iql(od, ad, width, batch, pool):
 BUILD = {"proposer": proposer, "critic-transitive": critic_transitive, "critic-iql": critic_iql}
 
 
-def measure(case, dims, width, batch, seconds, warmup):
+def measure(case, dims, width, batch, seconds, warmup, sync):
     od, ad = DIMS[dims]
     step = BUILD[case](od, ad, width, batch, pool=16)
     for k in range(warmup):
         step(k)
+    if sync:
+        # `dpx bench train` starts both timed runs at once.
+        print("ready", flush=True)
+        sys.stdin.readline()
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         step(n)
@@ -197,6 +201,7 @@ def main():
     ap.add_argument("--warmup", type=int, default=20, help="untimed steps per case")
     ap.add_argument("--cpu", type=int, help="pin to this core")
     ap.add_argument("--json", action="store_true", help='print {"results": [...]}')
+    ap.add_argument("--sync", action="store_true", help="before each timed run, print 'ready' and wait for a line on stdin")
     a = ap.parse_args()
     torch.set_num_threads(1)
     if a.cpu is not None:
@@ -205,7 +210,7 @@ def main():
     for case in a.cases.split(","):
         for dims in a.dims.split(","):
             for width in (int(w) for w in a.widths.split(",")):
-                sps = measure(case, dims, width, a.batch, a.seconds, a.warmup)
+                sps = measure(case, dims, width, a.batch, a.seconds, a.warmup, a.sync)
                 results.append({"case": case, "dims": dims, "width": width, "batch": a.batch, "steps_per_s": sps})
                 if not a.json:
                     print(f"{case:<18} {dims:<9} {width:>4}  {sps:8.1f} steps/s", flush=True)

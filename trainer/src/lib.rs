@@ -1,6 +1,7 @@
 //! dpx host side: datasets, built-in environments, training of the proposer
 //! and critics, the host reference policy, bundle export, evaluation.
 
+pub mod bench;
 pub mod data;
 pub mod env;
 pub mod eval;

@@ -7,6 +7,7 @@ use dpx_edge::bundle::Bundle;
 use dpx_edge::kernel::Isa;
 use dpx_shared::CriticKind;
 use dpx_shared::Selection;
+use dpx_trainer::bench;
 use dpx_trainer::data::gen::{generate, GenConfig};
 use dpx_trainer::data::Dataset;
 use dpx_trainer::env::PointMaze;
@@ -139,6 +140,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Measure dpx against reference implementations.
+    #[command(subcommand)]
+    Bench(BenchCmd),
     /// Dataset -> proposer + critic -> bundle -> dpx-edge over iceoryx2 -> evaluation table.
     Quickstart {
         /// Output folder (data, runs, bundle, summary.json).
@@ -215,6 +219,69 @@ enum SelectArg {
     Critic,
     /// A uniform pick (the control).
     Random,
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// Training steps per second, dpx beside PyTorch on the same steps.
+    ///
+    /// Every case (proposer, twin transitive critic, twin IQL critic) at
+    /// every dims and width: dpx's real training step on CPU 0 and
+    /// `scripts/torch_train_bench.py` (PyTorch, the same networks, losses,
+    /// batch and Adam) on CPU 1, one thread each, timed over the same
+    /// seconds. Without a Python that has torch, dpx alone.
+    Train {
+        /// Cases: proposer, critic-transitive, critic-iql.
+        #[arg(long, value_enum, value_delimiter = ',', default_value = "proposer,critic-transitive,critic-iql")]
+        cases: Vec<CaseArg>,
+        /// Dimensions: pointmaze (obs 2, goal 2, action 2), paper (29, 29, 8).
+        #[arg(long, value_enum, value_delimiter = ',', default_value = "pointmaze,paper")]
+        dims: Vec<DimsArg>,
+        /// Hidden widths (3 hidden layers each).
+        #[arg(long, value_delimiter = ',', default_value = "256,512")]
+        widths: Vec<usize>,
+        /// Batch size.
+        #[arg(long, default_value_t = 256)]
+        batch: usize,
+        /// Timed seconds per case.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        /// Untimed steps before each timed run.
+        #[arg(long, default_value_t = 20)]
+        warmup: u64,
+        /// Python with torch for the reference (default: python3, skipped if it lacks torch).
+        #[arg(long)]
+        torch: Option<PathBuf>,
+        /// The reference script.
+        #[arg(long, default_value = "scripts/torch_train_bench.py")]
+        torch_script: PathBuf,
+        /// Measure dpx alone.
+        #[arg(long)]
+        no_torch: bool,
+        #[command(flatten)]
+        engine: EngineArgs,
+        /// Print JSON: {"results": [{"case", "dims", "width", "batch", "steps_per_s", ...}]}.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum CaseArg {
+    /// The flow-matching proposer.
+    Proposer,
+    /// Twin transitive critic.
+    CriticTransitive,
+    /// Twin IQL critic and value network.
+    CriticIql,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DimsArg {
+    /// obs 2, goal 2, action 2.
+    Pointmaze,
+    /// obs 29, goal 29, action 8.
+    Paper,
 }
 
 #[derive(Subcommand)]
@@ -587,6 +654,88 @@ fn main() -> Result<()> {
             seed,
             json,
         } => parity_command(&bundle, contexts, data, n, episodes, seed, json)?,
+        Command::Bench(BenchCmd::Train {
+            cases,
+            dims,
+            widths,
+            batch,
+            seconds,
+            warmup,
+            torch,
+            torch_script,
+            no_torch,
+            engine,
+            json,
+        }) => {
+            let torch = match (no_torch, torch) {
+                (true, _) => None,
+                (false, Some(python)) => Some(bench::TorchReference {
+                    python,
+                    script: torch_script,
+                }),
+                (false, None) => {
+                    let has_torch = std::process::Command::new("python3")
+                        .args(["-c", "import torch"])
+                        .stderr(std::process::Stdio::null())
+                        .status()
+                        .is_ok_and(|s| s.success());
+                    if !has_torch {
+                        eprintln!("python3 has no torch: measuring dpx alone (--torch PYTHON names one that has it)");
+                    }
+                    has_torch.then(|| bench::TorchReference {
+                        python: "python3".into(),
+                        script: torch_script,
+                    })
+                }
+            };
+            let cfg = bench::BenchConfig {
+                cases: cases
+                    .iter()
+                    .map(|c| match c {
+                        CaseArg::Proposer => bench::Case::Proposer,
+                        CaseArg::CriticTransitive => bench::Case::CriticTransitive,
+                        CaseArg::CriticIql => bench::Case::CriticIql,
+                    })
+                    .collect(),
+                dims: dims
+                    .iter()
+                    .map(|d| match d {
+                        DimsArg::Pointmaze => bench::Dims::Pointmaze,
+                        DimsArg::Paper => bench::Dims::Paper,
+                    })
+                    .collect(),
+                widths,
+                batch,
+                seconds,
+                warmup,
+                engine: engine.engine(),
+                torch,
+            };
+            if !json {
+                println!("dpx: {}", cfg.engine.describe());
+                println!("{:<18} {:<9} {:>5} {:>5} {:>10} {:>10} {:>7}", "case", "dims", "width", "batch", "dpx/s", "torch/s", "ratio");
+            }
+            let report = bench::run(&cfg, |r| {
+                if !json {
+                    let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |v| format!("{v:.prec$}", prec = p));
+                    println!(
+                        "{:<18} {:<9} {:>5} {:>5} {:>10.1} {:>10} {:>7}",
+                        r.case.name(),
+                        r.dims.name(),
+                        r.width,
+                        r.batch,
+                        r.steps_per_s,
+                        opt(r.torch_steps_per_s, 1),
+                        opt(r.speedup, 2)
+                    );
+                }
+            })?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else if let Some(v) = &report.torch {
+                println!("PyTorch {v}, one thread each, side by side");
+            }
+        }
         Command::Quickstart {
             out,
             env,
