@@ -214,7 +214,13 @@ pub fn synthetic_dataset(dims: Dims) -> Dataset {
         .expect("a well-formed synthetic dataset")
 }
 
-fn measure(data: &Dataset, case: Case, width: usize, cfg: &BenchConfig, go: impl FnOnce() -> Result<()>) -> Result<f64> {
+fn measure(
+    data: &Dataset,
+    case: Case,
+    width: usize,
+    cfg: &BenchConfig,
+    go: impl FnOnce() -> Result<()>,
+) -> Result<f64> {
     let run = RunConfig {
         steps: 0,
         batch: cfg.batch,
@@ -239,7 +245,9 @@ fn measure_on<E: Ensemble>(
     cfg: &BenchConfig,
     go: impl FnOnce() -> Result<()>,
 ) -> Result<f64> {
-    let time = |step: &mut dyn FnMut() -> Result<()>, go: Box<dyn FnOnce() -> Result<()> + '_>| -> Result<f64> {
+    let time = |step: &mut dyn FnMut() -> Result<()>,
+                go: Box<dyn FnOnce() -> Result<()> + '_>|
+     -> Result<f64> {
         for _ in 0..cfg.warmup {
             step()?;
         }
@@ -258,7 +266,11 @@ fn measure_on<E: Ensemble>(
             time(&mut || t.step().map(|_| ()), Box::new(go))
         }
         Case::CriticTransitive | Case::CriticIql => {
-            let kind = if case == Case::CriticIql { CriticKind::Iql } else { CriticKind::Transitive };
+            let kind = if case == Case::CriticIql {
+                CriticKind::Iql
+            } else {
+                CriticKind::Transitive
+            };
             let mut t = CriticTrainer::<E>::new(data, run, &CriticConfig::default_for(kind))?;
             time(&mut || t.step().map(|_| ()), Box::new(go))
         }
@@ -273,12 +285,29 @@ struct TorchRun {
 }
 
 impl TorchRun {
-    fn start(t: &TorchReference, case: Case, dims: Dims, width: usize, cfg: &BenchConfig, pin: bool) -> Result<Self> {
+    fn start(
+        t: &TorchReference,
+        case: Case,
+        dims: Dims,
+        width: usize,
+        cfg: &BenchConfig,
+        pin: bool,
+    ) -> Result<Self> {
         let mut cmd = Command::new(&t.python);
         cmd.arg(&t.script)
             .args(["--cases", case.name(), "--dims", dims.name()])
-            .args(["--widths", &width.to_string(), "--batch", &cfg.batch.to_string()])
-            .args(["--seconds", &cfg.seconds.to_string(), "--warmup", &cfg.warmup.to_string()])
+            .args([
+                "--widths",
+                &width.to_string(),
+                "--batch",
+                &cfg.batch.to_string(),
+            ])
+            .args([
+                "--seconds",
+                &cfg.seconds.to_string(),
+                "--warmup",
+                &cfg.warmup.to_string(),
+            ])
             .args(["--json", "--sync"]);
         if pin {
             cmd.args(["--cpu", "1"]);
@@ -293,9 +322,16 @@ impl TorchRun {
         let mut line = String::new();
         stdout.read_line(&mut line)?;
         if line.trim() != "ready" {
-            bail!("the PyTorch script did not start (it said {line:?}; is torch installed for {}?)", t.python.display());
+            bail!(
+                "the PyTorch script did not start (it said {line:?}; is torch installed for {}?)",
+                t.python.display()
+            );
         }
-        Ok(Self { child, stdin, stdout })
+        Ok(Self {
+            child,
+            stdin,
+            stdout,
+        })
     }
 
     fn go(&mut self) -> Result<()> {
@@ -310,8 +346,11 @@ impl TorchRun {
         if !status.success() {
             bail!("the PyTorch script failed ({status})");
         }
-        let v: serde_json::Value = serde_json::from_str(&line).context("reading the PyTorch script's JSON")?;
-        let sps = v["results"][0]["steps_per_s"].as_f64().context("no steps_per_s in the PyTorch output")?;
+        let v: serde_json::Value =
+            serde_json::from_str(&line).context("reading the PyTorch script's JSON")?;
+        let sps = v["results"][0]["steps_per_s"]
+            .as_f64()
+            .context("no steps_per_s in the PyTorch output")?;
         Ok((sps, v["torch"].as_str().unwrap_or("?").to_string()))
     }
 }

@@ -151,9 +151,13 @@ enum Command {
         /// Built-in environment.
         #[arg(long, default_value = "pointmaze-medium")]
         env: String,
-        /// Dataset episodes (1001 rows each).
+        /// Dataset episodes (1001 rows each) to generate.
         #[arg(long, default_value_t = 1000)]
         episodes: usize,
+        /// Train on this OGBench-format navigate dataset of the maze instead
+        /// of generating one (e.g. from scripts/gen_ogbench_pointmaze.py).
+        #[arg(long)]
+        data: Option<PathBuf>,
         /// Proposer steps.
         #[arg(long, default_value_t = QUICK_PROPOSER_STEPS)]
         proposer_steps: u64,
@@ -232,10 +236,20 @@ enum BenchCmd {
     /// seconds. Without a Python that has torch, dpx alone.
     Train {
         /// Cases: proposer, critic-transitive, critic-iql.
-        #[arg(long, value_enum, value_delimiter = ',', default_value = "proposer,critic-transitive,critic-iql")]
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "proposer,critic-transitive,critic-iql"
+        )]
         cases: Vec<CaseArg>,
         /// Dimensions: pointmaze (obs 2, goal 2, action 2), paper (29, 29, 8).
-        #[arg(long, value_enum, value_delimiter = ',', default_value = "pointmaze,paper")]
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "pointmaze,paper"
+        )]
         dims: Vec<DimsArg>,
         /// Hidden widths (3 hidden layers each).
         #[arg(long, value_delimiter = ',', default_value = "256,512")]
@@ -713,11 +727,16 @@ fn main() -> Result<()> {
             };
             if !json {
                 println!("dpx: {}", cfg.engine.describe());
-                println!("{:<18} {:<9} {:>5} {:>5} {:>10} {:>10} {:>7}", "case", "dims", "width", "batch", "dpx/s", "torch/s", "ratio");
+                println!(
+                    "{:<18} {:<9} {:>5} {:>5} {:>10} {:>10} {:>7}",
+                    "case", "dims", "width", "batch", "dpx/s", "torch/s", "ratio"
+                );
             }
             let report = bench::run(&cfg, |r| {
                 if !json {
-                    let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |v| format!("{v:.prec$}", prec = p));
+                    let opt = |v: Option<f64>, p: usize| {
+                        v.map_or("-".to_string(), |v| format!("{v:.prec$}", prec = p))
+                    };
                     println!(
                         "{:<18} {:<9} {:>5} {:>5} {:>10.1} {:>10} {:>7}",
                         r.case.name(),
@@ -740,6 +759,7 @@ fn main() -> Result<()> {
             out,
             env,
             episodes,
+            data,
             proposer_steps,
             proposer_hidden,
             critic_steps,
@@ -774,6 +794,7 @@ fn main() -> Result<()> {
                 out,
                 env,
                 episodes,
+                data,
                 proposer: run(proposer_steps, proposer_hidden),
                 critic: run(critic_steps, critic_hidden),
                 critic_config,

@@ -1,5 +1,6 @@
 //! `dpx quickstart`: the whole chain once, on the built-in point maze.
-//! Generate a navigate dataset, train the proposer and the critic side by
+//! Generate a navigate dataset (or read one with `--data`), train the
+//! proposer and the critic side by
 //! side (one core each), export a bundle, start `dpx-edge serve` as its own
 //! process, run the evaluation tasks through iceoryx2 for BC (N = 1), random
 //! selection among N and critic reranking among N, check host/edge parity,
@@ -27,8 +28,10 @@ pub struct QuickstartConfig {
     pub out: PathBuf,
     /// Built-in environment.
     pub env: String,
-    /// Dataset episodes (1001 rows each).
+    /// Dataset episodes (1001 rows each) when one is generated.
     pub episodes: usize,
+    /// An OGBench-format dataset to train on instead of a generated one.
+    pub data: Option<PathBuf>,
     /// Proposer training.
     pub proposer: RunConfig,
     /// Critic training.
@@ -52,6 +55,12 @@ pub struct QuickstartConfig {
 pub struct Summary {
     /// Environment.
     pub env: String,
+    /// Seed of data, training and evaluation.
+    pub seed: u64,
+    /// The training dataset: a file name, or `generated`.
+    pub dataset: String,
+    /// The training backend.
+    pub engine: String,
     /// N of random selection and reranking.
     pub n: usize,
     /// Mean success (fractions in [0, 1]) per configuration.
@@ -131,30 +140,51 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
         );
     }
     std::fs::create_dir_all(&cfg.out)?;
-    let data_path = cfg.out.join("data.npz");
-    eprintln!(
-        "[1/5] dataset: {} episodes of {} navigate",
-        cfg.episodes, cfg.env
-    );
-    let bar = indicatif::ProgressBar::new(cfg.episodes as u64);
-    let data = generate(
-        &maze,
-        &GenConfig {
-            episodes: cfg.episodes,
-            episode_len: 1001,
-            noise: 0.5,
-            seed: cfg.seed,
-        },
-        || bar.inc(1),
-    );
-    bar.finish_and_clear();
-    data.save(&data_path)?;
+    let data_path = match &cfg.data {
+        Some(path) => {
+            eprintln!("[1/5] dataset: {}", path.display());
+            path.clone()
+        }
+        None => {
+            let path = cfg.out.join("data.npz");
+            eprintln!(
+                "[1/5] dataset: {} episodes of {} navigate",
+                cfg.episodes, cfg.env
+            );
+            let bar = indicatif::ProgressBar::new(cfg.episodes as u64);
+            let data = generate(
+                &maze,
+                &GenConfig {
+                    episodes: cfg.episodes,
+                    episode_len: 1001,
+                    noise: 0.5,
+                    seed: cfg.seed,
+                },
+                || bar.inc(1),
+            );
+            bar.finish_and_clear();
+            data.save(&path)?;
+            path
+        }
+    };
     let data = Dataset::load(&data_path)?;
+    if (data.obs_dim, data.action_dim) != (maze.obs_dim(), 2) {
+        bail!(
+            "{} has observations of {} and actions of {} values; {} has 2 and 2",
+            data_path.display(),
+            data.obs_dim,
+            data.action_dim,
+            cfg.env
+        );
+    }
     let source = DataSource::of(&data_path)?;
 
     eprintln!(
-        "[2/5] training proposer ({} steps) and {:?} critic ({} steps) side by side",
-        cfg.proposer.steps, cfg.critic_config.kind, cfg.critic.steps
+        "[2/5] training proposer ({} steps) and {:?} critic ({} steps) side by side, {}",
+        cfg.proposer.steps,
+        cfg.critic_config.kind,
+        cfg.critic.steps,
+        cfg.critic.engine.describe()
     );
     let t0 = std::time::Instant::now();
     let multi = indicatif::MultiProgress::new();
@@ -248,6 +278,12 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
 
     let summary = Summary {
         env: cfg.env.clone(),
+        seed: cfg.seed,
+        dataset: match &cfg.data {
+            Some(_) => source.name.clone(),
+            None => "generated".into(),
+        },
+        engine: cfg.critic.engine.describe(),
         n: cfg.n,
         success: Successes {
             bc: bc.success,
@@ -289,8 +325,8 @@ pub fn table(s: &Summary) -> String {
             .join(" ")
     };
     let mut t = format!(
-        "{} — success over 5 tasks x {} episodes\n",
-        s.env, s.budget.episodes_per_task
+        "{} — success over 5 tasks x {} episodes (seed {}, dataset {})\n",
+        s.env, s.budget.episodes_per_task, s.seed, s.dataset
     );
     t += &format!("  {:<22} {:>7}   per task (%)\n", "policy", "success");
     t += &format!(
