@@ -1,20 +1,21 @@
 #!/usr/bin/env python3
 """An example control loop: OGBench's pointmaze (MuJoCo) driven by a served
-dpx policy.
+dpx policy, one episode.
 
 Each step sends the observation and the task's goal to `dpx-edge serve
 --service NAME` with a deadline, applies the answer, and holds the last
 action when the answer is late or refused. Prints a JSON line: success,
 steps, how many steps held the last action, and the answer latency p50/p99.
+`ogbench_eval.py` runs the same loop over all five tasks.
 """
 import argparse
 import json
-import time
 
 import numpy as np
 import ogbench
 
-from dpx_client import DpxClient, NoAnswer, Status
+from dpx_client import DpxClient
+from ogbench_eval import run_episode
 
 
 def main():
@@ -28,34 +29,11 @@ def main():
     p.add_argument("--spin", action="store_true", help="poll for each answer instead of sleeping on the event")
     args = p.parse_args()
 
-    # OGBench's maze draws its start and goal noise from numpy's global
-    # generator, not from the env's seeded one: seed both, or runs differ.
-    np.random.seed(args.seed)
     env = ogbench.make_env_and_datasets(args.env, env_only=True)
-    obs, info = env.reset(seed=args.seed, options=dict(task_id=args.task))
-    goal = info["goal"]
     client = DpxClient(args.service, spin=args.spin)
-    action = np.zeros(env.action_space.shape, dtype=np.float32)
-    held, latencies, success, steps = 0, [], False, 0
-    # The env's time limit (1000 steps for pointmaze) ends the episode.
-    while True:
-        steps += 1
-        t0 = time.perf_counter()
-        try:
-            r = client.decide(obs, goal, n=args.n, noise_key=steps, deadline_s=args.deadline_ms / 1000)
-            if r.status in (Status.OK, Status.LATE):
-                action = np.array(r.action[: r.action_len], dtype=np.float32)
-                latencies.append(time.perf_counter() - t0)
-            else:
-                held += 1
-        except NoAnswer:
-            held += 1
-        obs, _, terminated, truncated, info = env.step(action)
-        if info.get("success"):
-            success = True
-            break
-        if terminated or truncated:
-            break
+    success, steps, held, latencies = run_episode(
+        env, client, args.task, args.seed, args.n, 0, args.deadline_ms / 1000, 0
+    )
     lat = np.array(latencies) * 1e6 if latencies else np.array([np.nan])
     print(json.dumps(dict(
         success=success, steps=steps, held=held,

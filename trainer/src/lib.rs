@@ -10,6 +10,8 @@ pub mod nets;
 pub mod parity;
 pub mod policy;
 pub mod quickstart;
+#[cfg(test)]
+mod testing;
 pub mod train;
 
 /// Makes candle's matrix products single-threaded. Measured on this 2-core

@@ -316,3 +316,67 @@ fn run<E: Ensemble>(
         cfg,
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::{synthetic_dataset, Dims};
+    use crate::train::engine::{Engine, Precision};
+    use crate::train::proposer::ProposerTrainer;
+
+    fn config(precision: Precision) -> RunConfig {
+        RunConfig {
+            steps: 0,
+            batch: 64,
+            lr: 3e-4,
+            hidden: vec![32, 32],
+            seed: 0,
+            gamma: 0.99,
+            tau: 0.005,
+            checkpoint_every: u64::MAX,
+            engine: Engine {
+                backend: Backend::Fused,
+                precision,
+            },
+        }
+    }
+
+    /// After its first step, a fused bf16 training step (sampling, forward
+    /// and backward passes, losses, Adam, Polyak) allocates nothing. (In f32
+    /// the `gemm` crate allocates its packing buffers inside each matmul.)
+    #[test]
+    fn fused_steps_allocate_nothing_once_warm() {
+        let data = synthetic_dataset(Dims::Paper);
+        let precision = Precision::Bf16;
+        let cfg = config(precision);
+        let mut p = ProposerTrainer::<Fused>::new(&data, &cfg).unwrap();
+        p.step().unwrap();
+        let before = crate::testing::allocations();
+        for _ in 0..5 {
+            p.step().unwrap();
+        }
+        assert_eq!(
+            crate::testing::allocations() - before,
+            0,
+            "proposer, {precision:?}"
+        );
+        for kind in [CriticKind::Transitive, CriticKind::Iql] {
+            let mut c =
+                CriticTrainer::<Fused>::new(&data, &cfg, &CriticConfig::default_for(kind)).unwrap();
+            c.step().unwrap();
+            let before = crate::testing::allocations();
+            for _ in 0..5 {
+                c.step().unwrap();
+            }
+            assert_eq!(
+                crate::testing::allocations() - before,
+                0,
+                "{kind:?} critic, {precision:?}"
+            );
+        }
+        // The count moves at all, or the allocator is not installed.
+        let before = crate::testing::allocations();
+        drop(std::hint::black_box(vec![0u8; 16]));
+        assert!(crate::testing::allocations() > before);
+    }
+}

@@ -194,10 +194,11 @@ impl RunDir {
         })
     }
 
-    /// Appends one line of metrics.
+    /// Appends one line of metrics, flushed so that a run can be followed
+    /// with `tail -f`.
     pub fn log(&mut self, value: serde_json::Value) -> Result<()> {
         writeln!(self.metrics, "{value}")?;
-        Ok(())
+        Ok(self.metrics.flush()?)
     }
 
     /// Writes a checkpoint as `checkpoint-<step>.postcard` and as the last checkpoint.
