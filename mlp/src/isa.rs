@@ -2,10 +2,11 @@
 //!
 //! Two choices are made here: the SIMD level the elementwise kernels are
 //! compiled for (the same Rust source, built three times by
-//! [`multiversion!`]), and which bf16 matmul runs (AMX tiles, or the portable
-//! reference). The f32 matmul is the `gemm` crate's, which dispatches on its
-//! own. `DPX_MLP_KERNEL=portable|avx2|avx512|amx` caps the detection so
-//! that paths can be compared on one machine.
+//! [`multiversion!`]), and which bf16 matmul runs (AMX tiles, AVX-512
+//! VDPBF16PS, or the portable reference). The f32 matmul is the `gemm`
+//! crate's, which dispatches on its own.
+//! `DPX_MLP_KERNEL=portable|avx2|avx512|avx512bf16|amx` caps the detection
+//! so that paths can be compared on one machine.
 
 use std::sync::OnceLock;
 
@@ -26,6 +27,8 @@ pub enum Bf16Matmul {
     /// Plain Rust on the packed operands: the reference, and the path of
     /// CPUs without bf16 instructions (slower than f32 there).
     Portable,
+    /// VDPBF16PS (AVX-512 BF16: AMD Zen 4, Intel Cooper Lake and later).
+    Avx512Bf16,
     /// TDPBF16PS on AMX tiles (Intel Sapphire Rapids and later).
     Amx,
 }
@@ -63,16 +66,17 @@ impl Kernels {
             "portable" => Some(0),
             "avx2" => Some(1),
             "avx512" => Some(2),
-            "amx" => Some(3),
+            "avx512bf16" => Some(3),
+            "amx" => Some(4),
             _ => None,
         };
         let cap = match cap {
-            None => 3,
+            None => 4,
             Some(name) => rank(name).unwrap_or_else(|| {
                 eprintln!(
-                    "DPX_MLP_KERNEL={name} is not one of portable, avx2, avx512, amx; ignoring it"
+                    "DPX_MLP_KERNEL={name} is not one of portable, avx2, avx512, avx512bf16, amx; ignoring it"
                 );
-                3
+                4
             }),
         };
         let mut k = Self::portable();
@@ -88,7 +92,10 @@ impl Kernels {
             {
                 k.simd = Simd::Avx512;
             }
-            if cap >= 3 && k.simd == Simd::Avx512 && cpu_has_amx_bf16() && tile_state_granted() {
+            if cap >= 3 && k.simd == Simd::Avx512 && cpu_has_avx512_bf16() {
+                k.bf16 = Bf16Matmul::Avx512Bf16;
+            }
+            if cap >= 4 && k.simd == Simd::Avx512 && cpu_has_amx_bf16() && tile_state_granted() {
                 k.bf16 = Bf16Matmul::Amx;
             }
         }
@@ -108,7 +115,22 @@ impl Kernels {
 
     /// Whether bf16 matmuls run on bf16 hardware (otherwise they are slower than f32).
     pub const fn has_fast_bf16(self) -> bool {
-        matches!(self.bf16, Bf16Matmul::Amx)
+        !matches!(self.bf16, Bf16Matmul::Portable)
+    }
+
+    /// These kernels with the bf16 matmul capped at `bf16` (for tests and
+    /// benchmarks that compare paths; a cap never adds an instruction set).
+    pub fn with_bf16_at_most(self, bf16: Bf16Matmul) -> Self {
+        let bf16 = match (self.bf16, bf16) {
+            (have, Bf16Matmul::Amx) => have,
+            (Bf16Matmul::Amx | Bf16Matmul::Avx512Bf16, Bf16Matmul::Avx512Bf16)
+                if cpu_has_avx512_bf16() =>
+            {
+                Bf16Matmul::Avx512Bf16
+            }
+            _ => Bf16Matmul::Portable,
+        };
+        Self { bf16, ..self }
     }
 
     /// Short description, for logs and benchmark output.
@@ -122,6 +144,7 @@ impl Kernels {
             },
             match self.bf16 {
                 Bf16Matmul::Portable => "portable",
+                Bf16Matmul::Avx512Bf16 => "AVX-512 BF16",
                 Bf16Matmul::Amx => "AMX",
             }
         )
@@ -134,6 +157,13 @@ impl Kernels {
 fn cpu_has_amx_bf16() -> bool {
     let edx = core::arch::x86_64::__cpuid_count(7, 0).edx;
     edx & (1 << 24) != 0 && edx & (1 << 22) != 0
+}
+
+fn cpu_has_avx512_bf16() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512bf16");
+    #[cfg(not(target_arch = "x86_64"))]
+    return false;
 }
 
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]

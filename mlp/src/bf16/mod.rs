@@ -259,7 +259,7 @@ mod tests {
     /// Element `(r, c)` of a packed matrix of `ld` pairs per row.
     fn a_at(d: &[u32], ld: usize, r: usize, c: usize) -> f32 {
         let (lo, hi) = unpair(d[r * ld + c / 2]);
-        if c % 2 == 0 {
+        if c.is_multiple_of(2) {
             lo
         } else {
             hi

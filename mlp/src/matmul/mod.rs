@@ -4,12 +4,14 @@
 //!   (well kept, run-time AVX-512 / AVX2 / portable dispatch): transposed
 //!   operands are only strides, nothing is copied.
 //! - [`bf16`]: `C = A B` on bf16 operands packed by [`crate::bf16`], with f32
-//!   accumulation; AMX tiles where the CPU has them, [`reference`] elsewhere.
-//!   No well-kept crate offers bf16 AMX matmuls on stable Rust, hence the
-//!   hand-written tile kernel in [`amx`].
+//!   accumulation: AMX tiles ([`amx`]), VDPBF16PS ([`avx512bf16`]), or the
+//!   [`reference`] elsewhere. No well-kept crate offers bf16 matmuls with
+//!   these instructions on stable Rust, hence the hand-written kernels.
 
 #[cfg(target_arch = "x86_64")]
 pub mod amx;
+#[cfg(target_arch = "x86_64")]
+pub mod avx512bf16;
 pub mod reference;
 
 use crate::isa::Bf16Matmul;
@@ -109,18 +111,20 @@ pub fn bf16(kernel: Bf16Matmul, m: usize, n: usize, p: Packed<'_>, c: &mut [f32]
     if m == 0 || n == 0 {
         return;
     }
-    assert!(p.kp % 32 == 0 && p.np % 16 == 0 && n <= p.np && 2 * p.lda >= p.kp);
+    assert!(p.kp.is_multiple_of(32) && p.np.is_multiple_of(16) && n <= p.np && 2 * p.lda >= p.kp);
     assert!(p.a.len() >= (m - 1) * p.lda + p.kp / 2 && p.b.len() >= p.kp / 2 * p.np);
     assert!(ldc >= n && c.len() >= (m - 1) * ldc + n);
     match kernel {
         Bf16Matmul::Portable => reference::matmul(m, n, p, c, ldc),
-        // SAFETY: Bf16Matmul::Amx is only detected with AMX-BF16, AVX-512
-        // and the tile state granted; the asserts above are the kernel's
-        // bounds.
+        // SAFETY (both x86 kernels): Amx is only detected with AMX-BF16,
+        // AVX-512 and the tile state granted, Avx512Bf16 with AVX-512 F and
+        // BF16; the asserts above are the kernels' bounds.
         #[cfg(target_arch = "x86_64")]
         Bf16Matmul::Amx => unsafe { amx::matmul(m, n, p, c, ldc) },
+        #[cfg(target_arch = "x86_64")]
+        Bf16Matmul::Avx512Bf16 => unsafe { avx512bf16::matmul(m, n, p, c, ldc) },
         #[cfg(not(target_arch = "x86_64"))]
-        Bf16Matmul::Amx => unreachable!("AMX is only detected on x86_64"),
+        Bf16Matmul::Amx | Bf16Matmul::Avx512Bf16 => unreachable!("only detected on x86_64"),
     }
 }
 
@@ -184,12 +188,17 @@ mod tests {
     #[test]
     fn bf16_kernels_match_the_product_of_rounded_values() {
         let simd = crate::Kernels::detect().simd();
-        let mut kernels = vec![Bf16Matmul::Portable];
-        if crate::Kernels::detect().bf16() == Bf16Matmul::Amx {
-            kernels.push(Bf16Matmul::Amx);
-        } else {
-            eprintln!("no AMX-BF16 here: only the portable bf16 matmul is tested");
-        }
+        let best = crate::Kernels::detect();
+        let mut kernels: Vec<Bf16Matmul> = [
+            Bf16Matmul::Portable,
+            Bf16Matmul::Avx512Bf16,
+            Bf16Matmul::Amx,
+        ]
+        .into_iter()
+        .map(|k| best.with_bf16_at_most(k).bf16())
+        .collect();
+        kernels.dedup();
+        eprintln!("bf16 matmuls tested here: {kernels:?}");
         for (m, n, k) in [
             (1, 1, 1),
             (16, 16, 32),
