@@ -199,12 +199,15 @@ enum Command {
     },
 }
 
-// The quickstart budget (see README: "Quickstart"). Training runs on two
-// threads, one per network.
-const QUICK_PROPOSER_STEPS: u64 = 30_000;
+// The quickstart budget (see README: "Quickstart"): about 15 minutes of
+// training on two threads, one per network. The proposer is done in a few
+// minutes (BC success stops rising long before); the critic is the
+// bottleneck and gets a 3 x 512 network, which ranked the easy tasks right
+// more steadily than 3 x 256 at any step count tried.
+const QUICK_PROPOSER_STEPS: u64 = 100_000;
 const QUICK_PROPOSER_HIDDEN: &str = "256,256,256";
-const QUICK_CRITIC_STEPS: u64 = 50_000;
-const QUICK_CRITIC_HIDDEN: &str = "128,128,128";
+const QUICK_CRITIC_STEPS: u64 = 75_000;
+const QUICK_CRITIC_HIDDEN: &str = "512,512,512";
 const QUICK_TAU: f64 = 0.005;
 // Half geometric, half uniform-trajectory goals: farther pairs than the
 // method's geometric-only default, measured better for the far tasks at this
@@ -470,6 +473,9 @@ enum TrainCmd {
         /// Expectile (transitive: upward weight; IQL: V expectile).
         #[arg(long)]
         expectile: Option<f64>,
+        /// Critic members; decisions use the minimum over them (1 to 4).
+        #[arg(long, default_value_t = 2)]
+        ensemble: usize,
     },
 }
 
@@ -546,6 +552,7 @@ fn main() -> Result<()> {
             goals,
             distance_lambda,
             expectile,
+            ensemble,
         }) => {
             let data = Dataset::load(&run.data)?;
             let src = DataSource::of(&run.data)?;
@@ -557,6 +564,7 @@ fn main() -> Result<()> {
             }
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
+            ccfg.ensemble = ensemble;
             train::critic::train(&data, &src, &run.config(50_000), &ccfg, &run.out, None)?;
         }
         Command::Export {
