@@ -8,6 +8,7 @@
 //! `DPX_MLP_KERNEL=portable|avx2|avx512|avx512bf16|amx` caps the detection
 //! so that paths can be compared on one machine.
 
+use crate::net::Precision;
 use std::sync::OnceLock;
 
 /// The SIMD level of the elementwise kernels.
@@ -133,21 +134,21 @@ impl Kernels {
         Self { bf16, ..self }
     }
 
-    /// Short description, for logs and benchmark output.
-    pub fn describe(self) -> String {
-        format!(
-            "{} elementwise, {} bf16 matmul",
-            match self.simd {
-                Simd::Portable => "portable",
-                Simd::Avx2 => "AVX2",
-                Simd::Avx512 => "AVX-512",
-            },
-            match self.bf16 {
-                Bf16Matmul::Portable => "portable",
-                Bf16Matmul::Avx512Bf16 => "AVX-512 BF16",
-                Bf16Matmul::Amx => "AMX",
-            }
-        )
+    /// Short description of the kernels a run at `precision` uses, for
+    /// logs and benchmark output (f32 matmuls go through the `gemm` crate).
+    pub fn describe(self, precision: Precision) -> String {
+        let simd = match self.simd {
+            Simd::Portable => "portable",
+            Simd::Avx2 => "AVX2",
+            Simd::Avx512 => "AVX-512",
+        };
+        let matmul = match (precision, self.bf16) {
+            (Precision::F32, _) => "gemm f32",
+            (Precision::Bf16, Bf16Matmul::Portable) => "portable bf16",
+            (Precision::Bf16, Bf16Matmul::Avx512Bf16) => "AVX-512 BF16",
+            (Precision::Bf16, Bf16Matmul::Amx) => "AMX bf16",
+        };
+        format!("{simd} elementwise, {matmul} matmul")
     }
 }
 

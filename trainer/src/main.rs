@@ -158,18 +158,20 @@ enum Command {
         /// of generating one (e.g. from scripts/gen_ogbench_pointmaze.py).
         #[arg(long)]
         data: Option<PathBuf>,
-        /// Proposer steps.
-        #[arg(long, default_value_t = QUICK_PROPOSER_STEPS)]
-        proposer_steps: u64,
-        /// Proposer hidden widths.
-        #[arg(long, value_delimiter = ',', default_value = QUICK_PROPOSER_HIDDEN)]
-        proposer_hidden: Vec<usize>,
-        /// Critic steps.
-        #[arg(long, default_value_t = QUICK_CRITIC_STEPS)]
-        critic_steps: u64,
-        /// Critic hidden widths.
-        #[arg(long, value_delimiter = ',', default_value = QUICK_CRITIC_HIDDEN)]
-        critic_hidden: Vec<usize>,
+        /// Proposer steps [default: 100000].
+        #[arg(long)]
+        proposer_steps: Option<u64>,
+        /// Proposer hidden widths [default: 256,256,256].
+        #[arg(long, value_delimiter = ',')]
+        proposer_hidden: Option<Vec<usize>>,
+        /// Critic steps [default: 75000 with bf16 matmuls (CPUs with AMX or
+        /// AVX-512 BF16), else 32000].
+        #[arg(long)]
+        critic_steps: Option<u64>,
+        /// Critic hidden widths [default: 512,512,512 with bf16 matmuls,
+        /// else 256,256,256].
+        #[arg(long, value_delimiter = ',')]
+        critic_hidden: Option<Vec<usize>>,
         /// Which critic.
         #[arg(long, value_enum, default_value_t = CriticArg::Transitive)]
         critic: CriticArg,
@@ -199,15 +201,42 @@ enum Command {
     },
 }
 
-// The quickstart budget (see README: "Quickstart"): about 15 minutes of
-// training on two threads, one per network. The proposer is done in a few
-// minutes (BC success stops rising long before); the critic is the
-// bottleneck and gets a 3 x 512 network, which ranked the easy tasks right
-// more steadily than 3 x 256 at any step count tried.
-const QUICK_PROPOSER_STEPS: u64 = 100_000;
-const QUICK_PROPOSER_HIDDEN: &str = "256,256,256";
-const QUICK_CRITIC_STEPS: u64 = 75_000;
-const QUICK_CRITIC_HIDDEN: &str = "512,512,512";
+// The quickstart's training budget (see README: "Quickstart"): about 15
+// minutes on two threads, one per network, so it is sized by what this CPU's
+// engine does in that time. The proposer is done well within it (BC success
+// stops rising long before); the critic is the bottleneck. With bf16
+// matmuls it gets a 3 x 512 network, which ranked the easy tasks right more
+// steadily than 3 x 256 at any step count tried; in f32 (AVX2, AVX-512
+// without BF16) a 3 x 512 critic makes about a ninth of the steps, so it
+// gets 3 x 256.
+struct QuickBudget {
+    proposer_steps: u64,
+    proposer_hidden: [usize; 3],
+    critic_steps: u64,
+    critic_hidden: [usize; 3],
+}
+
+impl QuickBudget {
+    const BF16: Self = Self {
+        proposer_steps: 100_000,
+        proposer_hidden: [256; 3],
+        critic_steps: 75_000,
+        critic_hidden: [512; 3],
+    };
+    const F32: Self = Self {
+        critic_steps: 32_000,
+        critic_hidden: [256; 3],
+        ..Self::BF16
+    };
+
+    fn for_engine(engine: &Engine) -> &'static Self {
+        match (engine.backend, engine.precision) {
+            (Backend::Fused, Precision::Bf16) => &Self::BF16,
+            _ => &Self::F32,
+        }
+    }
+}
+
 const QUICK_TAU: f64 = 0.005;
 // Half geometric, half uniform-trajectory goals: farther pairs than the
 // method's geometric-only default, measured better for the far tasks at this
@@ -783,6 +812,7 @@ fn main() -> Result<()> {
             json,
         } => {
             let engine = engine.engine();
+            let budget = QuickBudget::for_engine(&engine);
             let mut critic_config = CriticConfig::default_for(critic.into());
             critic_config.goals = critic_goals.try_into().map_err(|g: Vec<f64>| {
                 anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len())
@@ -803,8 +833,14 @@ fn main() -> Result<()> {
                 env,
                 episodes,
                 data,
-                proposer: run(proposer_steps, proposer_hidden),
-                critic: run(critic_steps, critic_hidden),
+                proposer: run(
+                    proposer_steps.unwrap_or(budget.proposer_steps),
+                    proposer_hidden.unwrap_or(budget.proposer_hidden.to_vec()),
+                ),
+                critic: run(
+                    critic_steps.unwrap_or(budget.critic_steps),
+                    critic_hidden.unwrap_or(budget.critic_hidden.to_vec()),
+                ),
                 critic_config,
                 n,
                 episodes_per_task: eval_episodes,

@@ -115,7 +115,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
     pub fn new(data: &'d Dataset, cfg: &RunConfig, ccfg: &CriticConfig) -> Result<Self> {
         if ccfg.kind == CriticKind::QLearning {
             anyhow::bail!(
-                "the Q-learning critic is not implemented yet; use --critic transitive or --critic iql"
+                "the Q-learning critic is not implemented yet; train a transitive or IQL critic"
             );
         }
         let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_c417);

@@ -32,6 +32,15 @@ pub enum Precision {
     Bf16,
 }
 
+impl From<Precision> for dpx_mlp::Precision {
+    fn from(p: Precision) -> Self {
+        match p {
+            Precision::F32 => Self::F32,
+            Precision::Bf16 => Self::Bf16,
+        }
+    }
+}
+
 /// A backend and its precision.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Engine {
@@ -72,7 +81,7 @@ impl Engine {
                     Precision::F32 => "f32",
                     Precision::Bf16 => "bf16",
                 },
-                dpx_mlp::Kernels::detect().describe()
+                dpx_mlp::Kernels::detect().describe(self.precision.into())
             ),
         }
     }
@@ -115,10 +124,7 @@ impl Ensemble for Fused {
         members: &[Vec<f32>],
         lr: Option<f64>,
     ) -> Result<Self> {
-        let precision = match engine.precision {
-            Precision::F32 => dpx_mlp::Precision::F32,
-            Precision::Bf16 => dpx_mlp::Precision::Bf16,
-        };
+        let precision = engine.precision.into();
         let refs: Vec<&[f32]> = members.iter().map(|m| &m[..]).collect();
         let net = dpx_mlp::Mlp::new(spec.clone(), &refs, precision, dpx_mlp::Kernels::detect())?;
         let adam = lr.map(|lr| dpx_mlp::Adam::new(&net, dpx_mlp::AdamConfig::with_lr(lr as f32)));
