@@ -22,6 +22,9 @@ def session(path):
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    # Exact integers on CPUs without VNNI too, as the native kernels compute
+    # them (see ort_run.py).
+    opts.add_session_config_entry("session.x64quantprecision", "1")
     return ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
 
 

@@ -22,6 +22,10 @@ def main():
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
+    # Without VNNI, onnxruntime multiplies u8 x s8 with VPMADDUBSW, whose i16
+    # pair sums saturate; this option has it use u8 x u8 where weights leave
+    # [-64, 63], so the int8 graphs compute the exact integers there too.
+    opts.add_session_config_entry("session.x64quantprecision", "1")
     s = ort.InferenceSession(args.model, opts, providers=["CPUExecutionProvider"])
     (inp,) = s.get_inputs()
     x = np.fromfile(args.input, dtype="<f4").reshape(args.rows, inp.shape[1])
