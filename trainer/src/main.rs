@@ -164,8 +164,8 @@ enum Command {
         /// Proposer hidden widths [default: 256,256,256].
         #[arg(long, value_delimiter = ',')]
         proposer_hidden: Option<Vec<usize>>,
-        /// Critic steps [default: 75000 with bf16 matmuls (CPUs with AMX or
-        /// AVX-512 BF16), else 32000].
+        /// Critic steps [default: 75000 with bf16 matmuls (`--precision
+        /// bf16`, or `auto` on a CPU with AMX or AVX-512 BF16), else 32000].
         #[arg(long)]
         critic_steps: Option<u64>,
         /// Critic hidden widths [default: 512,512,512 with bf16 matmuls,
@@ -206,9 +206,9 @@ enum Command {
 // engine does in that time. The proposer is done well within it (BC success
 // stops rising long before); the critic is the bottleneck. With bf16
 // matmuls it gets a 3 x 512 network, which ranked the easy tasks right more
-// steadily than 3 x 256 at any step count tried; in f32 (AVX2, AVX-512
-// without BF16) a 3 x 512 critic makes about a ninth of the steps, so it
-// gets 3 x 256.
+// steadily than 3 x 256 at any step count tried; in f32 on an AVX2 core a
+// 3 x 512 critic makes about a ninth of the steps AMX bf16 makes, so it gets
+// 3 x 256.
 struct QuickBudget {
     proposer_steps: u64,
     proposer_hidden: [usize; 3],
@@ -373,7 +373,7 @@ enum BackendArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum PrecisionArg {
-    /// bf16 matmuls where the CPU has AMX, f32 elsewhere.
+    /// bf16 matmuls where the CPU has AMX or AVX-512 BF16, f32 elsewhere.
     Auto,
     /// f32 matmuls.
     F32,
@@ -387,14 +387,15 @@ struct EngineArgs {
     /// Training backend.
     #[arg(long, value_enum, default_value_t = BackendArg::Fused)]
     backend: BackendArg,
-    /// Matmul precision of the fused backend (candle is f32).
-    #[arg(long, value_enum, default_value_t = PrecisionArg::Auto)]
+    /// Matmul precision of the fused backend (candle is f32). bf16 is not
+    /// the default until it is shown to learn as well as f32.
+    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
     precision: PrecisionArg,
 }
 
 impl EngineArgs {
     fn engine(&self) -> Engine {
-        let auto = Engine::default_for_this_cpu();
+        let auto = Engine::fastest_for_this_cpu();
         match self.backend {
             BackendArg::Candle => Engine::CANDLE,
             BackendArg::Fused => Engine {

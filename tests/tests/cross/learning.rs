@@ -40,7 +40,7 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         gamma: 0.99,
         tau: 0.05,
         checkpoint_every: 4000,
-        engine: Engine::default_for_this_cpu(),
+        engine: Engine::DEFAULT,
     };
     let proposer = train::proposer::train(&data, &src, &cfg, &dir.path().join("p"), None).unwrap();
     let ccfg = CriticConfig::default_for(CriticKind::Transitive);

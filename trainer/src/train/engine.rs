@@ -51,9 +51,18 @@ pub struct Engine {
 }
 
 impl Engine {
-    /// The default: the fused backend, in bf16 where the CPU multiplies bf16
-    /// natively (AMX), f32 elsewhere.
-    pub fn default_for_this_cpu() -> Self {
+    /// The default: the fused backend in f32. bf16 matmuls are faster where
+    /// the CPU multiplies bf16 natively, but they become the default only
+    /// once a side-by-side run shows they learn as well as f32, which none
+    /// has yet (README: "Quickstart").
+    pub const DEFAULT: Self = Self {
+        backend: Backend::Fused,
+        precision: Precision::F32,
+    };
+
+    /// The fused backend in bf16 where the CPU multiplies bf16 natively
+    /// (AMX, AVX-512 BF16), f32 elsewhere.
+    pub fn fastest_for_this_cpu() -> Self {
         let precision = if dpx_mlp::Kernels::detect().has_fast_bf16() {
             Precision::Bf16
         } else {
