@@ -181,6 +181,10 @@ enum Command {
         /// Critic goal mixture: current,geometric,trajectory,random shares.
         #[arg(long, value_delimiter = ',', default_value = QUICK_CRITIC_GOALS)]
         critic_goals: Vec<f64>,
+        /// Critic's first-layer initial width against Glorot's, biases
+        /// spread to match (1 = plain Glorot).
+        #[arg(long, default_value_t = QUICK_CRITIC_FIRST_LAYER_SCALE)]
+        critic_first_layer_scale: f64,
         /// Candidates for random selection and reranking.
         #[arg(long, default_value_t = 16)]
         n: usize,
@@ -242,6 +246,9 @@ const QUICK_TAU: f64 = 0.005;
 // method's geometric-only default, measured better for the far tasks at this
 // budget (scripts/compare-critics.sh).
 const QUICK_CRITIC_GOALS: &str = "0,0.5,0.5,0";
+// A wide first layer with spread biases: measured better on the middle and
+// far tasks at this budget (README: "Quickstart").
+const QUICK_CRITIC_FIRST_LAYER_SCALE: f64 = 8.0;
 
 #[derive(Clone, Copy, ValueEnum)]
 enum QuantArg {
@@ -506,6 +513,11 @@ enum TrainCmd {
         /// Critic members; decisions use the minimum over them (1 to 4).
         #[arg(long, default_value_t = 2)]
         ensemble: usize,
+        /// First-layer initial width against Glorot's, with biases spread to
+        /// match: > 1 lets a critic on raw coordinates learn sharp edges
+        /// (walls) sooner.
+        #[arg(long, default_value_t = 1.0)]
+        first_layer_scale: f64,
     },
 }
 
@@ -583,6 +595,7 @@ fn main() -> Result<()> {
             distance_lambda,
             expectile,
             ensemble,
+            first_layer_scale,
         }) => {
             let data = Dataset::load(&run.data)?;
             let src = DataSource::of(&run.data)?;
@@ -595,6 +608,7 @@ fn main() -> Result<()> {
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             ccfg.ensemble = ensemble;
+            ccfg.first_layer_scale = first_layer_scale;
             train::critic::train(&data, &src, &run.config(50_000), &ccfg, &run.out, None)?;
         }
         Command::Export {
@@ -805,6 +819,7 @@ fn main() -> Result<()> {
             critic,
             tau,
             critic_goals,
+            critic_first_layer_scale,
             n,
             eval_episodes,
             parity_contexts,
@@ -818,6 +833,7 @@ fn main() -> Result<()> {
             critic_config.goals = critic_goals.try_into().map_err(|g: Vec<f64>| {
                 anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len())
             })?;
+            critic_config.first_layer_scale = critic_first_layer_scale;
             let run = |steps, hidden: Vec<usize>| RunConfig {
                 steps,
                 batch: 256,

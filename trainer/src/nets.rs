@@ -142,6 +142,35 @@ pub fn glorot(spec: &NetSpec, rng: &mut impl rand::Rng) -> Vec<f32> {
     flat
 }
 
+/// [`glorot`], then a first layer `scale` times wider, with biases uniform
+/// in +-2 times that width.
+///
+/// Why: the critics read raw coordinates (a maze's x, y), and their values
+/// change sharply across walls. With Glorot's small first layer and zero
+/// biases every first-layer unit bends at a line through the data's mean,
+/// so the network starts nearly linear in the coordinates and is slow to
+/// learn such edges. A wide first layer with spread biases starts with
+/// bends all over the input range, like random Fourier features; the
+/// network's shape, and so the bundle, stays the same. `scale = 1` is
+/// [`glorot`] exactly.
+pub fn spread_first_layer(spec: &NetSpec, scale: f32, rng: &mut impl rand::Rng) -> Vec<f32> {
+    let mut flat = glorot(spec, rng);
+    if scale == 1.0 {
+        return flat;
+    }
+    if let Some(l) = spec.layers().next() {
+        let width = scale * (6.0 / (l.input + l.output) as f32).sqrt();
+        let (weights, rest) = flat[l.offset..].split_at_mut(l.input * l.output);
+        for w in weights {
+            *w *= scale;
+        }
+        for b in &mut rest[..l.output] {
+            *b = rng.random_range(-2.0 * width..2.0 * width);
+        }
+    }
+    flat
+}
+
 /// A `[rows, width]` f32 tensor from a row-major vector.
 pub fn matrix(data: Vec<f32>, width: usize, dev: &Device) -> Result<Tensor> {
     let rows = data.len() / width.max(1);
@@ -151,4 +180,32 @@ pub fn matrix(data: Vec<f32>, width: usize, dev: &Device) -> Result<Tensor> {
 /// Values of a `[rows, 1]` or `[rows]` tensor.
 pub fn column(t: &Tensor) -> Result<Vec<f32>> {
     t.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn a_spread_first_layer_is_glorot_widened_with_spread_biases() {
+        let spec = NetSpec::new(6, &[32, 32], 1).unwrap();
+        let rng = || rand::rngs::StdRng::seed_from_u64(7);
+        let plain = glorot(&spec, &mut rng());
+        assert_eq!(spread_first_layer(&spec, 1.0, &mut rng()), plain);
+
+        let spread = spread_first_layer(&spec, 8.0, &mut rng());
+        let first = spec.layers().next().unwrap();
+        let (n_w, n_b) = (first.input * first.output, first.output);
+        for (s, p) in spread[..n_w].iter().zip(&plain[..n_w]) {
+            assert_eq!(*s, 8.0 * p);
+        }
+        let width = 8.0 * (6.0f32 / 38.0).sqrt();
+        let biases = &spread[n_w..n_w + n_b];
+        assert!(biases.iter().all(|b| b.abs() <= 2.0 * width));
+        // Spread over the range, not bunched at zero.
+        assert!(biases.iter().any(|b| b.abs() > width));
+        // Everything after the first layer's biases is untouched.
+        assert_eq!(spread[n_w + n_b..], plain[n_w + n_b..]);
+    }
 }

@@ -112,6 +112,8 @@ pub struct Budget {
     pub critic: String,
     /// Critic goal mixture (current, geometric, trajectory, random).
     pub critic_goals: [f64; 4],
+    /// Critic's first-layer initial scale (1 = Glorot).
+    pub critic_first_layer_scale: f64,
     /// Wall-clock seconds of training (both networks, in parallel).
     pub train_seconds: f64,
     /// Evaluation episodes per task.
@@ -304,6 +306,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
             critic_hidden: cfg.critic.hidden.clone(),
             critic: format!("{:?}", cfg.critic_config.kind),
             critic_goals: cfg.critic_config.goals,
+            critic_first_layer_scale: cfg.critic_config.first_layer_scale,
             train_seconds,
             episodes_per_task: cfg.episodes_per_task,
         },

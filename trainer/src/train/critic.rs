@@ -16,7 +16,7 @@ use super::loss::{self, TransitiveWeights};
 use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
 use crate::data::sampler::{GoalMix, Sampler};
 use crate::data::Dataset;
-use crate::nets::glorot;
+use crate::nets::spread_first_layer;
 use anyhow::Result;
 use dpx_shared::{CriticKind, NetSpec};
 use rand::SeedableRng;
@@ -37,6 +37,14 @@ pub struct CriticConfig {
     /// Goal mixture (current, geometric, trajectory, random); TRL needs goals
     /// on the start's own trajectory, so its random share must be 0.
     pub goals: [f64; 4],
+    /// Width of the first layer's initial weights against Glorot's, with
+    /// biases spread to match ([`spread_first_layer`]); 1 is plain Glorot.
+    #[serde(default = "glorot_scale")]
+    pub first_layer_scale: f64,
+}
+
+fn glorot_scale() -> f64 {
+    1.0
 }
 
 impl CriticConfig {
@@ -50,6 +58,7 @@ impl CriticConfig {
                 expectile: 0.7,
                 distance_lambda: 0.7,
                 goals: [0.0, 1.0, 0.0, 0.0],
+                first_layer_scale: 1.0,
             },
             _ => Self {
                 kind,
@@ -57,6 +66,7 @@ impl CriticConfig {
                 expectile: 0.9,
                 distance_lambda: 0.0,
                 goals: [v.cur, v.geom, v.traj, v.rand],
+                first_layer_scale: 1.0,
             },
         }
     }
@@ -123,14 +133,14 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
         let spec = |input| NetSpec::new(input, &cfg.hidden, 1).map_err(|e| anyhow::anyhow!("{e}"));
         let qspec = spec(2 * od + ad)?;
         let init: Vec<Vec<f32>> = (0..ccfg.ensemble)
-            .map(|_| glorot(&qspec, &mut rng))
+            .map(|_| spread_first_layer(&qspec, ccfg.first_layer_scale as f32, &mut rng))
             .collect();
         let online = E::build(&cfg.engine, &qspec, &init, Some(cfg.lr))?;
         let targets = E::build(&cfg.engine, &qspec, &init, None)?;
         let extra = match ccfg.kind {
             CriticKind::Iql => {
                 let vspec = spec(2 * od)?;
-                let v0 = glorot(&vspec, &mut rng);
+                let v0 = spread_first_layer(&vspec, ccfg.first_layer_scale as f32, &mut rng);
                 Extra::Iql {
                     batch: IqlBatch::default(),
                     value: E::build(&cfg.engine, &vspec, &[v0], Some(cfg.lr))?,
