@@ -1,44 +1,57 @@
 #!/usr/bin/env bash
-# Which critic makes reranking work within a CPU budget? One dataset, one
-# frozen proposer, several critics trained for the same number of steps, each
-# evaluated as critic reranking among 16 on the same episodes; BC and random
-# selection among 16 as references. Prints one JSON line per row.
+# Which critic settings make reranking work within the quickstart's budget?
+# One quickstart run's dataset and frozen proposer, several critics trained
+# for the same number of steps (3 x 256, goals half geometric and half
+# uniform on the trajectory, as the quickstart's f32 budget), each exported
+# with that proposer and scored as critic reranking among 16 on the same
+# episodes (`dpx eval`, in-process native f32). Prints one JSON line per
+# critic; runs two trainings at a time, one per core.
 #
-#   scripts/compare-critics.sh [OUT] (STEPS=30000 EPISODES=20 by default)
+#   scripts/compare-critics.sh QUICKSTART_DIR [OUT]
+#
+# QUICKSTART_DIR is a finished `dpx quickstart --out DIR` (its data.npz and
+# runs/proposer are read, never written); OUT defaults to DIR/critics.
+# STEPS (32000) and EPISODES (20 per task) override the budget.
 set -euo pipefail
-out=${1:-runs/critics}
-steps=${STEPS:-30000}
+qs=${1:?usage: compare-critics.sh QUICKSTART_DIR [OUT]}
+out=${2:-$qs/critics}
+steps=${STEPS:-32000}
 episodes=${EPISODES:-20}
 dpx=target/release/dpx
 cargo build --release --quiet
 mkdir -p "$out"
-[ -f "$out/data.npz" ] || $dpx data gen --env pointmaze-medium --out "$out/data.npz"
-[ -f "$out/proposer/checkpoint.postcard" ] || $dpx train proposer --data "$out/data.npz" --out "$out/proposer" --steps 30000 --hidden 256,256,256
 
-# name | critic flags
+# name | flags of `dpx train critic` beyond the common ones
 variants=(
-  "trl-128|--kind transitive --hidden 128,128,128"
-  "trl-128-lambda0|--kind transitive --hidden 128,128,128 --distance-lambda 0"
-  "trl-128-traj|--kind transitive --hidden 128,128,128 --goals 0,0.5,0.5,0"
-  "iql-128|--kind iql --hidden 128,128,128"
-  "iql-128-tau0.05|--kind iql --hidden 128,128,128 --tau 0.05"
+  "glorot|"
+  "first-layer-8|--first-layer-scale 8"
+  "first-layer-16|--first-layer-scale 16"
+  "expectile-0.9|--expectile 0.9"
+  "first-layer-8-expectile-0.9|--first-layer-scale 8 --expectile 0.9"
+  "first-layer-8-lambda-0|--first-layer-scale 8 --distance-lambda 0"
+  "first-layer-8-one-member-2x-steps|--first-layer-scale 8 --ensemble 1 --steps $((2 * steps))"
 )
-eval_row() { # name bundle n select
-  local r
-  r=$($dpx eval --bundle "$2" --n "$3" --select "$4" --episodes "$episodes" --json)
-  echo "{\"row\": \"$1\", \"n\": $3, \"select\": \"$4\", \"result\": $(echo "$r" | tr -d '\n ')}"
-}
-for v in "${variants[@]}"; do
-  name=${v%%|*}
-  flags=${v#*|}
+train() { # name flags
+  [ -f "$out/$1/checkpoint.postcard" ] && return
+  local flags=$2
+  [[ $flags == *--steps* ]] || flags="--steps $steps $flags"
   # shellcheck disable=SC2086
-  [ -f "$out/$name/checkpoint.postcard" ] || $dpx train critic --data "$out/data.npz" --out "$out/$name" --steps "$steps" $flags
-  $dpx export --proposer "$out/proposer" --critic "$out/$name" --out "$out/$name/bundle" 2>/dev/null
+  $dpx train critic --data "$qs/data.npz" --out "$out/$1" \
+    --hidden 256,256,256 --goals 0,0.5,0.5,0 --seed 0 $flags 2>"$out/$1.log"
+}
+running=0
+for v in "${variants[@]}"; do
+  train "${v%%|*}" "${v#*|}" &
+  running=$((running + 1))
+  if [ "$running" -ge 2 ]; then
+    wait -n
+    running=$((running - 1))
+  fi
 done
-first=${variants[0]%%|*}
-eval_row bc "$out/$first/bundle" 1 critic
-eval_row random-16 "$out/$first/bundle" 16 random
+wait
 for v in "${variants[@]}"; do
   name=${v%%|*}
-  eval_row "rerank-16 $name" "$out/$name/bundle" 16 critic
+  $dpx export --proposer "$qs/runs/proposer" --critic "$out/$name" --out "$out/$name/bundle" >/dev/null 2>&1
+  r=$($dpx eval --bundle "$out/$name/bundle" --n 16 --select critic --episodes "$episodes" --json)
+  echo "{\"critic\": \"$name\", \"flags\": \"${v#*|}\", \"result\": $(echo "$r" | tr -d '\n ')}"
 done

@@ -128,6 +128,11 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                 "the Q-learning critic is not implemented yet; train a transitive or IQL critic"
             );
         }
+        anyhow::ensure!(
+            ccfg.first_layer_scale.is_finite() && ccfg.first_layer_scale > 0.0,
+            "the first-layer scale must be a positive number, got {}",
+            ccfg.first_layer_scale
+        );
         let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_c417);
         let (od, ad) = (data.obs_dim, data.action_dim);
         let spec = |input| NetSpec::new(input, &cfg.hidden, 1).map_err(|e| anyhow::anyhow!("{e}"));
@@ -388,5 +393,19 @@ mod tests {
         let before = crate::testing::allocations();
         drop(std::hint::black_box(vec![0u8; 16]));
         assert!(crate::testing::allocations() > before);
+    }
+    #[test]
+    fn a_first_layer_scale_that_is_not_a_positive_number_is_refused() {
+        let data = synthetic_dataset(Dims::Pointmaze);
+        let cfg = config(Precision::F32);
+        for scale in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let ccfg = CriticConfig {
+                first_layer_scale: scale,
+                ..CriticConfig::default_for(CriticKind::Transitive)
+            };
+            let err = CriticTrainer::<Fused>::new(&data, &cfg, &ccfg).err();
+            let msg = err.map(|e| e.to_string()).unwrap_or_default();
+            assert!(msg.contains("first-layer scale"), "{scale}: {msg:?}");
+        }
     }
 }
