@@ -246,9 +246,10 @@ const QUICK_TAU: f64 = 0.005;
 // method's geometric-only default, measured better for the far tasks at this
 // budget (scripts/compare-critics.sh).
 const QUICK_CRITIC_GOALS: &str = "0,0.5,0.5,0";
-// A wide first layer with spread biases: measured better on the middle and
-// far tasks at this budget (README: "Quickstart").
-const QUICK_CRITIC_FIRST_LAYER_SCALE: f64 = 8.0;
+// Glorot's first layer: a wide one with spread biases (8) won on seed 0's
+// data and lost badly on seed 1's (README: "Critic settings at the f32
+// budget").
+const QUICK_CRITIC_FIRST_LAYER_SCALE: f64 = 1.0;
 
 #[derive(Clone, Copy, ValueEnum)]
 enum QuantArg {
