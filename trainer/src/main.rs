@@ -515,8 +515,8 @@ enum TrainCmd {
         #[arg(long, default_value_t = 2)]
         ensemble: usize,
         /// First-layer initial width against Glorot's, with biases spread to
-        /// match: > 1 lets a critic on raw coordinates learn sharp edges
-        /// (walls) sooner.
+        /// match: > 1 starts a critic on raw coordinates with bends all over
+        /// the input range (1 = plain Glorot, which did better over seeds).
         #[arg(long, default_value_t = 1.0)]
         first_layer_scale: f64,
     },
