@@ -249,7 +249,7 @@ const QUICK_CRITIC_GOALS: &str = "0,0.5,0.5,0";
 // Glorot's first layer: a wide one with spread biases (8) won on seed 0's
 // data and lost badly on seed 1's (README: "Critic settings at the f32
 // budget").
-const QUICK_CRITIC_FIRST_LAYER_SCALE: f64 = 1.0;
+const QUICK_CRITIC_FIRST_LAYER_SCALE: f64 = CriticConfig::GLOROT_FIRST_LAYER;
 
 #[derive(Clone, Copy, ValueEnum)]
 enum QuantArg {
@@ -517,7 +517,7 @@ enum TrainCmd {
         /// First-layer initial width against Glorot's, with biases spread to
         /// match: > 1 starts a critic on raw coordinates with bends all over
         /// the input range (1 = plain Glorot, which did better over seeds).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = CriticConfig::GLOROT_FIRST_LAYER)]
         first_layer_scale: f64,
     },
 }

@@ -39,15 +39,18 @@ pub struct CriticConfig {
     pub goals: [f64; 4],
     /// Width of the first layer's initial weights against Glorot's, with
     /// biases spread to match ([`spread_first_layer`]); 1 is plain Glorot.
-    #[serde(default = "glorot_scale")]
+    #[serde(default = "CriticConfig::glorot_first_layer")]
     pub first_layer_scale: f64,
 }
 
-fn glorot_scale() -> f64 {
-    1.0
-}
-
 impl CriticConfig {
+    /// The `first_layer_scale` of plain Glorot, every critic's default.
+    pub const GLOROT_FIRST_LAYER: f64 = 1.0;
+
+    fn glorot_first_layer() -> f64 {
+        Self::GLOROT_FIRST_LAYER
+    }
+
     /// Defaults from the method's description for `kind`.
     pub fn default_for(kind: CriticKind) -> Self {
         let v = GoalMix::VALUE;
@@ -58,7 +61,7 @@ impl CriticConfig {
                 expectile: 0.7,
                 distance_lambda: 0.7,
                 goals: [0.0, 1.0, 0.0, 0.0],
-                first_layer_scale: 1.0,
+                first_layer_scale: Self::GLOROT_FIRST_LAYER,
             },
             _ => Self {
                 kind,
@@ -66,7 +69,7 @@ impl CriticConfig {
                 expectile: 0.9,
                 distance_lambda: 0.0,
                 goals: [v.cur, v.geom, v.traj, v.rand],
-                first_layer_scale: 1.0,
+                first_layer_scale: Self::GLOROT_FIRST_LAYER,
             },
         }
     }
@@ -394,6 +397,7 @@ mod tests {
         drop(std::hint::black_box(vec![0u8; 16]));
         assert!(crate::testing::allocations() > before);
     }
+
     #[test]
     fn a_first_layer_scale_that_is_not_a_positive_number_is_refused() {
         let data = synthetic_dataset(Dims::Pointmaze);
