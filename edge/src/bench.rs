@@ -98,7 +98,7 @@ pub fn synth(
             ensemble: 2,
             net: critic,
         },
-        flow_steps: 10,
+        flow_steps: dpx_shared::DEFAULT_FLOW_STEPS,
         default_n: 32,
         noise_seed: seed,
         normalization: Normalization {

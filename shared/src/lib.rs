@@ -17,6 +17,8 @@ pub mod noise;
 pub mod weights;
 pub mod wire;
 
-pub use manifest::{CriticKind, FileEntry, FileRole, Int8Spec, Manifest, ManifestError, NetSpec};
+pub use manifest::{
+    CriticKind, FileEntry, FileRole, Int8Spec, Manifest, ManifestError, NetSpec, DEFAULT_FLOW_STEPS,
+};
 pub use noise::CandidateNoise;
 pub use wire::{DecisionRequest, DecisionResponse, Selection, Status};

@@ -24,6 +24,9 @@ pub const MAX_FILES: usize = 8;
 pub const MAX_ENSEMBLE: usize = 4;
 /// Most linear layers in one network: the hidden layers and the output layer.
 pub const MAX_LINEAR: usize = MAX_LAYERS + 1;
+/// Euler steps K of the proposer's flow unless a bundle says otherwise: the
+/// method's 10, also what the Q-learning critic's backup samples with.
+pub const DEFAULT_FLOW_STEPS: u32 = 10;
 /// Zero point of every quantized activation (uint8): 128 stands for 0.0, so
 /// the activation grid is symmetric like the weights'.
 pub const ACT_ZERO_POINT: u8 = 128;

@@ -271,7 +271,7 @@ fn measure_on<E: Ensemble>(
             } else {
                 CriticKind::Transitive
             };
-            let mut t = CriticTrainer::<E>::new(data, run, &CriticConfig::default_for(kind))?;
+            let mut t = CriticTrainer::<E>::new(data, run, &CriticConfig::default_for(kind), None)?;
             time(&mut || t.step().map(|_| ()), Box::new(go))
         }
     }

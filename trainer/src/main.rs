@@ -56,7 +56,7 @@ enum Command {
         #[arg(long, default_value_t = 16)]
         n: u32,
         /// Euler steps K of the flow.
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = dpx_shared::DEFAULT_FLOW_STEPS)]
         flow_steps: u32,
         /// Seed of the candidate noise.
         #[arg(long, default_value_t = 0)]
@@ -476,6 +476,8 @@ enum CriticArg {
     Transitive,
     /// Implicit Q-learning.
     Iql,
+    /// Q-learning, backed up through the frozen proposer's candidates.
+    QLearning,
 }
 
 impl From<CriticArg> for CriticKind {
@@ -483,6 +485,7 @@ impl From<CriticArg> for CriticKind {
         match c {
             CriticArg::Transitive => CriticKind::Transitive,
             CriticArg::Iql => CriticKind::Iql,
+            CriticArg::QLearning => CriticKind::QLearning,
         }
     }
 }
@@ -519,6 +522,14 @@ enum TrainCmd {
         /// the input range (1 = plain Glorot, which did better over seeds).
         #[arg(long, default_value_t = CriticConfig::GLOROT_FIRST_LAYER)]
         first_layer_scale: f64,
+        /// Q-learning: the frozen proposer's checkpoint or run directory;
+        /// the backup's max over next actions runs over its candidates.
+        #[arg(long, required_if_eq("kind", "q-learning"))]
+        proposer: Option<PathBuf>,
+        /// Q-learning: proposer candidates K' per next state. Each costs a
+        /// target-critic row per training row; K' = 1 evaluates BC itself.
+        #[arg(long, default_value_t = CriticConfig::BACKUP_CANDIDATES)]
+        backup_candidates: usize,
     },
 }
 
@@ -597,6 +608,8 @@ fn main() -> Result<()> {
             expectile,
             ensemble,
             first_layer_scale,
+            proposer,
+            backup_candidates,
         }) => {
             let data = Dataset::load(&run.data)?;
             let src = DataSource::of(&run.data)?;
@@ -610,7 +623,13 @@ fn main() -> Result<()> {
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             ccfg.ensemble = ensemble;
             ccfg.first_layer_scale = first_layer_scale;
-            train::critic::train(&data, &src, &run.config(50_000), &ccfg, &run.out, None)?;
+            ccfg.backup_candidates = backup_candidates;
+            let proposer = match &proposer {
+                Some(path) => Some(Checkpoint::load(path)?),
+                None => None,
+            };
+            let cfg = run.config(50_000);
+            train::critic::train(&data, &src, &cfg, &ccfg, proposer.as_ref(), &run.out, None)?;
         }
         Command::Export {
             proposer,

@@ -141,6 +141,13 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
             cfg.edge_bin.display()
         );
     }
+    if cfg.critic_config.kind == dpx_shared::CriticKind::QLearning {
+        bail!(
+            "the quickstart trains its critic beside the proposer, but the Q-learning critic \
+             needs the trained proposer: run `dpx train proposer`, then \
+             `dpx train critic --kind q-learning --proposer DIR`"
+        );
+    }
     std::fs::create_dir_all(&cfg.out)?;
     let data_path = match &cfg.data {
         Some(path) => {
@@ -195,7 +202,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     let (proposer, critic) = std::thread::scope(|s| {
         let p =
             s.spawn(|| train::proposer::train(&data, &source, &cfg.proposer, &pdir, Some(&multi)));
-        let c = train::critic::train(&data, &source, &cfg.critic, ccfg, &cdir, Some(&multi));
+        let c = train::critic::train(&data, &source, &cfg.critic, ccfg, None, &cdir, Some(&multi));
         (p.join().expect("proposer thread panicked"), c)
     });
     let (proposer, critic) = (proposer?, critic?);
@@ -206,7 +213,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     let opts = ExportOptions {
         env: cfg.env.clone(),
         default_n: cfg.n as u32,
-        flow_steps: 10,
+        flow_steps: dpx_shared::DEFAULT_FLOW_STEPS,
         noise_seed: cfg.seed,
     };
     let calibration =

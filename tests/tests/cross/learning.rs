@@ -45,7 +45,7 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     let proposer = train::proposer::train(&data, &src, &cfg, &dir.path().join("p"), None).unwrap();
     let ccfg = CriticConfig::default_for(CriticKind::Transitive);
     let critic =
-        train::critic::train(&data, &src, &cfg, &ccfg, &dir.path().join("c"), None).unwrap();
+        train::critic::train(&data, &src, &cfg, &ccfg, None, &dir.path().join("c"), None).unwrap();
     assert!(
         dir.path().join("c/checkpoint.postcard").exists()
             && dir.path().join("p/metrics.jsonl").exists()

@@ -6,10 +6,13 @@
 //!   halves), weighted by an expectile and by (1 / (1 + d))^lambda; no
 //!   rewards, no long bootstrap chains;
 //! - *IQL*: V by expectile regression toward min Qbar on dataset actions, Q
-//!   toward r + gamma * mask * V(s', g), with rewards from goal indices.
+//!   toward r + gamma * mask * V(s', g), with rewards from goal indices;
+//! - *Q-learning*: Q toward r + gamma * mask * max over K' candidates a' of
+//!   the frozen proposer at s' of min Qbar(s', a', g) ([`super::backup`]).
 //!
-//! Both keep a twin ensemble with Polyak-averaged targets.
+//! Each keeps a twin ensemble with Polyak-averaged targets.
 
+use super::backup::{CandidateBank, QBatch, BANK_BATCHES, REUSE};
 use super::batch::{IqlBatch, TransitiveBatch};
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
 use super::loss::{self, TransitiveWeights};
@@ -41,14 +44,33 @@ pub struct CriticConfig {
     /// biases spread to match ([`spread_first_layer`]); 1 is plain Glorot.
     #[serde(default = "CriticConfig::glorot_first_layer")]
     pub first_layer_scale: f64,
+    /// Q-learning: proposer candidates K' per next state; the backup's max
+    /// runs over them.
+    #[serde(default = "CriticConfig::backup_candidates")]
+    pub backup_candidates: usize,
+    /// Q-learning: Euler steps K of those candidates (the bundle's K).
+    #[serde(default = "CriticConfig::flow_steps")]
+    pub flow_steps: usize,
 }
 
 impl CriticConfig {
     /// The `first_layer_scale` of plain Glorot, every critic's default.
     pub const GLOROT_FIRST_LAYER: f64 = 1.0;
 
+    /// Q-learning's default K': half the quickstart's N, as each of them
+    /// costs a target-network row per training row.
+    pub const BACKUP_CANDIDATES: usize = 8;
+
     fn glorot_first_layer() -> f64 {
         Self::GLOROT_FIRST_LAYER
+    }
+
+    fn backup_candidates() -> usize {
+        Self::BACKUP_CANDIDATES
+    }
+
+    fn flow_steps() -> usize {
+        dpx_shared::DEFAULT_FLOW_STEPS as usize
     }
 
     /// Defaults from the method's description for `kind`.
@@ -62,6 +84,8 @@ impl CriticConfig {
                 distance_lambda: 0.7,
                 goals: [0.0, 1.0, 0.0, 0.0],
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
+                backup_candidates: Self::BACKUP_CANDIDATES,
+                flow_steps: Self::flow_steps(),
             },
             _ => Self {
                 kind,
@@ -70,6 +94,8 @@ impl CriticConfig {
                 distance_lambda: 0.0,
                 goals: [v.cur, v.geom, v.traj, v.rand],
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
+                backup_candidates: Self::BACKUP_CANDIDATES,
+                flow_steps: Self::flow_steps(),
             },
         }
     }
@@ -89,6 +115,15 @@ impl CriticConfig {
 struct FullConfig<'a> {
     run: &'a RunConfig,
     critic: &'a CriticConfig,
+    /// The proposer a Q-learning critic backs up through.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    proposer: Option<ProposerOrigin<'a>>,
+}
+
+#[derive(Serialize)]
+struct ProposerOrigin<'a> {
+    step: u64,
+    dataset_sha256: &'a str,
 }
 
 /// Named values of one step, for the metrics log.
@@ -108,6 +143,13 @@ enum Extra<E> {
         y: Vec<f32>,
         dv: Vec<f32>,
     },
+    QLearning {
+        bank: CandidateBank,
+        batch: QBatch,
+        /// The frozen proposer (no optimizer).
+        proposer: E,
+        y: Vec<f32>,
+    },
 }
 
 /// One critic training run's state.
@@ -124,13 +166,32 @@ pub struct CriticTrainer<'d, E> {
 }
 
 impl<'d, E: Ensemble> CriticTrainer<'d, E> {
-    /// Fresh networks for `data`; the Q-learning critic is refused.
-    pub fn new(data: &'d Dataset, cfg: &RunConfig, ccfg: &CriticConfig) -> Result<Self> {
-        if ccfg.kind == CriticKind::QLearning {
-            anyhow::bail!(
-                "the Q-learning critic is not implemented yet; train a transitive or IQL critic"
-            );
-        }
+    /// Fresh networks for `data`. The Q-learning critic needs `proposer`,
+    /// the frozen proposer trained on the same data; the others take none.
+    pub fn new(
+        data: &'d Dataset,
+        cfg: &RunConfig,
+        ccfg: &CriticConfig,
+        proposer: Option<&Checkpoint>,
+    ) -> Result<Self> {
+        let norm = Normalizer::of(data);
+        let proposer = match (ccfg.kind, proposer) {
+            (CriticKind::QLearning, Some(p)) => Some(backup_proposer(p, data, &norm)?),
+            (CriticKind::QLearning, None) => anyhow::bail!(
+                "the Q-learning critic backs up through the frozen proposer: give its checkpoint (--proposer)"
+            ),
+            (_, Some(_)) => anyhow::bail!(
+                "only the Q-learning critic uses a proposer; the {:?} critic trains without one",
+                ccfg.kind
+            ),
+            (_, None) => None,
+        };
+        anyhow::ensure!(
+            ccfg.backup_candidates >= 1 && ccfg.flow_steps >= 1,
+            "the backup needs at least one candidate and one flow step, got {} and {}",
+            ccfg.backup_candidates,
+            ccfg.flow_steps
+        );
         anyhow::ensure!(
             ccfg.first_layer_scale.is_finite() && ccfg.first_layer_scale > 0.0,
             "the first-layer scale must be a positive number, got {}",
@@ -146,6 +207,20 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
         let online = E::build(&cfg.engine, &qspec, &init, Some(cfg.lr))?;
         let targets = E::build(&cfg.engine, &qspec, &init, None)?;
         let extra = match ccfg.kind {
+            CriticKind::QLearning => {
+                let p = proposer.expect("checked above");
+                Extra::QLearning {
+                    bank: CandidateBank::new(
+                        cfg.batch * BANK_BATCHES,
+                        ccfg.backup_candidates,
+                        ccfg.flow_steps,
+                        ad,
+                    ),
+                    batch: QBatch::default(),
+                    proposer: E::build(&cfg.engine, &p.spec, &[p.params.clone()], None)?,
+                    y: Vec::new(),
+                }
+            }
             CriticKind::Iql => {
                 let vspec = spec(2 * od)?;
                 let v0 = spread_first_layer(&vspec, ccfg.first_layer_scale as f32, &mut rng);
@@ -157,14 +232,14 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                     dv: Vec::new(),
                 }
             }
-            _ => Extra::Transitive {
+            CriticKind::Transitive => Extra::Transitive {
                 batch: TransitiveBatch::default(),
                 halves_q: Vec::new(),
             },
         };
         Ok(Self {
             sampler: Sampler::new(data, cfg.gamma),
-            norm: Normalizer::of(data),
+            norm,
             cfg: cfg.clone(),
             ccfg: ccfg.clone(),
             online,
@@ -242,6 +317,35 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                 put("q_loss", q_loss);
                 put("v_mean", v_mean);
             }
+            Extra::QLearning {
+                bank,
+                batch,
+                proposer,
+                y,
+            } => {
+                // The bank fills a batch per step, then renews a share of it.
+                let fresh = if bank.is_full() { b.div_ceil(REUSE) } else { b };
+                let mix = self.ccfg.mix();
+                bank.refresh(
+                    fresh,
+                    &self.sampler,
+                    &self.norm,
+                    mix,
+                    proposer,
+                    &mut self.rng,
+                )?;
+                bank.draw(&self.sampler, &self.norm, b, &mut self.rng, batch);
+                let k = bank.per_transition();
+                let q_next = self.targets.forward(&batch.next, b * k)?;
+                loss::q_learning_targets(q_next, k, &batch.reward, &batch.mask, gamma, y);
+                let q = self.online.forward_train(&batch.qa, b)?;
+                let q_mean = q.iter().sum::<f32>() / q.len() as f32;
+                self.d.resize(q.len(), 0.0);
+                let l = loss::regression(q, y, &mut self.d);
+                self.online.backward_step(&self.d)?;
+                put("loss", l);
+                put("q_mean", q_mean);
+            }
         }
         self.targets.polyak_from(&self.online, self.cfg.tau)?;
         Ok(m)
@@ -258,29 +362,72 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
     }
 }
 
-/// Trains a critic and returns its last checkpoint.
+/// The proposer checkpoint's network, if it can propose actions for `data`.
+fn backup_proposer<'p>(
+    p: &'p Checkpoint,
+    data: &Dataset,
+    norm: &Normalizer,
+) -> Result<&'p NetParams> {
+    anyhow::ensure!(
+        p.role == Role::Proposer,
+        "the Q-learning critic needs a proposer checkpoint, got a {:?} one",
+        p.role
+    );
+    let [net] = &p.nets[..] else {
+        anyhow::bail!(
+            "a proposer checkpoint holds one network, this one {}",
+            p.nets.len()
+        );
+    };
+    let (od, ad) = (data.obs_dim, data.action_dim);
+    anyhow::ensure!(
+        net.spec.input as usize == 2 * od + ad + 1 && net.spec.output as usize == ad,
+        "the proposer maps {} inputs to {} actions; this dataset needs {} to {}",
+        net.spec.input,
+        net.spec.output,
+        2 * od + ad + 1,
+        ad
+    );
+    anyhow::ensure!(
+        &p.normalizer == norm,
+        "the proposer was trained with other observation statistics: train the critic on its dataset ({})",
+        p.dataset
+    );
+    Ok(net)
+}
+
+/// Trains a critic and returns its last checkpoint; `proposer` as for
+/// [`CriticTrainer::new`].
 pub fn train(
     data: &Dataset,
     source: &DataSource,
     cfg: &RunConfig,
     ccfg: &CriticConfig,
+    proposer: Option<&Checkpoint>,
     dir: &Path,
     multi: Option<&indicatif::MultiProgress>,
 ) -> Result<Checkpoint> {
+    let origin = proposer.map(|p| ProposerOrigin {
+        step: p.step,
+        dataset_sha256: &p.dataset_sha256,
+    });
+    let full = FullConfig {
+        run: cfg,
+        critic: ccfg,
+        proposer: origin,
+    };
     match cfg.engine.backend {
         Backend::Fused => run(
-            CriticTrainer::<Fused>::new(data, cfg, ccfg)?,
+            CriticTrainer::<Fused>::new(data, cfg, ccfg, proposer)?,
             source,
-            cfg,
-            ccfg,
+            &full,
             dir,
             multi,
         ),
         Backend::Candle => run(
-            CriticTrainer::<CandleNets>::new(data, cfg, ccfg)?,
+            CriticTrainer::<CandleNets>::new(data, cfg, ccfg, proposer)?,
             source,
-            cfg,
-            ccfg,
+            &full,
             dir,
             multi,
         ),
@@ -290,21 +437,16 @@ pub fn train(
 fn run<E: Ensemble>(
     mut t: CriticTrainer<'_, E>,
     source: &DataSource,
-    cfg: &RunConfig,
-    ccfg: &CriticConfig,
+    full: &FullConfig,
     dir: &Path,
     multi: Option<&indicatif::MultiProgress>,
 ) -> Result<Checkpoint> {
-    let mut run = RunDir::create(
-        dir,
-        &FullConfig {
-            run: cfg,
-            critic: ccfg,
-        },
-    )?;
+    let (cfg, ccfg) = (full.run, full.critic);
+    let mut run = RunDir::create(dir, full)?;
     let label = match ccfg.kind {
         CriticKind::Transitive => "trl",
-        _ => "iql",
+        CriticKind::Iql => "iql",
+        CriticKind::QLearning => "q-learning",
     };
     let bar = progress(multi, cfg.steps, label);
     let role = Role::Critic(ccfg.kind);
@@ -378,9 +520,15 @@ mod tests {
             0,
             "proposer, {precision:?}"
         );
-        for kind in [CriticKind::Transitive, CriticKind::Iql] {
-            let mut c =
-                CriticTrainer::<Fused>::new(&data, &cfg, &CriticConfig::default_for(kind)).unwrap();
+        let proposer = proposer_checkpoint(&p, &cfg);
+        for kind in [
+            CriticKind::Transitive,
+            CriticKind::Iql,
+            CriticKind::QLearning,
+        ] {
+            let backup = (kind == CriticKind::QLearning).then_some(&proposer);
+            let ccfg = CriticConfig::default_for(kind);
+            let mut c = CriticTrainer::<Fused>::new(&data, &cfg, &ccfg, backup).unwrap();
             c.step().unwrap();
             let before = crate::testing::allocations();
             for _ in 0..5 {
@@ -407,9 +555,58 @@ mod tests {
                 first_layer_scale: scale,
                 ..CriticConfig::default_for(CriticKind::Transitive)
             };
-            let err = CriticTrainer::<Fused>::new(&data, &cfg, &ccfg).err();
+            let err = CriticTrainer::<Fused>::new(&data, &cfg, &ccfg, None).err();
             let msg = err.map(|e| e.to_string()).unwrap_or_default();
             assert!(msg.contains("first-layer scale"), "{scale}: {msg:?}");
         }
+    }
+
+    fn proposer_checkpoint<E: Ensemble>(p: &ProposerTrainer<E>, cfg: &RunConfig) -> Checkpoint {
+        let source = DataSource {
+            name: "synthetic".into(),
+            sha256: String::new(),
+        };
+        Checkpoint::new(
+            Role::Proposer,
+            0,
+            p.nets().unwrap(),
+            p.normalizer(),
+            &source,
+            cfg,
+        )
+    }
+
+    /// Q-learning without a proposer, with one for other data, with a critic
+    /// in its place, and a proposer given to another critic: each refused,
+    /// saying why.
+    #[test]
+    fn the_q_learning_critic_takes_only_a_matching_proposer() {
+        let cfg = config(Precision::F32);
+        let maze = synthetic_dataset(Dims::Pointmaze);
+        let paper = synthetic_dataset(Dims::Paper);
+        let q = CriticConfig::default_for(CriticKind::QLearning);
+        let p = proposer_checkpoint(&ProposerTrainer::<Fused>::new(&maze, &cfg).unwrap(), &cfg);
+        let refusal = |data, ccfg: &CriticConfig, proposer| {
+            let err = CriticTrainer::<Fused>::new(data, &cfg, ccfg, proposer).err();
+            err.map(|e| e.to_string()).unwrap_or_default()
+        };
+        assert!(refusal(&maze, &q, None).contains("--proposer"));
+        assert!(refusal(&paper, &q, Some(&p)).contains("inputs"));
+        let not_a_proposer = Checkpoint {
+            role: Role::Critic(CriticKind::Iql),
+            ..p.clone()
+        };
+        assert!(refusal(&maze, &q, Some(&not_a_proposer)).contains("proposer checkpoint"));
+        let other_stats = Checkpoint {
+            normalizer: Normalizer {
+                mean: vec![9.0; 2],
+                std: vec![1.0; 2],
+            },
+            ..p.clone()
+        };
+        assert!(refusal(&maze, &q, Some(&other_stats)).contains("observation statistics"));
+        let trl = CriticConfig::default_for(CriticKind::Transitive);
+        assert!(refusal(&maze, &trl, Some(&p)).contains("only the Q-learning critic"));
+        assert!(CriticTrainer::<Fused>::new(&maze, &cfg, &q, Some(&p)).is_ok());
     }
 }

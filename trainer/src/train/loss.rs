@@ -100,7 +100,33 @@ pub fn expectile(v: &[f32], qmin: &[f32], tau: f32, d: &mut [f32]) -> f32 {
     loss
 }
 
-/// IQL's Q loss: `mean((q_e - y)^2)` per member `e` (`q` is `[E][rows]`),
+/// Q-learning targets: `y[r] = reward[r] + gamma * mask[r] * max_k min_e
+/// q_next[e][r][k]`, the backup through the best of row `r`'s K' proposer
+/// candidates under the worst target member. `q_next` is `[E][rows][K']`.
+pub fn q_learning_targets(
+    q_next: &[f32],
+    per_row: usize,
+    reward: &[f32],
+    mask: &[f32],
+    gamma: f32,
+    y: &mut Vec<f32>,
+) {
+    let rows = reward.len();
+    let members = q_next.len() / (rows * per_row);
+    y.clear();
+    y.extend((0..rows).map(|r| {
+        let best = (0..per_row)
+            .map(|k| {
+                (0..members)
+                    .map(|e| q_next[(e * rows + r) * per_row + k])
+                    .fold(f32::INFINITY, f32::min)
+            })
+            .fold(f32::NEG_INFINITY, f32::max);
+        reward[r] + gamma * mask[r] * best
+    }));
+}
+
+/// IQL's and Q-learning's Q loss: `mean((q_e - y)^2)` per member `e` (`q` is `[E][rows]`),
 /// summed over members.
 pub fn regression(q: &[f32], y: &[f32], d: &mut [f32]) -> f32 {
     let scale = 1.0 / y.len() as f32;
@@ -134,6 +160,26 @@ mod tests {
         assert_eq!(t(4, 1, 0.3, 0.4), 0.3 * g);
         assert_eq!(t(4, 5, 0.3, 0.4), 0.3 * 0.4);
         assert_eq!(t(4, 5, 0.0, 0.4), 1e-6);
+    }
+
+    /// Two members, three rows, two candidates each: the backup takes each
+    /// candidate's worse member, then the better candidate; a reached goal
+    /// (mask 0) keeps only its reward.
+    #[test]
+    fn q_learning_backs_up_the_best_candidate_under_the_worst_member() {
+        #[rustfmt::skip]
+        let q_next = [
+            // member 0: rows 0, 1, 2 x candidates 0, 1
+            -5.0, -2.0,   -1.0, -9.0,   -3.0, -3.0,
+            // member 1
+            -4.0, -6.0,   -2.0, -1.0,   -7.0, -8.0,
+        ];
+        let reward = [-1.0, -1.0, 0.0];
+        let mask = [1.0, 1.0, 0.0];
+        let mut y = Vec::new();
+        q_learning_targets(&q_next, 2, &reward, &mask, 0.5, &mut y);
+        // Row 0: min per candidate (-5, -6) -> max -5. Row 1: (-2, -9) -> -2.
+        assert_eq!(y, vec![-1.0 + 0.5 * -5.0, -1.0 + 0.5 * -2.0, 0.0]);
     }
 
     use crate::nets::{glorot, Mlp as CandleMlp};

@@ -4,6 +4,7 @@
 //! and their output gradients from [`loss`], and the networks train on one
 //! of the backends of [`engine`].
 
+pub mod backup;
 pub mod batch;
 pub mod critic;
 pub mod engine;
