@@ -1,6 +1,7 @@
 //! Short training runs that must have learned something specific: toward a
 //! goal 25 steps ahead on its trajectory, the proposer heads where the maze's
-//! oracle heads, and the transitive critic ranks the oracle's direction above
+//! oracle heads, and the transitive and Q-learning critics (the latter backed
+//! up through that proposer's candidates) rank the oracle's direction above
 //! the opposite one.
 
 use dpx_shared::{CriticKind, Selection};
@@ -43,13 +44,24 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         engine: Engine::DEFAULT,
     };
     let proposer = train::proposer::train(&data, &src, &cfg, &dir.path().join("p"), None).unwrap();
-    let ccfg = CriticConfig::default_for(CriticKind::Transitive);
+    let trl = CriticConfig::default_for(CriticKind::Transitive);
     let critic =
-        train::critic::train(&data, &src, &cfg, &ccfg, None, &dir.path().join("c"), None).unwrap();
+        train::critic::train(&data, &src, &cfg, &trl, None, &dir.path().join("c"), None).unwrap();
     assert!(
         dir.path().join("c/checkpoint.postcard").exists()
             && dir.path().join("p/metrics.jsonl").exists()
     );
+    let q = CriticConfig::default_for(CriticKind::QLearning);
+    let q_critic = train::critic::train(
+        &data,
+        &src,
+        &cfg,
+        &q,
+        Some(&proposer),
+        &dir.path().join("q"),
+        None,
+    )
+    .unwrap();
 
     let m = manifest_for(
         &proposer,
@@ -64,10 +76,10 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     .unwrap();
     let mut policy =
         LocalDecider::new(&m, CandleBackend::new(&proposer, &critic).unwrap()).unwrap();
-    let mut backend = CandleBackend::new(&proposer, &critic).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-    let (mut cos_sum, mut prefers, trials) = (0f32, 0usize, 300);
-    let mut data_cos = 0f32;
+    let trials = 300;
+    let (mut cos_sum, mut data_cos) = (0f32, 0f32);
+    let mut contexts = Vec::new();
     for k in 0..trials {
         let i = data.valid[rng.random_range(0..data.valid.len())];
         let j = (i + 25).min(data.final_index[i]);
@@ -80,7 +92,38 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         let a = a.action();
         let norm = (a[0] * a[0] + a[1] * a[1]).sqrt().max(1e-6);
         cos_sum += (a[0] * dir[0] + a[1] * dir[1]) / norm;
-        // The critic scores the oracle's direction and its opposite.
+        contexts.push((s, g, dir));
+    }
+    let cos = cos_sum / trials as f32;
+    // The noisy dataset itself reaches about 0.6; an untrained proposer about 0.
+    let data_cos = data_cos / trials as f32;
+    eprintln!("mean cosine to the oracle {cos:.3} (dataset {data_cos:.3})");
+    assert!(
+        cos > 0.2 && cos > 0.4 * data_cos,
+        "the proposer does not follow the oracle: mean cosine {cos} (data {data_cos})"
+    );
+    for (name, c) in [("transitive", &critic), ("Q-learning", &q_critic)] {
+        let pref = prefers_the_oracle(&m, CandleBackend::new(&proposer, c).unwrap(), &contexts);
+        eprintln!(
+            "the {name} critic prefers the oracle's direction in {:.1}%",
+            100.0 * pref
+        );
+        assert!(
+            pref > 0.75,
+            "the {name} critic does not rank the oracle's direction first: {pref}"
+        );
+    }
+}
+
+/// How often the critic scores the oracle's direction above its opposite,
+/// over `(observation, goal, oracle direction)` contexts.
+fn prefers_the_oracle(
+    m: &dpx_shared::Manifest,
+    mut backend: CandleBackend,
+    contexts: &[(Vec<f32>, Vec<f32>, [f32; 2])],
+) -> f32 {
+    let mut prefers = 0;
+    for (s, g, dir) in contexts {
         let mut rows = Vec::new();
         for sign in [1.0f32, -1.0] {
             rows.extend(
@@ -101,17 +144,5 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         dpx_edge::Backend::critic(&mut backend, &rows, 2, &mut q).unwrap();
         prefers += (q[0].min(q[1]) > q[2].min(q[3])) as usize;
     }
-    let cos = cos_sum / trials as f32;
-    let pref = prefers as f32 / trials as f32;
-    eprintln!("mean cosine to the oracle {cos:.3} (dataset {:.3}), critic prefers the oracle's direction in {:.1}%", data_cos / trials as f32, 100.0 * pref);
-    // The noisy dataset itself reaches about 0.6; an untrained proposer about 0.
-    let data_cos = data_cos / trials as f32;
-    assert!(
-        cos > 0.2 && cos > 0.4 * data_cos,
-        "the proposer does not follow the oracle: mean cosine {cos} (data {data_cos})"
-    );
-    assert!(
-        pref > 0.75,
-        "the critic does not rank the oracle's direction first: {pref}"
-    );
+    prefers as f32 / contexts.len() as f32
 }
