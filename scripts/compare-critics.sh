@@ -2,7 +2,8 @@
 # Which critic settings make reranking work within the quickstart's budget?
 # One quickstart run's dataset and frozen proposer, several critics trained
 # for the same number of steps (3 x 256, goals half geometric and half
-# uniform on the trajectory, as the quickstart's f32 budget), each exported
+# uniform on the trajectory, as the quickstart's f32 budget, unless a variant
+# names its own; the Q-learning one backs up through that same proposer), each exported
 # with that proposer and scored as critic reranking among 16 on the same
 # episodes (`dpx eval`, in-process native f32). Prints one JSON line per
 # critic; runs two trainings at a time, one per core.
@@ -30,14 +31,18 @@ variants=(
   "first-layer-8-expectile-0.9|--first-layer-scale 8 --expectile 0.9"
   "first-layer-8-lambda-0|--first-layer-scale 8 --distance-lambda 0"
   "first-layer-8-one-member-2x-steps|--first-layer-scale 8 --ensemble 1 --steps $((2 * steps))"
+  "lambda-0.35|--distance-lambda 0.35"
+  "first-layer-16-lambda-0.35|--first-layer-scale 16 --distance-lambda 0.35"
+  "q-learning|--kind q-learning --proposer $qs/runs/proposer --goals 0.2,0.5,0,0.3"
 )
 train() { # name flags
   [ -f "$out/$1/checkpoint.postcard" ] && return
   local flags=$2
   [[ $flags == *--steps* ]] || flags="--steps $steps $flags"
+  [[ $flags == *--goals* ]] || flags="--goals 0,0.5,0.5,0 $flags"
   # shellcheck disable=SC2086
   $dpx train critic --data "$qs/data.npz" --out "$out/$1" \
-    --hidden 256,256,256 --goals 0,0.5,0.5,0 --seed 0 $flags 2>"$out/$1.log"
+    --hidden 256,256,256 --seed 0 $flags 2>"$out/$1.log"
 }
 running=0
 for v in "${variants[@]}"; do

@@ -13,6 +13,10 @@ trainer, one thread, in float32:
   critic-iql         twin Q and V: V by expectile regression toward the
                      targets' min, Q toward r + gamma mask V(s'), Adam over
                      both, Polyak of the Q targets
+  critic-q-learning  twin Q toward r + gamma mask max over K' = 8 banked
+                     proposer candidates of the targets' min, Adam, Polyak;
+                     plus the bank's renewal: K = 10 Euler steps of a frozen
+                     proposer (same width) for batch / 8 transitions x K'
 
 Batches are drawn ahead of time (a pool cycled through), so this measures
 the step alone; dpx's figures include sampling its batches from a dataset.
@@ -36,8 +40,10 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 DIMS = {"pointmaze": (2, 2), "paper": (29, 8)}  # (obs = goal dim, action dim)
-CASES = ("proposer", "critic-transitive", "critic-iql")
+CASES = ("proposer", "critic-transitive", "critic-iql", "critic-q-learning")
 GAMMA, TAU, EXPECTILE_TRL, LAMBDA, EXPECTILE_IQL, LR = 0.99, 0.005, 0.7, 0.7, 0.9, 3e-4
+# Q-learning's backup: candidates per next state, Euler steps, uses per banked transition.
+BACKUP_CANDIDATES, FLOW_STEPS, REUSE = 8, 10, 8
 
 
 def mlp(inp, width, depth, out):
@@ -172,7 +178,46 @@ def critic_iql(od, ad, width, batch, pool):
     return step
 
 
-BUILD = {"proposer": proposer, "critic-transitive": critic_transitive, "critic-iql": critic_iql}
+def critic_q_learning(od, ad, width, batch, pool):
+    inp, k = 2 * od + ad, BACKUP_CANDIDATES
+    online, target = twin(inp, width)
+    frozen = mlp(2 * od + ad + 1, width, 3, ad)
+    for p in frozen.parameters():
+        p.requires_grad_(False)
+    opt = adam(online.parameters())
+    fresh = -(-batch // REUSE) * k
+    data = []
+    for _ in range(pool):
+        success = torch.rand(batch) < 0.2
+        qa, nxt, ctx = torch.randn(batch, inp), torch.randn(batch * k, inp), torch.randn(fresh, 2 * od)
+        data.append((qa, nxt, ctx, success.float() - 1.0, 1.0 - success.float()))
+
+    def step(j):
+        qa, nxt, ctx, reward, mask = data[j % pool]
+        with torch.no_grad():
+            a = torch.randn(fresh, ad)
+            for n in range(FLOW_STEPS):
+                t = torch.full((fresh, 1), n / FLOW_STEPS)
+                a = a + frozen(torch.cat([ctx, a, t], 1)) / FLOW_STEPS
+            a.clamp_(-1.0, 1.0)
+            qn = torch.minimum(*(t(nxt).view(batch, k) for t in target)).max(1).values
+            y = reward + GAMMA * mask * qn
+        loss = sum(F.mse_loss(net(qa).view(batch), y) for net in online)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        for t, o in zip(target, online):
+            polyak(t, o)
+
+    return step
+
+
+BUILD = {
+    "proposer": proposer,
+    "critic-transitive": critic_transitive,
+    "critic-iql": critic_iql,
+    "critic-q-learning": critic_q_learning,
+}
 
 
 def measure(case, dims, width, batch, seconds, warmup, sync):

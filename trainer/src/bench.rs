@@ -9,10 +9,11 @@
 //! so its figure leaves sampling out.
 
 use crate::data::Dataset;
+use crate::train::backup::BANK_BATCHES;
 use crate::train::critic::{CriticConfig, CriticTrainer};
 use crate::train::engine::{Backend, CandleNets, Engine, Ensemble, Fused};
 use crate::train::proposer::ProposerTrainer;
-use crate::train::RunConfig;
+use crate::train::{Checkpoint, DataSource, Role, RunConfig};
 use anyhow::{bail, Context, Result};
 use dpx_shared::CriticKind;
 use rand::{RngExt, SeedableRng};
@@ -32,6 +33,9 @@ pub enum Case {
     CriticTransitive,
     /// The twin IQL critic, its value network and targets.
     CriticIql,
+    /// The twin Q-learning critic and its targets, backed up through a
+    /// frozen proposer's banked candidates (their renewal included).
+    CriticQLearning,
 }
 
 impl Case {
@@ -41,6 +45,7 @@ impl Case {
             Self::Proposer => "proposer",
             Self::CriticTransitive => "critic-transitive",
             Self::CriticIql => "critic-iql",
+            Self::CriticQLearning => "critic-q-learning",
         }
     }
 }
@@ -272,6 +277,23 @@ fn measure_on<E: Ensemble>(
                 CriticKind::Transitive
             };
             let mut t = CriticTrainer::<E>::new(data, run, &CriticConfig::default_for(kind), None)?;
+            time(&mut || t.step().map(|_| ()), Box::new(go))
+        }
+        Case::CriticQLearning => {
+            // An untrained proposer of the same width costs what a trained one does.
+            let p = ProposerTrainer::<E>::new(data, run)?;
+            let source = DataSource {
+                name: "synthetic".into(),
+                sha256: String::new(),
+            };
+            let proposer =
+                Checkpoint::new(Role::Proposer, 0, p.nets()?, p.normalizer(), &source, run);
+            let ccfg = CriticConfig::default_for(CriticKind::QLearning);
+            let mut t = CriticTrainer::<E>::new(data, run, &ccfg, Some(&proposer))?;
+            // Fill the candidate bank first: the timed steps are the steady ones.
+            for _ in 0..BANK_BATCHES {
+                t.step()?;
+            }
             time(&mut || t.step().map(|_| ()), Box::new(go))
         }
     }

@@ -269,18 +269,18 @@ enum SelectArg {
 enum BenchCmd {
     /// Training steps per second, dpx beside PyTorch on the same steps.
     ///
-    /// Every case (proposer, twin transitive critic, twin IQL critic) at
+    /// Every case (proposer, twin transitive, IQL and Q-learning critics) at
     /// every dims and width: dpx's real training step on CPU 0 and
     /// `scripts/torch_train_bench.py` (PyTorch, the same networks, losses,
     /// batch and Adam) on CPU 1, one thread each, timed over the same
     /// seconds. Without a Python that has torch, dpx alone.
     Train {
-        /// Cases: proposer, critic-transitive, critic-iql.
+        /// Cases: proposer, critic-transitive, critic-iql, critic-q-learning.
         #[arg(
             long,
             value_enum,
             value_delimiter = ',',
-            default_value = "proposer,critic-transitive,critic-iql"
+            default_value = "proposer,critic-transitive,critic-iql,critic-q-learning"
         )]
         cases: Vec<CaseArg>,
         /// Dimensions: pointmaze (obs 2, goal 2, action 2), paper (29, 29, 8).
@@ -328,6 +328,8 @@ enum CaseArg {
     CriticTransitive,
     /// Twin IQL critic and value network.
     CriticIql,
+    /// Twin Q-learning critic, backed up through banked proposer candidates.
+    CriticQLearning,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -781,6 +783,7 @@ fn main() -> Result<()> {
                         CaseArg::Proposer => bench::Case::Proposer,
                         CaseArg::CriticTransitive => bench::Case::CriticTransitive,
                         CaseArg::CriticIql => bench::Case::CriticIql,
+                        CaseArg::CriticQLearning => bench::Case::CriticQLearning,
                     })
                     .collect(),
                 dims: dims
