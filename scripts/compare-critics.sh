@@ -33,6 +33,7 @@ variants=(
   "first-layer-8-one-member-2x-steps|--first-layer-scale 8 --ensemble 1 --steps $((2 * steps))"
   "lambda-0.35|--distance-lambda 0.35"
   "first-layer-16-lambda-0.35|--first-layer-scale 16 --distance-lambda 0.35"
+  "iql|--kind iql --goals 0.2,0.5,0,0.3"
   "q-learning|--kind q-learning --proposer $qs/runs/proposer --goals 0.2,0.5,0,0.3"
 )
 train() { # name flags

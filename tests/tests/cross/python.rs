@@ -1,8 +1,15 @@
 //! The Python client (python/dpx_client.py, ctypes mirrors of the wire
-//! types on the iceoryx2 wheel) drives the served quickstart policy through
-//! OGBench's MuJoCo point maze (python/maze_loop.py).
+//! types on the iceoryx2 wheel) drives served policies through OGBench's
+//! MuJoCo environments (python/maze_loop.py, python/ogbench_eval.py), and
+//! the OGBench data scripts write datasets the trainer reads.
 
+use dpx_shared::CriticKind;
 use dpx_tests::{serve_with, unique_service};
+use dpx_trainer::data::Dataset;
+use dpx_trainer::export::{export, ExportOptions};
+use dpx_trainer::train::critic::CriticConfig;
+use dpx_trainer::train::engine::Engine;
+use dpx_trainer::train::{self, DataSource, RunConfig};
 use std::path::Path;
 use std::process::Command;
 
@@ -45,4 +52,120 @@ fn the_python_example_loop_reaches_the_goal_through_the_served_policy() {
     if runs.iter().all(|&(_, held)| held == 0) {
         assert_eq!(runs[0].0, runs[1].0, "steps, blocking and spinning");
     }
+}
+
+/// The OGBench data scripts, at a tiny size, write files that the trainer's
+/// loader (what `dpx data inspect` and training read) takes without warnings,
+/// with each environment's widths and fixed-length episodes; a policy
+/// trained for a few steps on each, served by `dpx-edge serve`, plays one
+/// episode of that environment's first task through `python/ogbench_eval.py`.
+#[test]
+fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = tempfile::tempdir().unwrap();
+    let (episodes, len) = (2, 60);
+    // script, its flags, OGBench environment, observation and action widths
+    let cases: [(&str, &[&str], &str, usize, usize); 3] = [
+        (
+            "gen_ogbench_pointmaze.py",
+            &[],
+            "pointmaze-medium-navigate-v0",
+            2,
+            2,
+        ),
+        (
+            "gen_ogbench_manipspace.py",
+            &["--env", "cube-single"],
+            "cube-single-play-v0",
+            28,
+            5,
+        ),
+        (
+            "gen_ogbench_manipspace.py",
+            &["--env", "puzzle-3x3"],
+            "puzzle-3x3-play-v0",
+            55,
+            5,
+        ),
+    ];
+    for (k, (script, flags, env, obs_dim, action_dim)) in cases.into_iter().enumerate() {
+        let file = dir.path().join(format!("{k}.npz"));
+        let out = Command::new("python3")
+            .arg(root.join("scripts").join(script))
+            .args(flags)
+            .arg("--out")
+            .arg(&file)
+            .args(["--episodes", &episodes.to_string()])
+            .args(["--episode-len", &len.to_string()])
+            .output()
+            .expect("python3 runs");
+        assert!(
+            out.status.success(),
+            "{script} {flags:?} failed (pip install -r scripts/requirements.txt?): {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let data = Dataset::load(&file).unwrap();
+        let s = data.summary(&file);
+        assert_eq!(
+            (s.rows, s.episodes, s.episode_len, s.obs_dim, s.action_dim),
+            (episodes * len, episodes, [len, len], obs_dim, action_dim),
+            "{env}"
+        );
+        assert_eq!(s.transitions, episodes * (len - 1), "{env}");
+        assert!(s.warnings.is_empty(), "{env}: {:?}", s.warnings);
+
+        let bundle = dir.path().join(format!("bundle-{k}"));
+        tiny_policy(&data, &file, &bundle, env);
+        let service = unique_service("ogbench-eval");
+        let _server = serve_with(&bundle, &service, &["--backend", "native-f32"]);
+        let out = Command::new("python3")
+            .arg(root.join("python/ogbench_eval.py"))
+            .args(["--env", env, "--service", &service])
+            .args(["--tasks", "1", "--episodes", "1", "--n", "4"])
+            .output()
+            .expect("python3 runs");
+        assert!(
+            out.status.success(),
+            "ogbench_eval.py on {env} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        eprintln!("{env}: {r}");
+        assert_eq!(r["env"], env);
+        assert_eq!(r["per_task"].as_array().map(Vec::len), Some(1), "{r}");
+        let (steps, held) = (r["steps"].as_u64().unwrap(), r["held"].as_u64().unwrap());
+        assert!(
+            steps > 0 && held * 10 <= steps,
+            "{env}: {held} of {steps} steps held"
+        );
+    }
+}
+
+/// A proposer and transitive critic trained for a few steps on `data`,
+/// exported (f32) to `bundle`: only the shapes matter here.
+fn tiny_policy(data: &Dataset, file: &Path, bundle: &Path, env: &str) {
+    let src = DataSource::of(file).unwrap();
+    let cfg = RunConfig {
+        steps: 20,
+        batch: 32,
+        lr: 1e-3,
+        hidden: vec![16, 16],
+        seed: 0,
+        gamma: 0.99,
+        tau: 0.005,
+        checkpoint_every: 20,
+        engine: Engine::DEFAULT,
+    };
+    let runs = bundle.with_extension("runs");
+    let proposer = train::proposer::train(data, &src, &cfg, &runs.join("p"), None).unwrap();
+    let ccfg = CriticConfig::default_for(CriticKind::Transitive);
+    let critic =
+        train::critic::train(data, &src, &cfg, &ccfg, None, &runs.join("c"), None).unwrap();
+    let opts = ExportOptions {
+        env: env.into(),
+        default_n: 4,
+        flow_steps: dpx_shared::DEFAULT_FLOW_STEPS,
+        noise_seed: 0,
+    };
+    export(&proposer, &critic, &opts, None, bundle).unwrap();
 }

@@ -1,0 +1,104 @@
+#!/usr/bin/env python3
+"""Writes an OGBench manipulation *play* dataset (cube-single-play,
+puzzle-3x3-play) with OGBench's own MuJoCo environments and scripted oracles
+(the `ogbench` pip package), in OGBench's protocol, as an OGBench-format .npz.
+
+The protocol is that of OGBench's published play datasets: the environment
+in data-collection mode, which draws a random task at reset and whenever the
+current one is done; each task is carried out by the package's plan oracle
+(`ogbench.manipspace.oracles.plan`: keyframes interpolated into a plan, plus
+temporally smoothed noise, level 0.1, smoothing 0.5; for the puzzle the
+gripper stays closed); actions clipped to [-1, 1]; fixed-length episodes,
+the last row of each with terminals = 1. OGBench publishes 1000 episodes x
+1001 rows per dataset.
+
+  python3 scripts/gen_ogbench_manipspace.py --env cube-single --out runs/cube-single-play.npz
+  dpx data inspect runs/cube-single-play.npz
+
+MuJoCo dominates the time: about 190 rows/s on one core of this 2-core
+machine while the other trained (either environment), so about 90 minutes
+for the full 1000 x 1001 rows. The rate is printed as it goes.
+"""
+import argparse
+import sys
+import time
+
+import gymnasium
+import numpy as np
+
+import ogbench.manipspace  # noqa: F401  (registers the environments)
+from ogbench.manipspace.oracles.plan.button_plan import ButtonPlanOracle
+from ogbench.manipspace.oracles.plan.cube_plan import CubePlanOracle
+
+# Name here -> the package's environment id.
+ENVS = {
+    "cube-single": "cube-single-v0",
+    "puzzle-3x3": "puzzle-3x3-v0",
+}
+
+
+def oracles(name, env, noise, smoothing):
+    """The plan oracle for each kind of task the environment draws."""
+    if name.startswith("cube"):
+        return {"cube": CubePlanOracle(env=env, noise=noise, noise_smoothing=smoothing)}
+    return {
+        "button": ButtonPlanOracle(env=env, noise=noise, noise_smoothing=smoothing, gripper_always_closed=True)
+    }
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", required=True, choices=sorted(ENVS), help="which manipulation environment")
+    p.add_argument("--out", required=True, help="output .npz")
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--episode-len", type=int, default=1001, help="rows per episode (OGBench: 1001)")
+    p.add_argument("--noise", type=float, default=0.1, help="plan noise level (OGBench play: 0.1)")
+    p.add_argument("--noise-smoothing", type=float, default=0.5, help="plan noise smoothing (OGBench play: 0.5)")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+
+    # The oracles and the task draws use numpy's global generator.
+    np.random.seed(args.seed)
+    env = gymnasium.make(
+        ENVS[args.env], terminate_at_goal=False, mode="data_collection", max_episode_steps=args.episode_len
+    )
+    agents = oracles(args.env, env, args.noise, args.noise_smoothing)
+    columns = {k: [] for k in ("observations", "actions", "terminals", "qpos", "qvel")}
+    if hasattr(env.unwrapped, "_cur_button_states"):
+        columns["button_states"] = []
+    t0 = time.time()
+    for ep in range(args.episodes):
+        ob, info = env.reset(seed=args.seed + ep)
+        agent = agents[info["privileged/target_task"]]
+        agent.reset(ob, info)
+        for t in range(args.episode_len):
+            action = np.clip(np.asarray(agent.select_action(ob, info)), -1.0, 1.0)
+            next_ob, _, _, _, info = env.step(action)
+            if agent.done:
+                # The task is carried out: the environment draws the next one.
+                # One cube has nothing to stack on; the puzzle ignores p_stack.
+                agent_ob, agent_info = env.unwrapped.set_new_target(p_stack=0.0)
+                agent = agents[agent_info["privileged/target_task"]]
+                agent.reset(agent_ob, agent_info)
+            columns["observations"].append(ob)
+            columns["actions"].append(action)
+            columns["terminals"].append(t + 1 == args.episode_len)
+            columns["qpos"].append(info["prev_qpos"])
+            columns["qvel"].append(info["prev_qvel"])
+            if "button_states" in columns:
+                columns["button_states"].append(info["prev_button_states"])
+            ob = next_ob
+        done = ep + 1
+        if done % 10 == 0 or done == args.episodes:
+            rate = done * args.episode_len / (time.time() - t0)
+            print(f"\r{done}/{args.episodes} episodes, {rate:.0f} rows/s", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    dtypes = {"terminals": np.float32, "button_states": np.int64}
+    arrays = {k: np.asarray(v, dtype=dtypes.get(k, np.float32)) for k, v in columns.items()}
+    np.savez_compressed(args.out, **arrays)
+    rows = len(arrays["terminals"])
+    print(f"wrote {args.out}: {rows} rows in {time.time() - t0:.0f} s", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
