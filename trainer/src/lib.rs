@@ -6,10 +6,12 @@ pub mod data;
 pub mod env;
 pub mod eval;
 pub mod export;
+pub mod learn;
 pub mod nets;
 pub mod parity;
 pub mod policy;
 pub mod quickstart;
+pub mod served;
 #[cfg(test)]
 mod testing;
 pub mod train;

@@ -13,6 +13,7 @@ use dpx_trainer::data::Dataset;
 use dpx_trainer::env::PointMaze;
 use dpx_trainer::eval::{evaluate, EvalConfig, IpcDecider, LocalDecider};
 use dpx_trainer::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
+use dpx_trainer::learn;
 use dpx_trainer::parity;
 use dpx_trainer::quickstart::{self, QuickstartConfig};
 use dpx_trainer::train::engine::{Backend, Engine, Precision};
@@ -246,6 +247,18 @@ const QUICK_TAU: f64 = 0.005;
 // method's geometric-only default, measured better for the far tasks at this
 // budget (scripts/compare-critics.sh).
 const QUICK_CRITIC_GOALS: &str = "0,0.5,0.5,0";
+
+/// Goal shares `current,geometric,trajectory,random`.
+fn parse_goals(s: &str) -> Result<[f64; 4]> {
+    let shares = s
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("goal shares must be numbers, got {s:?}"))?;
+    shares
+        .try_into()
+        .map_err(|g: Vec<f64>| anyhow::anyhow!("goal mixtures take 4 shares, got {}", g.len()))
+}
 // Glorot's first layer: a wide one with spread biases (8) won on seed 0's
 // data and lost badly on seed 1's (README: "Critic settings at the f32
 // budget").
@@ -315,6 +328,75 @@ enum BenchCmd {
         #[command(flatten)]
         engine: EngineArgs,
         /// Print JSON: {"results": [{"case", "dims", "width", "batch", "steps_per_s", ...}]}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The method's claim in OGBench's MuJoCo environments, through `dpx-edge serve`.
+    ///
+    /// Per seed: trains the proposer and each critic (the Q-learning one
+    /// through that proposer), two at a time; then evaluates BC (N = 1),
+    /// random among --random-n, every critic's N sweep at its last
+    /// checkpoint (--sweep-episodes per task), and each critic at its best N
+    /// at 80, 90 and 100% of its training (--episodes per task), every
+    /// decision asked of a `dpx-edge serve` process by
+    /// python/ogbench_eval.py, two evaluations at a time. Finished trainings
+    /// and evaluations are kept in --out and not run again, so an
+    /// interrupted run resumes. Writes OUT/results.json.
+    Learn {
+        /// OGBench environment (e.g. pointmaze-medium-navigate-v0,
+        /// cube-single-play-v0, puzzle-3x3-play-v0).
+        #[arg(long)]
+        env: String,
+        /// OGBench-format dataset of that environment (scripts/gen_ogbench_*.py).
+        #[arg(long)]
+        data: PathBuf,
+        /// Output folder (a folder per seed, results.json).
+        #[arg(long)]
+        out: PathBuf,
+        /// Seeds.
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        seeds: Vec<u64>,
+        /// Critics.
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "transitive,iql,q-learning"
+        )]
+        critics: Vec<CriticArg>,
+        /// N of the sweep.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+        n: Vec<usize>,
+        /// N of random selection.
+        #[arg(long, default_value_t = 16)]
+        random_n: usize,
+        /// Proposer steps.
+        #[arg(long, default_value_t = 100_000)]
+        proposer_steps: u64,
+        /// Proposer hidden widths.
+        #[arg(long, value_delimiter = ',', default_value = "256,256,256")]
+        proposer_hidden: Vec<usize>,
+        /// Critic steps (a multiple of 10).
+        #[arg(long, default_value_t = 32_000)]
+        critic_steps: u64,
+        /// Critic hidden widths.
+        #[arg(long, value_delimiter = ',', default_value = "256,256,256")]
+        critic_hidden: Vec<usize>,
+        /// Episodes per task of BC, random and the table's rows.
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Episodes per task of the N sweep.
+        #[arg(long, default_value_t = 10)]
+        sweep_episodes: usize,
+        /// A Python with ogbench, mujoco and the iceoryx2 wheel.
+        #[arg(long, default_value = "python3")]
+        python: PathBuf,
+        /// The evaluation client.
+        #[arg(long, default_value = "python/ogbench_eval.py")]
+        eval_script: PathBuf,
+        #[command(flatten)]
+        engine: EngineArgs,
+        /// Print results.json's content on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -742,6 +824,71 @@ fn main() -> Result<()> {
             seed,
             json,
         } => parity_command(&bundle, contexts, data, n, episodes, seed, json)?,
+        Command::Bench(BenchCmd::Learn {
+            env,
+            data,
+            out,
+            seeds,
+            critics,
+            n,
+            random_n,
+            proposer_steps,
+            proposer_hidden,
+            critic_steps,
+            critic_hidden,
+            episodes,
+            sweep_episodes,
+            python,
+            eval_script,
+            engine,
+            json,
+        }) => {
+            let engine = engine.engine();
+            let run = |steps, hidden: Vec<usize>| RunConfig {
+                steps,
+                batch: 256,
+                lr: 3e-4,
+                hidden,
+                seed: 0,
+                gamma: 0.99,
+                tau: QUICK_TAU,
+                checkpoint_every: 10_000,
+                engine,
+            };
+            let critics = critics
+                .into_iter()
+                .map(|c| {
+                    let mut cfg = CriticConfig::default_for(c.into());
+                    if cfg.kind == CriticKind::Transitive {
+                        // The quickstart's mixture, which measured better than the method's default.
+                        cfg.goals = parse_goals(QUICK_CRITIC_GOALS)?;
+                    }
+                    Ok(cfg)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let cfg = learn::LearnConfig {
+                env,
+                data,
+                out,
+                seeds,
+                critics,
+                ns: n,
+                random_n,
+                proposer: run(proposer_steps, proposer_hidden),
+                critic: run(critic_steps, critic_hidden),
+                episodes,
+                sweep_episodes,
+                edge_bin: quickstart::edge_binary_beside_self(),
+                python,
+                eval_script,
+            };
+            let r = learn::run(&cfg)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!("{}", learn::table(&r));
+            }
+        }
         Command::Bench(BenchCmd::Train {
             cases,
             dims,

@@ -13,13 +13,14 @@ use crate::eval::{evaluate, EvalConfig, EvalResult, IpcDecider, LocalDecider};
 use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
 use crate::parity::{decide_all, pair, sample_contexts, PairReport, Picks, HOST};
 use crate::policy::CandleBackend;
+use crate::served::Served;
 use crate::train::critic::CriticConfig;
 use crate::train::{self, DataSource, RunConfig};
 use anyhow::{bail, Context, Result};
 use dpx_shared::Selection;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+use std::process::Command;
 
 /// Settings of a quickstart run; the defaults are the budget the README reports.
 #[derive(Debug, Clone)]
@@ -118,17 +119,6 @@ pub struct Budget {
     pub train_seconds: f64,
     /// Evaluation episodes per task.
     pub episodes_per_task: usize,
-}
-
-/// Stops the served process on drop (SIGTERM, so that it cleans up its shared memory).
-struct Served(Child);
-
-impl Drop for Served {
-    fn drop(&mut self) {
-        // SAFETY: kill(2) on our own child's pid has no memory effects.
-        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
-        let _ = self.0.wait();
-    }
 }
 
 /// Runs the quickstart and returns its summary.

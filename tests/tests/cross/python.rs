@@ -7,6 +7,7 @@ use dpx_shared::CriticKind;
 use dpx_tests::{serve_with, unique_service};
 use dpx_trainer::data::Dataset;
 use dpx_trainer::export::{export, ExportOptions};
+use dpx_trainer::learn::{self, LearnConfig};
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
 use dpx_trainer::train::{self, DataSource, RunConfig};
@@ -168,4 +169,130 @@ fn tiny_policy(data: &Dataset, file: &Path, bundle: &Path, env: &str) {
         noise_seed: 0,
     };
     export(&proposer, &critic, &opts, None, bundle).unwrap();
+}
+
+/// `dpx bench learn` on a tiny budget: a cube dataset from the data script,
+/// every critic, an N sweep, every evaluation through `dpx-edge serve` and
+/// `python/ogbench_eval.py`; `results.json` holds every row with its fields,
+/// and a second run trains and evaluates nothing again.
+#[test]
+fn bench_learn_writes_its_results_and_resumes() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("cube.npz");
+    let status = Command::new("python3")
+        .arg(root.join("scripts/gen_ogbench_manipspace.py"))
+        .args([
+            "--env",
+            "cube-single",
+            "--episodes",
+            "3",
+            "--episode-len",
+            "80",
+            "--out",
+        ])
+        .arg(&data)
+        .status()
+        .expect("python3 runs");
+    assert!(status.success());
+    let run = |steps| RunConfig {
+        steps,
+        batch: 32,
+        lr: 1e-3,
+        hidden: vec![16, 16],
+        seed: 0,
+        gamma: 0.99,
+        tau: 0.005,
+        checkpoint_every: steps,
+        engine: Engine::DEFAULT,
+    };
+    let kinds = [
+        CriticKind::Transitive,
+        CriticKind::Iql,
+        CriticKind::QLearning,
+    ];
+    let cfg = LearnConfig {
+        env: "cube-single-play-v0".into(),
+        data,
+        out: dir.path().join("learn"),
+        seeds: vec![3],
+        critics: kinds
+            .iter()
+            .map(|&k| CriticConfig::default_for(k))
+            .collect(),
+        ns: vec![1, 2, 4],
+        random_n: 4,
+        proposer: run(20),
+        critic: run(20),
+        episodes: 1,
+        sweep_episodes: 1,
+        edge_bin: dpx_tests::edge_binary(),
+        python: "python3".into(),
+        eval_script: root.join("python/ogbench_eval.py"),
+    };
+    learn::run(&cfg).unwrap();
+    let text = std::fs::read_to_string(cfg.out.join("results.json")).unwrap();
+    let r: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(r["env"], "cube-single-play-v0");
+    assert_eq!(r["seeds"], serde_json::json!([3]));
+    assert_eq!(r["budget"]["critic_steps"], 20);
+    for k in ["proposer", "transitive", "iql", "q-learning"] {
+        let sps = r["budget"]["steps_per_s"][k].as_f64().unwrap();
+        let seconds = r["budget"]["train_seconds"][k].as_f64().unwrap();
+        assert!(
+            sps > 0.0 && (sps * seconds - 20.0).abs() < 1e-6,
+            "{k}: {sps}, {seconds}"
+        );
+    }
+    let rows = r["rows"].as_array().unwrap();
+    let find = |method: &str, critic: Option<&str>, n: u64, sweep: bool| {
+        rows.iter()
+            .find(|x| {
+                x["method"] == method
+                    && x["critic"].as_str() == critic
+                    && x["n"] == n
+                    && x["sweep"] == sweep
+            })
+            .unwrap_or_else(|| panic!("no row {method} {critic:?} N = {n} sweep {sweep}: {text}"))
+    };
+    let mut expected = vec![find("bc", None, 1, false), find("random", None, 4, false)];
+    for k in ["transitive", "iql", "q-learning"] {
+        for n in [2, 4] {
+            expected.push(find("rerank", Some(k), n, true));
+        }
+        let table = rows
+            .iter()
+            .find(|x| x["critic"] == k && x["sweep"] == false)
+            .unwrap_or_else(|| panic!("no table row for {k}"));
+        assert_eq!(table["checkpoints"], serde_json::json!([0.8, 0.9, 1.0]));
+        expected.push(table);
+    }
+    assert_eq!(rows.len(), expected.len(), "{text}");
+    for x in expected {
+        let s = x["success_mean"].as_f64().unwrap();
+        assert!(
+            (0.0..=1.0).contains(&s) && x["success_std"].as_f64() == Some(0.0),
+            "{x}"
+        );
+        assert_eq!(x["per_task"].as_array().map(Vec::len), Some(5), "{x}");
+        assert_eq!(x["episodes_per_task"], 1);
+    }
+
+    // Again: every training and evaluation is found, none redone.
+    let stamp = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).unwrap();
+    let seed = cfg.out.join("seed-3");
+    let kept = [
+        seed.join("proposer/checkpoint.postcard"),
+        seed.join("critic-q-learning/checkpoint.postcard"),
+        seed.join("eval/bc-n1.json"),
+        seed.join("eval/sweep-iql-n4.json"),
+    ];
+    let before: Vec<_> = kept.iter().map(|p| stamp(p)).collect();
+    learn::run(&cfg).unwrap();
+    let after: Vec<_> = kept.iter().map(|p| stamp(p)).collect();
+    assert_eq!(before, after, "a resumed run redid finished work");
+    assert_eq!(
+        std::fs::read_to_string(cfg.out.join("results.json")).unwrap(),
+        text
+    );
 }

@@ -1,0 +1,642 @@
+//! `dpx bench learn`: the method's claim measured through the deployed path.
+//!
+//! Per seed: the proposer, then each critic (the Q-learning one backs up
+//! through that proposer), two trainings at a time, one per core. Then every
+//! evaluation, each a `dpx-edge serve` process asked by
+//! `python/ogbench_eval.py` in OGBench's MuJoCo environment, two at a time:
+//! BC (N = 1), random among N, the N sweep of every critic at its last
+//! checkpoint, and each critic at its best N at 80%, 90% and 100% of its
+//! training (the rows of the table, as the paper averages them).
+//!
+//! A training whose run directory holds its last checkpoint is not run
+//! again, nor is an evaluation whose result file exists: an interrupted
+//! sweep resumes where it stopped (a training cut short starts over).
+
+use crate::data::Dataset;
+use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
+use crate::served::Served;
+use crate::train::critic::CriticConfig;
+use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
+use anyhow::{bail, ensure, Context, Result};
+use dpx_shared::CriticKind;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Fractions of critic training whose checkpoints the table averages.
+pub const TABLE_CHECKPOINTS: [f64; 3] = [0.8, 0.9, 1.0];
+
+/// Everything `dpx bench learn` needs.
+#[derive(Debug, Clone)]
+pub struct LearnConfig {
+    /// OGBench environment, e.g. `pointmaze-medium-navigate-v0`.
+    pub env: String,
+    /// OGBench-format dataset of that environment.
+    pub data: PathBuf,
+    /// Output folder: one folder per seed, `results.json`.
+    pub out: PathBuf,
+    /// Seeds of training and evaluation.
+    pub seeds: Vec<u64>,
+    /// Critics, each with its settings.
+    pub critics: Vec<CriticConfig>,
+    /// N of the sweep (1 is BC).
+    pub ns: Vec<usize>,
+    /// N of random selection.
+    pub random_n: usize,
+    /// Proposer training (its seed is replaced by each seed).
+    pub proposer: RunConfig,
+    /// Critic training (likewise); its steps must be a multiple of 10.
+    pub critic: RunConfig,
+    /// Episodes per task of the table's rows, BC and random.
+    pub episodes: usize,
+    /// Episodes per task of the N sweep.
+    pub sweep_episodes: usize,
+    /// The `dpx-edge` binary.
+    pub edge_bin: PathBuf,
+    /// A Python with `ogbench` and the iceoryx2 wheel.
+    pub python: PathBuf,
+    /// `python/ogbench_eval.py`.
+    pub eval_script: PathBuf,
+}
+
+/// `results.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Results {
+    /// OGBench environment.
+    pub env: String,
+    /// Seeds averaged over.
+    pub seeds: Vec<u64>,
+    /// What was spent.
+    pub budget: LearnBudget,
+    /// BC, random, the table's rerank rows at each critic's best N, and the sweep.
+    pub rows: Vec<ResultRow>,
+}
+
+/// The training budget of every seed.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnBudget {
+    /// Proposer steps.
+    pub proposer_steps: u64,
+    /// Proposer hidden widths.
+    pub proposer_hidden: Vec<usize>,
+    /// Critic steps.
+    pub critic_steps: u64,
+    /// Critic hidden widths.
+    pub critic_hidden: Vec<usize>,
+    /// Batch size.
+    pub batch: usize,
+    /// The training engine.
+    pub engine: String,
+    /// Per network (`proposer` and each critic), training steps per second,
+    /// mean over seeds; two trainings shared the machine at a time.
+    pub steps_per_s: BTreeMap<String, f64>,
+    /// Per network, training seconds, mean over seeds.
+    pub train_seconds: BTreeMap<String, f64>,
+}
+
+/// One row: a method at one N, mean and spread over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct ResultRow {
+    /// `bc`, `random` or `rerank`.
+    pub method: String,
+    /// The critic that ranks (rerank rows).
+    pub critic: Option<String>,
+    /// Candidates per decision.
+    pub n: usize,
+    /// Mean success over seeds (each seed's mean over `checkpoints`).
+    pub success_mean: f64,
+    /// Standard deviation of that over seeds.
+    pub success_std: f64,
+    /// Mean per-task success over seeds.
+    pub per_task: Vec<f64>,
+    /// Episodes per task of each evaluation.
+    pub episodes_per_task: usize,
+    /// Fractions of critic training whose checkpoints were evaluated.
+    pub checkpoints: Vec<f64>,
+    /// Whether the row belongs to the N sweep rather than the table.
+    pub sweep: bool,
+}
+
+/// What `python/ogbench_eval.py` prints (the fields used here).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Evaluation {
+    success: f64,
+    per_task: Vec<f64>,
+    held: u64,
+    steps: u64,
+}
+
+/// One evaluation to run (or to read back).
+struct Job {
+    bundle: PathBuf,
+    n: usize,
+    select: &'static str,
+    episodes: usize,
+    seed: u64,
+    file: PathBuf,
+}
+
+fn critic_name(kind: CriticKind) -> &'static str {
+    match kind {
+        CriticKind::Transitive => "transitive",
+        CriticKind::Iql => "iql",
+        CriticKind::QLearning => "q-learning",
+    }
+}
+
+/// Runs the whole sweep and writes `results.json` into `cfg.out`.
+pub fn run(cfg: &LearnConfig) -> Result<Results> {
+    ensure!(!cfg.seeds.is_empty(), "give at least one seed");
+    ensure!(!cfg.critics.is_empty(), "give at least one critic");
+    ensure!(
+        cfg.critic.steps >= 10 && cfg.critic.steps % 10 == 0,
+        "critic steps must be a positive multiple of 10 (checkpoints at 80, 90 and 100%), got {}",
+        cfg.critic.steps
+    );
+    let max_n = dpx_shared::wire::MAX_N;
+    ensure!(
+        cfg.ns
+            .iter()
+            .chain([&cfg.random_n])
+            .all(|&n| (1..=max_n).contains(&n)),
+        "every N must be in 1..={max_n}"
+    );
+    for file in [&cfg.edge_bin, &cfg.eval_script] {
+        if !file.exists() {
+            bail!(
+                "{} not found (build with cargo build --release; run from the repository root)",
+                file.display()
+            );
+        }
+    }
+    let data = Dataset::load(&cfg.data)?;
+    let source = DataSource::of(&cfg.data)?;
+    std::fs::create_dir_all(&cfg.out)?;
+
+    for &seed in &cfg.seeds {
+        train_seed(cfg, &data, &source, seed)?;
+    }
+    let (steps_per_s, train_seconds) = timings(cfg)?;
+
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template(
+            "  evaluating [{bar:30}] {pos}/{len} episodes eta {eta} {msg}",
+        )
+        .expect("valid template"),
+    );
+    let mut rows = Vec::new();
+    // BC and random need no critic: the first critic's last bundle serves them.
+    let first = &cfg.critics[0];
+    let baseline = |method: &str, n, select: &'static str| -> Result<Vec<Job>> {
+        cfg.seeds
+            .iter()
+            .map(|&seed| {
+                let bundle = bundle(cfg, &data, &source, seed, first, 1.0)?;
+                let name = format!("{method}-n{n}.json");
+                Ok(job(cfg, seed, bundle, n, select, cfg.episodes, &name))
+            })
+            .collect()
+    };
+    let bc = baseline("bc", 1, "critic")?;
+    let random = baseline("random", cfg.random_n, "random")?;
+    // The sweep at the last checkpoint.
+    let mut sweeps = Vec::new();
+    for c in &cfg.critics {
+        for &n in cfg.ns.iter().filter(|&&n| n > 1) {
+            let mut jobs = Vec::new();
+            for &seed in &cfg.seeds {
+                let bundle = bundle(cfg, &data, &source, seed, c, 1.0)?;
+                let name = format!("sweep-{}-n{n}.json", critic_name(c.kind));
+                jobs.push(job(
+                    cfg,
+                    seed,
+                    bundle,
+                    n,
+                    "critic",
+                    cfg.sweep_episodes,
+                    &name,
+                ));
+            }
+            sweeps.push((c.kind, n, jobs));
+        }
+    }
+    let mut first_stage: Vec<&Job> = bc.iter().chain(&random).collect();
+    first_stage.extend(sweeps.iter().flat_map(|(_, _, j)| j));
+    let done = run_jobs(cfg, &first_stage, &bar)?;
+    let result = |j: &Job| done.get(&j.file).cloned().expect("every job ran");
+
+    let per_seed = |jobs: &[Job]| jobs.iter().map(|j| vec![result(j)]).collect::<Vec<_>>();
+    rows.push(row(
+        "bc",
+        None,
+        1,
+        &per_seed(&bc),
+        cfg.episodes,
+        &[1.0],
+        false,
+    ));
+    rows.push(row(
+        "random",
+        None,
+        cfg.random_n,
+        &per_seed(&random),
+        cfg.episodes,
+        &[1.0],
+        false,
+    ));
+    let mut best = Vec::new();
+    for (kind, n, jobs) in &sweeps {
+        let r = row(
+            "rerank",
+            Some(*kind),
+            *n,
+            &per_seed(jobs),
+            cfg.sweep_episodes,
+            &[1.0],
+            true,
+        );
+        match best.iter_mut().find(|(k, _, _)| k == kind) {
+            Some(b) if r.success_mean > b.2 => *b = (*kind, *n, r.success_mean),
+            Some(_) => {}
+            None => best.push((*kind, *n, r.success_mean)),
+        }
+        rows.push(r);
+    }
+    // The table: each critic at its best N, at 80, 90 and 100% of training.
+    let mut table = Vec::new();
+    for &(kind, n, _) in &best {
+        let c = cfg
+            .critics
+            .iter()
+            .find(|c| c.kind == kind)
+            .expect("a swept critic");
+        let mut per_seed = Vec::new();
+        for &seed in &cfg.seeds {
+            let mut jobs = Vec::new();
+            for f in TABLE_CHECKPOINTS {
+                let bundle = bundle(cfg, &data, &source, seed, c, f)?;
+                let name = format!("table-{}-n{n}-{:.0}.json", critic_name(kind), 100.0 * f);
+                jobs.push(job(cfg, seed, bundle, n, "critic", cfg.episodes, &name));
+            }
+            per_seed.push(jobs);
+        }
+        table.push((kind, n, per_seed));
+    }
+    let second_stage: Vec<&Job> = table
+        .iter()
+        .flat_map(|(_, _, s)| s.iter().flatten())
+        .collect();
+    let done = run_jobs(cfg, &second_stage, &bar)?;
+    bar.finish_and_clear();
+    for (kind, n, per_seed) in &table {
+        let evals: Vec<Vec<Evaluation>> = per_seed
+            .iter()
+            .map(|jobs| jobs.iter().map(|j| done[&j.file].clone()).collect())
+            .collect();
+        rows.push(row(
+            "rerank",
+            Some(*kind),
+            *n,
+            &evals,
+            cfg.episodes,
+            &TABLE_CHECKPOINTS,
+            false,
+        ));
+    }
+
+    let results = Results {
+        env: cfg.env.clone(),
+        seeds: cfg.seeds.clone(),
+        budget: LearnBudget {
+            proposer_steps: cfg.proposer.steps,
+            proposer_hidden: cfg.proposer.hidden.clone(),
+            critic_steps: cfg.critic.steps,
+            critic_hidden: cfg.critic.hidden.clone(),
+            batch: cfg.critic.batch,
+            engine: cfg.critic.engine.describe(),
+            steps_per_s,
+            train_seconds,
+        },
+        rows,
+    };
+    std::fs::write(
+        cfg.out.join("results.json"),
+        serde_json::to_string_pretty(&results)?,
+    )?;
+    Ok(results)
+}
+
+/// How long a finished training took, kept beside its checkpoints so that
+/// a resumed sweep still reports it.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+struct Timing {
+    steps: u64,
+    seconds: f64,
+}
+
+const TIMING: &str = "timing.json";
+
+/// The mean training time of each network over the seeds.
+fn timings(cfg: &LearnConfig) -> Result<(BTreeMap<String, f64>, BTreeMap<String, f64>)> {
+    let mut names = vec![("proposer".to_string(), PathBuf::from("proposer"))];
+    for c in &cfg.critics {
+        let name = critic_name(c.kind);
+        names.push((name.into(), PathBuf::from(format!("critic-{name}"))));
+    }
+    let (mut speed, mut seconds) = (BTreeMap::new(), BTreeMap::new());
+    for (name, dir) in names {
+        let mut ts = Vec::new();
+        for &seed in &cfg.seeds {
+            let file = seed_dir(cfg, seed).join(&dir).join(TIMING);
+            let text = std::fs::read_to_string(&file)
+                .with_context(|| format!("reading {}", file.display()))?;
+            ts.push(serde_json::from_str::<Timing>(&text)?);
+        }
+        let mean = |f: &dyn Fn(&Timing) -> f64| ts.iter().map(f).sum::<f64>() / ts.len() as f64;
+        speed.insert(name.clone(), mean(&|t| t.steps as f64 / t.seconds));
+        seconds.insert(name, mean(&|t| t.seconds));
+    }
+    Ok((speed, seconds))
+}
+
+fn seed_dir(cfg: &LearnConfig, seed: u64) -> PathBuf {
+    cfg.out.join(format!("seed-{seed}"))
+}
+
+fn critic_dir(cfg: &LearnConfig, seed: u64, kind: CriticKind) -> PathBuf {
+    seed_dir(cfg, seed).join(format!("critic-{}", critic_name(kind)))
+}
+
+/// The run's last checkpoint, if it finished with `steps` steps (and its
+/// timing was written).
+fn finished(dir: &Path, steps: u64) -> Option<Checkpoint> {
+    let ckpt = Checkpoint::load(&dir.join(LAST_CHECKPOINT)).ok()?;
+    (ckpt.step == steps && dir.join(TIMING).exists()).then_some(ckpt)
+}
+
+/// Trains what seed `seed` still lacks: the proposer beside the critics
+/// that do not need it, then the Q-learning critic beside the rest.
+fn train_seed(cfg: &LearnConfig, data: &Dataset, source: &DataSource, seed: u64) -> Result<()> {
+    let multi = indicatif::MultiProgress::new();
+    let pcfg = RunConfig {
+        seed,
+        ..cfg.proposer.clone()
+    };
+    let ccfg = RunConfig {
+        seed,
+        checkpoint_every: cfg.critic.steps / 10,
+        ..cfg.critic.clone()
+    };
+    let pdir = seed_dir(cfg, seed).join("proposer");
+    // Trains into `dir` and records how long it took.
+    let timed =
+        |f: &dyn Fn() -> Result<Checkpoint>, steps: u64, dir: &Path| -> Result<Checkpoint> {
+            let t0 = Instant::now();
+            let c = f()?;
+            let t = Timing {
+                steps,
+                seconds: t0.elapsed().as_secs_f64(),
+            };
+            std::fs::write(dir.join(TIMING), serde_json::to_string(&t)?)?;
+            Ok(c)
+        };
+    let critic = |c: &CriticConfig, proposer: Option<&Checkpoint>| -> Result<()> {
+        let dir = critic_dir(cfg, seed, c.kind);
+        if finished(&dir, ccfg.steps).is_some() {
+            return Ok(());
+        }
+        let train = || train::critic::train(data, source, &ccfg, c, proposer, &dir, Some(&multi));
+        timed(&train, ccfg.steps, &dir)?;
+        Ok(())
+    };
+    let (needs_proposer, apart): (Vec<&CriticConfig>, Vec<&CriticConfig>) = cfg
+        .critics
+        .iter()
+        .partition(|c| c.kind == CriticKind::QLearning);
+    // Two lanes, one per core: the proposer then the critics that back up
+    // through it; the other critics on the other lane.
+    std::thread::scope(|s| -> Result<()> {
+        let lane = s.spawn(|| -> Result<()> {
+            for c in &apart {
+                critic(c, None)?;
+            }
+            Ok(())
+        });
+        let proposer = match finished(&pdir, pcfg.steps) {
+            Some(p) => p,
+            None => {
+                let train = || train::proposer::train(data, source, &pcfg, &pdir, Some(&multi));
+                timed(&train, pcfg.steps, &pdir)?
+            }
+        };
+        for c in &needs_proposer {
+            critic(c, Some(&proposer))?;
+        }
+        lane.join().expect("training thread panicked")
+    })
+}
+
+/// The int8 bundle of seed `seed`'s proposer with critic `c` at fraction
+/// `f` of its training, exported unless it exists.
+fn bundle(
+    cfg: &LearnConfig,
+    data: &Dataset,
+    source: &DataSource,
+    seed: u64,
+    c: &CriticConfig,
+    f: f64,
+) -> Result<PathBuf> {
+    let step = (f * cfg.critic.steps as f64).round() as u64;
+    let dir = seed_dir(cfg, seed).join(format!("bundle-{}-{step}", critic_name(c.kind)));
+    if dir.join("manifest.json").exists() {
+        return Ok(dir);
+    }
+    let proposer = Checkpoint::load(&seed_dir(cfg, seed).join("proposer"))?;
+    let ckpt = critic_dir(cfg, seed, c.kind).join(format!("checkpoint-{step}.postcard"));
+    let critic = Checkpoint::load(&ckpt)?;
+    let opts = ExportOptions {
+        env: cfg.env.clone(),
+        default_n: cfg.random_n as u32,
+        flow_steps: c.flow_steps as u32,
+        noise_seed: seed,
+    };
+    let calibration =
+        Int8Calibration::from_dataset(data, source, &proposer, CALIBRATION_CONTEXTS, seed)?;
+    export(&proposer, &critic, &opts, Some(&calibration), &dir)?;
+    Ok(dir)
+}
+
+fn job(
+    cfg: &LearnConfig,
+    seed: u64,
+    bundle: PathBuf,
+    n: usize,
+    select: &'static str,
+    episodes: usize,
+    name: &str,
+) -> Job {
+    Job {
+        bundle,
+        n,
+        select,
+        episodes,
+        seed,
+        file: seed_dir(cfg, seed).join("eval").join(name),
+    }
+}
+
+/// Runs the jobs whose result files are missing, two at a time, and returns
+/// every job's evaluation by result file.
+fn run_jobs(
+    cfg: &LearnConfig,
+    jobs: &[&Job],
+    bar: &indicatif::ProgressBar,
+) -> Result<std::collections::HashMap<PathBuf, Evaluation>> {
+    let read = |j: &Job| -> Option<Evaluation> {
+        let text = std::fs::read_to_string(&j.file).ok()?;
+        serde_json::from_str(&text).ok()
+    };
+    let todo: Vec<&&Job> = jobs.iter().filter(|j| read(j).is_none()).collect();
+    bar.inc_length(todo.iter().map(|j| (5 * j.episodes) as u64).sum());
+    let next = Mutex::new(todo.into_iter());
+    std::thread::scope(|s| -> Result<()> {
+        let lanes: Vec<_> = (0..2)
+            .map(|lane| {
+                let next = &next;
+                s.spawn(move || -> Result<()> {
+                    loop {
+                        let Some(j) = next.lock().expect("no panics while held").next() else {
+                            return Ok(());
+                        };
+                        let e = evaluate(cfg, j, lane)?;
+                        bar.inc((5 * j.episodes) as u64);
+                        if let Some(dir) = j.file.parent() {
+                            std::fs::create_dir_all(dir)?;
+                        }
+                        std::fs::write(&j.file, serde_json::to_string(&e)?)?;
+                    }
+                })
+            })
+            .collect();
+        for l in lanes {
+            l.join().expect("evaluation thread panicked")?;
+        }
+        Ok(())
+    })?;
+    jobs.iter()
+        .map(|j| {
+            let e = read(j).with_context(|| format!("no result in {}", j.file.display()))?;
+            Ok((j.file.clone(), e))
+        })
+        .collect()
+}
+
+/// Serves the job's bundle and runs OGBench's protocol against it.
+fn evaluate(cfg: &LearnConfig, j: &Job, lane: usize) -> Result<Evaluation> {
+    let service = format!("bench-learn-{}-{lane}", std::process::id());
+    let _server = Served(
+        Command::new(&cfg.edge_bin)
+            .args(["serve", "--bundle"])
+            .arg(&j.bundle)
+            .args(["--service", &service, "--cpu", &lane.to_string()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .with_context(|| format!("starting {}", cfg.edge_bin.display()))?,
+    );
+    let out = Command::new(&cfg.python)
+        .arg(&cfg.eval_script)
+        .args(["--env", &cfg.env, "--service", &service])
+        .args(["--n", &j.n.to_string(), "--select", j.select])
+        .args(["--episodes", &j.episodes.to_string()])
+        .args(["--seed", &j.seed.to_string()])
+        .stderr(Stdio::piped())
+        .output()
+        .with_context(|| format!("running {}", cfg.python.display()))?;
+    ensure!(
+        out.status.success(),
+        "{} failed on {}: {}",
+        cfg.eval_script.display(),
+        j.bundle.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout)
+        .with_context(|| format!("{} printed no result", cfg.eval_script.display()))
+}
+
+/// A row from per-seed evaluations (each seed: one per checkpoint).
+fn row(
+    method: &str,
+    critic: Option<CriticKind>,
+    n: usize,
+    per_seed: &[Vec<Evaluation>],
+    episodes: usize,
+    checkpoints: &[f64],
+    sweep: bool,
+) -> ResultRow {
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let seed_success: Vec<f64> = per_seed
+        .iter()
+        .map(|evals| mean(&evals.iter().map(|e| e.success).collect::<Vec<_>>()))
+        .collect();
+    let m = mean(&seed_success);
+    let var = seed_success.iter().map(|s| (s - m).powi(2)).sum::<f64>() / seed_success.len() as f64;
+    let tasks = per_seed[0][0].per_task.len();
+    let per_task = (0..tasks)
+        .map(|t| {
+            mean(
+                &per_seed
+                    .iter()
+                    .flatten()
+                    .map(|e| e.per_task[t])
+                    .collect::<Vec<_>>(),
+            )
+        })
+        .collect();
+    ResultRow {
+        method: method.into(),
+        critic: critic.map(|k| critic_name(k).into()),
+        n,
+        success_mean: m,
+        success_std: var.sqrt(),
+        per_task,
+        episodes_per_task: episodes,
+        checkpoints: checkpoints.to_vec(),
+        sweep,
+    }
+}
+
+/// The results as a table for people: the table's rows, then the sweep.
+pub fn table(r: &Results) -> String {
+    let mut out = format!(
+        "{} over seeds {:?} (success %, mean +- std over seeds)\n",
+        r.env, r.seeds
+    );
+    out += &format!("{:<26} {:>4} {:>14}  per task\n", "method", "N", "success");
+    let mut rows: Vec<&ResultRow> = r.rows.iter().filter(|x| !x.sweep).collect();
+    rows.extend(r.rows.iter().filter(|x| x.sweep));
+    for x in rows {
+        let name = match &x.critic {
+            Some(c) if x.sweep => format!("rerank {c} (sweep)"),
+            Some(c) => format!("rerank {c}"),
+            None => x.method.clone(),
+        };
+        let tasks: Vec<String> = x
+            .per_task
+            .iter()
+            .map(|t| format!("{:.0}", 100.0 * t))
+            .collect();
+        out += &format!(
+            "{:<26} {:>4} {:>6.1} +- {:>4.1}  {}\n",
+            name,
+            x.n,
+            100.0 * x.success_mean,
+            100.0 * x.success_std,
+            tasks.join(" ")
+        );
+    }
+    out
+}
