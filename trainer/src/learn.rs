@@ -11,9 +11,12 @@
 //! A training whose run directory holds its last checkpoint is not run
 //! again, nor is an evaluation whose result file exists: an interrupted
 //! sweep resumes where it stopped (a training cut short starts over).
+//! Besides `results.json` it draws `n-sweep.png` (success against N) and
+//! `training.png` (each network's loss).
 
 use crate::data::Dataset;
 use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
+use crate::plot::{self, Level, Line};
 use crate::served::Served;
 use crate::train::critic::CriticConfig;
 use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
@@ -326,7 +329,96 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         cfg.out.join("results.json"),
         serde_json::to_string_pretty(&results)?,
     )?;
+    plot_sweep(cfg, &results)?;
+    plot_training(cfg)?;
     Ok(results)
+}
+
+/// `n-sweep.png`: each critic's success against N (N = 1 is BC), BC and
+/// random as levels.
+fn plot_sweep(cfg: &LearnConfig, r: &Results) -> Result<()> {
+    let level = |method: &str| r.rows.iter().find(|x| x.method == method);
+    let (bc, random) = (level("bc"), level("random"));
+    let lines: Vec<Line> = cfg
+        .critics
+        .iter()
+        .map(|c| {
+            let name = critic_name(c.kind);
+            let mut points: Vec<(f64, f64)> = bc
+                .filter(|_| cfg.ns.contains(&1))
+                .map(|b| (1.0, 100.0 * b.success_mean))
+                .into_iter()
+                .collect();
+            points.extend(
+                r.rows
+                    .iter()
+                    .filter(|x| x.sweep && x.critic.as_deref() == Some(name))
+                    .map(|x| (x.n as f64, 100.0 * x.success_mean)),
+            );
+            Line {
+                label: format!("rerank, {name} critic"),
+                points,
+            }
+        })
+        .collect();
+    let levels: Vec<Level> = [
+        (bc, "BC (N = 1)".to_string()),
+        (random, format!("random among {}", cfg.random_n)),
+    ]
+    .into_iter()
+    .filter_map(|(row, label)| {
+        row.map(|x| Level {
+            label,
+            y: 100.0 * x.success_mean,
+        })
+    })
+    .collect();
+    let title = format!(
+        "{}: success against N (last checkpoint, {} episodes per task, seeds {:?})",
+        cfg.env, cfg.sweep_episodes, cfg.seeds
+    );
+    plot::success_against_n(&cfg.out.join("n-sweep.png"), &title, &lines, &levels)
+}
+
+/// `training.png`: each network's logged loss against its step, a line per seed.
+fn plot_training(cfg: &LearnConfig) -> Result<()> {
+    let mut runs = vec![(
+        "proposer (flow loss)".to_string(),
+        PathBuf::from("proposer"),
+        "flow_loss",
+    )];
+    for c in &cfg.critics {
+        let name = critic_name(c.kind);
+        runs.push((
+            format!("{name} critic (loss)"),
+            PathBuf::from(format!("critic-{name}")),
+            "loss",
+        ));
+    }
+    let mut panels = Vec::new();
+    for (title, dir, key) in runs {
+        let mut lines = Vec::new();
+        for &seed in &cfg.seeds {
+            let file = seed_dir(cfg, seed).join(&dir).join("metrics.jsonl");
+            let text = std::fs::read_to_string(&file)
+                .with_context(|| format!("reading {}", file.display()))?;
+            let points = text
+                .lines()
+                .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+                .filter_map(|v| Some((v["step"].as_f64()?, v[key].as_f64()?)))
+                .collect();
+            lines.push(Line {
+                label: format!("seed {seed}"),
+                points,
+            });
+        }
+        panels.push((title, lines));
+    }
+    plot::curves(
+        &cfg.out.join("training.png"),
+        &format!("{}: training", cfg.env),
+        &panels,
+    )
 }
 
 /// How long a finished training took, kept beside its checkpoints so that

@@ -9,6 +9,7 @@ pub mod export;
 pub mod learn;
 pub mod nets;
 pub mod parity;
+pub mod plot;
 pub mod policy;
 pub mod quickstart;
 pub mod served;

@@ -174,7 +174,7 @@ fn tiny_policy(data: &Dataset, file: &Path, bundle: &Path, env: &str) {
 /// `dpx bench learn` on a tiny budget: a cube dataset from the data script,
 /// every critic, an N sweep, every evaluation through `dpx-edge serve` and
 /// `python/ogbench_eval.py`; `results.json` holds every row with its fields,
-/// and a second run trains and evaluates nothing again.
+/// both plots are drawn, and a second run trains and evaluates nothing again.
 #[test]
 fn bench_learn_writes_its_results_and_resumes() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -276,6 +276,14 @@ fn bench_learn_writes_its_results_and_resumes() {
         );
         assert_eq!(x["per_task"].as_array().map(Vec::len), Some(5), "{x}");
         assert_eq!(x["episodes_per_task"], 1);
+    }
+
+    for png in ["n-sweep.png", "training.png"] {
+        let bytes = std::fs::read(cfg.out.join(png)).unwrap();
+        assert!(
+            bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 10_000,
+            "{png}"
+        );
     }
 
     // Again: every training and evaluation is found, none redone.

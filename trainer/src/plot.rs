@@ -1,0 +1,161 @@
+//! PNG plots, drawn with plotters. Text is set in DejaVu Sans embedded in
+//! the binary, so that no system font is looked up (nor needed).
+
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use std::path::Path;
+
+/// A named series of (x, y) points.
+#[derive(Debug, Clone)]
+pub struct Line {
+    /// Legend entry.
+    pub label: String,
+    /// Points in x order.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A horizontal reference line.
+#[derive(Debug, Clone)]
+pub struct Level {
+    /// Legend entry.
+    pub label: String,
+    /// Its height.
+    pub y: f64,
+}
+
+const FONT: &str = "sans-serif";
+const SIZE: (u32, u32) = (900, 560);
+
+fn register_font() -> Result<()> {
+    static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *ONCE.get_or_init(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()
+    });
+    ok.then_some(())
+        .ok_or_else(|| anyhow!("the embedded font did not load"))
+}
+
+fn color(k: usize) -> RGBColor {
+    let (r, g, b) = Palette99::pick(k).to_rgba().rgb();
+    RGBColor(r, g, b)
+}
+
+/// Success (%) against N, N on a log2 axis: a line with points per entry of
+/// `lines` (x = N), and each level as a dashed horizontal line.
+pub fn success_against_n(path: &Path, title: &str, lines: &[Line], levels: &[Level]) -> Result<()> {
+    register_font()?;
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let xs = lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|p| p.0.log2()));
+    let (lo, hi) = xs.fold((0.0f64, 1.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, 22))
+        .margin(16)
+        .x_label_area_size(44)
+        .y_label_area_size(56)
+        .build_cartesian_2d(lo - 0.2..hi + 0.2, 0.0..100.0)
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("N (candidates per decision)")
+        .y_desc("success (%)")
+        .x_labels((hi - lo) as usize + 1)
+        .x_label_formatter(&|x| format!("{}", 2f64.powf(x.round())))
+        .label_style((FONT, 15))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    for (k, l) in lines.iter().enumerate() {
+        let c = color(k);
+        let pts: Vec<(f64, f64)> = l.points.iter().map(|&(n, y)| (n.log2(), y)).collect();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(&l.label)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+        chart
+            .draw_series(pts.into_iter().map(|p| Circle::new(p, 4, c.filled())))
+            .map_err(|e| anyhow!("{e}"))?;
+    }
+    for (k, level) in levels.iter().enumerate() {
+        let c = color(lines.len() + k);
+        let dash = DashedLineSeries::new(
+            [(lo - 0.2, level.y), (hi + 0.2, level.y)],
+            8,
+            6,
+            c.stroke_width(2).into(),
+        );
+        chart
+            .draw_series(dash)
+            .map_err(|e| anyhow!("{e}"))?
+            .label(&level.label)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, 15))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow!("{e}"))
+}
+
+/// One panel per entry of `panels`, side by side: its lines (x = step,
+/// y = loss), each panel scaled to its own values.
+pub fn curves(path: &Path, title: &str, panels: &[(String, Vec<Line>)]) -> Result<()> {
+    register_font()?;
+    let width = 360 * panels.len().max(1) as u32;
+    let root = BitMapBackend::new(path, (width, 420)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let root = root.titled(title, (FONT, 22)).map_err(|e| anyhow!("{e}"))?;
+    for (area, (name, lines)) in root
+        .split_evenly((1, panels.len().max(1)))
+        .iter()
+        .zip(panels)
+    {
+        let pts = lines.iter().flat_map(|l| l.points.iter());
+        let (x_hi, y_lo, y_hi) = pts.fold(
+            (1.0f64, f64::INFINITY, f64::NEG_INFINITY),
+            |(x, lo, hi), p| (x.max(p.0), lo.min(p.1), hi.max(p.1)),
+        );
+        let (y_lo, y_hi) = if y_lo.is_finite() {
+            (y_lo, y_hi.max(y_lo + 1e-6))
+        } else {
+            (0.0, 1.0)
+        };
+        let mut chart = ChartBuilder::on(area)
+            .caption(name, (FONT, 17))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x_hi, y_lo..y_hi)
+            .map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc("step")
+            .x_labels(4)
+            .y_labels(6)
+            .label_style((FONT, 13))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        for (k, l) in lines.iter().enumerate() {
+            let c = color(k);
+            chart
+                .draw_series(LineSeries::new(l.points.clone(), c.stroke_width(1)))
+                .map_err(|e| anyhow!("{e}"))?
+                .label(&l.label)
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], c.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .label_font((FONT, 13))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+    }
+    root.present().map_err(|e| anyhow!("{e}"))
+}
