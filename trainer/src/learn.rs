@@ -154,6 +154,13 @@ fn critic_name(kind: CriticKind) -> &'static str {
 pub fn run(cfg: &LearnConfig) -> Result<Results> {
     ensure!(!cfg.seeds.is_empty(), "give at least one seed");
     ensure!(!cfg.critics.is_empty(), "give at least one critic");
+    for (i, c) in cfg.critics.iter().enumerate() {
+        ensure!(
+            cfg.critics[..i].iter().all(|d| d.kind != c.kind),
+            "the {} critic is named twice",
+            critic_name(c.kind)
+        );
+    }
     ensure!(
         cfg.critic.steps >= 10 && cfg.critic.steps % 10 == 0,
         "critic steps must be a positive multiple of 10 (checkpoints at 80, 90 and 100%), got {}",
@@ -629,11 +636,17 @@ fn run_jobs(
 /// Serves the job's bundle and runs OGBench's protocol against it.
 fn evaluate(cfg: &LearnConfig, j: &Job, lane: usize) -> Result<Evaluation> {
     let service = format!("bench-learn-{}-{lane}", std::process::id());
+    let mut serve = Command::new(&cfg.edge_bin);
+    serve
+        .args(["serve", "--bundle"])
+        .arg(&j.bundle)
+        .args(["--service", &service]);
+    // One server per core where there are two.
+    if std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2) {
+        serve.args(["--cpu", &lane.to_string()]);
+    }
     let _server = Served(
-        Command::new(&cfg.edge_bin)
-            .args(["serve", "--bundle"])
-            .arg(&j.bundle)
-            .args(["--service", &service, "--cpu", &lane.to_string()])
+        serve
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
