@@ -2,9 +2,9 @@
 //!
 //! Per seed: the proposer, then each critic (the Q-learning one backs up
 //! through that proposer), two trainings at a time, one per core. Then every
-//! evaluation, each a `dpx-edge serve` process asked by
-//! `python/ogbench_eval.py` in OGBench's MuJoCo environment, two at a time:
-//! BC (N = 1), random among N, the N sweep of every critic at its last
+//! evaluation, each a `dpx-edge serve` process (the int8 bundle on the
+//! native int8 kernels, as on a robot) asked by `python/ogbench_eval.py` in
+//! OGBench's MuJoCo environment, two at a time: BC (N = 1), random among N, the N sweep of every critic at its last
 //! checkpoint, and each critic at its best N at 80%, 90% and 100% of its
 //! training (the rows of the table, as the paper averages them).
 //!
@@ -637,10 +637,12 @@ fn run_jobs(
 fn evaluate(cfg: &LearnConfig, j: &Job, lane: usize) -> Result<Evaluation> {
     let service = format!("bench-learn-{}-{lane}", std::process::id());
     let mut serve = Command::new(&cfg.edge_bin);
-    serve
-        .args(["serve", "--bundle"])
-        .arg(&j.bundle)
-        .args(["--service", &service]);
+    serve.args(["serve", "--bundle"]).arg(&j.bundle).args([
+        "--service",
+        &service,
+        "--backend",
+        "native-int8",
+    ]);
     // One server per core where there are two.
     if std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2) {
         serve.args(["--cpu", &lane.to_string()]);
