@@ -341,7 +341,8 @@ enum BenchCmd {
     /// decision asked of a `dpx-edge serve` process by
     /// python/ogbench_eval.py, two evaluations at a time. Finished trainings
     /// and evaluations are kept in --out and not run again, so an
-    /// interrupted run resumes. Writes OUT/results.json.
+    /// interrupted run resumes. Writes OUT/results.json, OUT/n-sweep.png
+    /// (success against N) and OUT/training.png (each network's loss).
     Learn {
         /// OGBench environment (e.g. pointmaze-medium-navigate-v0,
         /// cube-single-play-v0, puzzle-3x3-play-v0).
@@ -350,7 +351,7 @@ enum BenchCmd {
         /// OGBench-format dataset of that environment (scripts/gen_ogbench_*.py).
         #[arg(long)]
         data: PathBuf,
-        /// Output folder (a folder per seed, results.json).
+        /// Output folder (a folder per seed, results.json, the plots).
         #[arg(long)]
         out: PathBuf,
         /// Seeds.
@@ -589,7 +590,7 @@ enum TrainCmd {
         #[arg(long, value_enum, default_value_t = CriticArg::Transitive)]
         kind: CriticArg,
         /// Goal mixture: current,geometric,trajectory,random shares
-        /// (default: 0,1,0,0 for transitive, 0.2,0.5,0,0.3 for IQL).
+        /// (default: 0,1,0,0 for transitive, 0.2,0.5,0,0.3 for IQL and Q-learning).
         #[arg(long, value_delimiter = ',')]
         goals: Option<Vec<f64>>,
         /// Transitive critic: exponent lambda of the (1 / (1 + d))^lambda weight.
