@@ -647,10 +647,15 @@ fn evaluate(cfg: &LearnConfig, j: &Job, lane: usize) -> Result<Evaluation> {
     if std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2) {
         serve.args(["--cpu", &lane.to_string()]);
     }
+    // The server's own words go beside the result, for when it refuses the bundle.
+    let log = j.file.with_extension("server.log");
+    if let Some(dir) = log.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
     let _server = Served(
         serve
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
+            .stderr(std::fs::File::create(&log)?)
             .spawn()
             .with_context(|| format!("starting {}", cfg.edge_bin.display()))?,
     );
@@ -665,10 +670,11 @@ fn evaluate(cfg: &LearnConfig, j: &Job, lane: usize) -> Result<Evaluation> {
         .with_context(|| format!("running {}", cfg.python.display()))?;
     ensure!(
         out.status.success(),
-        "{} failed on {}: {}",
+        "{} failed on {}: {}\nthe server said: {}",
         cfg.eval_script.display(),
         j.bundle.display(),
-        String::from_utf8_lossy(&out.stderr)
+        String::from_utf8_lossy(&out.stderr),
+        std::fs::read_to_string(&log).unwrap_or_default()
     );
     serde_json::from_slice(&out.stdout)
         .with_context(|| format!("{} printed no result", cfg.eval_script.display()))
