@@ -10,6 +10,7 @@
 //! the bank [`BANK_BATCHES`] batches large and [`REUSE`] uses per transition,
 //! a step pays for `batch / REUSE` transitions' candidates.
 
+use super::batch::push_row;
 use super::engine::Ensemble;
 use super::Normalizer;
 use crate::data::sampler::{GoalMix, Sampler};
@@ -147,6 +148,7 @@ impl CandidateBank {
 
     /// The method's sampling, batched over transitions: from Gaussian noise,
     /// K Euler steps `a += v(s', g, a, k / K) / K`, then one clip to [-1, 1].
+    /// The candidates integrate in place inside the proposer's input rows.
     fn draw_candidates<E: Ensemble>(
         &mut self,
         slots: &[usize],
@@ -157,37 +159,45 @@ impl CandidateBank {
     ) -> Result<()> {
         let d = s.data;
         let (ad, k) = (d.action_dim, self.per_transition);
+        let ctx = 2 * d.obs_dim;
+        let width = ctx + ad + 1;
+        self.flow_in.clear();
         for &slot in slots {
-            for a in &mut self.actions[slot * k * ad..(slot + 1) * k * ad] {
-                *a = StandardNormal.sample(rng);
-            }
+            let next = self.starts[slot] + 1;
+            let goal = self.goals[slot];
+            contexts_with(
+                norm,
+                &mut self.flow_in,
+                d.obs(next),
+                d.obs(goal),
+                k,
+                |row| {
+                    row.extend((0..ad).map(|_| -> f32 { StandardNormal.sample(&mut *rng) }));
+                    row.push(0.0);
+                },
+            );
         }
         let rows = slots.len() * k;
+        let dt = 1.0 / self.flow_steps as f32;
         for step in 0..self.flow_steps {
             let t = step as f32 / self.flow_steps as f32;
-            self.flow_in.clear();
-            for &slot in slots {
-                let next = self.starts[slot] + 1;
-                let cands = &self.actions[slot * k * ad..(slot + 1) * k * ad];
-                for a in cands.chunks_exact(ad) {
-                    norm.push(d.obs(next), &mut self.flow_in);
-                    norm.push(d.obs(self.goals[slot]), &mut self.flow_in);
-                    self.flow_in.extend_from_slice(a);
-                    self.flow_in.push(t);
-                }
+            for row in self.flow_in.chunks_exact_mut(width) {
+                row[width - 1] = t;
             }
             let v = proposer.forward(&self.flow_in, rows)?;
-            let dt = 1.0 / self.flow_steps as f32;
-            for (&slot, v) in slots.iter().zip(v.chunks_exact(k * ad)) {
-                let cands = &mut self.actions[slot * k * ad..(slot + 1) * k * ad];
-                for (a, v) in cands.iter_mut().zip(v) {
+            for (row, v) in self.flow_in.chunks_exact_mut(width).zip(v.chunks_exact(ad)) {
+                for (a, v) in row[ctx..ctx + ad].iter_mut().zip(v) {
                     *a += v * dt;
                 }
             }
         }
+        let mut rows = self.flow_in.chunks_exact(width);
         for &slot in slots {
-            for a in &mut self.actions[slot * k * ad..(slot + 1) * k * ad] {
-                *a = a.clamp(-1.0, 1.0);
+            for out in self.actions[slot * k * ad..(slot + 1) * k * ad].chunks_exact_mut(ad) {
+                let row = rows.next().expect("a row per candidate");
+                for (o, a) in out.iter_mut().zip(&row[ctx..ctx + ad]) {
+                    *o = a.clamp(-1.0, 1.0);
+                }
             }
         }
         Ok(())
@@ -215,18 +225,36 @@ impl CandidateBank {
         for _ in 0..rows {
             let slot = rng.random_range(0..self.len());
             let (i, g) = (self.starts[slot], self.goals[slot]);
-            norm.push(d.obs(i), &mut batch.qa);
-            norm.push(d.obs(g), &mut batch.qa);
-            batch.qa.extend_from_slice(d.action(i));
-            for a in self.actions[slot * k * ad..(slot + 1) * k * ad].chunks_exact(ad) {
-                norm.push(d.obs(i + 1), &mut batch.next);
-                norm.push(d.obs(g), &mut batch.next);
-                batch.next.extend_from_slice(a);
-            }
+            push_row(norm, &mut batch.qa, d.obs(i), d.obs(g), d.action(i));
+            let mut cands = self.actions[slot * k * ad..(slot + 1) * k * ad].chunks_exact(ad);
+            contexts_with(norm, &mut batch.next, d.obs(i + 1), d.obs(g), k, |row| {
+                row.extend_from_slice(cands.next().expect("K' candidates"));
+            });
             let success = (g == i) as u8 as f32;
             batch.reward.push(success - 1.0);
             batch.mask.push(1.0 - success);
         }
+    }
+}
+
+/// Appends `count` rows that start with the same standardized `[s, g]`
+/// (standardized once, then copied), each finished by `rest`.
+fn contexts_with(
+    norm: &Normalizer,
+    out: &mut Vec<f32>,
+    s: &[f32],
+    g: &[f32],
+    count: usize,
+    mut rest: impl FnMut(&mut Vec<f32>),
+) {
+    let start = out.len();
+    push_row(norm, out, s, g, &[]);
+    let ctx = start..out.len();
+    for c in 0..count {
+        if c > 0 {
+            out.extend_from_within(ctx.clone());
+        }
+        rest(out);
     }
 }
 

@@ -8,7 +8,7 @@ use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
 /// `[s, g, a]` (standardized observation and goal, raw action) appended to `x`.
-fn push_row(norm: &Normalizer, x: &mut Vec<f32>, s: &[f32], g: &[f32], a: &[f32]) {
+pub(super) fn push_row(norm: &Normalizer, x: &mut Vec<f32>, s: &[f32], g: &[f32], a: &[f32]) {
     norm.push(s, x);
     norm.push(g, x);
     x.extend_from_slice(a);
