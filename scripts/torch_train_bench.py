@@ -72,6 +72,15 @@ def polyak(target, online):
         torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), TAU)
 
 
+def adam_step(opt, loss, targets=(), online=()):
+    """One Adam step on `loss`, then each target network's Polyak update."""
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    for t, o in zip(targets, online):
+        polyak(t, o)
+
+
 def proposer(od, ad, width, batch, pool):
     net = mlp(2 * od + ad + 1, width, 3, ad)
     opt = adam(net.parameters())
@@ -86,9 +95,7 @@ def proposer(od, ad, width, batch, pool):
     def step(k):
         x, target = data[k % pool]
         loss = F.mse_loss(net(x), target)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+        adam_step(opt, loss)
 
     return step
 
@@ -130,11 +137,7 @@ def critic_transitive(od, ad, width, batch, pool):
                 up = y > torch.sigmoid(logit)
                 w = torch.where(up, EXPECTILE_TRL, 1 - EXPECTILE_TRL) * (1.0 / (1.0 + d)) ** LAMBDA
             loss = loss + (w * F.binary_cross_entropy_with_logits(logit, y, reduction="none")).mean()
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        for t, o in zip(target, online):
-            polyak(t, o)
+        adam_step(opt, loss, target, online)
 
     return step
 
@@ -169,11 +172,7 @@ def critic_iql(od, ad, width, batch, pool):
         y = reward + GAMMA * mask * vn
         q_loss = sum(F.mse_loss(net(qa).view(batch), y) for net in online)
         loss = v_loss + q_loss
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        for t, o in zip(target, online):
-            polyak(t, o)
+        adam_step(opt, loss, target, online)
 
     return step
 
@@ -203,11 +202,7 @@ def critic_q_learning(od, ad, width, batch, pool):
             qn = torch.minimum(*(t(nxt).view(batch, k) for t in target)).max(1).values
             y = reward + GAMMA * mask * qn
         loss = sum(F.mse_loss(net(qa).view(batch), y) for net in online)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        for t, o in zip(target, online):
-            polyak(t, o)
+        adam_step(opt, loss, target, online)
 
     return step
 

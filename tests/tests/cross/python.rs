@@ -14,6 +14,39 @@ use dpx_trainer::train::{self, DataSource, RunConfig};
 use std::path::Path;
 use std::process::Command;
 
+/// `python3 SCRIPT ARGS..`'s standard output; the test fails with the
+/// script's standard error when the script fails.
+fn python(script: &Path, args: &[&str]) -> Vec<u8> {
+    let out = Command::new("python3")
+        .arg(script)
+        .args(args)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "{} {args:?} failed (pip install -r scripts/requirements.txt?): {}",
+        script.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
+/// A training run of `steps` steps on tiny networks, checkpointed at its end:
+/// only the shapes of what it trains matter.
+fn tiny_run(steps: u64) -> RunConfig {
+    RunConfig {
+        steps,
+        batch: 32,
+        lr: 1e-3,
+        hidden: vec![16, 16],
+        seed: 0,
+        gamma: 0.99,
+        tau: 0.005,
+        checkpoint_every: steps,
+        engine: Engine::DEFAULT,
+    }
+}
+
 #[test]
 fn the_python_example_loop_reaches_the_goal_through_the_served_policy() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -26,18 +59,9 @@ fn the_python_example_loop_reaches_the_goal_through_the_served_policy() {
             &service,
             &["--backend", "native-int8", "--wait", server_wait],
         );
-        let out = Command::new("python3")
-            .arg(root.join("python/maze_loop.py"))
-            .args(["--service", &service, "--task", "1"])
-            .args(client_flags)
-            .output()
-            .expect("python3 runs");
-        assert!(
-            out.status.success(),
-            "maze_loop.py failed (pip install -r scripts/requirements.txt?): {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let args = [&["--service", &service, "--task", "1"][..], client_flags].concat();
+        let out = python(&root.join("python/maze_loop.py"), &args);
+        let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
         eprintln!("{server_wait}: {r}");
         // Task 1 is one the quickstart policy solves every time in the built-in maze.
         assert_eq!(r["success"], true, "{server_wait}: {r}");
@@ -91,19 +115,12 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
     ];
     for (k, (script, flags, env, obs_dim, action_dim)) in cases.into_iter().enumerate() {
         let file = dir.path().join(format!("{k}.npz"));
-        let out = Command::new("python3")
-            .arg(root.join("scripts").join(script))
-            .args(flags)
-            .arg("--out")
-            .arg(&file)
-            .args(["--episodes", &episodes.to_string()])
-            .args(["--episode-len", &len.to_string()])
-            .output()
-            .expect("python3 runs");
-        assert!(
-            out.status.success(),
-            "{script} {flags:?} failed (pip install -r scripts/requirements.txt?): {}",
-            String::from_utf8_lossy(&out.stderr)
+        let (episodes_arg, len_arg) = (episodes.to_string(), len.to_string());
+        let size = ["--episodes", &episodes_arg, "--episode-len", &len_arg];
+        let out_arg = ["--out", file.to_str().unwrap()];
+        python(
+            &root.join("scripts").join(script),
+            &[flags, &size, &out_arg].concat(),
         );
         let data = Dataset::load(&file).unwrap();
         let s = data.summary(&file);
@@ -119,18 +136,22 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
         tiny_policy(&data, &file, &bundle, env);
         let service = unique_service("ogbench-eval");
         let _server = serve_with(&bundle, &service, &["--backend", "native-f32"]);
-        let out = Command::new("python3")
-            .arg(root.join("python/ogbench_eval.py"))
-            .args(["--env", env, "--service", &service])
-            .args(["--tasks", "1", "--episodes", "1", "--n", "4"])
-            .output()
-            .expect("python3 runs");
-        assert!(
-            out.status.success(),
-            "ogbench_eval.py on {env} failed: {}",
-            String::from_utf8_lossy(&out.stderr)
+        let out = python(
+            &root.join("python/ogbench_eval.py"),
+            &[
+                "--env",
+                env,
+                "--service",
+                &service,
+                "--tasks",
+                "1",
+                "--episodes",
+                "1",
+                "--n",
+                "4",
+            ],
         );
-        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
         eprintln!("{env}: {r}");
         assert_eq!(r["env"], env);
         assert_eq!(r["per_task"].as_array().map(Vec::len), Some(1), "{r}");
@@ -146,17 +167,7 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
 /// exported (f32) to `bundle`: only the shapes matter here.
 fn tiny_policy(data: &Dataset, file: &Path, bundle: &Path, env: &str) {
     let src = DataSource::of(file).unwrap();
-    let cfg = RunConfig {
-        steps: 20,
-        batch: 32,
-        lr: 1e-3,
-        hidden: vec![16, 16],
-        seed: 0,
-        gamma: 0.99,
-        tau: 0.005,
-        checkpoint_every: 20,
-        engine: Engine::DEFAULT,
-    };
+    let cfg = tiny_run(20);
     let runs = bundle.with_extension("runs");
     let proposer = train::proposer::train(data, &src, &cfg, &runs.join("p"), None).unwrap();
     let ccfg = CriticConfig::default_for(CriticKind::Transitive);
@@ -180,9 +191,9 @@ fn bench_learn_writes_its_results_and_resumes() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("cube.npz");
-    let status = Command::new("python3")
-        .arg(root.join("scripts/gen_ogbench_manipspace.py"))
-        .args([
+    python(
+        &root.join("scripts/gen_ogbench_manipspace.py"),
+        &[
             "--env",
             "cube-single",
             "--episodes",
@@ -190,22 +201,9 @@ fn bench_learn_writes_its_results_and_resumes() {
             "--episode-len",
             "80",
             "--out",
-        ])
-        .arg(&data)
-        .status()
-        .expect("python3 runs");
-    assert!(status.success());
-    let run = |steps| RunConfig {
-        steps,
-        batch: 32,
-        lr: 1e-3,
-        hidden: vec![16, 16],
-        seed: 0,
-        gamma: 0.99,
-        tau: 0.005,
-        checkpoint_every: steps,
-        engine: Engine::DEFAULT,
-    };
+            data.to_str().unwrap(),
+        ],
+    );
     let kinds = [
         CriticKind::Transitive,
         CriticKind::Iql,
@@ -222,8 +220,8 @@ fn bench_learn_writes_its_results_and_resumes() {
             .collect(),
         ns: vec![1, 2, 4],
         random_n: 4,
-        proposer: run(20),
-        critic: run(20),
+        proposer: tiny_run(20),
+        critic: tiny_run(20),
         episodes: 1,
         sweep_episodes: 1,
         edge_bin: dpx_tests::edge_binary(),
