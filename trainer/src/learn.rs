@@ -91,6 +91,9 @@ pub struct LearnBudget {
     pub critic_hidden: Vec<usize>,
     /// Batch size.
     pub batch: usize,
+    /// Q-learning: proposer candidates K' per next state in the backup
+    /// (none without a Q-learning critic).
+    pub backup_candidates: Option<usize>,
     /// The training engine.
     pub engine: String,
     /// Per network (`proposer` and each critic), training steps per second,
@@ -132,9 +135,11 @@ struct Evaluation {
     steps: u64,
 }
 
-/// One evaluation to run (or to read back).
-struct Job {
-    bundle: PathBuf,
+/// One evaluation to run (or to read back): seed `seed`'s proposer with
+/// `critic` at fraction `at` of its training.
+struct Job<'a> {
+    critic: &'a CriticConfig,
+    at: f64,
     n: usize,
     select: &'static str,
     episodes: usize,
@@ -186,11 +191,6 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
     let source = DataSource::of(&cfg.data)?;
     std::fs::create_dir_all(&cfg.out)?;
 
-    for &seed in &cfg.seeds {
-        train_seed(cfg, &data, &source, seed)?;
-    }
-    let (steps_per_s, train_seconds) = timings(cfg)?;
-
     let bar = indicatif::ProgressBar::new(0).with_style(
         indicatif::ProgressStyle::with_template(
             "  evaluating [{bar:30}] {pos}/{len} episodes eta {eta} {msg}",
@@ -200,42 +200,33 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
     let mut rows = Vec::new();
     // BC and random need no critic: the first critic's last bundle serves them.
     let first = &cfg.critics[0];
-    let baseline = |method: &str, n, select: &'static str| -> Result<Vec<Job>> {
+    let baseline = |method: &str, n, select: &'static str| -> Vec<Job> {
         cfg.seeds
             .iter()
             .map(|&seed| {
-                let bundle = bundle(cfg, &data, &source, seed, first, 1.0)?;
                 let name = format!("{method}-n{n}.json");
-                Ok(job(cfg, seed, bundle, n, select, cfg.episodes, &name))
+                job(cfg, seed, first, 1.0, n, select, cfg.episodes, &name)
             })
             .collect()
     };
-    let bc = baseline("bc", 1, "critic")?;
-    let random = baseline("random", cfg.random_n, "random")?;
+    let bc = baseline("bc", 1, "critic");
+    let random = baseline("random", cfg.random_n, "random");
     // The sweep at the last checkpoint.
     let mut sweeps = Vec::new();
     for c in &cfg.critics {
         for &n in cfg.ns.iter().filter(|&&n| n > 1) {
-            let mut jobs = Vec::new();
-            for &seed in &cfg.seeds {
-                let bundle = bundle(cfg, &data, &source, seed, c, 1.0)?;
-                let name = format!("sweep-{}-n{n}.json", critic_name(c.kind));
-                jobs.push(job(
-                    cfg,
-                    seed,
-                    bundle,
-                    n,
-                    "critic",
-                    cfg.sweep_episodes,
-                    &name,
-                ));
-            }
+            let name = format!("sweep-{}-n{n}.json", critic_name(c.kind));
+            let jobs = cfg
+                .seeds
+                .iter()
+                .map(|&seed| job(cfg, seed, c, 1.0, n, "critic", cfg.sweep_episodes, &name))
+                .collect::<Vec<_>>();
             sweeps.push((c.kind, n, jobs));
         }
     }
     let mut first_stage: Vec<&Job> = bc.iter().chain(&random).collect();
     first_stage.extend(sweeps.iter().flat_map(|(_, _, j)| j));
-    let done = run_jobs(cfg, &first_stage, &bar)?;
+    let done = run_jobs(cfg, &data, &source, &first_stage, &bar)?;
     let result = |j: &Job| done.get(&j.file).cloned().expect("every job ran");
 
     let per_seed = |jobs: &[Job]| jobs.iter().map(|j| vec![result(j)]).collect::<Vec<_>>();
@@ -283,23 +274,27 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
             .iter()
             .find(|c| c.kind == kind)
             .expect("a swept critic");
-        let mut per_seed = Vec::new();
-        for &seed in &cfg.seeds {
-            let mut jobs = Vec::new();
-            for f in TABLE_CHECKPOINTS {
-                let bundle = bundle(cfg, &data, &source, seed, c, f)?;
-                let name = format!("table-{}-n{n}-{:.0}.json", critic_name(kind), 100.0 * f);
-                jobs.push(job(cfg, seed, bundle, n, "critic", cfg.episodes, &name));
-            }
-            per_seed.push(jobs);
-        }
+        let per_seed: Vec<Vec<Job>> = cfg
+            .seeds
+            .iter()
+            .map(|&seed| {
+                TABLE_CHECKPOINTS
+                    .iter()
+                    .map(|&f| {
+                        let name =
+                            format!("table-{}-n{n}-{:.0}.json", critic_name(kind), 100.0 * f);
+                        job(cfg, seed, c, f, n, "critic", cfg.episodes, &name)
+                    })
+                    .collect()
+            })
+            .collect();
         table.push((kind, n, per_seed));
     }
     let second_stage: Vec<&Job> = table
         .iter()
         .flat_map(|(_, _, s)| s.iter().flatten())
         .collect();
-    let done = run_jobs(cfg, &second_stage, &bar)?;
+    let done = run_jobs(cfg, &data, &source, &second_stage, &bar)?;
     bar.finish_and_clear();
     for (kind, n, per_seed) in &table {
         let evals: Vec<Vec<Evaluation>> = per_seed
@@ -317,6 +312,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         ));
     }
 
+    let (steps_per_s, train_seconds) = timings(cfg)?;
     let results = Results {
         env: cfg.env.clone(),
         seeds: cfg.seeds.clone(),
@@ -326,6 +322,11 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
             critic_steps: cfg.critic.steps,
             critic_hidden: cfg.critic.hidden.clone(),
             batch: cfg.critic.batch,
+            backup_candidates: cfg
+                .critics
+                .iter()
+                .find(|c| c.kind == CriticKind::QLearning)
+                .map(|c| c.backup_candidates),
             engine: cfg.critic.engine.describe(),
             steps_per_s,
             train_seconds,
@@ -568,17 +569,20 @@ fn bundle(
     Ok(dir)
 }
 
-fn job(
+#[allow(clippy::too_many_arguments)]
+fn job<'a>(
     cfg: &LearnConfig,
     seed: u64,
-    bundle: PathBuf,
+    critic: &'a CriticConfig,
+    at: f64,
     n: usize,
     select: &'static str,
     episodes: usize,
     name: &str,
-) -> Job {
+) -> Job<'a> {
     Job {
-        bundle,
+        critic,
+        at,
         n,
         select,
         episodes,
@@ -588,9 +592,14 @@ fn job(
 }
 
 /// Runs the jobs whose result files are missing, two at a time, and returns
-/// every job's evaluation by result file.
+/// every job's evaluation by result file. Only the seeds of those jobs are
+/// trained (where their runs are not finished) and only their bundles
+/// exported: a seed whose evaluations are all on file needs neither its
+/// checkpoints nor its bundles.
 fn run_jobs(
     cfg: &LearnConfig,
+    data: &Dataset,
+    source: &DataSource,
     jobs: &[&Job],
     bar: &indicatif::ProgressBar,
 ) -> Result<std::collections::HashMap<PathBuf, Evaluation>> {
@@ -599,7 +608,17 @@ fn run_jobs(
         serde_json::from_str(&text).ok()
     };
     let todo: Vec<&&Job> = jobs.iter().filter(|j| read(j).is_none()).collect();
-    bar.inc_length(todo.iter().map(|j| (5 * j.episodes) as u64).sum());
+    let mut seeds: Vec<u64> = todo.iter().map(|j| j.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    for seed in seeds {
+        train_seed(cfg, data, source, seed)?;
+    }
+    let todo = todo
+        .into_iter()
+        .map(|j| Ok((*j, bundle(cfg, data, source, j.seed, j.critic, j.at)?)))
+        .collect::<Result<Vec<_>>>()?;
+    bar.inc_length(todo.iter().map(|(j, _)| (5 * j.episodes) as u64).sum());
     let next = Mutex::new(todo.into_iter());
     std::thread::scope(|s| -> Result<()> {
         let lanes: Vec<_> = (0..2)
@@ -607,10 +626,11 @@ fn run_jobs(
                 let next = &next;
                 s.spawn(move || -> Result<()> {
                     loop {
-                        let Some(j) = next.lock().expect("no panics while held").next() else {
+                        let Some((j, bundle)) = next.lock().expect("no panics while held").next()
+                        else {
                             return Ok(());
                         };
-                        let e = evaluate(cfg, j, lane)?;
+                        let e = evaluate(cfg, j, &bundle, lane)?;
                         bar.inc((5 * j.episodes) as u64);
                         if let Some(dir) = j.file.parent() {
                             std::fs::create_dir_all(dir)?;
@@ -634,10 +654,10 @@ fn run_jobs(
 }
 
 /// Serves the job's bundle and runs OGBench's protocol against it.
-fn evaluate(cfg: &LearnConfig, j: &Job, lane: usize) -> Result<Evaluation> {
+fn evaluate(cfg: &LearnConfig, j: &Job, bundle: &Path, lane: usize) -> Result<Evaluation> {
     let service = format!("bench-learn-{}-{lane}", std::process::id());
     let mut serve = Command::new(&cfg.edge_bin);
-    serve.args(["serve", "--bundle"]).arg(&j.bundle).args([
+    serve.args(["serve", "--bundle"]).arg(bundle).args([
         "--service",
         &service,
         "--backend",
@@ -672,7 +692,7 @@ fn evaluate(cfg: &LearnConfig, j: &Job, lane: usize) -> Result<Evaluation> {
         out.status.success(),
         "{} failed on {}: {}\nthe server said: {}",
         cfg.eval_script.display(),
-        j.bundle.display(),
+        bundle.display(),
         String::from_utf8_lossy(&out.stderr),
         std::fs::read_to_string(&log).unwrap_or_default()
     );

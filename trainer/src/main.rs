@@ -383,6 +383,10 @@ enum BenchCmd {
         /// Critic hidden widths.
         #[arg(long, value_delimiter = ',', default_value = "256,256,256")]
         critic_hidden: Vec<usize>,
+        /// Q-learning: proposer candidates K' per next state in the backup
+        /// (each costs a target-critic row per training row).
+        #[arg(long, default_value_t = CriticConfig::BACKUP_CANDIDATES)]
+        backup_candidates: usize,
         /// Episodes per task of BC, random and the table's rows.
         #[arg(long, default_value_t = 20)]
         episodes: usize,
@@ -837,6 +841,7 @@ fn main() -> Result<()> {
             proposer_hidden,
             critic_steps,
             critic_hidden,
+            backup_candidates,
             episodes,
             sweep_episodes,
             python,
@@ -860,6 +865,7 @@ fn main() -> Result<()> {
                 .into_iter()
                 .map(|c| {
                     let mut cfg = CriticConfig::default_for(c.into());
+                    cfg.backup_candidates = backup_candidates;
                     if cfg.kind == CriticKind::Transitive {
                         // The quickstart's mixture, which measured better than the method's default.
                         cfg.goals = parse_goals(QUICK_CRITIC_GOALS)?;

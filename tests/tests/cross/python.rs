@@ -301,4 +301,28 @@ fn bench_learn_writes_its_results_and_resumes() {
         std::fs::read_to_string(cfg.out.join("results.json")).unwrap(),
         text
     );
+
+    // Without its checkpoints and bundles (what results/ keeps in git), the
+    // seed's recorded evaluations and timings still make the same results,
+    // and nothing is trained again.
+    for entry in std::fs::read_dir(&seed).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_str().unwrap().to_owned();
+        if name.starts_with("bundle-") {
+            std::fs::remove_dir_all(&path).unwrap();
+        } else if path.is_dir() {
+            for file in std::fs::read_dir(&path).unwrap() {
+                let file = file.unwrap().path();
+                if file.extension().is_some_and(|e| e == "postcard") {
+                    std::fs::remove_file(file).unwrap();
+                }
+            }
+        }
+    }
+    learn::run(&cfg).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(cfg.out.join("results.json")).unwrap(),
+        text
+    );
+    assert!(!kept[0].exists(), "the proposer was trained again");
 }
