@@ -15,11 +15,14 @@ the last row of each with terminals = 1. OGBench publishes 1000 episodes x
   python3 scripts/gen_ogbench_manipspace.py --env cube-single --out runs/cube-single-play.npz
   dpx data inspect runs/cube-single-play.npz
 
-MuJoCo dominates the time: about 190 rows/s on one core of this 2-core
-machine while the other trained (either environment), so about 90 minutes
-for the full 1000 x 1001 rows. The rate is printed as it goes.
+Each episode is drawn from its own seed (derived from --seed and its index),
+so the file is the same whatever --workers is. MuJoCo dominates the time:
+about 190 rows/s per core of this 2-core machine (either environment), so
+about 90 minutes for the full 1000 x 1001 rows on one worker and about 45 on
+two. The rate is printed as it goes.
 """
 import argparse
+import multiprocessing
 import sys
 import time
 
@@ -46,6 +49,55 @@ def oracles(name, env, noise, smoothing):
     }
 
 
+def episode_seed(seed, ep):
+    """Episode ep's own seed: episodes need no state from the ones before."""
+    return int(np.random.SeedSequence([seed, ep]).generate_state(1)[0])
+
+
+# One environment and its oracles per worker process (see `start_worker`).
+WORKER = {}
+
+
+def start_worker(args):
+    env = gymnasium.make(
+        ENVS[args.env], terminate_at_goal=False, mode="data_collection", max_episode_steps=args.episode_len
+    )
+    WORKER.update(args=args, env=env, agents=oracles(args.env, env, args.noise, args.noise_smoothing))
+
+
+def play_episode(ep):
+    """Episode ep's columns."""
+    args, env, agents = WORKER["args"], WORKER["env"], WORKER["agents"]
+    seed = episode_seed(args.seed, ep)
+    # The oracles' noise and the task draws use numpy's global generator.
+    np.random.seed(seed)
+    ob, info = env.reset(seed=seed)
+    agent = agents[info["privileged/target_task"]]
+    agent.reset(ob, info)
+    columns = {k: [] for k in ("observations", "actions", "terminals", "qpos", "qvel")}
+    if hasattr(env.unwrapped, "_cur_button_states"):
+        columns["button_states"] = []
+    for t in range(args.episode_len):
+        action = np.clip(np.asarray(agent.select_action(ob, info)), -1.0, 1.0)
+        next_ob, _, _, _, info = env.step(action)
+        if agent.done:
+            # The task is carried out: the environment draws the next one.
+            # One cube has nothing to stack on; the puzzle ignores p_stack.
+            agent_ob, agent_info = env.unwrapped.set_new_target(p_stack=0.0)
+            agent = agents[agent_info["privileged/target_task"]]
+            agent.reset(agent_ob, agent_info)
+        columns["observations"].append(ob)
+        columns["actions"].append(action)
+        columns["terminals"].append(t + 1 == args.episode_len)
+        columns["qpos"].append(info["prev_qpos"])
+        columns["qvel"].append(info["prev_qvel"])
+        if "button_states" in columns:
+            columns["button_states"].append(info["prev_button_states"])
+        ob = next_ob
+    dtypes = {"terminals": np.float32, "button_states": np.int64}
+    return {k: np.asarray(v, dtype=dtypes.get(k, np.float32)) for k, v in columns.items()}
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", required=True, choices=sorted(ENVS), help="which manipulation environment")
@@ -55,46 +107,22 @@ def main():
     p.add_argument("--noise", type=float, default=0.1, help="plan noise level (OGBench play: 0.1)")
     p.add_argument("--noise-smoothing", type=float, default=0.5, help="plan noise smoothing (OGBench play: 0.5)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="processes, one per core (the file does not depend on it)")
     args = p.parse_args()
+    if args.workers < 1:
+        p.error("--workers must be at least 1")
 
-    # The oracles and the task draws use numpy's global generator.
-    np.random.seed(args.seed)
-    env = gymnasium.make(
-        ENVS[args.env], terminate_at_goal=False, mode="data_collection", max_episode_steps=args.episode_len
-    )
-    agents = oracles(args.env, env, args.noise, args.noise_smoothing)
-    columns = {k: [] for k in ("observations", "actions", "terminals", "qpos", "qvel")}
-    if hasattr(env.unwrapped, "_cur_button_states"):
-        columns["button_states"] = []
     t0 = time.time()
-    for ep in range(args.episodes):
-        ob, info = env.reset(seed=args.seed + ep)
-        agent = agents[info["privileged/target_task"]]
-        agent.reset(ob, info)
-        for t in range(args.episode_len):
-            action = np.clip(np.asarray(agent.select_action(ob, info)), -1.0, 1.0)
-            next_ob, _, _, _, info = env.step(action)
-            if agent.done:
-                # The task is carried out: the environment draws the next one.
-                # One cube has nothing to stack on; the puzzle ignores p_stack.
-                agent_ob, agent_info = env.unwrapped.set_new_target(p_stack=0.0)
-                agent = agents[agent_info["privileged/target_task"]]
-                agent.reset(agent_ob, agent_info)
-            columns["observations"].append(ob)
-            columns["actions"].append(action)
-            columns["terminals"].append(t + 1 == args.episode_len)
-            columns["qpos"].append(info["prev_qpos"])
-            columns["qvel"].append(info["prev_qvel"])
-            if "button_states" in columns:
-                columns["button_states"].append(info["prev_button_states"])
-            ob = next_ob
-        done = ep + 1
-        if done % 10 == 0 or done == args.episodes:
-            rate = done * args.episode_len / (time.time() - t0)
-            print(f"\r{done}/{args.episodes} episodes, {rate:.0f} rows/s", end="", file=sys.stderr, flush=True)
+    episodes = []
+    with multiprocessing.Pool(args.workers, initializer=start_worker, initargs=(args,)) as pool:
+        for columns in pool.imap(play_episode, range(args.episodes)):
+            episodes.append(columns)
+            done = len(episodes)
+            if done % 10 == 0 or done == args.episodes:
+                rate = done * args.episode_len / (time.time() - t0)
+                print(f"\r{done}/{args.episodes} episodes, {rate:.0f} rows/s", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
-    dtypes = {"terminals": np.float32, "button_states": np.int64}
-    arrays = {k: np.asarray(v, dtype=dtypes.get(k, np.float32)) for k, v in columns.items()}
+    arrays = {k: np.concatenate([e[k] for e in episodes]) for k in episodes[0]}
     np.savez_compressed(args.out, **arrays)
     rows = len(arrays["terminals"])
     print(f"wrote {args.out}: {rows} rows in {time.time() - t0:.0f} s", file=sys.stderr)

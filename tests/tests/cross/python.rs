@@ -123,6 +123,22 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
             &[flags, &size, &out_arg].concat(),
         );
         let data = Dataset::load(&file).unwrap();
+        if script == "gen_ogbench_manipspace.py" {
+            // Episodes are seeded one by one: two workers write the same rows.
+            let split = dir.path().join(format!("{k}-two-workers.npz"));
+            let out_arg = ["--out", split.to_str().unwrap(), "--workers", "2"];
+            python(
+                &root.join("scripts").join(script),
+                &[flags, &size, &out_arg].concat(),
+            );
+            let other = Dataset::load(&split).unwrap();
+            assert!(
+                other.observations == data.observations
+                    && other.actions == data.actions
+                    && other.terminals == data.terminals,
+                "{env}: --workers 2 wrote other rows"
+            );
+        }
         let s = data.summary(&file);
         assert_eq!(
             (s.rows, s.episodes, s.episode_len, s.obs_dim, s.action_dim),
