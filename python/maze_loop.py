@@ -31,12 +31,10 @@ def main():
 
     env = ogbench.make_env_and_datasets(args.env, env_only=True)
     client = DpxClient(args.service, spin=args.spin)
-    success, steps, held, latencies = run_episode(
-        env, client, args.task, args.seed, args.n, 0, args.deadline_ms / 1000, 0
-    )
-    lat = np.array(latencies) * 1e6 if latencies else np.array([np.nan])
+    e = run_episode(env, client, args.task, args.seed, args.n, 0, args.deadline_ms / 1000, 0)
+    lat = np.array(e.latencies) * 1e6 if e.latencies else np.array([np.nan])
     print(json.dumps(dict(
-        success=success, steps=steps, held=held,
+        success=e.success, steps=e.steps, held=e.held,
         latency_us=dict(p50=float(np.percentile(lat, 50)), p99=float(np.percentile(lat, 99))),
     )))
 

@@ -8,13 +8,17 @@ applies the answer; when the answer is late or refused, the last action is
 held. An episode ends on `info['success']` or the environment's step limit.
 Episodes are seeded by (seed, task, episode), so two policies meet the same
 starts and goals. Prints one JSON object: mean success, per-task success,
-held actions and answer latency.
+held actions, answer latency and, per task, the mean over decisions of the
+critic's value of the executed candidate (`score_per_task`: how high the
+pick is rated, which rises with N whether or not success does).
 
   dpx-edge serve --bundle models/pointmaze-medium --service my-policy &
   python3 python/ogbench_eval.py --service my-policy --episodes 20
 """
 import argparse
+import collections
 import json
+import math
 import sys
 import time
 
@@ -25,16 +29,21 @@ from dpx_client import DpxClient, NoAnswer, Status
 
 SELECT = {"critic": 0, "random": 1}
 
+# One episode: whether it succeeded, its steps, how many held the last
+# action, each answer's latency in s, the critic's value of each executed
+# answer.
+Episode = collections.namedtuple("Episode", "success steps held latencies scores")
+
 
 def run_episode(env, client, task, seed, n, select, deadline_s, key_base):
-    """One episode of `task`; returns (success, steps, held, latencies in s)."""
+    """One episode of `task`, as an `Episode`."""
     # OGBench's maze draws its start and goal noise from numpy's global
     # generator, not from the env's seeded one: seed both, or runs differ.
     np.random.seed(seed)
     obs, info = env.reset(seed=seed, options=dict(task_id=task))
     goal = info["goal"]
     action = np.zeros(env.action_space.shape, dtype=np.float32)
-    held, latencies, steps = 0, [], 0
+    held, latencies, scores, steps = 0, [], [], 0
     while True:
         steps += 1
         t0 = time.perf_counter()
@@ -43,15 +52,17 @@ def run_episode(env, client, task, seed, n, select, deadline_s, key_base):
             if r.status in (Status.OK, Status.LATE):
                 action = np.array(r.action[: r.action_len], dtype=np.float32)
                 latencies.append(time.perf_counter() - t0)
+                if math.isfinite(r.score):  # NaN: the critic was not asked (N = 1, random)
+                    scores.append(r.score)
             else:
                 held += 1
         except NoAnswer:
             held += 1
         obs, _, terminated, truncated, info = env.step(action)
         if info.get("success"):
-            return True, steps, held, latencies
+            return Episode(True, steps, held, latencies, scores)
         if terminated or truncated:
-            return False, steps, held, latencies
+            return Episode(False, steps, held, latencies, scores)
 
 
 def main():
@@ -71,24 +82,28 @@ def main():
     env = ogbench.make_env_and_datasets(args.env, env_only=True)
     client = DpxClient(args.service, spin=args.spin)
     tasks = [int(t) for t in args.tasks.split(",")]
-    per_task, held, steps, latencies = [], 0, 0, []
+    per_task, score_per_task, held, steps, latencies = [], [], 0, 0, []
     for task in tasks:
-        wins = 0
+        wins, task_scores = 0, []
         for ep in range(args.episodes):
             seed = args.seed * 1_000_003 + task * 10_007 + ep
-            ok, s, h, lat = run_episode(
+            e = run_episode(
                 env, client, task, seed, args.n, SELECT[args.select], args.deadline_ms / 1000, seed << 12
             )
-            wins += ok
-            held, steps = held + h, steps + s
-            latencies += lat
+            wins += e.success
+            held, steps = held + e.held, steps + e.steps
+            latencies += e.latencies
+            task_scores += e.scores
             if args.progress:
-                print(f"task {task} episode {ep + 1}: {'success' if ok else 'failure'} in {s} steps", file=sys.stderr)
+                outcome = "success" if e.success else "failure"
+                print(f"task {task} episode {ep + 1}: {outcome} in {e.steps} steps", file=sys.stderr)
         per_task.append(wins / args.episodes)
+        score_per_task.append(float(np.mean(task_scores)) if task_scores else None)
     lat = np.array(latencies) * 1e6 if latencies else np.array([np.nan])
     print(json.dumps(dict(
         env=args.env, n=args.n, select=args.select, episodes_per_task=args.episodes, seed=args.seed,
         success=float(np.mean(per_task)), per_task=per_task, steps=steps, held=held,
+        score_per_task=score_per_task,
         latency_us=dict(p50=float(np.percentile(lat, 50)), p99=float(np.percentile(lat, 99))),
     )))
 

@@ -118,6 +118,9 @@ pub struct ResultRow {
     pub success_std: f64,
     /// Mean per-task success over seeds.
     pub per_task: Vec<f64>,
+    /// Per task, the critic's value of the executed candidate, mean over
+    /// decisions and seeds (none where the critic was not asked).
+    pub score_per_task: Vec<Option<f64>>,
     /// Episodes per task of each evaluation.
     pub episodes_per_task: usize,
     /// Fractions of critic training whose checkpoints were evaluated.
@@ -133,6 +136,10 @@ struct Evaluation {
     per_task: Vec<f64>,
     held: u64,
     steps: u64,
+    /// Per task, the critic's mean value of the executed candidates (none
+    /// where the critic was not asked: BC, random).
+    #[serde(default)]
+    score_per_task: Vec<Option<f64>>,
 }
 
 /// One evaluation to run (or to read back): seed `seed`'s proposer with
@@ -729,6 +736,16 @@ fn row(
             )
         })
         .collect();
+    let score_per_task = (0..tasks)
+        .map(|t| {
+            let scores = per_seed
+                .iter()
+                .flatten()
+                .map(|e| e.score_per_task.get(t).copied().flatten())
+                .collect::<Option<Vec<f64>>>()?;
+            Some(mean(&scores))
+        })
+        .collect();
     ResultRow {
         method: method.into(),
         critic: critic.map(|k| critic_name(k).into()),
@@ -736,6 +753,7 @@ fn row(
         success_mean: m,
         success_std: var.sqrt(),
         per_task,
+        score_per_task,
         episodes_per_task: episodes,
         checkpoints: checkpoints.to_vec(),
         sweep,

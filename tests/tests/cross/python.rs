@@ -290,6 +290,13 @@ fn bench_learn_writes_its_results_and_resumes() {
         );
         assert_eq!(x["per_task"].as_array().map(Vec::len), Some(5), "{x}");
         assert_eq!(x["episodes_per_task"], 1);
+        // The critic's value of the executed pick, per task, where it was asked.
+        let scores = x["score_per_task"].as_array().unwrap();
+        let asked = x["method"] == "rerank";
+        assert!(
+            scores.len() == 5 && scores.iter().all(|v| v.is_f64() == asked && v.is_null() != asked),
+            "{x}"
+        );
     }
 
     for png in ["n-sweep.png", "training.png"] {
