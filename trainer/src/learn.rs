@@ -388,9 +388,12 @@ fn plot_sweep(cfg: &LearnConfig, r: &Results) -> Result<()> {
         })
     })
     .collect();
+    let seeds: Vec<String> = cfg.seeds.iter().map(u64::to_string).collect();
     let title = format!(
-        "{}: success against N (last checkpoint, {} episodes per task, seeds {:?})",
-        cfg.env, cfg.sweep_episodes, cfg.seeds
+        "{}: success against N (last checkpoint, {} episodes per task, seeds {})",
+        cfg.env,
+        cfg.sweep_episodes,
+        seeds.join(", ")
     );
     plot::success_against_n(&cfg.out.join("n-sweep.png"), &title, &lines, &levels)
 }
@@ -679,13 +682,12 @@ fn evaluate(cfg: &LearnConfig, j: &Job, bundle: &Path, lane: usize) -> Result<Ev
     if let Some(dir) = log.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    let _server = Served(
+    let _server = Served::spawn(
         serve
             .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&log)?)
-            .spawn()
-            .with_context(|| format!("starting {}", cfg.edge_bin.display()))?,
-    );
+            .stderr(std::fs::File::create(&log)?),
+    )
+    .with_context(|| format!("starting {}", cfg.edge_bin.display()))?;
     let out = Command::new(&cfg.python)
         .arg(&cfg.eval_script)
         .args(["--env", &cfg.env, "--service", &service])

@@ -26,6 +26,8 @@ pub struct Level {
 
 const FONT: &str = "sans-serif";
 const SIZE: (u32, u32) = (900, 560);
+/// Title size: a title of about 100 characters fits the width.
+const TITLE: u32 = 17;
 
 fn register_font() -> Result<()> {
     static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
@@ -52,7 +54,7 @@ pub fn success_against_n(path: &Path, title: &str, lines: &[Line], levels: &[Lev
         .flat_map(|l| l.points.iter().map(|p| p.0.log2()));
     let (lo, hi) = xs.fold((0.0f64, 1.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 22))
+        .caption(title, (FONT, TITLE))
         .margin(16)
         .x_label_area_size(44)
         .y_label_area_size(56)
@@ -111,7 +113,9 @@ pub fn curves(path: &Path, title: &str, panels: &[(String, Vec<Line>)]) -> Resul
     let width = 360 * panels.len().max(1) as u32;
     let root = BitMapBackend::new(path, (width, 420)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let root = root.titled(title, (FONT, 22)).map_err(|e| anyhow!("{e}"))?;
+    let root = root
+        .titled(title, (FONT, TITLE))
+        .map_err(|e| anyhow!("{e}"))?;
     for (area, (name, lines)) in root
         .split_evenly((1, panels.len().max(1)))
         .iter()

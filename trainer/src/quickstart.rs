@@ -218,13 +218,12 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     let _servers = services
         .iter()
         .map(|name| {
-            let child = Command::new(&cfg.edge_bin)
+            let mut serve = Command::new(&cfg.edge_bin);
+            serve
                 .args(["serve", "--bundle"])
                 .arg(&bundle_dir)
-                .args(["--service", name])
-                .spawn();
-            child
-                .map(Served)
+                .args(["--service", name]);
+            Served::spawn(&mut serve)
                 .with_context(|| format!("starting {}", cfg.edge_bin.display()))
         })
         .collect::<Result<Vec<_>>>()?;

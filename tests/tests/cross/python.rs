@@ -294,7 +294,10 @@ fn bench_learn_writes_its_results_and_resumes() {
         let scores = x["score_per_task"].as_array().unwrap();
         let asked = x["method"] == "rerank";
         assert!(
-            scores.len() == 5 && scores.iter().all(|v| v.is_f64() == asked && v.is_null() != asked),
+            scores.len() == 5
+                && scores
+                    .iter()
+                    .all(|v| v.is_f64() == asked && v.is_null() != asked),
             "{x}"
         );
     }
