@@ -17,7 +17,8 @@ PUBLISHED = {
     "cube-single-play-v0": "GCIQL 68",
 }
 
-CRITICS = ["iql", "transitive", "q-learning"]
+# results.json's critic names, with the table's names for them.
+CRITICS = {"iql": "IQL", "transitive": "transitive", "q-learning": "Q-learning"}
 
 
 def pct(row):
@@ -30,7 +31,7 @@ def main():
     args = p.parse_args()
     runs = [json.load(open(f)) for f in args.results]
 
-    print("| environment | seeds | FM-BC (N = 1) | random among 16 | " + " | ".join(f"BC + {c} (best N)" for c in CRITICS) + " | published (OGBench) |")
+    print("| environment | seeds | FM-BC (N = 1) | random among 16 | " + " | ".join(f"BC + {name} (best N)" for name in CRITICS.values()) + " | published (OGBench) |")
     print("| --- " * (5 + len(CRITICS)) + "|")
     for r in runs:
         table = [x for x in r["rows"] if not x["sweep"]]
