@@ -372,13 +372,21 @@ fn sighup_swaps_in_a_valid_bundle_without_dropping_a_request_and_refuses_a_corru
         eprintln!("{said}: {:?}", t.elapsed());
         assert!(line.contains(said), "{line}");
     };
-    // A 1 kHz loop that runs through both swaps, then returns what it saw.
+    // A 1 kHz loop that runs through both swaps (until 100 calls after the
+    // second, however long a loaded machine takes to reload), then returns
+    // what it saw.
+    let swapped = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let looped = {
         let service = service.clone();
+        let swapped = swapped.clone();
         std::thread::spawn(move || {
             let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
             let (mut held, mut actions) = (0, Vec::new());
-            for _ in 0..600 {
+            let mut after = 0;
+            while after < 100 {
+                if swapped.load(std::sync::atomic::Ordering::Relaxed) {
+                    after += 1;
+                }
                 let s = ctl.act(&[4.0, 4.0], &[16.0, 12.0], 8, 7, Duration::from_millis(100));
                 if s.source != Source::Fresh {
                     eprintln!("call {}: {:?}", actions.len(), s.source);
@@ -403,6 +411,7 @@ fn sighup_swaps_in_a_valid_bundle_without_dropping_a_request_and_refuses_a_corru
         std::fs::copy(&path, served.path().join(path.file_name().unwrap())).unwrap();
     }
     hup("reloaded", &mut err);
+    swapped.store(true, std::sync::atomic::Ordering::Relaxed);
     let (held, actions) = looped.join().unwrap();
     assert_eq!(held, 0, "no request dropped or held across the swaps");
     // Same request throughout: one action before the swap, another after.
