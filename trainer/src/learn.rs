@@ -10,7 +10,9 @@
 //!
 //! A training whose run directory holds its last checkpoint is not run
 //! again, nor is an evaluation whose result file exists: an interrupted
-//! sweep resumes where it stopped (a training cut short starts over).
+//! sweep resumes where it stopped (a training cut short starts over). A seed
+//! is trained only when an evaluation it owes has no file, so results kept
+//! without their checkpoints (as `results/` keeps them in git) still resume.
 //! Besides `results.json` it draws `n-sweep.png` (success against N) and
 //! `training.png` (each network's loss).
 

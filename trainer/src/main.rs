@@ -341,7 +341,8 @@ enum BenchCmd {
     /// decision asked of a `dpx-edge serve` process by
     /// python/ogbench_eval.py, two evaluations at a time. Finished trainings
     /// and evaluations are kept in --out and not run again, so an
-    /// interrupted run resumes. Writes OUT/results.json, OUT/n-sweep.png
+    /// interrupted run resumes; a seed whose evaluations are all on file is
+    /// not trained at all. Writes OUT/results.json, OUT/n-sweep.png
     /// (success against N) and OUT/training.png (each network's loss).
     Learn {
         /// OGBench environment (e.g. pointmaze-medium-navigate-v0,
