@@ -9,8 +9,7 @@ network's training cost.
 import argparse
 import json
 
-# OGBench's paper, Table 2 (success %, 8 seeds): the numbers published for
-# the environments dpx runs; a dash where the paper has no such method.
+# OGBench's published success (%, 8 seeds) for the environments dpx runs.
 PUBLISHED = {
     "pointmaze-medium-navigate-v0": "GCBC 9, GCIQL 53, QRL 82, HIQL 79",
     "puzzle-3x3-play-v0": "GCIQL 95",
