@@ -17,9 +17,9 @@ the last row of each with terminals = 1. OGBench publishes 1000 episodes x
 
 Each episode is drawn from its own seed (derived from --seed and its index),
 so the file is the same whatever --workers is. MuJoCo dominates the time:
-about 190 rows/s per core of this 2-core machine (either environment), so
-about 90 minutes for the full 1000 x 1001 rows on one worker and about 45 on
-two. The rate is printed as it goes.
+190 to 360 rows/s per worker on the 2-core machines it was measured on, so
+the full 1000 x 1001 rows take 47 to 90 minutes on one worker, about half
+that on two. The rate is printed as it goes.
 """
 import argparse
 import multiprocessing

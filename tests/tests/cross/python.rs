@@ -293,13 +293,8 @@ fn bench_learn_writes_its_results_and_resumes() {
         // The critic's value of the executed pick, per task, where it was asked.
         let scores = x["score_per_task"].as_array().unwrap();
         let asked = x["method"] == "rerank";
-        assert!(
-            scores.len() == 5
-                && scores
-                    .iter()
-                    .all(|v| v.is_f64() == asked && v.is_null() != asked),
-            "{x}"
-        );
+        let expected = |v: &serde_json::Value| if asked { v.is_f64() } else { v.is_null() };
+        assert!(scores.len() == 5 && scores.iter().all(expected), "{x}");
     }
 
     for png in ["n-sweep.png", "training.png"] {
