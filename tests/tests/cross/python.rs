@@ -176,7 +176,51 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
             steps > 0 && held * 10 <= steps,
             "{env}: {held} of {steps} steps held"
         );
+        if env.starts_with("pointmaze") {
+            critic_field_covers_the_maze(&root, &service);
+        }
     }
+}
+
+/// `scripts/critic_field.py` asks the service about every free cell of the
+/// maze, and only those: a value and a direction there, none on walls.
+fn critic_field_covers_the_maze(root: &Path, service: &str) {
+    let out = python(
+        &root.join("scripts/critic_field.py"),
+        &["--service", service, "--task", "4", "--n", "4", "--json"],
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let (score, pick) = (
+        r["score"].as_array().unwrap(),
+        r["pick"].as_array().unwrap(),
+    );
+    // OGBench's medium maze: 8 x 8 cells, 1 a wall.
+    let maze = [
+        "11111111", "10011001", "10010001", "11000111", "10010001", "10100101", "10001001",
+        "11111111",
+    ];
+    assert_eq!(score.len(), maze.len(), "{r}");
+    for (i, walls) in maze.iter().enumerate() {
+        for (j, wall) in walls.chars().enumerate() {
+            let (s, p) = (&score[i][j], &pick[i][j]);
+            if wall == '1' {
+                assert!(s.is_null() && p.is_null(), "wall ({i},{j}): {s} {p}");
+            } else {
+                assert!(
+                    s.as_f64().is_some_and(f64::is_finite),
+                    "cell ({i},{j}): {s}"
+                );
+                assert!(
+                    ["<", ">", "^", "v"].contains(&p.as_str().unwrap()),
+                    "({i},{j}): {p}"
+                );
+            }
+        }
+    }
+    assert_eq!(
+        (&r["start_ij"], &r["goal_ij"]),
+        (&serde_json::json!([6, 5]), &serde_json::json!([6, 1]))
+    );
 }
 
 /// A proposer and transitive critic trained for a few steps on `data`,

@@ -1,0 +1,92 @@
+#!/usr/bin/env python3
+"""The critic's value field of a served pointmaze bundle: for one task's
+goal, asks `dpx-edge serve --service NAME` for a decision at the centre of
+every free cell of the maze and prints, per cell, the critic's value of the
+best of N proposer candidates (the `score` of the answer) and the direction
+of that pick, as two maps side by side.
+
+Where the field has a local maximum that is not the goal (a cell rated
+higher than every cell it opens onto), greedy reranking holds the agent
+there: that is how a critic fails a task whose way round is long.
+
+  dpx-edge serve --bundle DIR --service field &
+  python3 scripts/critic_field.py --service field --task 4
+
+The score's scale depends on the critic (a logit of gamma^distance for the
+transitive critic, a value in steps for IQL and Q-learning); only its order
+between cells matters here. --json prints the same as one JSON object.
+"""
+import argparse
+import json
+import math
+import os
+import sys
+
+import numpy as np
+import ogbench
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
+from dpx_client import DpxClient, Status  # noqa: E402
+
+# The pick's direction, by the angle of its (dx, dy): x grows with the
+# column, y with the row, so rows are printed top to bottom.
+ARROWS = [">", "v", "<", "^"]
+
+
+def field(client, maze, ij_to_xy, goal, n):
+    """Per cell (row, column): (score, arrow), or None for a wall."""
+    cells = []
+    for i, row in enumerate(maze):
+        out = []
+        for j, wall in enumerate(row):
+            if wall:
+                out.append(None)
+                continue
+            obs = np.array(ij_to_xy((i, j)), dtype=np.float32)
+            r = client.decide(obs, goal, n=n, select=0, noise_key=i * len(row) + j)
+            if r.status not in (Status.OK, Status.LATE):
+                raise RuntimeError(f"cell ({i},{j}): the service answered {Status(r.status).name}")
+            dx, dy = r.action[0], r.action[1]
+            quarter = round(math.atan2(dy, dx) / (math.pi / 2)) % 4
+            out.append((float(r.score), ARROWS[quarter]))
+        cells.append(out)
+    return cells
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--service", required=True, help="the name `dpx-edge serve --service` was given")
+    p.add_argument("--env", default="pointmaze-medium-navigate-v0", help="an OGBench pointmaze environment")
+    p.add_argument("--task", type=int, default=4, help="whose goal (1 to 5)")
+    p.add_argument("--n", type=int, default=32, help="candidates per decision")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args()
+
+    env = ogbench.make_env_and_datasets(args.env, env_only=True).unwrapped
+    task = env.task_infos[args.task - 1]
+    goal = np.array(task["goal_xy"], dtype=np.float32)
+    cells = field(DpxClient(args.service), env.maze_map, env.ij_to_xy, goal, args.n)
+    if args.json:
+        json.dump(
+            {
+                "env": args.env,
+                "task": args.task,
+                "start_ij": list(task["init_ij"]),
+                "goal_ij": list(task["goal_ij"]),
+                "n": args.n,
+                "score": [[c and c[0] for c in row] for row in cells],
+                "pick": [[c and c[1] for c in row] for row in cells],
+            },
+            sys.stdout,
+        )
+        print()
+        return
+    print(f"{args.env} task {args.task}: start {task['init_ij']}, goal {task['goal_ij']}; best of N = {args.n}")
+    for row in cells:
+        scores = "".join("    ##" if c is None else f"{c[0]:6.1f}" for c in row)
+        picks = "".join(" #" if c is None else " " + c[1] for c in row)
+        print(scores, "   ", picks)
+
+
+if __name__ == "__main__":
+    main()
