@@ -95,12 +95,24 @@ pub fn success_against_n(path: &Path, title: &str, lines: &[Line], levels: &[Lev
             .label(&level.label)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
     }
+    // The legend goes in the half of the plot where the data is not.
+    let ys: Vec<f64> = lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|p| p.1))
+        .chain(levels.iter().map(|l| l.y))
+        .collect();
+    let mean_y = ys.iter().sum::<f64>() / ys.len().max(1) as f64;
+    let corner = if mean_y >= 50.0 {
+        SeriesLabelPosition::LowerRight
+    } else {
+        SeriesLabelPosition::UpperRight
+    };
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font((FONT, 15))
-        .position(SeriesLabelPosition::LowerRight)
+        .position(corner)
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
     root.present().map_err(|e| anyhow!("{e}"))
