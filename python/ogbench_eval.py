@@ -35,11 +35,26 @@ SELECT = {"critic": 0, "random": 1}
 Episode = collections.namedtuple("Episode", "success steps held latencies scores")
 
 
+def seedable_action_space(env):
+    """Makes `env.unwrapped.action_space` one space that `reset_seeded` can
+    seed. OGBench's manipulation environments settle each goal scene with a
+    few `self.action_space.sample()` steps, and their `action_space` is a
+    property that builds a new, unseeded space on every access: without this
+    the goal observation's arm pose differs on every reset."""
+    base = env.unwrapped
+    if isinstance(getattr(type(base), "action_space", None), property):
+        space = base.action_space
+        base.__class__ = type(type(base).__name__, (type(base),), {"action_space": property(lambda self: space)})
+    return env
+
+
 def run_episode(env, client, task, seed, n, select, deadline_s, key_base):
     """One episode of `task`, as an `Episode`."""
     # OGBench's maze draws its start and goal noise from numpy's global
-    # generator, not from the env's seeded one: seed both, or runs differ.
+    # generator, not from the env's seeded one; the manipulation
+    # environments' goal scenes come from the action space's: seed all.
     np.random.seed(seed)
+    env.unwrapped.action_space.seed(seed)
     obs, info = env.reset(seed=seed, options=dict(task_id=task))
     goal = info["goal"]
     action = np.zeros(env.action_space.shape, dtype=np.float32)
@@ -79,7 +94,7 @@ def main():
     p.add_argument("--progress", action="store_true", help="one line per episode on stderr")
     args = p.parse_args()
 
-    env = ogbench.make_env_and_datasets(args.env, env_only=True)
+    env = seedable_action_space(ogbench.make_env_and_datasets(args.env, env_only=True))
     client = DpxClient(args.service, spin=args.spin)
     tasks = [int(t) for t in args.tasks.split(",")]
     per_task, score_per_task, held, steps, latencies = [], [], 0, 0, []

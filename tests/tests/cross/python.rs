@@ -152,22 +152,29 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
         tiny_policy(&data, &file, &bundle, env);
         let service = unique_service("ogbench-eval");
         let _server = serve_with(&bundle, &service, &["--backend", "native-f32"]);
-        let out = python(
-            &root.join("python/ogbench_eval.py"),
-            &[
-                "--env",
-                env,
-                "--service",
-                &service,
-                "--tasks",
-                "1",
-                "--episodes",
-                "1",
-                "--n",
-                "4",
-            ],
-        );
+        let eval_args = [
+            "--env",
+            env,
+            "--service",
+            &service,
+            "--tasks",
+            "1",
+            "--episodes",
+            "1",
+            "--n",
+            "4",
+        ];
+        let out = python(&root.join("python/ogbench_eval.py"), &eval_args);
         let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        // Seeded episodes: the same starts and goals (the manipulation
+        // environments' goal scenes included), so the same decisions and steps.
+        let again = python(&root.join("python/ogbench_eval.py"), &eval_args);
+        let again: serde_json::Value = serde_json::from_slice(&again).unwrap();
+        assert_eq!(
+            (&r["steps"], &r["score_per_task"]),
+            (&again["steps"], &again["score_per_task"]),
+            "{env}: the same episode twice"
+        );
         eprintln!("{env}: {r}");
         assert_eq!(r["env"], env);
         assert_eq!(r["per_task"].as_array().map(Vec::len), Some(1), "{r}");
