@@ -36,7 +36,7 @@ Episode = collections.namedtuple("Episode", "success steps held latencies scores
 
 
 def seedable_action_space(env):
-    """Makes `env.unwrapped.action_space` one space that `reset_seeded` can
+    """Makes `env.unwrapped.action_space` one space that `run_episode` can
     seed. OGBench's manipulation environments settle each goal scene with a
     few `self.action_space.sample()` steps, and their `action_space` is a
     property that builds a new, unseeded space on every access: without this
