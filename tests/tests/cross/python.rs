@@ -6,6 +6,7 @@
 use dpx_shared::CriticKind;
 use dpx_tests::{serve_with, unique_service};
 use dpx_trainer::data::Dataset;
+use dpx_trainer::env::PointMaze;
 use dpx_trainer::export::{export, ExportOptions};
 use dpx_trainer::learn::{self, LearnConfig};
 use dpx_trainer::train::critic::CriticConfig;
@@ -201,16 +202,14 @@ fn critic_field_covers_the_maze(root: &Path, service: &str) {
         r["score"].as_array().unwrap(),
         r["pick"].as_array().unwrap(),
     );
-    // OGBench's medium maze: 8 x 8 cells, 1 a wall.
-    let maze = [
-        "11111111", "10011001", "10010001", "11000111", "10010001", "10100101", "10001001",
-        "11111111",
-    ];
-    assert_eq!(score.len(), maze.len(), "{r}");
-    for (i, walls) in maze.iter().enumerate() {
-        for (j, wall) in walls.chars().enumerate() {
-            let (s, p) = (&score[i][j], &pick[i][j]);
-            if wall == '1' {
+    // The built-in maze is OGBench's medium maze, cell for cell.
+    let maze = PointMaze::new("pointmaze-medium").unwrap();
+    assert_eq!(score.len(), 8, "{r}");
+    for (i, (scores, picks)) in score.iter().zip(pick).enumerate() {
+        let (scores, picks) = (scores.as_array().unwrap(), picks.as_array().unwrap());
+        assert_eq!(scores.len(), 8, "row {i}: {r}");
+        for (j, (s, p)) in scores.iter().zip(picks).enumerate() {
+            if maze.is_wall((i, j)) {
                 assert!(s.is_null() && p.is_null(), "wall ({i},{j}): {s} {p}");
             } else {
                 assert!(
