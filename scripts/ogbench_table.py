@@ -51,7 +51,12 @@ def main():
         b = r["budget"]
         for name, sps in b["steps_per_s"].items():
             proposer = name == "proposer"
-            steps = b["proposer_steps"] if proposer else b["critic_steps"]
+            if proposer:
+                steps = b["proposer_steps"]
+            elif isinstance(b["critic_steps"], dict):
+                steps = b["critic_steps"][name]
+            else:  # results.json from before each critic had its own steps
+                steps = b["critic_steps"]
             hidden = b["proposer_hidden"] if proposer else b["critic_hidden"]
             width = " x ".join(map(str, hidden))
             label = name

@@ -45,15 +45,15 @@ pub struct LearnConfig {
     pub out: PathBuf,
     /// Seeds of training and evaluation.
     pub seeds: Vec<u64>,
-    /// Critics, each with its settings.
-    pub critics: Vec<CriticConfig>,
+    /// Critics, each with its settings and its steps.
+    pub critics: Vec<LearnCritic>,
     /// N of the sweep (1 is BC).
     pub ns: Vec<usize>,
     /// N of random selection.
     pub random_n: usize,
     /// Proposer training (its seed is replaced by each seed).
     pub proposer: RunConfig,
-    /// Critic training (likewise); its steps must be a multiple of 10.
+    /// Critic training (likewise; its steps are each critic's own).
     pub critic: RunConfig,
     /// Episodes per task of the table's rows, BC and random.
     pub episodes: usize,
@@ -65,6 +65,17 @@ pub struct LearnConfig {
     pub python: PathBuf,
     /// `python/ogbench_eval.py`.
     pub eval_script: PathBuf,
+}
+
+/// A critic of the sweep.
+#[derive(Debug, Clone)]
+pub struct LearnCritic {
+    /// Its settings.
+    pub config: CriticConfig,
+    /// Its training steps, a multiple of 10 (checkpoints at 80, 90 and 100%):
+    /// the cheap critics can afford more within the same wall time, since the
+    /// two training lanes need not finish together.
+    pub steps: u64,
 }
 
 /// `results.json`.
@@ -87,8 +98,8 @@ pub struct LearnBudget {
     pub proposer_steps: u64,
     /// Proposer hidden widths.
     pub proposer_hidden: Vec<usize>,
-    /// Critic steps.
-    pub critic_steps: u64,
+    /// Per critic, its training steps.
+    pub critic_steps: BTreeMap<String, u64>,
     /// Critic hidden widths.
     pub critic_hidden: Vec<usize>,
     /// Batch size.
@@ -147,7 +158,7 @@ struct Evaluation {
 /// One evaluation to run (or to read back): seed `seed`'s proposer with
 /// `critic` at fraction `at` of its training.
 struct Job<'a> {
-    critic: &'a CriticConfig,
+    critic: &'a LearnCritic,
     at: f64,
     n: usize,
     select: &'static str,
@@ -164,22 +175,58 @@ fn critic_name(kind: CriticKind) -> &'static str {
     }
 }
 
+/// A critic's steps from `--critic-steps`' items: its own `KIND=COUNT` if
+/// one is given, else the last bare count.
+pub fn steps_of(specs: &[String], kind: CriticKind) -> Result<u64> {
+    let kinds = [
+        CriticKind::Transitive,
+        CriticKind::Iql,
+        CriticKind::QLearning,
+    ];
+    let mut steps = None;
+    for spec in specs {
+        let (named, count) = match spec.split_once('=') {
+            Some((name, count)) => {
+                let named = kinds
+                    .into_iter()
+                    .find(|&k| critic_name(k) == name.trim())
+                    .with_context(|| {
+                        let names = kinds.map(critic_name).join(", ");
+                        format!("critic steps {spec:?}: no critic {name:?} (critics: {names})")
+                    })?;
+                (Some(named), count)
+            }
+            None => (None, spec.as_str()),
+        };
+        let count: u64 = count
+            .trim()
+            .parse()
+            .with_context(|| format!("critic steps {spec:?}: the count must be a whole number"))?;
+        match named {
+            Some(k) if k == kind => return Ok(count),
+            Some(_) => {}
+            None => steps = Some(count),
+        }
+    }
+    steps.with_context(|| format!("critic steps give no count for the {} critic", critic_name(kind)))
+}
+
 /// Runs the whole sweep and writes `results.json` into `cfg.out`.
 pub fn run(cfg: &LearnConfig) -> Result<Results> {
     ensure!(!cfg.seeds.is_empty(), "give at least one seed");
     ensure!(!cfg.critics.is_empty(), "give at least one critic");
     for (i, c) in cfg.critics.iter().enumerate() {
+        let name = critic_name(c.config.kind);
         ensure!(
-            cfg.critics[..i].iter().all(|d| d.kind != c.kind),
-            "the {} critic is named twice",
-            critic_name(c.kind)
+            cfg.critics[..i].iter().all(|d| d.config.kind != c.config.kind),
+            "the {name} critic is named twice"
+        );
+        ensure!(
+            c.steps >= 10 && c.steps % 10 == 0,
+            "the {name} critic's steps must be a positive multiple of 10 (checkpoints at 80, 90 and 100%), got {}",
+            c.steps
         );
     }
-    ensure!(
-        cfg.critic.steps >= 10 && cfg.critic.steps % 10 == 0,
-        "critic steps must be a positive multiple of 10 (checkpoints at 80, 90 and 100%), got {}",
-        cfg.critic.steps
-    );
     let max_n = dpx_shared::wire::MAX_N;
     ensure!(
         cfg.ns
@@ -224,13 +271,13 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
     let mut sweeps = Vec::new();
     for c in &cfg.critics {
         for &n in cfg.ns.iter().filter(|&&n| n > 1) {
-            let name = format!("sweep-{}-n{n}.json", critic_name(c.kind));
+            let name = format!("sweep-{}-n{n}.json", critic_name(c.config.kind));
             let jobs = cfg
                 .seeds
                 .iter()
                 .map(|&seed| job(cfg, seed, c, 1.0, n, "critic", cfg.sweep_episodes, &name))
                 .collect::<Vec<_>>();
-            sweeps.push((c.kind, n, jobs));
+            sweeps.push((c.config.kind, n, jobs));
         }
     }
     let mut first_stage: Vec<&Job> = bc.iter().chain(&random).collect();
@@ -281,7 +328,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         let c = cfg
             .critics
             .iter()
-            .find(|c| c.kind == kind)
+            .find(|c| c.config.kind == kind)
             .expect("a swept critic");
         let per_seed: Vec<Vec<Job>> = cfg
             .seeds
@@ -328,14 +375,18 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         budget: LearnBudget {
             proposer_steps: cfg.proposer.steps,
             proposer_hidden: cfg.proposer.hidden.clone(),
-            critic_steps: cfg.critic.steps,
+            critic_steps: cfg
+                .critics
+                .iter()
+                .map(|c| (critic_name(c.config.kind).to_string(), c.steps))
+                .collect(),
             critic_hidden: cfg.critic.hidden.clone(),
             batch: cfg.critic.batch,
             backup_candidates: cfg
                 .critics
                 .iter()
-                .find(|c| c.kind == CriticKind::QLearning)
-                .map(|c| c.backup_candidates),
+                .find(|c| c.config.kind == CriticKind::QLearning)
+                .map(|c| c.config.backup_candidates),
             engine: cfg.critic.engine.describe(),
             steps_per_s,
             train_seconds,
@@ -360,7 +411,7 @@ fn plot_sweep(cfg: &LearnConfig, r: &Results) -> Result<()> {
         .critics
         .iter()
         .map(|c| {
-            let name = critic_name(c.kind);
+            let name = critic_name(c.config.kind);
             let mut points: Vec<(f64, f64)> = bc
                 .filter(|_| cfg.ns.contains(&1))
                 .map(|b| (1.0, 100.0 * b.success_mean))
@@ -408,7 +459,7 @@ fn plot_training(cfg: &LearnConfig) -> Result<()> {
         "flow_loss",
     )];
     for c in &cfg.critics {
-        let name = critic_name(c.kind);
+        let name = critic_name(c.config.kind);
         runs.push((
             format!("{name} critic (loss)"),
             PathBuf::from(format!("critic-{name}")),
@@ -455,7 +506,7 @@ const TIMING: &str = "timing.json";
 fn timings(cfg: &LearnConfig) -> Result<(BTreeMap<String, f64>, BTreeMap<String, f64>)> {
     let mut names = vec![("proposer".to_string(), PathBuf::from("proposer"))];
     for c in &cfg.critics {
-        let name = critic_name(c.kind);
+        let name = critic_name(c.config.kind);
         names.push((name.into(), PathBuf::from(format!("critic-{name}"))));
     }
     let (mut speed, mut seconds) = (BTreeMap::new(), BTreeMap::new());
@@ -497,11 +548,6 @@ fn train_seed(cfg: &LearnConfig, data: &Dataset, source: &DataSource, seed: u64)
         seed,
         ..cfg.proposer.clone()
     };
-    let ccfg = RunConfig {
-        seed,
-        checkpoint_every: cfg.critic.steps / 10,
-        ..cfg.critic.clone()
-    };
     let pdir = seed_dir(cfg, seed).join("proposer");
     // Trains into `dir` and records how long it took.
     let timed =
@@ -515,19 +561,26 @@ fn train_seed(cfg: &LearnConfig, data: &Dataset, source: &DataSource, seed: u64)
             std::fs::write(dir.join(TIMING), serde_json::to_string(&t)?)?;
             Ok(c)
         };
-    let critic = |c: &CriticConfig, proposer: Option<&Checkpoint>| -> Result<()> {
-        let dir = critic_dir(cfg, seed, c.kind);
-        if finished(&dir, ccfg.steps).is_some() {
+    let critic = |c: &LearnCritic, proposer: Option<&Checkpoint>| -> Result<()> {
+        let dir = critic_dir(cfg, seed, c.config.kind);
+        if finished(&dir, c.steps).is_some() {
             return Ok(());
         }
-        let train = || train::critic::train(data, source, &ccfg, c, proposer, &dir, Some(&multi));
-        timed(&train, ccfg.steps, &dir)?;
+        let run = RunConfig {
+            seed,
+            steps: c.steps,
+            checkpoint_every: c.steps / 10,
+            ..cfg.critic.clone()
+        };
+        let train =
+            || train::critic::train(data, source, &run, &c.config, proposer, &dir, Some(&multi));
+        timed(&train, c.steps, &dir)?;
         Ok(())
     };
-    let (needs_proposer, apart): (Vec<&CriticConfig>, Vec<&CriticConfig>) = cfg
+    let (needs_proposer, apart): (Vec<&LearnCritic>, Vec<&LearnCritic>) = cfg
         .critics
         .iter()
-        .partition(|c| c.kind == CriticKind::QLearning);
+        .partition(|c| c.config.kind == CriticKind::QLearning);
     // Two lanes, one per core: the proposer then the critics that back up
     // through it; the other critics on the other lane.
     std::thread::scope(|s| -> Result<()> {
@@ -558,21 +611,21 @@ fn bundle(
     data: &Dataset,
     source: &DataSource,
     seed: u64,
-    c: &CriticConfig,
+    c: &LearnCritic,
     f: f64,
 ) -> Result<PathBuf> {
-    let step = (f * cfg.critic.steps as f64).round() as u64;
-    let dir = seed_dir(cfg, seed).join(format!("bundle-{}-{step}", critic_name(c.kind)));
+    let step = (f * c.steps as f64).round() as u64;
+    let dir = seed_dir(cfg, seed).join(format!("bundle-{}-{step}", critic_name(c.config.kind)));
     if dir.join("manifest.json").exists() {
         return Ok(dir);
     }
     let proposer = Checkpoint::load(&seed_dir(cfg, seed).join("proposer"))?;
-    let ckpt = critic_dir(cfg, seed, c.kind).join(format!("checkpoint-{step}.postcard"));
+    let ckpt = critic_dir(cfg, seed, c.config.kind).join(format!("checkpoint-{step}.postcard"));
     let critic = Checkpoint::load(&ckpt)?;
     let opts = ExportOptions {
         env: cfg.env.clone(),
         default_n: cfg.random_n as u32,
-        flow_steps: c.flow_steps as u32,
+        flow_steps: c.config.flow_steps as u32,
         noise_seed: seed,
     };
     let calibration =
@@ -585,7 +638,7 @@ fn bundle(
 fn job<'a>(
     cfg: &LearnConfig,
     seed: u64,
-    critic: &'a CriticConfig,
+    critic: &'a LearnCritic,
     at: f64,
     n: usize,
     select: &'static str,
@@ -794,4 +847,32 @@ pub fn table(r: &Results) -> String {
         );
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn specs(s: &str) -> Vec<String> {
+        s.split(',').map(String::from).collect()
+    }
+
+    #[test]
+    fn critic_steps_take_a_count_for_all_and_one_per_critic() {
+        let s = specs("32000,transitive=128000");
+        assert_eq!(steps_of(&s, CriticKind::Transitive).unwrap(), 128_000);
+        assert_eq!(steps_of(&s, CriticKind::Iql).unwrap(), 32_000);
+        // A critic's own count wins wherever it stands; the last bare count is the rest's.
+        let s = specs("q-learning=20,10,40");
+        assert_eq!(steps_of(&s, CriticKind::QLearning).unwrap(), 20);
+        assert_eq!(steps_of(&s, CriticKind::Iql).unwrap(), 40);
+    }
+
+    #[test]
+    fn critic_steps_refuse_what_they_cannot_read() {
+        let err = |s: &str, k| steps_of(&specs(s), k).unwrap_err().to_string();
+        assert!(err("iql=10", CriticKind::Transitive).contains("no count for the transitive"));
+        assert!(err("sarsa=10", CriticKind::Iql).contains("no critic \"sarsa\""));
+        assert!(err("iql=ten", CriticKind::Iql).contains("whole number"));
+    }
 }

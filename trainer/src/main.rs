@@ -378,9 +378,10 @@ enum BenchCmd {
         /// Proposer hidden widths.
         #[arg(long, value_delimiter = ',', default_value = "256,256,256")]
         proposer_hidden: Vec<usize>,
-        /// Critic steps (a multiple of 10).
-        #[arg(long, default_value_t = 32_000)]
-        critic_steps: u64,
+        /// Critic steps, each a multiple of 10: a count for every critic,
+        /// KIND=COUNT for one (e.g. 32000,transitive=128000).
+        #[arg(long, value_delimiter = ',', default_value = "32000")]
+        critic_steps: Vec<String>,
         /// Critic hidden widths.
         #[arg(long, value_delimiter = ',', default_value = "256,256,256")]
         critic_hidden: Vec<usize>,
@@ -871,7 +872,10 @@ fn main() -> Result<()> {
                         // The quickstart's mixture, which measured better than the method's default.
                         cfg.goals = parse_goals(QUICK_CRITIC_GOALS)?;
                     }
-                    Ok(cfg)
+                    Ok(learn::LearnCritic {
+                        steps: learn::steps_of(&critic_steps, cfg.kind)?,
+                        config: cfg,
+                    })
                 })
                 .collect::<Result<Vec<_>>>()?;
             let cfg = learn::LearnConfig {
@@ -883,7 +887,8 @@ fn main() -> Result<()> {
                 ns: n,
                 random_n,
                 proposer: run(proposer_steps, proposer_hidden),
-                critic: run(critic_steps, critic_hidden),
+                // Each critic's steps replace these.
+                critic: run(0, critic_hidden),
                 episodes,
                 sweep_episodes,
                 edge_bin: quickstart::edge_binary_beside_self(),

@@ -8,7 +8,7 @@ use dpx_tests::{serve_with, unique_service};
 use dpx_trainer::data::Dataset;
 use dpx_trainer::env::PointMaze;
 use dpx_trainer::export::{export, ExportOptions};
-use dpx_trainer::learn::{self, LearnConfig};
+use dpx_trainer::learn::{self, LearnConfig, LearnCritic};
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
 use dpx_trainer::train::{self, DataSource, RunConfig};
@@ -280,9 +280,13 @@ fn bench_learn_writes_its_results_and_resumes() {
         data,
         out: dir.path().join("learn"),
         seeds: vec![3],
+        // Transitive gets its own count, as --critic-steps transitive=30 gives it.
         critics: kinds
             .iter()
-            .map(|&k| CriticConfig::default_for(k))
+            .map(|&k| LearnCritic {
+                config: CriticConfig::default_for(k),
+                steps: if k == CriticKind::Transitive { 30 } else { 20 },
+            })
             .collect(),
         ns: vec![1, 2, 4],
         random_n: 4,
@@ -299,12 +303,15 @@ fn bench_learn_writes_its_results_and_resumes() {
     let r: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(r["env"], "cube-single-play-v0");
     assert_eq!(r["seeds"], serde_json::json!([3]));
-    assert_eq!(r["budget"]["critic_steps"], 20);
-    for k in ["proposer", "transitive", "iql", "q-learning"] {
+    assert_eq!(
+        r["budget"]["critic_steps"],
+        serde_json::json!({"transitive": 30, "iql": 20, "q-learning": 20})
+    );
+    for (k, steps) in [("proposer", 20.0), ("transitive", 30.0), ("iql", 20.0), ("q-learning", 20.0)] {
         let sps = r["budget"]["steps_per_s"][k].as_f64().unwrap();
         let seconds = r["budget"]["train_seconds"][k].as_f64().unwrap();
         assert!(
-            sps > 0.0 && (sps * seconds - 20.0).abs() < 1e-6,
+            sps > 0.0 && (sps * seconds - steps).abs() < 1e-6,
             "{k}: {sps}, {seconds}"
         );
     }
