@@ -208,7 +208,12 @@ pub fn steps_of(specs: &[String], kind: CriticKind) -> Result<u64> {
             None => steps = Some(count),
         }
     }
-    steps.with_context(|| format!("critic steps give no count for the {} critic", critic_name(kind)))
+    steps.with_context(|| {
+        format!(
+            "critic steps give no count for the {} critic",
+            critic_name(kind)
+        )
+    })
 }
 
 /// Runs the whole sweep and writes `results.json` into `cfg.out`.
@@ -218,7 +223,9 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
     for (i, c) in cfg.critics.iter().enumerate() {
         let name = critic_name(c.config.kind);
         ensure!(
-            cfg.critics[..i].iter().all(|d| d.config.kind != c.config.kind),
+            cfg.critics[..i]
+                .iter()
+                .all(|d| d.config.kind != c.config.kind),
             "the {name} critic is named twice"
         );
         ensure!(

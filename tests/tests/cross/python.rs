@@ -307,7 +307,12 @@ fn bench_learn_writes_its_results_and_resumes() {
         r["budget"]["critic_steps"],
         serde_json::json!({"transitive": 30, "iql": 20, "q-learning": 20})
     );
-    for (k, steps) in [("proposer", 20.0), ("transitive", 30.0), ("iql", 20.0), ("q-learning", 20.0)] {
+    for (k, steps) in [
+        ("proposer", 20.0),
+        ("transitive", 30.0),
+        ("iql", 20.0),
+        ("q-learning", 20.0),
+    ] {
         let sps = r["budget"]["steps_per_s"][k].as_f64().unwrap();
         let seconds = r["budget"]["train_seconds"][k].as_f64().unwrap();
         assert!(
