@@ -12,6 +12,16 @@ there: that is how a critic fails a task whose way round is long.
   dpx-edge serve --bundle DIR --service field &
   python3 scripts/critic_field.py --service field --task 4
 
+--at I,J looks at one cell instead: many decisions there at N = 2, each
+pick's value grouped by the pick's direction, so that the critic's order of
+the proposer's moves out of that cell shows (the pick of two is the one the
+critic rates higher, so each direction's mean is that of its better draws).
+
+  python3 scripts/critic_field.py --service field --task 4 --at 6,5
+
+With --data FILE.npz (the dataset the bundle was trained on) it also counts
+the dataset's own actions in that cell by the same directions.
+
 The score's scale depends on the critic (a logit of gamma^distance for the
 transitive critic, a value in steps for IQL and Q-learning); only its order
 between cells matters here. --json prints the same as one JSON object.
@@ -46,11 +56,39 @@ def field(client, maze, ij_to_xy, goal, n):
             r = client.decide(obs, goal, n=n, select=0, noise_key=i * len(row) + j)
             if r.status not in (Status.OK, Status.LATE):
                 raise RuntimeError(f"cell ({i},{j}): the service answered {Status(r.status).name}")
-            dx, dy = r.action[0], r.action[1]
-            quarter = round(math.atan2(dy, dx) / (math.pi / 2)) % 4
-            out.append((float(r.score), ARROWS[quarter]))
+            out.append((float(r.score), ARROWS[quarter_of(r.action[0], r.action[1])]))
         cells.append(out)
     return cells
+
+
+def moves_at(client, obs, goal, draws):
+    """Per direction of the pick of N = 2 at `obs`: (count, mean value)."""
+    by = {a: [] for a in ARROWS}
+    for k in range(draws):
+        r = client.decide(obs, goal, n=2, select=0, noise_key=1_000_000 + k)
+        if r.status not in (Status.OK, Status.LATE):
+            raise RuntimeError(f"draw {k}: the service answered {Status(r.status).name}")
+        by[ARROWS[quarter_of(r.action[0], r.action[1])]].append(float(r.score))
+    return {a: (len(v), float(np.mean(v)) if v else None) for a, v in by.items()}
+
+
+def quarter_of(dx, dy):
+    return int(round(math.atan2(dy, dx) / (math.pi / 2))) % 4
+
+
+def dataset_moves_at(path, env, ij):
+    """Per direction: how many of the dataset's actions in cell `ij` point that way."""
+    d = np.load(path)
+    obs, act = d["observations"], d["actions"]
+    x0, y0 = env.ij_to_xy((0, 0))
+    unit = env.ij_to_xy((1, 1))[0] - x0
+    i = np.round((obs[:, 1] - y0) / unit).astype(int)
+    j = np.round((obs[:, 0] - x0) / unit).astype(int)
+    here = act[(i == ij[0]) & (j == ij[1])]
+    counts = {a: 0 for a in ARROWS}
+    for dx, dy in here[:, :2]:
+        counts[ARROWS[quarter_of(dx, dy)]] += 1
+    return counts
 
 
 def main():
@@ -59,12 +97,34 @@ def main():
     p.add_argument("--env", default="pointmaze-medium-navigate-v0", help="an OGBench pointmaze environment")
     p.add_argument("--task", type=int, default=4, help="whose goal (1 to 5)")
     p.add_argument("--n", type=int, default=32, help="candidates per decision")
+    p.add_argument("--at", help="I,J: the critic's order of the moves out of this one cell")
+    p.add_argument("--draws", type=int, default=400, help="decisions at the --at cell")
+    p.add_argument("--data", help="with --at: the dataset, whose actions in that cell are counted too")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
 
     env = ogbench.make_env_and_datasets(args.env, env_only=True).unwrapped
     task = env.task_infos[args.task - 1]
     goal = np.array(task["goal_xy"], dtype=np.float32)
+    if args.at:
+        ij = tuple(int(v) for v in args.at.split(","))
+        obs = np.array(env.ij_to_xy(ij), dtype=np.float32)
+        moves = moves_at(DpxClient(args.service), obs, goal, args.draws)
+        data = dataset_moves_at(args.data, env, ij) if args.data else None
+        if args.json:
+            out = {"env": args.env, "task": args.task, "at": list(ij), "moves": moves}
+            if data:
+                out["dataset_moves"] = data
+            json.dump(out, sys.stdout)
+            print()
+            return
+        print(f"{args.env} task {args.task}: at {ij}, goal {task['goal_ij']}; picks of N = 2 by direction")
+        for a, (count, mean) in moves.items():
+            line = f"  {a}  {count:4d} picks" + (f", mean value {mean:.2f}" if count else "")
+            if data:
+                line += f"   (dataset: {100 * data[a] / max(1, sum(data.values())):.0f}% of its actions here)"
+            print(line)
+        return
     cells = field(DpxClient(args.service), env.maze_map, env.ij_to_xy, goal, args.n)
     if args.json:
         json.dump(

@@ -17,6 +17,7 @@ use dpx_trainer::learn;
 use dpx_trainer::parity;
 use dpx_trainer::quickstart::{self, QuickstartConfig};
 use dpx_trainer::train::engine::{Backend, Engine, Precision};
+use dpx_trainer::train::loss::TransitiveLoss;
 use dpx_trainer::train::Checkpoint;
 use dpx_trainer::train::{self, critic::CriticConfig, DataSource, RunConfig};
 use std::path::PathBuf;
@@ -562,6 +563,23 @@ impl RunArgs {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum TransitiveLossArg {
+    /// TRL's binary cross-entropy against gamma^d.
+    Bce,
+    /// Squared error of log Q against log gamma^d.
+    LogDistance,
+}
+
+impl From<TransitiveLossArg> for TransitiveLoss {
+    fn from(l: TransitiveLossArg) -> Self {
+        match l {
+            TransitiveLossArg::Bce => TransitiveLoss::Bce,
+            TransitiveLossArg::LogDistance => TransitiveLoss::LogDistance,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum CriticArg {
     /// Transitive RL (long horizons without long bootstrap chains).
     Transitive,
@@ -602,6 +620,11 @@ enum TrainCmd {
         /// Transitive critic: exponent lambda of the (1 / (1 + d))^lambda weight.
         #[arg(long)]
         distance_lambda: Option<f64>,
+        /// Transitive critic: what its fit to the target measures. bce is
+        /// TRL's; log-distance weighs every step of distance the same, so
+        /// far pairs are told apart as well as near ones.
+        #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
+        transitive_loss: TransitiveLossArg,
         /// Expectile (transitive: upward weight; IQL: V expectile).
         #[arg(long)]
         expectile: Option<f64>,
@@ -696,6 +719,7 @@ fn main() -> Result<()> {
             kind,
             goals,
             distance_lambda,
+            transitive_loss,
             expectile,
             ensemble,
             first_layer_scale,
@@ -711,6 +735,7 @@ fn main() -> Result<()> {
                 })?;
             }
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
+            ccfg.transitive_loss = transitive_loss.into();
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             ccfg.ensemble = ensemble;
             ccfg.first_layer_scale = first_layer_scale;

@@ -15,7 +15,7 @@
 use super::backup::{CandidateBank, QBatch, BANK_BATCHES, REUSE};
 use super::batch::{IqlBatch, TransitiveBatch};
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
-use super::loss::{self, TransitiveWeights};
+use super::loss::{self, TransitiveLoss, TransitiveWeights};
 use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
 use crate::data::sampler::{GoalMix, Sampler};
 use crate::data::Dataset;
@@ -37,6 +37,9 @@ pub struct CriticConfig {
     pub expectile: f64,
     /// TRL's distance weighting exponent lambda.
     pub distance_lambda: f64,
+    /// What the transitive critic's fit to its target measures.
+    #[serde(default)]
+    pub transitive_loss: TransitiveLoss,
     /// Goal mixture (current, geometric, trajectory, random); TRL needs goals
     /// on the start's own trajectory, so its random share must be 0.
     pub goals: [f64; 4],
@@ -82,6 +85,7 @@ impl CriticConfig {
                 ensemble: 2,
                 expectile: 0.7,
                 distance_lambda: 0.7,
+                transitive_loss: TransitiveLoss::Bce,
                 goals: [0.0, 1.0, 0.0, 0.0],
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
@@ -92,6 +96,7 @@ impl CriticConfig {
                 ensemble: 2,
                 expectile: 0.9,
                 distance_lambda: 0.0,
+                transitive_loss: TransitiveLoss::Bce,
                 goals: [v.cur, v.geom, v.traj, v.rand],
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
@@ -270,6 +275,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                     gamma,
                     expectile: self.ccfg.expectile as f32,
                     distance_lambda: self.ccfg.distance_lambda as f32,
+                    loss: self.ccfg.transitive_loss,
                 };
                 let (l, q_mean) =
                     loss::transitive(logits, halves_q, &batch.splits, weights, &mut self.d);

@@ -6,6 +6,7 @@
 
 use super::batch::Split;
 use dpx_mlp::sigmoid;
+use serde::{Deserialize, Serialize};
 
 /// Flow matching: `mean((v - target)^2)` over every row and action entry.
 pub fn flow_matching(v: &[f32], target: &[f32], d: &mut [f32]) -> f32 {
@@ -33,6 +34,21 @@ pub fn transitive_target(split: Split, q_first: f32, q_second: f32, gamma: f32) 
     (half(split.first, q_first) * half(split.second, q_second)).clamp(1e-6, 1.0)
 }
 
+/// What the transitive critic's fit of `sigmoid(logit)` to its target
+/// measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TransitiveLoss {
+    /// TRL's binary cross-entropy against `gamma^d`. Its pull on a far
+    /// pair's value shrinks with `gamma^d` itself (the sigmoid's slope), so
+    /// distances of hundreds of steps are barely told apart.
+    #[default]
+    Bce,
+    /// `(log sigmoid(logit) - log target)^2`, that is `(log gamma)^2 (d -
+    /// d_target)^2`: every step of distance weighs the same, near or far.
+    LogDistance,
+}
+
 /// The transitive critic's settings.
 #[derive(Debug, Clone, Copy)]
 pub struct TransitiveWeights {
@@ -43,10 +59,12 @@ pub struct TransitiveWeights {
     pub expectile: f32,
     /// Exponent of the distance weight `(1 / (1 + d))^lambda`.
     pub distance_lambda: f32,
+    /// What the fit measures.
+    pub loss: TransitiveLoss,
 }
 
-/// Transitive critic: for each member `e` and row `r`, BCE of
-/// `logits[e][r]` against [`transitive_target`] from that member's target
+/// Transitive critic: for each member `e` and row `r`, the [`TransitiveLoss`]
+/// of `logits[e][r]` against [`transitive_target`] from that member's target
 /// values of the two halves (`halves_q[e][2r]`, `halves_q[e][2r + 1]`,
 /// already through the sigmoid), weighted by the expectile and by
 /// `(1 / (1 + d))^lambda` with `d = log(target) / log(gamma)`; the mean over
@@ -77,10 +95,17 @@ pub fn transitive(
                 1.0 - w.expectile
             };
             let weight = up * (1.0 / (1.0 + dist)).powf(w.distance_lambda);
-            // BCE on logits, stable form: max(x, 0) - x y + log(1 + exp(-|x|)).
-            let bce = x.max(0.0) - x * y + (-x.abs()).exp().ln_1p();
-            loss += weight * bce * scale;
-            *d = weight * (q - y) * scale;
+            let (l, dl) = match w.loss {
+                // Stable form: max(x, 0) - x y + log(1 + exp(-|x|)).
+                TransitiveLoss::Bce => (x.max(0.0) - x * y + (-x.abs()).exp().ln_1p(), q - y),
+                TransitiveLoss::LogDistance => {
+                    // log sigmoid(x) = -softplus(-x), stable for any x.
+                    let e = -((-x).max(0.0) + (-x.abs()).exp().ln_1p()) - y.ln();
+                    (e * e, 2.0 * e * (1.0 - q))
+                }
+            };
+            loss += weight * l * scale;
+            *d = weight * dl * scale;
             q_sum += q;
         }
     }
@@ -330,50 +355,59 @@ mod tests {
 
     #[test]
     fn transitive_gradients_match_candle() {
-        let mut case = Case::new(6, 1, 2, 11);
-        let rows = case.rows;
-        let halves_q = case.uniform(2 * 2 * rows, 0.05, 0.99);
-        let splits: Vec<Split> = (0..rows)
-            .map(|r| Split {
-                first: (r % 4) as u32,
-                second: (r % 7) as u32,
-            })
-            .collect();
-        let w = TransitiveWeights {
-            gamma: 0.99,
-            expectile: 0.7,
-            distance_lambda: 0.7,
-        };
-        let fused = case.fused(|logits, d| transitive(logits, &halves_q, &splits, w, d).0);
-        let dev = Device::Cpu;
-        let candle = case.candle(|outs| {
-            let mut loss = Tensor::zeros((), candle_core::DType::F32, &dev)?;
-            for (e, out) in outs.iter().enumerate() {
-                let logit = out.flatten_all()?;
-                let q = logit.to_vec1::<f32>()?;
-                // Target and weight are constants of the loss (no gradient).
-                let (mut target, mut weight) = (Vec::new(), Vec::new());
-                for (r, &split) in splits.iter().enumerate() {
-                    let hq = &halves_q[e * 2 * rows..];
-                    let y = transitive_target(split, hq[2 * r], hq[2 * r + 1], w.gamma);
-                    let dist = y.ln() / w.gamma.ln();
-                    let up = if y > 1.0 / (1.0 + (-q[r]).exp()) {
-                        w.expectile
-                    } else {
-                        1.0 - w.expectile
+        for loss in [TransitiveLoss::Bce, TransitiveLoss::LogDistance] {
+            let mut case = Case::new(6, 1, 2, 11);
+            let rows = case.rows;
+            let halves_q = case.uniform(2 * 2 * rows, 0.05, 0.99);
+            let splits: Vec<Split> = (0..rows)
+                .map(|r| Split {
+                    first: (r % 4) as u32,
+                    second: (r % 7) as u32,
+                })
+                .collect();
+            let w = TransitiveWeights {
+                gamma: 0.99,
+                expectile: 0.7,
+                distance_lambda: 0.7,
+                loss,
+            };
+            let fused = case.fused(|logits, d| transitive(logits, &halves_q, &splits, w, d).0);
+            let dev = Device::Cpu;
+            let candle = case.candle(|outs| {
+                let mut total = Tensor::zeros((), candle_core::DType::F32, &dev)?;
+                for (e, out) in outs.iter().enumerate() {
+                    let logit = out.flatten_all()?;
+                    let q = logit.to_vec1::<f32>()?;
+                    // Target and weight are constants of the loss (no gradient).
+                    let (mut target, mut weight) = (Vec::new(), Vec::new());
+                    for (r, &split) in splits.iter().enumerate() {
+                        let hq = &halves_q[e * 2 * rows..];
+                        let y = transitive_target(split, hq[2 * r], hq[2 * r + 1], w.gamma);
+                        let dist = y.ln() / w.gamma.ln();
+                        let up = if y > 1.0 / (1.0 + (-q[r]).exp()) {
+                            w.expectile
+                        } else {
+                            1.0 - w.expectile
+                        };
+                        weight.push(up * (1.0 / (1.0 + dist)).powf(w.distance_lambda));
+                        target.push(y);
+                    }
+                    let y = Tensor::from_vec(target, rows, &dev)?;
+                    let weight = Tensor::from_vec(weight, rows, &dev)?;
+                    let soft = (logit.abs()?.neg()?.exp()? + 1.0)?.log()?;
+                    let per_row = match loss {
+                        TransitiveLoss::Bce => ((logit.relu()? - (&logit * &y)?)? + soft)?,
+                        TransitiveLoss::LogDistance => {
+                            let log_q = (logit.neg()?.relu()? + soft)?.neg()?;
+                            (log_q - y.log()?)?.sqr()?
+                        }
                     };
-                    weight.push(up * (1.0 / (1.0 + dist)).powf(w.distance_lambda));
-                    target.push(y);
+                    total = (total + (per_row * weight)?.mean_all()?)?;
                 }
-                let y = Tensor::from_vec(target, rows, &dev)?;
-                let weight = Tensor::from_vec(weight, rows, &dev)?;
-                let soft = (logit.abs()?.neg()?.exp()? + 1.0)?.log()?;
-                let bce = ((logit.relu()? - (&logit * &y)?)? + soft)?;
-                loss = (loss + (bce * weight)?.mean_all()?)?;
-            }
-            Ok(loss)
-        });
-        assert_same("transitive", &case.spec, fused, candle);
+                Ok(total)
+            });
+            assert_same(&format!("transitive {loss:?}"), &case.spec, fused, candle);
+        }
     }
 
     #[test]
