@@ -21,6 +21,7 @@ use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS
 use crate::plot::{self, Level, Line};
 use crate::served::Served;
 use crate::train::critic::CriticConfig;
+use crate::train::loss::TransitiveLoss;
 use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
 use anyhow::{bail, ensure, Context, Result};
 use dpx_shared::CriticKind;
@@ -107,6 +108,9 @@ pub struct LearnBudget {
     /// Q-learning: proposer candidates K' per next state in the backup
     /// (none without a Q-learning critic).
     pub backup_candidates: Option<usize>,
+    /// The transitive critic's loss (none without a transitive critic).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub transitive_loss: Option<TransitiveLoss>,
     /// The training engine.
     pub engine: String,
     /// Per network (`proposer` and each critic), training steps per second,
@@ -394,6 +398,11 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
                 .iter()
                 .find(|c| c.config.kind == CriticKind::QLearning)
                 .map(|c| c.config.backup_candidates),
+            transitive_loss: cfg
+                .critics
+                .iter()
+                .find(|c| c.config.kind == CriticKind::Transitive)
+                .map(|c| c.config.transitive_loss),
             engine: cfg.critic.engine.describe(),
             steps_per_s,
             train_seconds,

@@ -390,14 +390,18 @@ enum BenchCmd {
         /// (each costs a target-critic row per training row).
         #[arg(long, default_value_t = CriticConfig::BACKUP_CANDIDATES)]
         backup_candidates: usize,
+        /// The transitive critic's loss (see `dpx train critic --help`).
+        #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
+        transitive_loss: TransitiveLossArg,
         /// Episodes per task of BC, random and the table's rows.
         #[arg(long, default_value_t = 20)]
         episodes: usize,
         /// Episodes per task of the N sweep.
         #[arg(long, default_value_t = 10)]
         sweep_episodes: usize,
-        /// A Python with ogbench, mujoco and the iceoryx2 wheel.
-        #[arg(long, default_value = "python3")]
+        /// A Python with ogbench, mujoco and the iceoryx2 wheel (the
+        /// README's test command makes one in .venv).
+        #[arg(long, env = "DPX_PYTHON", default_value = "python3")]
         python: PathBuf,
         /// The evaluation client.
         #[arg(long, default_value = "python/ogbench_eval.py")]
@@ -869,6 +873,7 @@ fn main() -> Result<()> {
             critic_steps,
             critic_hidden,
             backup_candidates,
+            transitive_loss,
             episodes,
             sweep_episodes,
             python,
@@ -896,6 +901,7 @@ fn main() -> Result<()> {
                     if cfg.kind == CriticKind::Transitive {
                         // The quickstart's mixture, which measured better than the method's default.
                         cfg.goals = parse_goals(QUICK_CRITIC_GOALS)?;
+                        cfg.transitive_loss = transitive_loss.into();
                     }
                     Ok(learn::LearnCritic {
                         steps: learn::steps_of(&critic_steps, cfg.kind)?,
