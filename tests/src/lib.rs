@@ -86,6 +86,21 @@ pub fn edge_binary() -> PathBuf {
         .join("dpx-edge")
 }
 
+/// The Python the tests run dpx's scripts with: `$DPX_PYTHON` (as the
+/// binaries' `--python` reads it), else the repository's `.venv`, which the
+/// README's test command makes, else `python3` on the PATH.
+pub fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("DPX_PYTHON") {
+        return p.into();
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python3");
+    if venv.exists() {
+        venv
+    } else {
+        "python3".into()
+    }
+}
+
 /// A service name no other process on this machine uses.
 pub fn unique_service(tag: &str) -> String {
     let nanos = std::time::SystemTime::now()

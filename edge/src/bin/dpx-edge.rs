@@ -130,6 +130,10 @@ enum Command {
         /// files and batched decision, via scripts/ort_bench.py.
         #[arg(long)]
         with_onnxruntime: bool,
+        /// The Python that runs onnxruntime (the README's test command
+        /// makes one with it in .venv).
+        #[arg(long, env = "DPX_PYTHON", default_value = "python3")]
+        python: std::path::PathBuf,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -185,6 +189,7 @@ fn main() -> Result<()> {
             rounds,
             backends,
             with_onnxruntime,
+            python,
             kernels,
             json,
         } => bench_command(
@@ -194,7 +199,7 @@ fn main() -> Result<()> {
             rounds,
             &backends,
             &kernels,
-            with_onnxruntime,
+            with_onnxruntime.then_some(python),
             json,
         ),
         Command::Serve {
@@ -278,7 +283,7 @@ fn bench_command(
     rounds: usize,
     only: &[EdgeBackend],
     kernels: &[String],
-    with_onnxruntime: bool,
+    onnxruntime_python: Option<std::path::PathBuf>,
     json: bool,
 ) -> Result<()> {
     let tmp;
@@ -338,8 +343,8 @@ fn bench_command(
         || bar.inc(1),
     )?;
     bar.finish_and_clear();
-    if with_onnxruntime {
-        rows.extend(onnxruntime_rows(&dir, ns, rounds)?);
+    if let Some(python) = onnxruntime_python {
+        rows.extend(onnxruntime_rows(&python, &dir, ns, rounds)?);
     }
     if synth.is_some() {
         std::fs::remove_dir_all(&dir).ok();
@@ -372,16 +377,21 @@ fn bench_command(
 }
 
 /// Rows from scripts/ort_bench.py, run on the same bundle now.
-fn onnxruntime_rows(dir: &std::path::Path, ns: &[usize], rounds: usize) -> Result<Vec<BenchRow>> {
+fn onnxruntime_rows(
+    python: &std::path::Path,
+    dir: &std::path::Path,
+    ns: &[usize],
+    rounds: usize,
+) -> Result<Vec<BenchRow>> {
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/ort_bench.py");
     let list: Vec<String> = ns.iter().map(|n| n.to_string()).collect();
-    let out = std::process::Command::new("python3")
+    let out = std::process::Command::new(python)
         .arg(&script)
         .arg("--bundle")
         .arg(dir)
         .args(["--n", &list.join(","), "--rounds", &rounds.to_string()])
         .output()
-        .with_context(|| format!("running python3 {}", script.display()))?;
+        .with_context(|| format!("running {} {}", python.display(), script.display()))?;
     if !out.status.success() {
         bail!(
             "{} failed: {}",

@@ -16,12 +16,12 @@ fn onnxruntime(model: &Path, x: &[f32], rows: usize, dir: &Path) -> Vec<f32> {
     let bytes: Vec<u8> = x.iter().flat_map(|v| v.to_le_bytes()).collect();
     std::fs::write(&input, bytes).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/ort_run.py");
-    let out = Command::new("python3")
+    let out = Command::new(dpx_tests::python())
         .arg(&script)
         .args([model, &input, &output])
         .args(["--rows", &rows.to_string()])
         .output()
-        .expect("python3 runs");
+        .expect("python runs");
     assert!(
         out.status.success(),
         "onnxruntime on {} failed (pip install -r scripts/requirements.txt?): {}",

@@ -11,18 +11,19 @@ use dpx_trainer::export::{export, ExportOptions};
 use dpx_trainer::learn::{self, LearnConfig, LearnCritic};
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
+use dpx_trainer::train::loss::TransitiveLoss;
 use dpx_trainer::train::{self, DataSource, RunConfig};
 use std::path::Path;
 use std::process::Command;
 
-/// `python3 SCRIPT ARGS..`'s standard output; the test fails with the
-/// script's standard error when the script fails.
+/// `python SCRIPT ARGS..`'s standard output ([`dpx_tests::python`]); the
+/// test fails with the script's standard error when the script fails.
 fn python(script: &Path, args: &[&str]) -> Vec<u8> {
-    let out = Command::new("python3")
+    let out = Command::new(dpx_tests::python())
         .arg(script)
         .args(args)
         .output()
-        .expect("python3 runs");
+        .expect("python runs");
     assert!(
         out.status.success(),
         "{} {args:?} failed (pip install -r scripts/requirements.txt?): {}",
@@ -280,12 +281,18 @@ fn bench_learn_writes_its_results_and_resumes() {
         data,
         out: dir.path().join("learn"),
         seeds: vec![3],
-        // Transitive gets its own count, as --critic-steps transitive=30 gives it.
+        // Transitive gets its own count, as --critic-steps transitive=30
+        // gives it, and the log-distance fit.
         critics: kinds
             .iter()
-            .map(|&k| LearnCritic {
-                config: CriticConfig::default_for(k),
-                steps: if k == CriticKind::Transitive { 30 } else { 20 },
+            .map(|&k| {
+                let mut config = CriticConfig::default_for(k);
+                let transitive = k == CriticKind::Transitive;
+                if transitive {
+                    config.transitive_loss = TransitiveLoss::LogDistance;
+                }
+                let steps = if transitive { 30 } else { 20 };
+                LearnCritic { config, steps }
             })
             .collect(),
         ns: vec![1, 2, 4],
@@ -295,7 +302,7 @@ fn bench_learn_writes_its_results_and_resumes() {
         episodes: 1,
         sweep_episodes: 1,
         edge_bin: dpx_tests::edge_binary(),
-        python: "python3".into(),
+        python: dpx_tests::python(),
         eval_script: root.join("python/ogbench_eval.py"),
     };
     learn::run(&cfg).unwrap();
@@ -307,6 +314,7 @@ fn bench_learn_writes_its_results_and_resumes() {
         r["budget"]["critic_steps"],
         serde_json::json!({"transitive": 30, "iql": 20, "q-learning": 20})
     );
+    assert_eq!(r["budget"]["transitive_loss"], "log-distance");
     for (k, steps) in [
         ("proposer", 20.0),
         ("transitive", 30.0),
