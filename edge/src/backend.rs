@@ -14,6 +14,10 @@ pub enum BackendError {
     Capacity,
     /// The parameter vector does not have the length its spec requires.
     Params,
+    /// An int8 weight is -128 or a weight scale is not a positive number:
+    /// the kernels' symmetric grid is [-127, 127] (AVX2's VPSIGNB would wrap
+    /// -128, so the ISA paths would disagree).
+    Int8Range,
     /// The engine behind the backend failed (tract, candle).
     Engine,
 }
@@ -23,6 +27,9 @@ impl core::fmt::Display for BackendError {
         f.write_str(match self {
             Self::Capacity => "batch or width exceeds the backend's capacity",
             Self::Params => "parameter count does not match the network spec",
+            Self::Int8Range => {
+                "an int8 weight is outside [-127, 127] or a weight scale is not positive"
+            }
             Self::Engine => "the inference engine failed",
         })
     }

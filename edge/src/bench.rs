@@ -152,6 +152,11 @@ pub fn run(
     let first = *kernels
         .first()
         .ok_or_else(|| invalid("no kernel path to time".into()))?;
+    if rounds == 0 {
+        return Err(invalid(
+            "no decisions to time: --rounds must be at least 1".into(),
+        ));
+    }
     // native-int8 once per kernel path, side by side like the backends.
     let mut built = Vec::new();
     for &b in backends {

@@ -414,7 +414,7 @@ fn decide_status(e: DecideError) -> Status {
         DecideError::BadLength => Status::BadLength,
         DecideError::NonFinite => Status::NonFinite,
         DecideError::BadN => Status::BadN,
-        DecideError::Backend(_) => Status::Internal,
+        DecideError::NonFiniteOutput | DecideError::Backend(_) => Status::Internal,
     }
 }
 

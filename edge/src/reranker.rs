@@ -23,6 +23,9 @@ pub enum DecideError {
     NonFinite,
     /// N is zero or above the reranker's capacity.
     BadN,
+    /// The networks gave NaN or Inf: the chosen action, or every
+    /// candidate's value (a broken bundle; nothing is executed).
+    NonFiniteOutput,
     /// The backend failed.
     Backend(BackendError),
 }
@@ -39,6 +42,9 @@ impl core::fmt::Display for DecideError {
             Self::BadLength => f.write_str("observation or goal has the wrong length"),
             Self::NonFinite => f.write_str("observation or goal is not finite"),
             Self::BadN => f.write_str("N is zero or above capacity"),
+            Self::NonFiniteOutput => {
+                f.write_str("the networks gave NaN or Inf for the action or every value")
+            }
             Self::Backend(e) => write!(f, "backend: {e}"),
         }
     }
@@ -220,10 +226,17 @@ impl<const N: usize> Reranker<N> {
             let m = self.members;
             let q = &mut self.q.as_flattened_mut()[..n * m];
             backend.critic(rows, n, q)?;
-            argmax_of_min(q, m)
+            let best = argmax_of_min(q, m);
+            if !best.1.is_finite() {
+                return Err(DecideError::NonFiniteOutput);
+            }
+            best
         };
         let mut action = [0.0; MAX_ACTION];
         action[..ad].copy_from_slice(&cand[chosen * ad..(chosen + 1) * ad]);
+        if !action[..ad].iter().all(|x| x.is_finite()) {
+            return Err(DecideError::NonFiniteOutput);
+        }
         Ok(Decision {
             action,
             action_len: ad,

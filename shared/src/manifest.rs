@@ -63,26 +63,65 @@ pub struct LayerShape {
 }
 
 impl LayerShape {
-    /// Number of parameters of this layer (weight, bias, LayerNorm affine).
+    /// Number of parameters of this layer (weight, bias, LayerNorm affine),
+    /// saturating at `usize::MAX`: a spec too big to address compares unequal
+    /// to any real parameter count ([`NetSpec::check_widths`] refuses it).
     pub const fn param_count(&self) -> usize {
-        let affine = if self.hidden { 2 * self.output } else { 0 };
-        self.input * self.output + self.output + affine
+        let affine = if self.hidden {
+            self.output.saturating_mul(2)
+        } else {
+            0
+        };
+        self.input
+            .saturating_mul(self.output)
+            .saturating_add(self.output)
+            .saturating_add(affine)
     }
 }
 
 impl NetSpec {
-    /// Builds a spec; fails if there are more than [`MAX_LAYERS`] hidden layers.
+    /// Builds a spec; fails if there are more than [`MAX_LAYERS`] hidden
+    /// layers or [`Self::check_widths`] refuses the widths.
     pub fn new(input: usize, hidden: &[usize], output: usize) -> Result<Self, ManifestError> {
+        let width = |w: usize| u32::try_from(w).map_err(|_| ManifestError::Width);
         let mut h = Vec::new();
         for &w in hidden {
-            h.push(w as u32).map_err(|_| ManifestError::TooManyLayers)?;
+            h.push(width(w)?)
+                .map_err(|_| ManifestError::TooManyLayers)?;
         }
-        Ok(Self {
-            input: input as u32,
+        let spec = Self {
+            input: width(input)?,
             hidden: h,
-            output: output as u32,
+            output: width(output)?,
             layer_norm_eps: 1e-6,
-        })
+        };
+        spec.check_widths()?;
+        Ok(spec)
+    }
+
+    /// Every width at least 1, and a parameter count this target can address.
+    pub fn check_widths(&self) -> Result<(), ManifestError> {
+        let mut widths = core::iter::once(self.input)
+            .chain(self.hidden.iter().copied())
+            .chain(core::iter::once(self.output));
+        if widths.any(|w| w == 0) {
+            return Err(ManifestError::Width);
+        }
+        let layer = |l: LayerShape| {
+            let affine = if l.hidden {
+                l.output.checked_mul(2)?
+            } else {
+                0
+            };
+            l.input
+                .checked_mul(l.output)?
+                .checked_add(l.output)?
+                .checked_add(affine)
+        };
+        self.layers()
+            .try_fold(0usize, |total, l| total.checked_add(layer(l)?))
+            .map(|_| ())
+            .ok_or(ManifestError::Width)
     }
 
     /// The layers in order, with parameter offsets.
@@ -103,14 +142,16 @@ impl NetSpec {
                     offset,
                 },
             };
-            offset += out.param_count();
+            offset = offset.saturating_add(out.param_count());
             Some(out)
         })
     }
 
-    /// Total number of parameters.
+    /// Total number of parameters, saturating like
+    /// [`LayerShape::param_count`].
     pub fn param_count(&self) -> usize {
-        self.layers().map(|l| l.param_count()).sum()
+        self.layers()
+            .fold(0usize, |t, l| t.saturating_add(l.param_count()))
     }
 
     /// The widest layer (input, hidden or output).
@@ -302,6 +343,9 @@ pub enum ManifestError {
     Steps,
     /// More hidden layers than [`MAX_LAYERS`].
     TooManyLayers,
+    /// A network width is zero or its parameters overflow this target's
+    /// address space.
+    Width,
     /// A required file role is missing.
     MissingFile(FileRole),
     /// int8 activation scales are missing, extra, zero or not finite.
@@ -328,6 +372,10 @@ impl fmt::Display for ManifestError {
             Self::Ensemble => write!(f, "critic ensemble must have 1..={MAX_ENSEMBLE} members"),
             Self::Steps => write!(f, "flow_steps and default_n must be positive"),
             Self::TooManyLayers => write!(f, "more than {MAX_LAYERS} hidden layers"),
+            Self::Width => write!(
+                f,
+                "a network width is zero, or its parameters do not fit this target's memory"
+            ),
             Self::MissingFile(r) => write!(f, "bundle lists no {r:?} file"),
             Self::Quantization => write!(
                 f,
@@ -380,6 +428,8 @@ impl Manifest {
             return Err(ManifestError::DimOutOfRange);
         }
         let p = &self.proposer;
+        p.check_widths()?;
+        self.critic.net.check_widths()?;
         if p.input as usize != o + g + a + 1 || p.output as usize != a {
             return Err(ManifestError::NetShape);
         }
@@ -498,5 +548,45 @@ impl fmt::Display for Sha256 {
             write!(f, "{b:02x}")?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_width_of_zero_is_refused() {
+        assert_eq!(NetSpec::new(4, &[8, 0], 2), Err(ManifestError::Width));
+        assert_eq!(NetSpec::new(0, &[8], 2), Err(ManifestError::Width));
+        assert_eq!(NetSpec::new(4, &[8], 0), Err(ManifestError::Width));
+        let mut spec = NetSpec::new(4, &[8], 2).unwrap();
+        spec.hidden[0] = 0;
+        assert_eq!(spec.check_widths(), Err(ManifestError::Width));
+    }
+
+    #[test]
+    fn parameters_past_the_address_space_are_refused_and_counts_saturate() {
+        let huge = u32::MAX as usize;
+        // Nine layers of about 2^64 weights each overflow any usize.
+        let widths = [huge; MAX_LAYERS];
+        assert_eq!(NetSpec::new(huge, &widths, 1), Err(ManifestError::Width));
+        let spec = NetSpec {
+            input: u32::MAX,
+            hidden: Vec::from_slice(&widths.map(|w| w as u32)).unwrap(),
+            output: 1,
+            layer_norm_eps: 1e-6,
+        };
+        assert_eq!(spec.param_count(), usize::MAX);
+        // An ordinary spec counts exactly: 4*8 + 8 + 16, then 8*2 + 2.
+        assert_eq!(NetSpec::new(4, &[8], 2).unwrap().param_count(), 56 + 18);
+    }
+
+    #[test]
+    fn a_width_past_u32_is_refused_not_truncated() {
+        if usize::BITS > 32 {
+            let over = u32::MAX as usize + 1;
+            assert_eq!(NetSpec::new(4, &[over], 2), Err(ManifestError::Width));
+        }
     }
 }

@@ -214,7 +214,13 @@ pub fn evaluate(
                 let a = decider
                     .decide(&obs, &goal, n, select, noise_key(task, ep, step))?
                     .action;
-                let s = env.step([a[0] as f64, a[1] as f64]);
+                let &[dx, dy] = a.as_slice() else {
+                    bail!(
+                        "the built-in maze takes 2-D actions; the policy answered {} values (a bundle for another environment?)",
+                        a.len()
+                    );
+                };
+                let s = env.step([dx as f64, dy as f64]);
                 obs = s.obs.map(|v| v as f32);
                 steps_total += 1;
                 if s.success {
@@ -234,4 +240,37 @@ pub fn evaluate(
         episodes,
         mean_steps: steps_total as f64 / episodes.max(1) as f64,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dpx_edge::backends::EdgeBackend;
+    use dpx_edge::bundle::Bundle;
+    use dpx_edge::kernel::Isa;
+
+    /// A bundle whose actions are not the maze's 2-D moves gets an error
+    /// that says so, not an index panic.
+    #[test]
+    fn a_policy_for_other_actions_is_refused_by_the_maze() {
+        let dir = tempfile::tempdir().unwrap();
+        dpx_edge::bench::synth(dir.path(), 0, 2, 3, &[8]).unwrap();
+        let bundle = Bundle::load(dir.path()).unwrap();
+        let backend = EdgeBackend::NativeF32
+            .build(&bundle, Isa::detect())
+            .unwrap();
+        let mut decider = LocalDecider::new(&bundle.manifest, backend).unwrap();
+        let maze = PointMaze::new(crate::env::MAZE_NAMES[0]).unwrap();
+        let cfg = EvalConfig {
+            episodes: 1,
+            tasks: vec![1],
+            seed: 0,
+        };
+        let err = evaluate(&maze, &mut decider, 2, Selection::Critic, &cfg, || {}).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("2-D actions; the policy answered 3"),
+            "{err}"
+        );
+    }
 }

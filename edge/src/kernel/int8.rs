@@ -353,6 +353,10 @@ mod packed {
                 {
                     return Err(BackendError::Params);
                 }
+                if q.weight.contains(&i8::MIN) || !q.scale.iter().all(|w| w.is_finite() && *w > 0.0)
+                {
+                    return Err(BackendError::Int8Range);
+                }
                 let op = padded_output(o);
                 let mut packed = std::vec![0i8; packed_len(i, o)];
                 let mut correction = std::vec![0i32; op];
@@ -591,5 +595,23 @@ mod tests {
         zero_factor[1].smooth[3] = 0.0;
         assert!(PackedNet::new(&spec, &params, &zero_factor, &[1.0, 1.0]).is_err());
         assert!(PackedNet::new(&spec, &params, &int8, &[1.0, 1.0]).is_ok());
+    }
+
+    #[test]
+    fn a_weight_off_the_symmetric_grid_is_refused() {
+        let spec = NetSpec::new(6, &[16], 1).unwrap();
+        let params = std::vec![0.1f32; spec.param_count()];
+        let int8 = int8_layers(&spec, &params);
+        let mut min = int8.clone();
+        min[1].weight[5] = i8::MIN;
+        let mut bad_scale = int8.clone();
+        bad_scale[0].scale[2] = f32::NAN;
+        for bad in [min, bad_scale] {
+            let err = PackedNet::new(&spec, &params, &bad, &[1.0, 1.0]).err();
+            assert_eq!(err, Some(BackendError::Int8Range));
+        }
+        let mut edge = int8.clone();
+        edge[1].weight[5] = -127;
+        assert!(PackedNet::new(&spec, &params, &edge, &[1.0, 1.0]).is_ok());
     }
 }

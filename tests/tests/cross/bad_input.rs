@@ -1,9 +1,14 @@
 //! Bad input at the file boundaries gets a typed error that names the problem:
 //! datasets (missing keys, NaN, wrong dtype, mismatched lengths, truncation,
-//! no transitions) and bundles (edited, truncated, foreign schema, missing files).
+//! no transitions), bundles (edited, truncated, foreign schema, missing
+//! files, zero widths) and networks that give NaN.
 
+use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::{Bundle, BundleError};
+use dpx_edge::kernel::Isa;
+use dpx_edge::{DecideError, Reranker};
 use dpx_shared::manifest::{Manifest, ManifestError};
+use dpx_shared::Selection;
 use dpx_tests::random_bundle;
 use dpx_trainer::data::{Dataset, DatasetError};
 use npyz::WriterBuilder;
@@ -167,6 +172,14 @@ fn bundles_that_do_not_match_their_manifest_are_refused() {
         Err(ManifestError::NetShape)
     );
 
+    // A hidden width of zero.
+    let mut zero = m.clone();
+    zero.critic.net.hidden[0] = 0;
+    assert_eq!(
+        Manifest::from_postcard(&postcard::to_allocvec(&zero).unwrap()),
+        Err(ManifestError::Width)
+    );
+
     // A listed file that is gone.
     std::fs::write(&mpath, &good).unwrap();
     std::fs::remove_file(&onnx).unwrap();
@@ -174,4 +187,56 @@ fn bundles_that_do_not_match_their_manifest_are_refused() {
         Bundle::load(dir.path()),
         Err(BundleError::Io { .. })
     ));
+}
+
+/// Networks that give NaN fail the decision with a typed error, instead of
+/// candidate 0 answered as the critic's pick or a NaN action answered Ok.
+#[test]
+fn networks_that_give_nan_fail_the_decision() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[16], 4).unwrap();
+    let (obs, goal) = ([1.0f32, 2.0], [3.0f32, 4.0]);
+    let decide = |bundle: &Bundle, n, select| {
+        let mut backend = EdgeBackend::NativeF32.build(bundle, Isa::detect()).unwrap();
+        let mut reranker = Reranker::<32>::new(&bundle.manifest).unwrap();
+        reranker.decide(&mut backend, &obs, &goal, n, select, 7)
+    };
+    let mut bundle = Bundle::load(dir.path()).unwrap();
+    assert!(decide(&bundle, 4, Selection::Critic).is_ok());
+    for critic in &mut bundle.weights.critics {
+        critic.fill(f32::NAN);
+    }
+    assert_eq!(
+        decide(&bundle, 4, Selection::Critic).err(),
+        Some(DecideError::NonFiniteOutput)
+    );
+    // The proposer is sound: a random pick asks the critic nothing.
+    assert!(decide(&bundle, 4, Selection::Random).is_ok());
+    bundle.weights.proposer.fill(f32::NAN);
+    assert_eq!(
+        decide(&bundle, 1, Selection::Critic).err(),
+        Some(DecideError::NonFiniteOutput)
+    );
+}
+
+#[test]
+fn a_bench_of_no_rounds_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[16], 5).unwrap();
+    let bundle = Bundle::load(dir.path()).unwrap();
+    let backends = [EdgeBackend::NativeF32];
+    let err = dpx_edge::bench::run(
+        &bundle,
+        &backends,
+        &[2],
+        0,
+        &[Isa::portable()],
+        &|| 0,
+        || {},
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string().contains("--rounds must be at least 1"),
+        "{err}"
+    );
 }

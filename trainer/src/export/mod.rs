@@ -72,15 +72,16 @@ fn heap_vec<const N: usize>(v: &[f32]) -> Result<heapless::Vec<f32, N>> {
         .map_err(|_| anyhow::anyhow!("{} values exceed the capacity {N}", v.len()))
 }
 
-fn parse_sha(hex: &str) -> Sha256 {
+fn parse_sha(hex: &str) -> Result<Sha256> {
+    let bad = || anyhow::anyhow!("the dataset's SHA-256 {hex:?} is not 64 hex digits");
+    if hex.len() != 64 || !hex.is_ascii() {
+        return Err(bad());
+    }
     let mut out = [0u8; 32];
     for (i, b) in out.iter_mut().enumerate() {
-        *b = hex
-            .get(2 * i..2 * i + 2)
-            .and_then(|h| u8::from_str_radix(h, 16).ok())
-            .unwrap_or(0);
+        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
     }
-    Sha256(out)
+    Ok(Sha256(out))
 }
 
 /// The manifest for a proposer and a critic checkpoint, without files.
@@ -103,6 +104,8 @@ pub fn manifest_for(
             critic.dataset
         );
     }
+    proposer.check()?;
+    critic.check()?;
     let pspec = proposer.nets[0].spec.clone();
     let cspec = critic.nets[0].spec.clone();
     let obs_dim = proposer.normalizer.mean.len() as u32;
@@ -133,7 +136,7 @@ pub fn manifest_for(
         files: heapless::Vec::new(),
         provenance: Provenance {
             dataset: heap_str(&proposer.dataset)?,
-            dataset_sha256: parse_sha(&proposer.dataset_sha256),
+            dataset_sha256: parse_sha(&proposer.dataset_sha256)?,
             seed: proposer.config.seed,
             proposer_steps: proposer.step,
             critic_steps: critic.step,
@@ -171,4 +174,25 @@ pub fn export(
         )?),
     };
     Ok(dpx_edge::export::write(dir, m, &weights, quantized)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_dataset_hash_that_is_not_64_hex_digits_is_refused() {
+        assert_eq!(parse_sha(&"0F".repeat(32)).unwrap().0, [0x0f; 32]);
+        let odd = format!("{}é", "0".repeat(62));
+        for bad in [
+            String::new(),
+            "0f".repeat(31),
+            "0f".repeat(33),
+            format!("{}zz", "0f".repeat(31)),
+            odd,
+        ] {
+            let err = parse_sha(&bad).unwrap_err().to_string();
+            assert!(err.contains("not 64 hex digits"), "{bad:?}: {err}");
+        }
+    }
 }

@@ -179,6 +179,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
         ccfg: &CriticConfig,
         proposer: Option<&Checkpoint>,
     ) -> Result<Self> {
+        cfg.check()?;
         let norm = Normalizer::of(data);
         let proposer = match (ccfg.kind, proposer) {
             (CriticKind::QLearning, Some(p)) => Some(backup_proposer(p, data, &norm)?),
@@ -564,6 +565,33 @@ mod tests {
             let err = CriticTrainer::<Fused>::new(&data, &cfg, &ccfg, None).err();
             let msg = err.map(|e| e.to_string()).unwrap_or_default();
             assert!(msg.contains("first-layer scale"), "{scale}: {msg:?}");
+        }
+    }
+
+    /// Each setting a run cannot train with, refused by the proposer's and
+    /// the critic's trainers alike, with what was wrong.
+    #[test]
+    fn run_settings_that_cannot_train_are_refused() {
+        let data = synthetic_dataset(Dims::Pointmaze);
+        let ccfg = CriticConfig::default_for(CriticKind::Transitive);
+        let bad: [(&str, fn(&mut RunConfig)); 7] = [
+            ("batch", |c| c.batch = 0),
+            ("checkpoints", |c| c.checkpoint_every = 0),
+            ("width", |c| c.hidden = vec![8, 0]),
+            ("learning rate", |c| c.lr = f64::NAN),
+            ("discount", |c| c.gamma = 1.0),
+            ("Polyak", |c| c.tau = 0.0),
+            ("Polyak", |c| c.tau = 1.5),
+        ];
+        for (what, spoil) in bad {
+            let mut cfg = config(Precision::F32);
+            spoil(&mut cfg);
+            let critic = CriticTrainer::<Fused>::new(&data, &cfg, &ccfg, None).err();
+            let proposer = ProposerTrainer::<Fused>::new(&data, &cfg).err();
+            for err in [critic, proposer] {
+                let msg = err.map(|e| e.to_string()).unwrap_or_default();
+                assert!(msg.contains(what), "{what}: {msg:?}");
+            }
         }
     }
 

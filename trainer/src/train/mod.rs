@@ -42,6 +42,39 @@ pub struct RunConfig {
     pub engine: Engine,
 }
 
+impl RunConfig {
+    /// Refuses settings a run cannot train with, before anything is built.
+    pub fn check(&self) -> Result<()> {
+        anyhow::ensure!(self.batch >= 1, "the batch must hold at least one row");
+        anyhow::ensure!(
+            self.checkpoint_every >= 1,
+            "checkpoints must come every 1 or more steps, got {}",
+            self.checkpoint_every
+        );
+        anyhow::ensure!(
+            self.hidden.iter().all(|&w| w >= 1),
+            "every hidden layer needs a width of at least 1, got {:?}",
+            self.hidden
+        );
+        anyhow::ensure!(
+            self.lr.is_finite() && self.lr > 0.0,
+            "the learning rate must be a positive number, got {}",
+            self.lr
+        );
+        anyhow::ensure!(
+            self.gamma > 0.0 && self.gamma < 1.0,
+            "the discount must lie in (0, 1), got {}",
+            self.gamma
+        );
+        anyhow::ensure!(
+            self.tau > 0.0 && self.tau <= 1.0,
+            "the Polyak rate must lie in (0, 1], got {}",
+            self.tau
+        );
+        Ok(())
+    }
+}
+
 /// Observation standardization, computed from the dataset.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Normalizer {
@@ -139,8 +172,41 @@ impl Checkpoint {
         };
         let bytes = std::fs::read(&file)
             .with_context(|| format!("reading checkpoint {}", file.display()))?;
-        postcard::from_bytes(&bytes)
-            .with_context(|| format!("{} is not a dpx checkpoint", file.display()))
+        let c: Self = postcard::from_bytes(&bytes)
+            .with_context(|| format!("{} is not a dpx checkpoint", file.display()))?;
+        c.check()
+            .with_context(|| format!("checkpoint {}", file.display()))?;
+        Ok(c)
+    }
+
+    /// Refuses networks that cannot be this checkpoint's: none at all,
+    /// members of different shapes, widths of zero, parameters that do not
+    /// fill their shape, or standardization of mismatched lengths.
+    pub fn check(&self) -> Result<()> {
+        let first = self.nets.first().context("it holds no networks")?;
+        first
+            .spec
+            .check_widths()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        for (i, net) in self.nets.iter().enumerate() {
+            anyhow::ensure!(
+                net.spec == first.spec,
+                "member {i}'s shape differs from member 0's"
+            );
+            anyhow::ensure!(
+                net.params.len() == net.spec.param_count(),
+                "member {i} has {} parameters where its shape has {}",
+                net.params.len(),
+                net.spec.param_count()
+            );
+        }
+        anyhow::ensure!(
+            self.normalizer.mean.len() == self.normalizer.std.len(),
+            "its standardization has {} means and {} deviations",
+            self.normalizer.mean.len(),
+            self.normalizer.std.len()
+        );
+        Ok(())
     }
 
     fn save(&self, path: &Path) -> Result<()> {
@@ -230,5 +296,75 @@ pub fn progress(
     match multi {
         Some(m) => m.add(bar),
         None => bar,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checkpoints_that_cannot_be_a_runs_networks_are_refused() {
+        let spec = NetSpec::new(3, &[4], 1).unwrap();
+        let net = NetParams {
+            params: vec![0.5; spec.param_count()],
+            spec,
+        };
+        let good = Checkpoint {
+            role: Role::Critic(CriticKind::Iql),
+            step: 7,
+            nets: vec![net.clone(), net.clone()],
+            normalizer: Normalizer {
+                mean: vec![0.0],
+                std: vec![1.0],
+            },
+            dataset: "d.npz".into(),
+            dataset_sha256: "ab".repeat(32),
+            config: RunConfig {
+                steps: 7,
+                batch: 1,
+                lr: 1e-3,
+                hidden: vec![4],
+                seed: 0,
+                gamma: 0.99,
+                tau: 0.005,
+                checkpoint_every: 1,
+                engine: Engine::DEFAULT,
+            },
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.postcard");
+        let load = |c: &Checkpoint| {
+            c.save(&path).unwrap();
+            Checkpoint::load(&path)
+                .map(|_| ())
+                .map_err(|e| format!("{e:#}"))
+        };
+        assert_eq!(load(&good), Ok(()));
+        let mut empty = good.clone();
+        empty.nets.clear();
+        let mut short = good.clone();
+        short.nets[1].params.pop();
+        let mut other = good.clone();
+        other.nets[1].spec = NetSpec::new(3, &[5], 1).unwrap();
+        let mut zero = good.clone();
+        for n in &mut zero.nets {
+            n.spec.hidden[0] = 0;
+        }
+        let mut norm = good.clone();
+        norm.normalizer.std.push(1.0);
+        for (c, why) in [
+            (empty, "no networks"),
+            (short, "member 1 has 28 parameters where its shape has 29"),
+            (other, "member 1's shape differs"),
+            (zero, "width is zero"),
+            (norm, "1 means and 2 deviations"),
+        ] {
+            let err = load(&c).unwrap_err();
+            assert!(
+                err.contains(why) && err.contains("c.postcard"),
+                "{why}: {err}"
+            );
+        }
     }
 }

@@ -30,6 +30,7 @@ pub struct ProposerTrainer<'d, E> {
 impl<'d, E: Ensemble> ProposerTrainer<'d, E> {
     /// A fresh network for `data` under `cfg`.
     pub fn new(data: &'d Dataset, cfg: &RunConfig) -> Result<Self> {
+        cfg.check()?;
         let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
         let (od, ad) = (data.obs_dim, data.action_dim);
         let spec =
