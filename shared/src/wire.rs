@@ -272,21 +272,20 @@ mod tests {
         assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadSelect));
     }
 
+    /// Every code up to 63 decodes to the status that encodes back to it,
+    /// each status from one code only, or else to `Internal`; ten do.
     #[test]
     fn status_codes_round_trip() {
-        for s in [
-            Status::Ok,
-            Status::BadVersion,
-            Status::BadLength,
-            Status::NonFinite,
-            Status::BadN,
-            Status::BadSelect,
-            Status::Internal,
-            Status::DeadlinePassed,
-            Status::WouldMiss,
-            Status::Late,
-        ] {
-            assert_eq!(Status::from_u32(s as u32), s);
+        let mut seen = heapless::Vec::<Status, 64>::new();
+        for code in 0..64u32 {
+            let s = Status::from_u32(code);
+            if s as u32 == code {
+                assert!(!seen.contains(&s), "{s:?} from two codes");
+                seen.push(s).unwrap();
+            } else {
+                assert_eq!(s, Status::Internal, "code {code}");
+            }
         }
+        assert_eq!(seen.len(), 10);
     }
 }

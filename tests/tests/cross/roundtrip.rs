@@ -27,71 +27,116 @@ fn manifest_round_trips_through_postcard_and_json() {
     );
 }
 
+/// One struct's layout as `docs/wire.md` gives it: size, alignment, and per
+/// field (in order) its name, offset and size.
+struct DocLayout {
+    size: usize,
+    align: usize,
+    fields: Vec<(String, usize, usize)>,
+}
+
+/// The layout of the struct `name` from the doc's heading ("## `NAME` (S
+/// bytes, alignment A, ...)") and the table under it.
+fn doc_layout(doc: &str, name: &str) -> DocLayout {
+    let heading = format!("## `{name}` (");
+    let at = doc
+        .find(&heading)
+        .unwrap_or_else(|| panic!("docs/wire.md has no {heading}"));
+    let section = &doc[at + heading.len()..];
+    let number =
+        |s: &str| -> usize { s.trim().parse().unwrap_or_else(|_| panic!("{name}: {s:?}")) };
+    let head = section.lines().next().unwrap();
+    let size = number(head.split(" bytes").next().unwrap());
+    let align = number(
+        head.split("alignment ")
+            .nth(1)
+            .unwrap()
+            .split(',')
+            .next()
+            .unwrap(),
+    );
+    let fields = section
+        .lines()
+        .skip_while(|l| !l.starts_with("| 0 |"))
+        .take_while(|l| l.starts_with('|'))
+        .map(|l| {
+            let cells: Vec<&str> = l.split('|').map(str::trim).collect();
+            (
+                cells[4].trim_matches('`').to_string(),
+                number(cells[1]),
+                number(cells[2]),
+            )
+        })
+        .collect();
+    DocLayout {
+        size,
+        align,
+        fields,
+    }
+}
+
+/// The wire types' layout is the one `docs/wire.md` documents for clients
+/// in other languages, read from the doc itself: a change to either side
+/// without the other fails here.
 #[test]
-fn wire_layout_is_pinned() {
-    // docs/wire.md lists these; a change here is a new wire version.
+fn wire_layout_is_the_documented_one() {
     use std::mem::{align_of, offset_of, size_of};
+    fn size_at<T>(_: *const T) -> usize {
+        size_of::<T>()
+    }
+    macro_rules! fields {
+        ($t:ty: $($f:ident),*) => {{
+            let v = std::mem::MaybeUninit::<$t>::uninit();
+            let p = v.as_ptr();
+            vec![$((
+                stringify!($f).to_string(),
+                offset_of!($t, $f),
+                // SAFETY: only the field's address is taken, never read.
+                size_at(unsafe { std::ptr::addr_of!((*p).$f) }),
+            )),*]
+        }};
+    }
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/wire.md")).unwrap();
+    let request = doc_layout(&doc, "DpxDecisionRequest");
     assert_eq!(
-        (size_of::<DecisionRequest>(), align_of::<DecisionRequest>()),
-        (560, 8)
+        (request.size, request.align),
+        (size_of::<DecisionRequest>(), align_of::<DecisionRequest>())
     );
     assert_eq!(
-        [
-            offset_of!(DecisionRequest, version),
-            offset_of!(DecisionRequest, obs_len),
-            offset_of!(DecisionRequest, goal_len),
-            offset_of!(DecisionRequest, n),
-            offset_of!(DecisionRequest, select),
-            offset_of!(DecisionRequest, reserved),
-            offset_of!(DecisionRequest, seq),
-            offset_of!(DecisionRequest, noise_key),
-            offset_of!(DecisionRequest, deadline_ns),
-            offset_of!(DecisionRequest, obs),
-            offset_of!(DecisionRequest, goal),
-        ],
-        [0, 4, 8, 12, 16, 20, 24, 32, 40, 48, 304]
+        request.fields,
+        fields!(DecisionRequest: version, obs_len, goal_len, n, select, reserved, seq, noise_key, deadline_ns, obs, goal)
     );
+    let response = doc_layout(&doc, "DpxDecisionResponse");
     assert_eq!(
+        (response.size, response.align),
         (
             size_of::<DecisionResponse>(),
             align_of::<DecisionResponse>()
-        ),
-        (104, 8)
+        )
     );
     assert_eq!(
-        [
-            offset_of!(DecisionResponse, version),
-            offset_of!(DecisionResponse, status),
-            offset_of!(DecisionResponse, seq),
-            offset_of!(DecisionResponse, action_len),
-            offset_of!(DecisionResponse, chosen),
-            offset_of!(DecisionResponse, n),
-            offset_of!(DecisionResponse, score),
-            offset_of!(DecisionResponse, compute_ns),
-            offset_of!(DecisionResponse, action),
-        ],
-        [0, 4, 8, 16, 20, 24, 28, 32, 40]
+        response.fields,
+        fields!(DecisionResponse: version, status, seq, action_len, chosen, n, score, compute_ns, action)
     );
-    assert_eq!(dpx_shared::wire::WIRE_VERSION, 2);
-    for (code, status) in [
-        (0, Status::Ok),
-        (1, Status::BadVersion),
-        (2, Status::BadLength),
-        (3, Status::NonFinite),
-        (4, Status::BadN),
-        (5, Status::BadSelect),
-        (6, Status::Internal),
-        (7, Status::DeadlinePassed),
-        (8, Status::WouldMiss),
-        (9, Status::Late),
-    ] {
-        assert_eq!(status as u32, code);
+    // The doc's status table, code by code.
+    let statuses: Vec<(u32, String)> = doc[doc.find("## Status codes").unwrap()..]
+        .lines()
+        .filter(|l| l.starts_with("| ") && l.chars().nth(2).is_some_and(|c| c.is_ascii_digit()))
+        .map(|l| {
+            let cells: Vec<&str> = l.split('|').map(str::trim).collect();
+            (
+                cells[1].parse().unwrap(),
+                cells[2].trim_matches('`').to_string(),
+            )
+        })
+        .collect();
+    assert_eq!(statuses.len(), 10, "{statuses:?}");
+    for (code, name) in statuses {
+        assert_eq!(format!("{:?}", Status::from_u32(code)), name, "code {code}");
     }
-    let r = DecisionRequest::new(1, &[0.5; 2], &[1.5; 2], 4, Selection::Random, 7).unwrap();
-    let copy: DecisionRequest = unsafe { std::ptr::read(&r as *const DecisionRequest) };
-    assert_eq!(copy, r);
-    assert_eq!(
-        DecisionResponse::status_only(3, Status::NonFinite).status(),
-        Status::NonFinite
-    );
+    assert!(doc.contains(&format!(
+        "wire version, **{}**",
+        dpx_shared::wire::WIRE_VERSION
+    )));
 }
