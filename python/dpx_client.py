@@ -17,8 +17,6 @@ import iceoryx2 as iox2
 WIRE_VERSION = 2
 MAX_DIM = 64
 MAX_ACTION = 16
-# Clients, listeners, notifiers and nodes per service (the server's settings).
-MAX_PORTS = 32
 
 
 class Status(enum.IntEnum):
@@ -119,14 +117,9 @@ class DpxClient:
         self._seq = 0
 
     def _event(self, name):
-        return (
-            self._node.service_builder(iox2.ServiceName.new(name))
-            .event()
-            .max_listeners(MAX_PORTS)
-            .max_notifiers(MAX_PORTS)
-            .max_nodes(MAX_PORTS + 1)
-            .open_or_create()
-        )
+        # Opened, never created: the server made it before its decide port,
+        # with its own settings (docs/wire.md, "Connecting").
+        return self._node.service_builder(iox2.ServiceName.new(name)).event().open()
 
     def decide(self, obs, goal, n=0, select=0, noise_key=0, deadline_s=None, timeout_s=1.0):
         """One decision; returns the `DecisionResponse` (check `.status`), or

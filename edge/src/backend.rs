@@ -50,6 +50,7 @@ pub trait Backend {
 /// Native f32 backend: borrowed weights, static scratch for up to `N` rows of
 /// width up to `W`. Allocates nothing.
 pub struct NativeBackend<'w, const N: usize, const W: usize> {
+    isa: Isa,
     proposer: &'w NetSpec,
     proposer_params: &'w [f32],
     critic: &'w NetSpec,
@@ -62,8 +63,9 @@ pub struct NativeBackend<'w, const N: usize, const W: usize> {
 
 impl<'w, const N: usize, const W: usize> NativeBackend<'w, N, W> {
     /// Wraps borrowed specs and parameters; checks lengths and capacity once
-    /// so that the hot path does not have to.
+    /// so that the hot path does not have to. The matmul runs on `isa`.
     pub fn new(
+        isa: Isa,
         proposer: &'w NetSpec,
         proposer_params: &'w [f32],
         critic: &'w NetSpec,
@@ -85,6 +87,7 @@ impl<'w, const N: usize, const W: usize> NativeBackend<'w, N, W> {
         let mut cp: [&[f32]; MAX_ENSEMBLE] = [&[]; MAX_ENSEMBLE];
         cp[..critic_params.len()].copy_from_slice(critic_params);
         Ok(Self {
+            isa,
             proposer,
             proposer_params,
             critic,
@@ -103,7 +106,16 @@ impl<const N: usize, const W: usize> Backend for NativeBackend<'_, N, W> {
             return Err(BackendError::Capacity);
         }
         let (a, b) = (self.a.as_flattened_mut(), self.b.as_flattened_mut());
-        mlp_forward(self.proposer, self.proposer_params, inputs, n, out, a, b);
+        mlp_forward(
+            self.isa,
+            self.proposer,
+            self.proposer_params,
+            inputs,
+            n,
+            out,
+            a,
+            b,
+        );
         Ok(())
     }
 
@@ -115,7 +127,7 @@ impl<const N: usize, const W: usize> Backend for NativeBackend<'_, N, W> {
         for (j, params) in self.critic_params[..m].iter().enumerate() {
             let (a, b) = (self.a.as_flattened_mut(), self.b.as_flattened_mut());
             let q = self.out.as_flattened_mut();
-            mlp_forward(self.critic, params, inputs, n, q, a, b);
+            mlp_forward(self.isa, self.critic, params, inputs, n, q, a, b);
             for r in 0..n {
                 out[r * m + j] = q[r];
             }

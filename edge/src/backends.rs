@@ -49,8 +49,8 @@ impl EdgeBackend {
         matches!(self, Self::NativeInt8 | Self::TractInt8)
     }
 
-    /// Builds it on `bundle` for up to [`MAX_N`] candidates; the native int8
-    /// kernel runs on `isa`.
+    /// Builds it on `bundle` for up to [`MAX_N`] candidates; the native
+    /// kernels run on `isa`.
     pub fn build<'b>(
         self,
         bundle: &'b Bundle,
@@ -61,7 +61,7 @@ impl EdgeBackend {
         };
         Ok(match self {
             Self::NativeF32 => bundle
-                .native_backend::<MAX_N, MAX_WIDTH>()
+                .native_backend::<MAX_N, MAX_WIDTH>(isa)
                 .map_err(invalid)?,
             Self::NativeInt8 => bundle.native_int8_backend::<MAX_N, MAX_WIDTH>(isa)?,
             Self::TractF32 => Box::new(TractBackend::new(bundle, Precision::F32)?),

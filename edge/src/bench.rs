@@ -25,7 +25,8 @@ use std::vec::Vec;
 pub struct BenchRow {
     /// Backend name (`native-int8`, `tract-f32`, ...).
     pub backend: String,
-    /// The int8 kernel path of a `native-int8` row (`amx`, `avx512vnni`, ...).
+    /// The kernel path of a `native-f32` or `native-int8` row (`amx`,
+    /// `avx512vnni`, `avx2`, `portable`).
     pub kernel: Option<&'static str>,
     /// Candidates per decision.
     pub n: usize,
@@ -157,10 +158,10 @@ pub fn run(
             "no decisions to time: --rounds must be at least 1".into(),
         ));
     }
-    // native-int8 once per kernel path, side by side like the backends.
+    // The native backends once per kernel path, side by side like the backends.
     let mut built = Vec::new();
     for &b in backends {
-        if b == EdgeBackend::NativeInt8 {
+        if matches!(b, EdgeBackend::NativeF32 | EdgeBackend::NativeInt8) {
             for &isa in kernels {
                 built.push((b, Some(isa.kind().name()), b.build(bundle, isa)?));
             }

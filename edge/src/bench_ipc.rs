@@ -4,7 +4,7 @@
 //! Unix-domain-socket round trip of the same payload sizes in the same loop,
 //! to another process, as the baseline.
 
-use crate::ipc::{monotonic_ns, Client, IpcError, Wait};
+use crate::ipc::{monotonic_ns, Client, ConnectError, IceoryxError, RequestError, Wait};
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status};
 use hdrhistogram::Histogram;
 use serde::Serialize;
@@ -111,6 +111,23 @@ pub struct LoopSettings {
     pub wait: Wait,
 }
 
+/// Why [`run`] stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchIpcError {
+    /// The decision service did not answer the connection.
+    #[error(transparent)]
+    Connect(#[from] ConnectError),
+    /// iceoryx2 refused a request.
+    #[error(transparent)]
+    Iceoryx(#[from] IceoryxError),
+    /// The echo socket failed.
+    #[error("echo socket: {0}")]
+    Io(#[from] std::io::Error),
+    /// The observation or goal is wider than the wire.
+    #[error("observation or goal too wide for the wire")]
+    TooWide,
+}
+
 /// Runs the loop `settings` describe against the decision service `service`
 /// and the echo socket `uds`; `obs` and `goal` are sent each time.
 pub fn run(
@@ -119,7 +136,7 @@ pub fn run(
     settings: LoopSettings,
     (obs, goal): (&[f32], &[f32]),
     mut progress: impl FnMut(),
-) -> Result<IpcBenchReport, IpcError> {
+) -> Result<IpcBenchReport, BenchIpcError> {
     let LoopSettings {
         rate_hz,
         seconds,
@@ -146,7 +163,7 @@ pub fn run(
         }
         let t0 = monotonic_ns();
         let req = DecisionRequest::new(k, obs, goal, n, Selection::Critic, k)
-            .ok_or_else(|| IpcError::Invalid("observation or goal too wide".into()))?
+            .ok_or(BenchIpcError::TooWide)?
             .with_deadline(t0 + period.as_nanos() as u64);
         sent += 1;
         match client.decide(&req, LOST_AFTER) {
@@ -166,8 +183,8 @@ pub fn run(
                 overhead.saturating_record(rtt.saturating_sub(resp.compute_ns).max(1));
                 compute.saturating_record(resp.compute_ns.max(1));
             }
-            Err(IpcError::Timeout(_)) => lost += 1,
-            Err(e) => return Err(e),
+            Err(RequestError::Timeout(_)) => lost += 1,
+            Err(RequestError::Iceoryx(e)) => return Err(e.into()),
         }
         let t1 = monotonic_ns();
         sock.write_all(&req_bytes)?;

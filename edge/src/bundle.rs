@@ -1,7 +1,9 @@
 //! Loading an exported bundle folder: the postcard manifest, checked against
-//! this build's schema and capacities, then every file it lists checked for
-//! size and SHA-256 before anything is used; int8 weights are packed for the
-//! int8 kernel once, here.
+//! this build's schema and capacities, then every file it lists read once
+//! and checked for size and SHA-256. Everything is decoded from those
+//! checked bytes, the ONNX graphs too (tract reads them from memory), so a
+//! file replaced during the load cannot slip in unchecked; int8 weights are
+//! packed for the int8 kernel once, here.
 
 use crate::backend::{BackendError, NativeBackend, NativeInt8Backend};
 use crate::kernel::int8::{PackedNet, QNet};
@@ -11,6 +13,7 @@ use dpx_shared::weights::{Int8Weights, NativeWeights};
 use sha2::Digest;
 use std::path::{Path, PathBuf};
 use std::string::String;
+use std::sync::Arc;
 use std::vec::Vec;
 
 /// Widest layer the std tools (`dpx-edge`, `dpx eval`) size their native
@@ -93,6 +96,8 @@ pub struct Bundle {
     pub weights: NativeWeights,
     /// The int8 networks packed for the kernel, when the bundle has them.
     int8: Option<PackedInt8>,
+    /// The ONNX files' checked bytes, by role.
+    onnx: Vec<(FileRole, Arc<[u8]>)>,
 }
 
 /// Packed int8 proposer and critic members.
@@ -112,18 +117,28 @@ impl Bundle {
             path: mpath.clone(),
             source,
         })?;
-        for entry in &manifest.files {
-            read_verified(&dir, entry)?;
-        }
-        let wentry =
-            manifest
-                .file(FileRole::NativeWeights)
+        // Each file read once; only these checked bytes are decoded below.
+        let mut verified = manifest
+            .files
+            .iter()
+            .map(|entry| Ok((entry.role, read_verified(&dir, entry)?)))
+            .collect::<Result<Vec<_>, BundleError>>()?;
+        let mut take = |role: FileRole| {
+            let entry = manifest
+                .file(role)
                 .map_err(|source| BundleError::Manifest {
                     path: mpath.clone(),
                     source,
                 })?;
-        let wpath = dir.join(wentry.name.as_str());
-        let wbytes = read(&wpath)?;
+            let k = verified
+                .iter()
+                .position(|(r, _)| *r == role)
+                .ok_or_else(|| BundleError::Invalid {
+                    reason: std::format!("the manifest lists {role:?} more than once"),
+                })?;
+            Ok::<_, BundleError>((dir.join(entry.name.as_str()), verified.swap_remove(k).1))
+        };
+        let (wpath, wbytes) = take(FileRole::NativeWeights)?;
         let weights: NativeWeights =
             postcard::from_bytes(&wbytes).map_err(|e| BundleError::Weights {
                 path: wpath.clone(),
@@ -168,14 +183,8 @@ impl Bundle {
         let int8 = match &manifest.int8 {
             None => None,
             Some(spec) => {
-                let e = manifest.file(FileRole::Int8Weights).map_err(|source| {
-                    BundleError::Manifest {
-                        path: mpath.clone(),
-                        source,
-                    }
-                })?;
-                let qpath = dir.join(e.name.as_str());
-                let q = decode_int8(&qpath, &read(&qpath)?)?;
+                let (qpath, qbytes) = take(FileRole::Int8Weights)?;
+                let q = decode_int8(&qpath, &qbytes)?;
                 let bad = |what: &str| {
                     BundleError::Weights {
                     path: qpath.clone(),
@@ -213,11 +222,16 @@ impl Bundle {
                 Some(PackedInt8 { proposer, critics })
             }
         };
+        let onnx = verified
+            .into_iter()
+            .map(|(role, bytes)| (role, Arc::from(bytes)))
+            .collect();
         Ok(Self {
             dir,
             manifest,
             weights,
             int8,
+            onnx,
         })
     }
 
@@ -244,25 +258,25 @@ impl Bundle {
         self.int8.is_some()
     }
 
-    /// Path of the file with `role`.
-    pub fn path(&self, role: FileRole) -> PathBuf {
-        // validate() guarantees every role is listed.
-        let name = self
-            .manifest
-            .file(role)
-            .map(|f| f.name.as_str())
-            .unwrap_or_default();
-        self.dir.join(name)
+    /// The checked bytes of the ONNX file with `role`, and its path (for
+    /// messages); `None` for a role that is not an ONNX file of this bundle.
+    pub fn onnx(&self, role: FileRole) -> Option<(PathBuf, &[u8])> {
+        let (_, bytes) = self.onnx.iter().find(|(r, _)| *r == role)?;
+        let name = self.manifest.file(role).ok()?.name.as_str();
+        Some((self.dir.join(name), bytes))
     }
 
-    /// The native backend on this bundle's weights, for up to `N` rows of width `W`.
+    /// The native f32 backend on this bundle's weights, for up to `N` rows of
+    /// width `W`, its matmul on `isa`.
     pub fn native_backend<const N: usize, const W: usize>(
         &self,
+        isa: Isa,
     ) -> Result<std::boxed::Box<NativeBackend<'_, N, W>>, BackendError> {
         let m = &self.manifest;
         let critics: Vec<&[f32]> = self.weights.critics.iter().map(|c| c.as_slice()).collect();
         // Boxed: the static scratch is N * W * 8 bytes, too much for a thread's stack.
         Ok(std::boxed::Box::new(NativeBackend::new(
+            isa,
             &m.proposer,
             &self.weights.proposer,
             &m.critic.net,

@@ -9,7 +9,7 @@
 //! one small `Rc` per loaned request (test `alloc.rs`). Reconnecting (at
 //! most every [`RETRY`]) allocates once per attempt.
 
-use crate::ipc::{monotonic_ns, Client, IpcError, Wait};
+use crate::ipc::{monotonic_ns, Client, RequestError, Wait};
 use dpx_shared::manifest::MAX_ACTION;
 use dpx_shared::wire::{DecisionRequest, Selection, Status};
 use hdrhistogram::Histogram;
@@ -68,23 +68,25 @@ pub struct ControlClient {
     latency: Histogram<u64>,
 }
 
+/// A fallback action wider than the wire's [`MAX_ACTION`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the fallback action has {0} entries, the wire carries at most {MAX_ACTION}")]
+pub struct ActionTooLong(pub usize);
+
 impl ControlClient {
     /// A client of the service `name`, holding `fallback` (the action
     /// dimension) until the first answer. Connects if the server is up;
     /// otherwise [`ControlClient::act`] keeps trying. Sleeps while a request
     /// is out ([`Wait::Block`]).
-    pub fn new(name: &str, fallback: &[f32]) -> Result<Self, IpcError> {
+    pub fn new(name: &str, fallback: &[f32]) -> Result<Self, ActionTooLong> {
         Self::with_wait(name, fallback, Wait::Block)
     }
 
     /// [`ControlClient::new`], waiting for answers as `wait` says
     /// ([`Wait::Spin`]: the loop's core polls until the answer or the deadline).
-    pub fn with_wait(name: &str, fallback: &[f32], wait: Wait) -> Result<Self, IpcError> {
+    pub fn with_wait(name: &str, fallback: &[f32], wait: Wait) -> Result<Self, ActionTooLong> {
         if fallback.len() > MAX_ACTION {
-            return Err(IpcError::Invalid(std::format!(
-                "action of {} entries, at most {MAX_ACTION}",
-                fallback.len()
-            )));
+            return Err(ActionTooLong(fallback.len()));
         }
         let mut action = [0.0; MAX_ACTION];
         action[..fallback.len()].copy_from_slice(fallback);
@@ -152,7 +154,7 @@ impl ControlClient {
             .with_deadline(monotonic_ns() + deadline.as_nanos() as u64);
         let resp = match client.decide(&req, deadline) {
             Ok(r) => r,
-            Err(IpcError::Timeout(_)) => return Err(Hold::NoAnswer),
+            Err(RequestError::Timeout(_)) => return Err(Hold::NoAnswer),
             Err(_) => {
                 // The ports are unusable: build them again.
                 self.client = None;

@@ -12,6 +12,7 @@
 use crate::backend::Backend;
 use crate::recycled::Recycled;
 use crate::reranker::{DecideError, Reranker};
+use dpx_shared::manifest::ManifestError;
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Status, MAX_N, WIRE_VERSION};
 use dpx_shared::Manifest;
 use iceoryx2::port::client::Client as RrClient;
@@ -25,30 +26,62 @@ use std::format;
 use std::string::{String, ToString};
 use std::time::{Duration, Instant};
 
-/// Why an IPC call failed.
+/// iceoryx2 refused an operation (service names, shared memory, ports):
+/// which operation, and iceoryx2's own error.
 #[derive(Debug, thiserror::Error)]
-pub enum IpcError {
-    /// iceoryx2 refused an operation (service names, shared memory, ports).
-    #[error("iceoryx2: {0}")]
-    Iceoryx(String),
-    /// No response came within the timeout.
-    #[error("no response within {0:?}")]
-    Timeout(Duration),
-    /// No server serves this name.
-    #[error("no decision service named '{0}' is running")]
-    NoServer(String),
-    /// A caller's mistake: an argument or manifest the service cannot use.
-    #[error("{0}")]
-    Invalid(String),
-    /// A socket or file operation failed.
-    #[error("{0}")]
-    Io(#[from] std::io::Error),
-    /// A new bundle does not fit the served one.
-    #[error("bundle swap refused: {0}")]
-    Swap(String),
+#[error("iceoryx2, {0}")]
+pub struct IceoryxError(String);
+
+/// Why [`Server::new`] could not start serving.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerCreateError {
+    /// iceoryx2 refused a service or port.
+    #[error(transparent)]
+    Iceoryx(#[from] IceoryxError),
+    /// The manifest does not fit this build's reranker.
+    #[error("the bundle cannot be served: {0}")]
+    Manifest(ManifestError),
     /// Another live server already serves this name.
     #[error("a decision service named '{0}' is already running: stop it, or serve under another --service")]
     AlreadyServed(String),
+}
+
+/// Why [`Server::swap`] refused a bundle; the served one stays.
+#[derive(Debug, thiserror::Error)]
+pub enum SwapError {
+    /// Clients send observations and goals of the served widths.
+    #[error("bundle swap refused: dimensions (obs, goal, action) {new:?}, served {served:?}")]
+    Dims {
+        /// The new bundle's.
+        new: (u32, u32, u32),
+        /// The served bundle's.
+        served: (u32, u32, u32),
+    },
+    /// The manifest does not fit this build's reranker.
+    #[error("bundle swap refused: {0}")]
+    Manifest(ManifestError),
+}
+
+/// Why [`Client::connect`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ConnectError {
+    /// iceoryx2 refused a service or port.
+    #[error(transparent)]
+    Iceoryx(#[from] IceoryxError),
+    /// No server serves this name (within the timeout).
+    #[error("no decision service named '{0}' is running")]
+    NoServer(String),
+}
+
+/// Why [`Client::decide`] has no answer.
+#[derive(Debug, thiserror::Error)]
+pub enum RequestError {
+    /// iceoryx2 refused to send or receive: the ports are unusable.
+    #[error(transparent)]
+    Iceoryx(#[from] IceoryxError),
+    /// No response came within the timeout (the server may be gone).
+    #[error("no response within {0:?}")]
+    Timeout(Duration),
 }
 
 /// The iceoryx2 service type of every port here: iceoryx2's `ipc::Service`
@@ -85,8 +118,8 @@ impl iceoryx2::service::Service for Service {
 
 impl iceoryx2::service::internal::ServiceInternal<Service> for Service {}
 
-fn ice<E: core::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
-    move |e| IpcError::Iceoryx(format!("{what}: {e:?}"))
+fn ice<E: core::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IceoryxError + '_ {
+    move |e| IceoryxError(format!("{what}: {e:?}"))
 }
 
 /// The three iceoryx2 service names behind one decision service name.
@@ -110,7 +143,7 @@ impl ServiceNames {
     }
 }
 
-fn service_name(s: &str) -> Result<ServiceName, IpcError> {
+fn service_name(s: &str) -> Result<ServiceName, IceoryxError> {
     s.try_into().map_err(ice("service name"))
 }
 
@@ -219,6 +252,9 @@ pub struct Server<B: Backend> {
     server: RrServer<Service, DecisionRequest, (), DecisionResponse, ()>,
     /// `None` when spinning: no notification is waited for.
     requested: Option<Listener<Service>>,
+    /// Keeps `<name>/requested` in existence in both wait modes: clients
+    /// open it and notify it whatever the server does (docs/wire.md).
+    _requested_service: EventService,
     answered: Notifier<Service>,
     reranker: Box<Reranker<MAX_N>>,
     backend: B,
@@ -227,12 +263,28 @@ pub struct Server<B: Backend> {
     default_n: usize,
     compute: ComputeTimes,
     served: u64,
+    internal: InternalErrors,
+}
+
+/// The requests answered [`Status::Internal`] and why the last one was:
+/// the wire carries only the status, the server's operator needs the cause.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InternalErrors {
+    /// How many, since the server started.
+    pub count: u64,
+    /// The cause of the latest.
+    pub last: Option<DecideError>,
 }
 
 impl<B: Backend> Server<B> {
     /// Creates the services for `name` and a reranker for `manifest`; the
     /// server waits for requests as `wait` says.
-    pub fn new(name: &str, manifest: &Manifest, backend: B, wait: Wait) -> Result<Self, IpcError> {
+    pub fn new(
+        name: &str,
+        manifest: &Manifest,
+        backend: B,
+        wait: Wait,
+    ) -> Result<Self, ServerCreateError> {
         quiet_logs();
         let node = NodeBuilder::new()
             .create::<Service>()
@@ -240,6 +292,21 @@ impl<B: Backend> Server<B> {
         // Resources of crashed processes would otherwise hold ports forever.
         let _ = node.try_cleanup_dead_nodes();
         let names = ServiceNames::new(name);
+        // The events first: a client that sees the server port may open them at once.
+        let requested_service = event(&node, &names.requested)?;
+        let requested = match wait {
+            Wait::Block => Some(
+                requested_service
+                    .listener_builder()
+                    .create()
+                    .map_err(ice("listener"))?,
+            ),
+            Wait::Spin => None,
+        };
+        let answered = event(&node, &names.answered)?
+            .notifier_builder()
+            .create()
+            .map_err(ice("notifier"))?;
         let rr = node
             .service_builder(&service_name(&names.decide)?)
             .request_response::<DecisionRequest, DecisionResponse>()
@@ -252,31 +319,17 @@ impl<B: Backend> Server<B> {
         // Dead servers' ports were cleaned up above, so a taken slot is a live one.
         let server = rr.server_builder().create().map_err(|e| {
             if rr.dynamic_config().number_of_servers() > 0 {
-                IpcError::AlreadyServed(name.to_string())
+                ServerCreateError::AlreadyServed(name.to_string())
             } else {
-                IpcError::Iceoryx(format!("server port: {e:?}"))
+                ice("server port")(e).into()
             }
         })?;
-        let requested = event(&node, &names.requested)?;
-        let requested = match wait {
-            Wait::Block => Some(
-                requested
-                    .listener_builder()
-                    .create()
-                    .map_err(ice("listener"))?,
-            ),
-            Wait::Spin => None,
-        };
-        let answered = event(&node, &names.answered)?
-            .notifier_builder()
-            .create()
-            .map_err(ice("notifier"))?;
-        let reranker =
-            Box::new(Reranker::new(manifest).map_err(|e| IpcError::Invalid(e.to_string()))?);
+        let reranker = Box::new(Reranker::new(manifest).map_err(ServerCreateError::Manifest)?);
         Ok(Self {
             node,
             server,
             requested,
+            _requested_service: requested_service,
             answered,
             reranker,
             backend,
@@ -284,11 +337,12 @@ impl<B: Backend> Server<B> {
             default_n: manifest.default_n as usize,
             compute: ComputeTimes::new(),
             served: 0,
+            internal: InternalErrors::default(),
         })
     }
 
     /// Answers requests until SIGINT/SIGTERM; returns how many were answered.
-    pub fn run(&mut self) -> Result<u64, IpcError> {
+    pub fn run(&mut self) -> Result<u64, IceoryxError> {
         self.run_with(|_| {})
     }
 
@@ -298,7 +352,7 @@ impl<B: Backend> Server<B> {
     /// it removes what dead processes left behind, so that killed clients
     /// do not hold client slots or shared memory. (With iceoryx2's default config every new node does
     /// that too; the server does not rely on a config it does not own.)
-    pub fn run_with(&mut self, mut between: impl FnMut(&mut Self)) -> Result<u64, IpcError> {
+    pub fn run_with(&mut self, mut between: impl FnMut(&mut Self)) -> Result<u64, IceoryxError> {
         let mut cleaned = Instant::now();
         // Ends on SIGINT/SIGTERM, which iceoryx2 records for `wait`.
         while self.node.wait(Duration::ZERO).is_ok() {
@@ -312,7 +366,7 @@ impl<B: Backend> Server<B> {
                     match listener.timed_wait(|_| {}, Duration::from_millis(100)) {
                         // Any signal interrupts the wait; the loop test tells which.
                         Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                        Err(e) => return Err(IpcError::Iceoryx(format!("wait: {e:?}"))),
+                        Err(e) => return Err(ice("wait")(e)),
                     }
                     self.answer_pending()?;
                 }
@@ -332,15 +386,15 @@ impl<B: Backend> Server<B> {
     /// Serves `backend` for `manifest` from the next request on. Refused,
     /// and the current one kept, when its observation, goal or action
     /// dimension differs: clients are built for those.
-    pub fn swap(&mut self, manifest: &Manifest, backend: B) -> Result<(), IpcError> {
+    pub fn swap(&mut self, manifest: &Manifest, backend: B) -> Result<(), SwapError> {
         let dims = (manifest.obs_dim, manifest.goal_dim, manifest.action_dim);
         if dims != self.dims {
-            return Err(IpcError::Swap(format!(
-                "dimensions (obs, goal, action) {dims:?}, served {:?}",
-                self.dims
-            )));
+            return Err(SwapError::Dims {
+                new: dims,
+                served: self.dims,
+            });
         }
-        let reranker = Reranker::new(manifest).map_err(|e| IpcError::Swap(e.to_string()))?;
+        let reranker = Reranker::new(manifest).map_err(SwapError::Manifest)?;
         *self.reranker = reranker;
         self.backend = backend;
         self.default_n = manifest.default_n as usize;
@@ -349,7 +403,7 @@ impl<B: Backend> Server<B> {
     }
 
     /// Answers every request waiting now; returns whether there was one.
-    pub fn answer_pending(&mut self) -> Result<bool, IpcError> {
+    pub fn answer_pending(&mut self) -> Result<bool, IceoryxError> {
         let mut any = false;
         while let Some(active) = self.server.receive().map_err(ice("receive"))? {
             let t0 = Instant::now();
@@ -404,8 +458,20 @@ impl<B: Backend> Server<B> {
                     action: d.action,
                 }
             }
-            Err(e) => DecisionResponse::status_only(req.seq, decide_status(e)),
+            Err(e) => {
+                let status = decide_status(e);
+                if status == Status::Internal {
+                    self.internal.count += 1;
+                    self.internal.last = Some(e);
+                }
+                DecisionResponse::status_only(req.seq, status)
+            }
         }
+    }
+
+    /// The requests answered [`Status::Internal`] so far, and the last cause.
+    pub fn internal_errors(&self) -> InternalErrors {
+        self.internal
     }
 }
 
@@ -418,10 +484,10 @@ fn decide_status(e: DecideError) -> Status {
     }
 }
 
-fn event(
-    node: &Node<Service>,
-    name: &str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, IpcError> {
+/// An event service; it exists while a port factory or port of it does.
+type EventService = iceoryx2::service::port_factory::event::PortFactory<Service>;
+
+fn event(node: &Node<Service>, name: &str) -> Result<EventService, IceoryxError> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_listeners(MAX_PORTS)
@@ -443,12 +509,12 @@ pub struct Client {
 impl Client {
     /// Connects to the service `name`, retrying until `timeout` while the
     /// server starts; waits for responses as [`Wait::Block`] does.
-    pub fn connect(name: &str, timeout: Duration) -> Result<Self, IpcError> {
+    pub fn connect(name: &str, timeout: Duration) -> Result<Self, ConnectError> {
         Self::connect_with(name, timeout, Wait::Block)
     }
 
     /// [`Client::connect`], waiting for responses as `wait` says.
-    pub fn connect_with(name: &str, timeout: Duration, wait: Wait) -> Result<Self, IpcError> {
+    pub fn connect_with(name: &str, timeout: Duration, wait: Wait) -> Result<Self, ConnectError> {
         quiet_logs();
         let node = NodeBuilder::new()
             .create::<Service>()
@@ -463,7 +529,7 @@ impl Client {
             {
                 Ok(rr) if rr.dynamic_config().number_of_servers() > 0 => break rr,
                 _ if start.elapsed() < timeout => std::thread::sleep(Duration::from_millis(20)),
-                _ => return Err(IpcError::NoServer(name.to_string())),
+                _ => return Err(ConnectError::NoServer(name.to_string())),
             }
         };
         let client = rr.client_builder().create().map_err(ice("client port"))?;
@@ -493,7 +559,7 @@ impl Client {
         &mut self,
         req: &DecisionRequest,
         timeout: Duration,
-    ) -> Result<DecisionResponse, IpcError> {
+    ) -> Result<DecisionResponse, RequestError> {
         let deadline = Instant::now() + timeout;
         let pending = self.client.send_copy(*req).map_err(ice("send"))?;
         self.requested.notify().map_err(ice("notify"))?;
@@ -505,7 +571,7 @@ impl Client {
                 return Ok(*resp.payload());
             }
             if now >= deadline {
-                return Err(IpcError::Timeout(timeout));
+                return Err(RequestError::Timeout(timeout));
             }
             match &self.answered {
                 Some(listener) => {

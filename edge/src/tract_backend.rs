@@ -18,13 +18,23 @@ struct Graph {
 }
 
 impl Graph {
-    fn load(path: &std::path::Path, input: usize, output: usize) -> Result<Self, BundleError> {
-        let model = tract_onnx::onnx()
-            .model_for_path(path)
-            .map_err(|e| BundleError::Weights {
-                path: path.to_path_buf(),
-                reason: std::format!("tract cannot read the ONNX graph: {e}"),
-            })?;
+    /// The graph of `role` in `bundle`, from the bytes it checked.
+    fn load(
+        bundle: &Bundle,
+        role: FileRole,
+        input: usize,
+        output: usize,
+    ) -> Result<Self, BundleError> {
+        let (path, mut bytes) = bundle.onnx(role).ok_or_else(|| BundleError::Invalid {
+            reason: std::format!("the bundle has no {role:?} file"),
+        })?;
+        let model =
+            tract_onnx::onnx()
+                .model_for_read(&mut bytes)
+                .map_err(|e| BundleError::Weights {
+                    path,
+                    reason: std::format!("tract cannot read the ONNX graph: {e}"),
+                })?;
         Ok(Self {
             model,
             input,
@@ -96,13 +106,10 @@ impl TractBackend {
                 })
             }
         };
-        let proposer = Graph::load(
-            &bundle.path(p),
-            m.proposer.input as usize,
-            m.action_dim as usize,
-        )?;
+        let proposer = Graph::load(bundle, p, m.proposer.input as usize, m.action_dim as usize)?;
         let critic = Graph::load(
-            &bundle.path(c),
+            bundle,
+            c,
             m.critic.net.input as usize,
             m.critic.ensemble as usize,
         )?;

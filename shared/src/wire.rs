@@ -42,7 +42,8 @@ impl Selection {
 pub enum Status {
     /// The action is valid.
     Ok = 0,
-    /// `version` is not [`WIRE_VERSION`].
+    /// `version` is not [`WIRE_VERSION`], or `reserved` is not zero (a field
+    /// this version does not define).
     BadVersion = 1,
     /// `obs_len` or `goal_len` differs from the bundle's dims.
     BadLength = 2,
@@ -98,7 +99,7 @@ pub struct DecisionRequest {
     pub n: u32,
     /// [`Selection`] as u32.
     pub select: u32,
-    /// Reserved, zero.
+    /// Reserved, zero; anything else is answered [`Status::BadVersion`].
     pub reserved: u32,
     /// Echoed in the response so that the client can match it.
     pub seq: u64,
@@ -189,7 +190,7 @@ impl DecisionRequest {
         default_n: usize,
         max_n: usize,
     ) -> Result<(Selection, usize), Status> {
-        if self.version != WIRE_VERSION {
+        if self.version != WIRE_VERSION || self.reserved != 0 {
             return Err(Status::BadVersion);
         }
         if self.obs_len as usize != obs_dim || self.goal_len as usize != goal_dim {
@@ -259,6 +260,9 @@ mod tests {
     fn every_bad_field_has_its_status() {
         let mut r = req();
         r.version = 99;
+        assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadVersion));
+        let mut r = req();
+        r.reserved = 1;
         assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadVersion));
         assert_eq!(req().validate(3, 2, 16, 64), Err(Status::BadLength));
         let mut r = req();

@@ -224,6 +224,7 @@ pub fn record_backends(
             .collect();
         let members: Vec<&[f32]> = critics.iter().map(|c| c.as_slice()).collect();
         let backend = Box::new(NativeBackend::<MAX_N, MAX_WIDTH>::new(
+            isa,
             &m.proposer,
             &bundle.weights.proposer,
             cspec,

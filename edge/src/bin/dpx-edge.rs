@@ -104,7 +104,7 @@ enum Command {
     /// warm-up rounds), so load from elsewhere falls on all of them; read the
     /// ratios. Each timed decision follows an untimed one on the same
     /// backend, so that its weights are in cache as in a control loop. Reports p50, p99, max and heap allocations per decision.
-    /// DPX_KERNEL=portable|avx2|avx512vnni forces the native int8 path.
+    /// DPX_KERNEL=portable|avx2|avx512vnni|amx forces the native kernels' path.
     Bench {
         /// Bundle folder (or use --synth).
         #[arg(long, required_unless_present = "synth")]
@@ -122,8 +122,9 @@ enum Command {
         /// Backends to time (default: all that the bundle has files for).
         #[arg(long, value_enum, value_delimiter = ',')]
         backends: Vec<EdgeBackend>,
-        /// Native int8 kernel paths to time side by side, one row each
-        /// (portable, avx2, avx512vnni, amx; default: the one detected).
+        /// Native kernel paths to time side by side, one row each per native
+        /// backend (portable, avx2, avx512vnni, amx; default: the one
+        /// detected). native-f32 runs its AVX2 matmul on every x86 path.
         #[arg(long, value_delimiter = ',')]
         kernels: Vec<String>,
         /// Also run onnxruntime (Python, CPU, one thread) on the same ONNX
@@ -239,17 +240,33 @@ fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend, wait: Wait)
     let first = load(dir)?;
     let manifest = first.bundle().manifest.clone();
     let mut server = Server::new(service, &manifest, first, wait)?;
+    let kernel = match backend {
+        EdgeBackend::NativeF32 | EdgeBackend::NativeInt8 => isa.kind().name(),
+        EdgeBackend::TractF32 | EdgeBackend::TractInt8 => "tract's own",
+    };
     eprintln!(
-        "dpx-edge: serving '{}' ({}, N default {}) on '{service}'",
+        "dpx-edge: serving '{}' ({}, N default {}) on '{service}' with {} (kernel path: {kernel})",
         dir.display(),
         manifest.env,
-        manifest.default_n
+        manifest.default_n,
+        backend.name(),
     );
     let hup = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGHUP, hup.clone())?;
     let (loaded_tx, loaded) = std::sync::mpsc::channel::<Result<Served>>();
     let mut loading = false;
+    let mut reported_internal = 0;
     let served = server.run_with(|s| {
+        // At most one line per pass (every 100 ms or so), however many failed.
+        let internal = s.internal_errors();
+        if internal.count > reported_internal {
+            let cause = internal.last.map(|e| e.to_string()).unwrap_or_default();
+            eprintln!(
+                "dpx-edge: {} request(s) answered Internal since the last report; the last: {cause}",
+                internal.count - reported_internal
+            );
+            reported_internal = internal.count;
+        }
         // A SIGHUP during a load stays pending and starts the next one.
         if !loading && hup.swap(false, Ordering::Relaxed) {
             loading = true;

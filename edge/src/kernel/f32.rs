@@ -1,10 +1,14 @@
 //! The native f32 MLP: Linear -> exact GELU -> LayerNorm per hidden layer,
 //! plain Linear last, in the flat parameter layout that
-//! [`dpx_shared::NetSpec`] documents (weights `[in][out]`). The fast path is
-//! portable Rust that the compiler vectorizes; [`linear_reference`] is the
-//! plain definition it is tested against.
+//! [`dpx_shared::NetSpec`] documents (weights `[in][out]`). [`linear`] is
+//! portable Rust that the compiler vectorizes, [`super::x86_f32`] overrides
+//! it with AVX2 or AVX-512 FMA, and [`linear_reference`] is the plain
+//! definition all are tested against.
 
 use super::act::gelu_layer_norm;
+use super::Isa;
+#[cfg(target_arch = "x86_64")]
+use super::IsaKind;
 use dpx_shared::manifest::{LayerShape, NetSpec};
 
 /// Rows and columns of one register tile of [`linear`].
@@ -114,9 +118,39 @@ pub fn linear_reference(layer: &LayerShape, params: &[f32], x: &[f32], n: usize,
 }
 
 /// Runs the whole network on `n` rows of `input`, writing `n * output` values
-/// to `out`. `a` and `b` are scratch of at least `n * max hidden width` each;
-/// hidden activations ping-pong between them.
+/// to `out`, on `isa`'s matmul (the AVX2 path: AVX2 + FMA; the AVX-512 VNNI
+/// and AMX paths: AVX-512 F). `a` and `b` are scratch of at least
+/// `n * max hidden width` each; hidden activations ping-pong between them.
+#[allow(clippy::too_many_arguments)]
 pub fn mlp_forward(
+    isa: Isa,
+    spec: &NetSpec,
+    params: &[f32],
+    input: &[f32],
+    n: usize,
+    out: &mut [f32],
+    a: &mut [f32],
+    b: &mut [f32],
+) {
+    match isa.kind() {
+        // SAFETY: an `Isa` of these kinds exists only where the CPU has
+        // their features (AVX2 and FMA on every one, see `Isa::if_supported`).
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Avx2 => unsafe { super::x86_f32::forward_avx2(spec, params, input, n, out, a, b) },
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Avx512Vnni | IsaKind::Amx => unsafe {
+            super::x86_f32::forward_avx512(spec, params, input, n, out, a, b)
+        },
+        _ => forward_with(linear, spec, params, input, n, out, a, b),
+    }
+}
+
+/// The layer loop, generic over the matmul so that each ISA path inlines its
+/// own and compiles GELU and LayerNorm with its target features.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn forward_with(
+    linear: impl Fn(&LayerShape, &[f32], &[f32], usize, &mut [f32]),
     spec: &NetSpec,
     params: &[f32],
     input: &[f32],
@@ -156,33 +190,111 @@ pub fn mlp_forward(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernel::IsaKind;
     use dpx_shared::NetSpec;
 
+    /// Deterministic values in [-1, 1).
+    fn values(n: usize, mul: usize, m: usize) -> std::vec::Vec<f32> {
+        (0..n)
+            .map(|k| (k * mul % m) as f32 / (m / 2) as f32 - 1.0)
+            .collect()
+    }
+
+    /// One path's [`linear`].
+    type Linear = fn(&LayerShape, &[f32], &[f32], usize, &mut [f32]);
+
+    /// The linear layer of every path this CPU has, by name; prints the ones
+    /// it has not (shown with --nocapture).
+    fn linears() -> std::vec::Vec<(&'static str, Linear)> {
+        let mut paths: std::vec::Vec<(&'static str, Linear)> = std::vec![("portable", linear)];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if Isa::if_supported(IsaKind::Avx2).is_some() {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                paths.push(("avx2", |l, p, x, n, y| unsafe {
+                    super::super::x86_f32::linear_avx2(l, p, x, n, y)
+                }));
+            } else {
+                std::eprintln!("skipped the AVX2 f32 matmul: this CPU does not have it");
+            }
+            if Isa::if_supported(IsaKind::Avx512Vnni).is_some() {
+                // SAFETY: the CPU has AVX-512 F (checked just above).
+                paths.push(("avx512", |l, p, x, n, y| unsafe {
+                    super::super::x86_f32::linear_avx512(l, p, x, n, y)
+                }));
+            } else {
+                std::eprintln!("skipped the AVX-512 f32 matmul: this CPU does not have it");
+            }
+        }
+        paths
+    }
+
     #[test]
-    fn tiled_linear_matches_reference_on_ragged_shapes() {
+    fn every_linear_path_matches_the_reference_on_ragged_shapes() {
         for (i, o, n) in [
             (7, 256, 16),
             (6, 33, 5),
             (3, 16, 4),
             (130, 17, 9),
             (2, 2, 1),
+            (512, 8, 32),
+            (66, 512, 13),
+            (512, 1, 7),
+            (1, 24, 6),
+            (4, 20, 0),
         ] {
             let spec = NetSpec::new(i, &[], o).unwrap();
             let layer = spec.layers().next().unwrap();
-            let params: std::vec::Vec<f32> = (0..spec.param_count())
-                .map(|k| (k * 7919 % 1000) as f32 / 500.0 - 1.0)
-                .collect();
-            let x: std::vec::Vec<f32> = (0..n * i)
-                .map(|k| (k * 104_729 % 997) as f32 / 498.0 - 1.0)
-                .collect();
-            let (mut y, mut r) = (std::vec![0f32; n * o], std::vec![0f32; n * o]);
-            linear(&layer, &params, &x, n, &mut y);
+            let params = values(spec.param_count(), 7919, 1000);
+            let x = values(n * i, 104_729, 997);
+            let mut r = std::vec![0f32; n * o];
             linear_reference(&layer, &params, &x, n, &mut r);
-            for (a, b) in y.iter().zip(&r) {
+            for (name, linear) in linears() {
+                // One guard value past the output, which no path may touch.
+                let mut y = std::vec![f32::NAN; n * o + 1];
+                linear(&layer, &params, &x, n, &mut y);
                 assert!(
-                    (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
-                    "{i}x{o} n={n}: {a} vs {b}"
+                    y[n * o].is_nan(),
+                    "{name} {i}x{o} n={n} wrote past its output"
                 );
+                for (a, b) in y.iter().zip(&r) {
+                    assert!(
+                        (a - b).abs() <= 1e-5 * (1.0 + b.abs()) * (i as f32).sqrt(),
+                        "{name} {i}x{o} n={n}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn every_path_runs_the_same_network() {
+        let spec = NetSpec::new(29 + 29 + 8, &[512, 512, 512], 1).unwrap();
+        let params = values(spec.param_count(), 7919, 1000)
+            .iter()
+            .map(|v| v * 0.1)
+            .collect::<std::vec::Vec<f32>>();
+        let n: usize = 32;
+        let x = values(n * spec.input as usize, 104_729, 997);
+        let run = |isa: Isa| {
+            let (mut a, mut b) = (std::vec![0f32; n * 512], std::vec![0f32; n * 512]);
+            let mut out = std::vec![0f32; n];
+            mlp_forward(isa, &spec, &params, &x, n, &mut out, &mut a, &mut b);
+            out
+        };
+        let base = run(Isa::portable());
+        assert!(base.iter().all(|v| v.is_finite()) && base.iter().any(|v| *v != 0.0));
+        for kind in IsaKind::ALL {
+            match Isa::if_supported(kind) {
+                Some(isa) => {
+                    for (a, b) in run(isa).iter().zip(&base) {
+                        assert!(
+                            (a - b).abs() <= 1e-4 * (1.0 + b.abs()),
+                            "{kind:?}: {a} vs {b}"
+                        );
+                    }
+                }
+                None => std::eprintln!("skipped the {kind:?} path: this CPU does not have it"),
             }
         }
     }

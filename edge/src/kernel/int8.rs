@@ -473,6 +473,18 @@ mod tests {
 
     #[test]
     fn every_path_matches_the_reference_matmul_exactly() {
+        #[cfg(target_arch = "x86_64")]
+        let kinds: std::vec::Vec<IsaKind> = [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx]
+            .into_iter()
+            .filter(|&kind| {
+                let have = Isa::if_supported(kind).is_some();
+                if !have {
+                    // Shown with --nocapture: what this machine could not check.
+                    std::eprintln!("skipped the {kind:?} matmul: this CPU does not have it");
+                }
+                have
+            })
+            .collect();
         for (i, o, n) in [
             (7, 256, 16),
             (6, 33, 5),
@@ -538,15 +550,11 @@ mod tests {
                 }
             }
             #[cfg(target_arch = "x86_64")]
-            for kind in [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx] {
-                if Isa::if_supported(kind).is_some() {
-                    let mut v = std::vec![0f32; n * op];
-                    // SAFETY: the CPU has the features (checked above).
-                    unsafe {
-                        super::super::x86::matmul_for_tests(kind, &layer, &padded, n, &mut v)
-                    };
-                    assert_eq!(v, y, "{kind:?} {i}x{o} n={n}");
-                }
+            for &kind in &kinds {
+                let mut v = std::vec![0f32; n * op];
+                // SAFETY: the CPU has the features (checked above).
+                unsafe { super::super::x86::matmul_for_tests(kind, &layer, &padded, n, &mut v) };
+                assert_eq!(v, y, "{kind:?} {i}x{o} n={n}");
             }
         }
     }
@@ -574,8 +582,10 @@ mod tests {
         let base = run(Isa::portable());
         assert!(base.iter().all(|v| v.is_finite()) && base.iter().any(|v| *v != 0.0));
         for kind in IsaKind::ALL {
-            if let Some(isa) = Isa::if_supported(kind) {
-                assert_eq!(run(isa), base, "{kind:?}");
+            match Isa::if_supported(kind) {
+                Some(isa) => assert_eq!(run(isa), base, "{kind:?}"),
+                // Shown with --nocapture: what this machine could not check.
+                None => std::eprintln!("skipped the {kind:?} path: this CPU does not have it"),
             }
         }
     }

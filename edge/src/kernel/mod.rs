@@ -7,9 +7,10 @@
 //!
 //! The portable paths are the baseline and build for any target; [`x86`]
 //! overrides the int8 matmul with AVX-512 VNNI or with AVX2 (and compiles
-//! the rest for those features), [`amx`] with AMX tiles. The [`Isa`] chosen once at start says which path
-//! runs, and `DPX_KERNEL` forces one (`portable`, `avx2`, `avx512vnni`,
-//! `amx`) so that paths can be compared on one machine.
+//! the rest for those features), [`amx`] with AMX tiles, and [`x86_f32`] the
+//! f32 matmul with AVX2 or AVX-512 FMA. The [`Isa`] chosen once at start says which path runs,
+//! and `DPX_KERNEL` forces one (`portable`, `avx2`, `avx512vnni`, `amx`) so
+//! that paths can be compared on one machine.
 
 pub mod act;
 #[cfg(target_arch = "x86_64")]
@@ -18,6 +19,8 @@ pub mod f32;
 pub mod int8;
 #[cfg(target_arch = "x86_64")]
 pub mod x86;
+#[cfg(target_arch = "x86_64")]
+pub mod x86_f32;
 
 pub use self::f32::mlp_forward;
 
@@ -26,12 +29,14 @@ pub use self::f32::mlp_forward;
 pub enum IsaKind {
     /// Plain Rust, any target.
     Portable,
-    /// VPMADDUBSW matmul and AVX2 + FMA GELU/LayerNorm (x86_64).
+    /// VPMADDUBSW int8 matmul, FMA f32 matmul and AVX2 + FMA GELU/LayerNorm
+    /// (x86_64).
     Avx2,
-    /// VPDPBUSD matmul and AVX-512 GELU/LayerNorm (x86_64).
+    /// VPDPBUSD int8 matmul, AVX-512 FMA f32 matmul and AVX-512
+    /// GELU/LayerNorm (x86_64).
     Avx512Vnni,
-    /// AMX tile matmul and AVX-512 GELU/LayerNorm (x86_64; Linux grants the
-    /// tile state on detection).
+    /// AMX tile int8 matmul, otherwise as [`Self::Avx512Vnni`] (x86_64;
+    /// Linux grants the tile state on detection).
     Amx,
 }
 
@@ -92,7 +97,9 @@ impl Isa {
             }
             #[cfg(target_arch = "x86_64")]
             IsaKind::Avx512Vnni => {
-                std::is_x86_feature_detected!("avx512f")
+                // AVX2 and FMA too: the f32 kernel runs its AVX2 matmul on this path.
+                Self::if_supported(IsaKind::Avx2).is_some()
+                    && std::is_x86_feature_detected!("avx512f")
                     && std::is_x86_feature_detected!("avx512bw")
                     && std::is_x86_feature_detected!("avx512vnni")
             }

@@ -8,6 +8,7 @@
 use dpx_edge::bundle::Bundle;
 use dpx_edge::control::{ControlClient, Source};
 use dpx_edge::ipc::{monotonic_ns, Client, ServiceNames, Wait, CLEANUP_EVERY};
+use dpx_edge::kernel::Isa;
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status, MAX_N};
 use dpx_tests::{edge_binary, random_bundle, serve, serve_with, unique_service, KillOnDrop};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
@@ -32,7 +33,7 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
 
     let bundle = Bundle::load(dir.path()).unwrap();
     let m = &bundle.manifest;
-    let native = bundle.native_backend::<MAX_N, 256>().unwrap();
+    let native = bundle.native_backend::<MAX_N, 256>(Isa::detect()).unwrap();
     let mut local = LocalDecider::new(m, native).unwrap();
     let mut served = IpcDecider::connect(&service).unwrap();
     for k in 0..50u64 {
@@ -58,6 +59,9 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     r.version = 999;
     cases.push((r, Status::BadVersion));
     let mut r = good;
+    r.reserved = 7;
+    cases.push((r, Status::BadVersion));
+    let mut r = good;
     r.obs_len = 3;
     cases.push((r, Status::BadLength));
     let mut r = good;
@@ -72,10 +76,18 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     let mut r = good;
     r.select = 9;
     cases.push((r, Status::BadSelect));
+    let bad = cases.len();
     for (req, status) in cases {
         let resp = raw.decide(&req, Duration::from_secs(5)).unwrap();
         assert_eq!(resp.status(), status);
         assert_eq!(resp.seq, 77);
+        // What docs/wire.md promises of an answer without an action.
+        assert_eq!(
+            (resp.action_len, resp.n, resp.chosen),
+            (0, 0, 0),
+            "{status:?}"
+        );
+        assert!(resp.action.iter().all(|a| *a == 0.0), "{status:?}");
     }
     let resp = raw.decide(&good, Duration::from_secs(5)).unwrap();
     assert_eq!(
@@ -93,7 +105,8 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     let status = child.wait().unwrap();
     assert!(status.success(), "{status:?}");
     let line: serde_json::Value = serde_json::from_str(&stdout).unwrap();
-    assert_eq!(line["served"], 150 + 7);
+    // 50 x 3 decisions, the bad ones and the good one after them.
+    assert_eq!(line["served"], 150 + bad as u64 + 1);
 }
 
 /// A served network slow enough (3 x 512, N = 64) that a decision takes
@@ -497,4 +510,40 @@ fn spinning_and_blocking_sides_answer_each_other_alike_and_servers_stop_on_sigte
     // Ctrl-C stops it as cleanly as SIGTERM.
     unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGINT) };
     assert!(server.wait().unwrap().success());
+}
+
+/// A network that gives NaN is answered `Internal`, and the server keeps
+/// the cause for its operator (the wire carries only the status).
+#[test]
+fn an_internal_answer_keeps_its_cause_on_the_server() {
+    use dpx_edge::backends::EdgeBackend;
+    use dpx_edge::ipc::Server;
+    use dpx_edge::DecideError;
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[16], 12).unwrap();
+    let mut bundle = Bundle::load(dir.path()).unwrap();
+    for critic in &mut bundle.weights.critics {
+        critic.fill(f32::NAN);
+    }
+    let backend = EdgeBackend::NativeF32
+        .build(&bundle, Isa::detect())
+        .unwrap();
+    let service = unique_service("internal");
+    let mut server = Server::new(&service, &bundle.manifest, backend, Wait::Block).unwrap();
+    assert_eq!(server.internal_errors().count, 0);
+    std::thread::scope(|s| {
+        let asked = s.spawn(|| {
+            let mut client = Client::connect(&service, Duration::from_secs(5)).unwrap();
+            let req =
+                DecisionRequest::new(1, &[1.0, 2.0], &[3.0, 4.0], 4, Selection::Critic, 0).unwrap();
+            client.decide(&req, Duration::from_secs(5)).unwrap()
+        });
+        while !asked.is_finished() {
+            server.answer_pending().unwrap();
+        }
+        assert_eq!(asked.join().unwrap().status(), Status::Internal);
+    });
+    let internal = server.internal_errors();
+    assert_eq!(internal.count, 1);
+    assert_eq!(internal.last, Some(DecideError::NonFiniteOutput));
 }

@@ -71,8 +71,8 @@ fn onnxruntime_runs_every_graph_as_the_native_kernels_do() {
         native.velocity(&px, n, &mut v).unwrap();
         let mut q = vec![0f32; n * 2];
         native.critic(&cx, n, &mut q).unwrap();
-        let ort_v = onnxruntime(&b.path(proposer), &px, n, dir.path());
-        let ort_q = onnxruntime(&b.path(critic), &cx, n, dir.path());
+        let ort_v = onnxruntime(&b.onnx(proposer).unwrap().0, &px, n, dir.path());
+        let ort_q = onnxruntime(&b.onnx(critic).unwrap().0, &cx, n, dir.path());
         let (dv, dq) = (max_diff(&v, &ort_v), max_diff(&q, &ort_q));
         eprintln!("{}: velocity {dv:e}, q {dq:e}", backend.name());
         assert!(dv <= tol && dq <= tol, "{}: {dv} {dq}", backend.name());

@@ -39,11 +39,12 @@ fn all_backends(bundle: &Bundle, min_int8_pick: f64) {
         }
     }
     // GELU and LayerNorm are the same IEEE operations on both sides, so the
-    // int8 backends could differ only where a f64 sum rounds differently.
+    // int8 backends agree to the bit, as the README says.
     let int8 = find("native-int8", "tract-int8");
-    assert!(int8.same_pick >= 0.999, "{int8:?}");
-    assert!(int8.max_action_diff <= 1e-4, "{int8:?}");
-    assert!(int8.regret_mean.abs() <= 1e-4, "{int8:?}");
+    assert_eq!(int8.same_pick, 1.0, "{int8:?}");
+    assert_eq!(int8.max_action_diff, 0.0, "{int8:?}");
+    assert_eq!(int8.max_q_diff, 0.0, "{int8:?}");
+    assert_eq!(int8.regret_mean, 0.0, "{int8:?}");
     let host_int8 = find("host-f32", "native-int8");
     assert!(host_int8.same_pick >= min_int8_pick, "{host_int8:?}");
     // The host critic's own pick is its best candidate; int8 picks among

@@ -81,6 +81,65 @@ fn the_python_example_loop_reaches_the_goal_through_the_served_policy() {
     }
 }
 
+/// A Python client started before the server waits for it, as docs/wire.md
+/// says a client does, and gets its answer from a blocking and from a
+/// spinning server (a spinning one once had no `requested` event to open).
+#[test]
+fn a_client_started_before_the_server_gets_its_answer_in_both_wait_modes() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let client = "import json, sys\n\
+        sys.path.insert(0, sys.argv[1])\n\
+        from dpx_client import DpxClient\n\
+        c = DpxClient(sys.argv[2], connect_timeout_s=60.0)\n\
+        r = c.decide([1.0, 2.0], [20.0, 15.0], n=8, timeout_s=10.0)\n\
+        print(json.dumps({'status': r.status, 'n': r.n, 'action_len': r.action_len}))\n";
+    for wait in ["block", "spin"] {
+        let service = unique_service("client-first");
+        let child = Command::new(dpx_tests::python())
+            .args(["-c", client])
+            .arg(root.join("python"))
+            .arg(&service)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("python runs");
+        let mut child = dpx_tests::KillOnDrop(child);
+        std::thread::sleep(std::time::Duration::from_secs(2));
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "{wait}: the client gave up before the server started"
+        );
+        let _server = serve_with(
+            &root.join("models/pointmaze-medium"),
+            &service,
+            &["--wait", wait],
+        );
+        let (mut out, mut err) = (String::new(), String::new());
+        child
+            .stdout
+            .take()
+            .unwrap()
+            .read_to_string(&mut out)
+            .unwrap();
+        let status = child.wait().unwrap();
+        child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut err)
+            .unwrap();
+        assert!(status.success(), "{wait}: {err}");
+        let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(
+            r,
+            serde_json::json!({"status": 0, "n": 8, "action_len": 2}),
+            "{wait}"
+        );
+    }
+}
+
 /// The OGBench data scripts, at a tiny size, write files that the trainer's
 /// loader (what `dpx data inspect` and training read) takes without warnings,
 /// with each environment's widths and fixed-length episodes; a policy

@@ -1,7 +1,7 @@
 //! The manifest survives postcard (what the edge reads) and JSON (what people
 //! read) unchanged; the wire types keep the layout other languages rely on.
 
-use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status};
+use dpx_shared::wire::{DecisionRequest, DecisionResponse, Status};
 use dpx_shared::Manifest;
 use dpx_tests::random_bundle;
 
