@@ -27,6 +27,9 @@ pub const MAX_LINEAR: usize = MAX_LAYERS + 1;
 /// Euler steps K of the proposer's flow unless a bundle says otherwise: the
 /// method's 10, also what the Q-learning critic's backup samples with.
 pub const DEFAULT_FLOW_STEPS: u32 = 10;
+/// Most Euler steps a manifest may ask for: a decision's cost grows with
+/// them, and far more than the method's 10 only stalls a server.
+pub const MAX_FLOW_STEPS: u32 = 1000;
 /// Zero point of every quantized activation (uint8): 128 stands for 0.0, so
 /// the activation grid is symmetric like the weights'.
 pub const ACT_ZERO_POINT: u8 = 128;
@@ -339,7 +342,8 @@ pub enum ManifestError {
     Normalization,
     /// Ensemble size is zero or above [`MAX_ENSEMBLE`].
     Ensemble,
-    /// `flow_steps` or `default_n` is zero.
+    /// `flow_steps` is not in `1..=MAX_FLOW_STEPS`, or `default_n` not in
+    /// `1..=`[`crate::wire::MAX_N`].
     Steps,
     /// More hidden layers than [`MAX_LAYERS`].
     TooManyLayers,
@@ -370,7 +374,11 @@ impl fmt::Display for ManifestError {
             Self::NetShape => write!(f, "network widths do not match obs/goal/action dims"),
             Self::Normalization => write!(f, "normalization statistics are malformed"),
             Self::Ensemble => write!(f, "critic ensemble must have 1..={MAX_ENSEMBLE} members"),
-            Self::Steps => write!(f, "flow_steps and default_n must be positive"),
+            Self::Steps => write!(
+                f,
+                "flow_steps must be in 1..={MAX_FLOW_STEPS} and default_n in 1..={}",
+                crate::wire::MAX_N
+            ),
             Self::TooManyLayers => write!(f, "more than {MAX_LAYERS} hidden layers"),
             Self::Width => write!(
                 f,
@@ -440,7 +448,10 @@ impl Manifest {
         if self.critic.ensemble == 0 || self.critic.ensemble as usize > MAX_ENSEMBLE {
             return Err(ManifestError::Ensemble);
         }
-        if self.flow_steps == 0 || self.default_n == 0 {
+        if !(1..=MAX_FLOW_STEPS).contains(&self.flow_steps)
+            || self.default_n == 0
+            || self.default_n as usize > crate::wire::MAX_N
+        {
             return Err(ManifestError::Steps);
         }
         let n = &self.normalization;

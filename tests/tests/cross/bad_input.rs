@@ -154,6 +154,22 @@ fn bundles_that_do_not_match_their_manifest_are_refused() {
             ..
         })
     ));
+    // Flow steps or a default N that would stall or refuse every decision.
+    for (flow_steps, default_n) in [(1001, 16), (10, 65), (0, 16)] {
+        let mut odd = m.clone();
+        (odd.flow_steps, odd.default_n) = (flow_steps, default_n);
+        std::fs::write(&mpath, postcard::to_allocvec(&odd).unwrap()).unwrap();
+        assert!(
+            matches!(
+                Bundle::load(dir.path()),
+                Err(BundleError::Manifest {
+                    source: ManifestError::Steps,
+                    ..
+                })
+            ),
+            "K {flow_steps}, N {default_n}"
+        );
+    }
     let good = postcard::to_allocvec(&m).unwrap();
     std::fs::write(&mpath, &good[..good.len() / 2]).unwrap();
     assert!(matches!(
@@ -238,5 +254,140 @@ fn a_bench_of_no_rounds_is_refused() {
     assert!(
         err.to_string().contains("--rounds must be at least 1"),
         "{err}"
+    );
+}
+
+/// One random change to a bundle folder's files: what it did, for messages.
+fn mutate(dir: &Path, originals: &[(String, Vec<u8>)], rng: &mut rand::rngs::StdRng) -> String {
+    use dpx_edge::bundle::{sha256, MANIFEST_BIN};
+    use rand::RngExt;
+    for (name, bytes) in originals {
+        std::fs::write(dir.join(name), bytes).unwrap();
+    }
+    let manifest_at = originals
+        .iter()
+        .position(|(n, _)| n == MANIFEST_BIN)
+        .unwrap();
+    let mut manifest = Manifest::from_postcard(&originals[manifest_at].1).unwrap();
+    let k = rng.random_range(0..originals.len());
+    let (name, mut bytes) = originals[k].clone();
+    let kind = rng.random_range(0..5);
+    let what = match kind {
+        // Bit flips or a truncation anywhere, the checksums left as they were.
+        0 | 2 => {
+            for _ in 0..rng.random_range(1..=8) {
+                let i = rng.random_range(0..bytes.len());
+                bytes[i] ^= 1 << rng.random_range(0..8);
+            }
+            format!("bits flipped in {name}")
+        }
+        1 | 3 => {
+            bytes.truncate(rng.random_range(0..bytes.len()));
+            format!("{name} cut to {} bytes", bytes.len())
+        }
+        // A network width, dimension or count changed in the manifest.
+        _ => {
+            let v = [0u32, 1, 3, 17, 64, 4096, 1 << 20, u32::MAX][rng.random_range(0..8)];
+            let field = rng.random_range(0..8);
+            match field {
+                0 => manifest.proposer.hidden[0] = v,
+                1 => manifest.critic.net.hidden[1] = v,
+                2 => manifest.proposer.input = v,
+                3 => manifest.critic.net.output = v,
+                4 => manifest.critic.ensemble = v,
+                5 => manifest.obs_dim = v,
+                6 => manifest.flow_steps = v,
+                _ => manifest.default_n = v,
+            }
+            bytes = Vec::new();
+            format!("manifest field {field} set to {v}")
+        }
+    };
+    if kind == 4 {
+        std::fs::write(
+            dir.join(MANIFEST_BIN),
+            postcard::to_allocvec(&manifest).unwrap(),
+        )
+        .unwrap();
+        return what;
+    }
+    std::fs::write(dir.join(&name), &bytes).unwrap();
+    // Kinds 2 and 3 also re-sign a changed data file in the manifest, so that
+    // its decoder, not the checksum, has to find what is wrong.
+    if kind >= 2 && k != manifest_at {
+        if let Some(entry) = manifest.files.iter_mut().find(|e| e.name.as_str() == name) {
+            entry.bytes = bytes.len() as u64;
+            entry.sha256 = sha256(&bytes);
+        }
+        std::fs::write(
+            dir.join(MANIFEST_BIN),
+            postcard::to_allocvec(&manifest).unwrap(),
+        )
+        .unwrap();
+        return format!("{what}, re-signed");
+    }
+    what
+}
+
+/// 1000 random mutations of a bundle's files (bit flips, truncations, with
+/// and without fixed-up checksums, changed widths and counts): each either
+/// loads, builds every backend and decides, or is refused with an error
+/// that says what is wrong. Never a panic (a crash or a hang would end or
+/// stall the test).
+#[test]
+fn a_thousand_mutated_bundles_load_or_are_refused_without_a_panic() {
+    use rand::SeedableRng;
+    let src = tempfile::tempdir().unwrap();
+    random_bundle(src.path(), &[16, 16], 21).unwrap();
+    let mut originals: Vec<(String, Vec<u8>)> = std::fs::read_dir(src.path())
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().into_string().unwrap(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    originals.sort();
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let (mut decided, mut refused) = (0, 0);
+    for round in 0..1000 {
+        let what = mutate(dir.path(), &originals, &mut rng);
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let bundle = Bundle::load(dir.path()).map_err(|e| e.to_string())?;
+            for which in EdgeBackend::ALL {
+                let mut backend = which
+                    .build(&bundle, Isa::detect())
+                    .map_err(|e| e.to_string())?;
+                let m = &bundle.manifest;
+                let mut reranker = Reranker::<32>::new(m).map_err(|e| e.to_string())?;
+                let (obs, goal) = (
+                    vec![1.0; m.obs_dim as usize],
+                    vec![2.0; m.goal_dim as usize],
+                );
+                // A decision may fail (NaN from flipped weights): typed, not a panic.
+                let _ = reranker.decide(&mut backend, &obs, &goal, 4, Selection::Critic, round);
+            }
+            Ok::<(), String>(())
+        }));
+        match outcome {
+            Ok(Ok(())) => decided += 1,
+            Ok(Err(message)) => {
+                assert!(
+                    !message.is_empty(),
+                    "round {round} ({what}): an empty error"
+                );
+                refused += 1;
+            }
+            Err(_) => panic!("round {round} ({what}): loading or deciding panicked"),
+        }
+    }
+    eprintln!("{decided} mutated bundles loaded and decided, {refused} refused");
+    assert_eq!(decided + refused, 1000);
+    assert!(
+        refused >= 500,
+        "{refused} refused: the mutations hardly changed anything"
     );
 }
