@@ -78,7 +78,16 @@ fn bench_ipc_prints_the_documented_json_blocking_and_spinning() {
         assert_eq!(r["rate_hz"], 200.0);
         assert_eq!(r["sent"], 100);
         assert_eq!(r["wait"], wait);
-        for key in ["lost", "late", "very_late", "refused", "stalls"] {
+        // What only a server that answered can give: most requests answered
+        // (a loaded machine may lose a few past a second, or have them
+        // refused as `WouldMiss`), the bundle's default N reported back (the
+        // loop asks with N = 0), and decisions that took real compute, not
+        // status-only answers.
+        let unanswered = r["lost"].as_u64().unwrap() + r["refused"].as_u64().unwrap();
+        assert!(unanswered <= 50, "{r}");
+        assert_eq!(r["n"], 16, "{r}");
+        assert!(r["compute_us"]["p50"].as_f64().unwrap() > 10.0, "{r}");
+        for key in ["late", "very_late", "stalls"] {
             assert!(r[key].as_u64().unwrap() <= 100, "{key}: {r}");
         }
         for table in ["overhead_us", "uds_us", "compute_us", "wake_late_us"] {
