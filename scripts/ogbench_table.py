@@ -37,7 +37,11 @@ def main():
         find = lambda method, critic=None: next(
             (x for x in table if x["method"] == method and x["critic"] == critic), None
         )
-        cells = [r["env"], ",".join(map(str, r["seeds"])), pct(find("bc")), pct(find("random"))]
+        env = r["env"]
+        loss = r["budget"].get("transitive_loss")
+        if loss and loss != "bce":
+            env += f" (transitive: {loss})"
+        cells = [env, ",".join(map(str, r["seeds"])), pct(find("bc")), pct(find("random"))]
         for c in CRITICS:
             x = find("rerank", c)
             cells.append(f"{pct(x)} (N = {x['n']})" if x else "-")
@@ -62,6 +66,8 @@ def main():
             label = name
             if name == "q-learning" and b.get("backup_candidates"):
                 label += f" (K' = {b['backup_candidates']})"
+            if name == "transitive" and b.get("transitive_loss", "bce") != "bce":
+                label += f" ({b['transitive_loss']})"
             minutes = b["train_seconds"][name] / 60
             print(f"| {r['env']} | {label} | {steps} | {width} | {sps:.0f} | {minutes:.1f} |")
 
