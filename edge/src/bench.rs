@@ -68,14 +68,11 @@ pub fn synth(
     let random = |spec: &NetSpec, key: u64| {
         let mut p = std::vec![0f32; spec.param_count()];
         for (k, l) in spec.layers().enumerate() {
-            let w = &mut p[l.offset..l.offset + l.input * l.output];
+            let w = &mut p[l.weights()];
             noise.fill_normal(key * 16 + k as u64, w);
             let std = (2.0 / (l.input + l.output) as f32).sqrt();
             w.iter_mut().for_each(|v| *v *= std);
-            if l.hidden {
-                let g = l.offset + l.input * l.output + l.output;
-                p[g..g + l.output].fill(1.0);
-            }
+            p[l.gamma()].fill(1.0);
         }
         p
     };

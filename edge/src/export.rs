@@ -57,7 +57,7 @@ pub fn quantize_net(
                 max.iter().map(|&m| smooth_factor(m, max_all)).collect()
             };
             let f = |i: usize| smooth.get(i).copied().unwrap_or(1.0);
-            let w = &params[s.offset..s.offset + s.input * s.output];
+            let w = &params[s.weights()];
             let scale: Vec<f32> = (0..s.output)
                 .map(|o| {
                     let max = (0..s.input)
@@ -89,7 +89,7 @@ pub fn dequantize_net(spec: &NetSpec, params: &[f32], layers: &[Int8Layer]) -> V
     let mut out = params.to_vec();
     for (s, q) in spec.layers().zip(layers) {
         let f = |i: usize| q.smooth.get(i).copied().unwrap_or(1.0);
-        let w = &mut out[s.offset..s.offset + s.input * s.output];
+        let w = &mut out[s.weights()];
         for (k, (w, &q8)) in w.iter_mut().zip(&q.weight).enumerate() {
             *w = q8 as f32 * q.scale[k % s.output] / f(k / s.output);
         }
@@ -124,12 +124,11 @@ fn run_recording(
         let mut y = std::vec![0f32; n * l.output];
         linear(&l, params, &x, n, &mut y);
         if l.hidden {
-            let o = l.offset + l.input * l.output + l.output;
             gelu_layer_norm(
                 &mut y,
                 l.output,
-                &params[o..o + l.output],
-                &params[o + l.output..o + 2 * l.output],
+                &params[l.gamma()],
+                &params[l.beta()],
                 spec.layer_norm_eps,
             );
         }
@@ -368,7 +367,7 @@ mod tests {
                 );
             }
             // Biases and LayerNorm parameters are the float ones.
-            let rest = l.offset + l.input * l.output..l.offset + l.param_count();
+            let rest = l.bias().start..l.beta().end;
             assert_eq!(back[rest.clone()], params[rest]);
         }
     }

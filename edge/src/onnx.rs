@@ -158,11 +158,8 @@ impl Builder {
     ) -> String {
         let mut x = x.to_string();
         for (k, l) in spec.layers().enumerate() {
-            let (i, o, off) = (l.input, l.output, l.offset);
-            let (w, b) = (
-                &params[off..off + i * o],
-                &params[off + i * o..off + i * o + o],
-            );
+            let (i, o) = (l.input, l.output);
+            let (w, b) = (&params[l.weights()], &params[l.bias()]);
             let name = format!("{prefix}_l{k}");
             x = match int8 {
                 None => self.linear_f32(&x, w, b, (i, o), &name),
@@ -173,8 +170,8 @@ impl Builder {
             };
             if l.hidden {
                 x = self.gelu(&x);
-                let mut gamma = params[off + i * o + o..off + i * o + 2 * o].to_vec();
-                let mut beta = params[off + i * o + 2 * o..off + i * o + 3 * o].to_vec();
+                let mut gamma = params[l.gamma()].to_vec();
+                let mut beta = params[l.beta()].to_vec();
                 if let Some(q) = int8 {
                     let inv = inv_scale(q.act_scales[k + 1]);
                     fold_into_affine(&mut gamma, &mut beta, &q.layers[k + 1].smooth, inv);

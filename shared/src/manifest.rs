@@ -65,7 +65,34 @@ pub struct LayerShape {
     pub offset: usize,
 }
 
+/// Where a layer's parameters lie in the flat vector: the weight `[input]
+/// [output]` row-major, the bias, then for hidden layers LayerNorm's gamma
+/// and beta. The one place that spells out the layout; the ranges assume a
+/// spec that [`NetSpec::check_widths`] accepted.
 impl LayerShape {
+    /// The weight, `input * output` entries, `[i][o]` at `i * output + o`.
+    pub const fn weights(&self) -> core::ops::Range<usize> {
+        self.offset..self.offset + self.input * self.output
+    }
+
+    /// The bias, `output` entries.
+    pub const fn bias(&self) -> core::ops::Range<usize> {
+        let start = self.weights().end;
+        start..start + self.output
+    }
+
+    /// LayerNorm's gamma, `output` entries (empty for the last layer).
+    pub const fn gamma(&self) -> core::ops::Range<usize> {
+        let start = self.bias().end;
+        start..start + if self.hidden { self.output } else { 0 }
+    }
+
+    /// LayerNorm's beta, as [`Self::gamma`].
+    pub const fn beta(&self) -> core::ops::Range<usize> {
+        let g = self.gamma();
+        g.end..g.end + (g.end - g.start)
+    }
+
     /// Number of parameters of this layer (weight, bias, LayerNorm affine),
     /// saturating at `usize::MAX`: a spec too big to address compares unequal
     /// to any real parameter count ([`NetSpec::check_widths`] refuses it).
@@ -565,6 +592,22 @@ impl fmt::Display for Sha256 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn layer_ranges_tile_the_parameter_vector() {
+        let spec = NetSpec::new(3, &[5, 4], 2).unwrap();
+        let mut next = 0;
+        for l in spec.layers() {
+            for r in [l.weights(), l.bias(), l.gamma(), l.beta()] {
+                assert_eq!(r.start, next, "{l:?}");
+                next = r.end;
+            }
+            assert_eq!(next, l.offset + l.param_count(), "{l:?}");
+        }
+        assert_eq!(next, spec.param_count());
+        let last = spec.layers().last().unwrap();
+        assert_eq!((last.bias().len(), last.gamma().len()), (2, 0));
+    }
 
     #[test]
     fn a_width_of_zero_is_refused() {

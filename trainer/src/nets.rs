@@ -47,12 +47,12 @@ impl Mlp {
         let mut layers = Vec::new();
         for l in spec.layers() {
             let (i, o) = (l.input, l.output);
-            let weight = var(l.offset, &[i, o])?;
-            let bias = var(l.offset + i * o, &[1, o])?;
+            let weight = var(l.weights().start, &[i, o])?;
+            let bias = var(l.bias().start, &[1, o])?;
             let norm = if l.hidden {
                 Some((
-                    var(l.offset + i * o + o, &[1, o])?,
-                    var(l.offset + i * o + 2 * o, &[1, o])?,
+                    var(l.gamma().start, &[1, o])?,
+                    var(l.beta().start, &[1, o])?,
                 ))
             } else {
                 None

@@ -22,8 +22,7 @@ const TILE_COLS: usize = 16;
 /// once per 4 rows instead of once per row.
 pub fn linear(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [f32]) {
     let (iw, ow) = (layer.input, layer.output);
-    let w = &params[layer.offset..layer.offset + iw * ow];
-    let b = &params[layer.offset + iw * ow..layer.offset + iw * ow + ow];
+    let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
     let x = &x[..n * iw];
     let y = &mut y[..n * ow];
     let mut r = 0;
@@ -104,8 +103,7 @@ fn edge_tile(
 /// The plain definition, kept beside the tiled kernel for tests to compare against.
 pub fn linear_reference(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [f32]) {
     let (iw, ow) = (layer.input, layer.output);
-    let w = &params[layer.offset..layer.offset + iw * ow];
-    let b = &params[layer.offset + iw * ow..layer.offset + iw * ow + ow];
+    let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
     for r in 0..n {
         for c in 0..ow {
             let mut acc = 0f64;
@@ -170,13 +168,11 @@ pub(crate) fn forward_with(
         if layer.hidden {
             let y = &mut dst[..n * layer.output];
             linear(&layer, params, x, n, y);
-            let o = layer.offset + layer.input * layer.output + layer.output;
-            let w = layer.output;
             gelu_layer_norm(
                 y,
-                w,
-                &params[o..o + w],
-                &params[o + w..o + 2 * w],
+                layer.output,
+                &params[layer.gamma()],
+                &params[layer.beta()],
                 spec.layer_norm_eps,
             );
             core::mem::swap(&mut src, &mut dst);

@@ -365,17 +365,9 @@ mod packed {
                 for (d, &sw) in out_scale.iter_mut().zip(&q.scale) {
                     *d = output_scale(sx, sw);
                 }
-                let b0 = s.offset + i * o;
                 let mut bias = std::vec![0f32; op];
-                bias[..o].copy_from_slice(&params[b0..b0 + o]);
-                let (gamma, beta) = if s.hidden {
-                    (
-                        params[b0 + o..b0 + 2 * o].to_vec(),
-                        params[b0 + 2 * o..b0 + 3 * o].to_vec(),
-                    )
-                } else {
-                    (Vec::new(), Vec::new())
-                };
+                bias[..o].copy_from_slice(&params[s.bias()]);
+                let (gamma, beta) = (params[s.gamma()].to_vec(), params[s.beta()].to_vec());
                 layers.push(PackedLayer {
                     input: i,
                     output: o,
@@ -444,7 +436,7 @@ mod tests {
         spec.layers()
             .enumerate()
             .map(|(k, s)| {
-                let w = &params[s.offset..s.offset + s.input * s.output];
+                let w = &params[s.weights()];
                 let scale: Vec<f32> = (0..s.output)
                     .map(|o| {
                         weight_scale(

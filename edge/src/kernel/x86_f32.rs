@@ -69,8 +69,7 @@ pub(crate) unsafe fn linear_avx2(
 ) {
     let (iw, ow) = (layer.input, layer.output);
     // Bounds checked once here; the tiles index inside these slices.
-    let w = &params[layer.offset..layer.offset + iw * ow];
-    let b = &params[layer.offset + iw * ow..layer.offset + iw * ow + ow];
+    let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
     let x = &x[..n * iw];
     let y = &mut y[..n * ow];
     let t = Tiles {
@@ -238,8 +237,7 @@ pub(crate) unsafe fn linear_avx512(
     y: &mut [f32],
 ) {
     let (iw, ow) = (layer.input, layer.output);
-    let w = &params[layer.offset..layer.offset + iw * ow];
-    let b = &params[layer.offset + iw * ow..layer.offset + iw * ow + ow];
+    let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
     let x = &x[..n * iw];
     let y = &mut y[..n * ow];
     let t = Tiles {

@@ -280,7 +280,7 @@ mod tests {
         let spec = NetSpec::new(4, &[8], 1).unwrap();
         let mut params = vec![0.0; spec.param_count()];
         let out = spec.layers().last().unwrap();
-        params[out.offset + out.input * out.output] = v;
+        params[out.bias().start] = v;
         Fused::build(&Engine::DEFAULT, &spec, &[params], None).unwrap()
     }
 
