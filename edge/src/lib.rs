@@ -5,7 +5,7 @@
 //! [`backend`] puts proposer and critic behind one
 //! trait; [`reranker`] draws N candidates from the shared noise, integrates
 //! the flow and picks the best. The core is `#![no_std]`; the `std` feature
-//! adds bundle loading, `tract` the tract-onnx backend and bundle writing,
+//! adds bundle loading, `tract` the tract-onnx backend,
 //! `ipc` the iceoryx2 service and client, and [`control`] the client for
 //! control loops.
 #![no_std]
@@ -14,33 +14,13 @@
 #[cfg(feature = "std")]
 extern crate std;
 
-pub mod backend;
+pub mod decision;
 pub mod kernel;
-pub mod quant;
-pub mod reranker;
 
-#[cfg(feature = "ipc")]
-pub mod affinity;
-#[cfg(feature = "tract")]
-pub mod backends;
-#[cfg(feature = "tract")]
-pub mod bench;
-#[cfg(feature = "ipc")]
-pub mod bench_ipc;
 #[cfg(feature = "std")]
 pub mod bundle;
 #[cfg(feature = "ipc")]
-pub mod control;
-#[cfg(feature = "tract")]
-pub mod export;
-#[cfg(feature = "ipc")]
 pub mod ipc;
-#[cfg(feature = "tract")]
-pub mod onnx;
-#[cfg(feature = "ipc")]
-pub mod recycled;
-#[cfg(feature = "tract")]
-pub mod tract_backend;
 
-pub use backend::{Backend, BackendError, NativeBackend, NativeInt8Backend};
-pub use reranker::{DecideError, Decision, Reranker};
+pub use decision::backend::{Backend, BackendError, NativeBackend, NativeInt8Backend};
+pub use decision::reranker::{DecideError, Decision, Reranker};

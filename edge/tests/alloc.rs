@@ -5,56 +5,28 @@
 //! The count is per thread, so that tests running side by side do not add to
 //! each other's.
 
-use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::Bundle;
+use dpx_edge::bundle::EdgeBackend;
+use dpx_edge::decision::allocations::{thread_allocations as allocations, CountingAllocator};
 use dpx_edge::kernel::Isa;
 use dpx_edge::Reranker;
 use dpx_shared::wire::MAX_N;
 use dpx_shared::Selection;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    // try_with: a thread being torn down may still free and allocate.
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-/// Allocations made by this thread so far.
-fn allocations() -> u64 {
-    ALLOCATIONS.with(Cell::get)
-}
-
-// SAFETY: forwards every call to the system allocator unchanged.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, size) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+/// The quickstart bundle in `models/` (f32 and int8, a twin critic): the
+/// edge reads bundles and never writes them.
+fn committed_bundle() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium")
+}
 
 #[test]
 fn native_decisions_allocate_nothing() {
-    let dir = tempfile::tempdir().unwrap();
-    dpx_edge::bench::synth(dir.path(), 1, 4, 2, &[64, 64]).unwrap();
-    let bundle = Bundle::load(dir.path()).unwrap();
+    let bundle = Bundle::load(committed_bundle()).unwrap();
     let mut reranker = Box::new(Reranker::<MAX_N>::new(&bundle.manifest).unwrap());
-    let (obs, goal) = ([0.1f32, -0.2, 0.3, 0.0], [1.0f32, 0.5, -0.5, 0.2]);
+    let (obs, goal) = ([1.1f32, 2.3], [6.0f32, 1.0]);
     // The f32 kernel has one path; the int8 kernel one per supported ISA.
     let int8_paths = dpx_edge::kernel::IsaKind::ALL
         .into_iter()
@@ -97,14 +69,12 @@ fn native_decisions_allocate_nothing() {
 
 #[test]
 fn a_connected_control_client_call_allocates_nothing() {
-    use dpx_edge::control::{ControlClient, Source};
+    use dpx_edge::ipc::control::{ControlClient, Source};
     use std::io::BufRead;
-    let dir = tempfile::tempdir().unwrap();
-    dpx_edge::bench::synth(dir.path(), 2, 4, 2, &[32, 32]).unwrap();
     let service = format!("dpx-test-alloc-{}", std::process::id());
     let mut server = std::process::Command::new(env!("CARGO_BIN_EXE_dpx-edge"))
         .args(["serve", "--service", &service, "--bundle"])
-        .arg(dir.path())
+        .arg(committed_bundle())
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -115,7 +85,7 @@ fn a_connected_control_client_call_allocates_nothing() {
     assert!(line.contains("serving"), "{line}");
 
     let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
-    let (obs, goal) = ([0.1f32, -0.2, 0.3, 0.0], [1.0f32, 0.5, -0.5, 0.2]);
+    let (obs, goal) = ([1.1f32, 2.3], [6.0f32, 1.0]);
     let wait = std::time::Duration::from_millis(200);
     // First calls may set up iceoryx2's per-port state.
     for k in 0..50 {
@@ -148,11 +118,9 @@ fn a_warm_server_allocates_only_iceoryx2s_loan_counter_per_request() {
     const COUNT: u8 = 1;
     const COUNTING: u8 = 2;
     const DONE: u8 = 3;
-    let dir = tempfile::tempdir().unwrap();
-    dpx_edge::bench::synth(dir.path(), 2, 4, 2, &[32, 32]).unwrap();
     let service = format!("dpx-test-alloc-server-{}", std::process::id());
     let phase = Arc::new(AtomicU8::new(WARMING));
-    let (path, name, seen) = (dir.path().to_path_buf(), service.clone(), phase.clone());
+    let (path, name, seen) = (committed_bundle(), service.clone(), phase.clone());
     // The server on a thread of its own, so that the per-thread count is its alone.
     let server = std::thread::spawn(move || {
         let bundle = Bundle::load(&path).unwrap();
@@ -176,7 +144,7 @@ fn a_warm_server_allocates_only_iceoryx2s_loan_counter_per_request() {
     });
     let mut client =
         Client::connect_with(&service, std::time::Duration::from_secs(10), Wait::Spin).unwrap();
-    let (obs, goal) = ([0.1f32, -0.2, 0.3, 0.0], [1.0f32, 0.5, -0.5, 0.2]);
+    let (obs, goal) = ([1.1f32, 2.3], [6.0f32, 1.0]);
     for k in 0..1050u64 {
         if k == 50 {
             phase.store(COUNT, Ordering::Release);

@@ -18,7 +18,8 @@ pub mod weights;
 pub mod wire;
 
 pub use manifest::{
-    CriticKind, FileEntry, FileRole, Int8Spec, Manifest, ManifestError, NetSpec, DEFAULT_FLOW_STEPS,
+    standardize, CriticKind, FileEntry, FileRole, Int8Spec, Manifest, ManifestError, NetSpec,
+    DEFAULT_FLOW_STEPS,
 };
 pub use noise::CandidateNoise;
 pub use wire::{DecisionRequest, DecisionResponse, Selection, Status};

@@ -227,6 +227,15 @@ pub struct Normalization {
     pub goal_std: Vec<f32, MAX_DIM>,
 }
 
+/// `(x - mean) / std` per dimension into `out` (as many as `x` has): the
+/// one standardization that training, export and every edge backend apply,
+/// written once so that their inputs agree to the bit.
+pub fn standardize(x: &[f32], mean: &[f32], std: &[f32], out: &mut [f32]) {
+    for (((o, v), m), s) in out.iter_mut().zip(x).zip(mean).zip(std) {
+        *o = (v - m) / s;
+    }
+}
+
 /// What a bundle file holds.
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FileRole {

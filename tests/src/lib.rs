@@ -3,10 +3,11 @@
 //! and the path of the `dpx-edge` binary that `cargo test` builds.
 
 use anyhow::Result;
+pub use dpx_edge::ipc::process::StopOnDrop;
 use dpx_shared::{CriticKind, Manifest, NetSpec};
+use dpx_trainer::export::Contexts;
 use dpx_trainer::export::{export, ExportOptions, Int8Calibration};
 use dpx_trainer::nets::glorot;
-use dpx_trainer::parity::Contexts;
 use dpx_trainer::train::engine::Engine;
 use dpx_trainer::train::{Checkpoint, NetParams, Normalizer, Role, RunConfig};
 use rand::SeedableRng;
@@ -110,31 +111,6 @@ pub fn unique_service(tag: &str) -> String {
     format!("dpx-test-{tag}-{}-{nanos}", std::process::id())
 }
 
-/// A child process that is killed when dropped, so that a test that fails
-/// half way leaves no server behind.
-pub struct KillOnDrop(pub std::process::Child);
-
-impl std::ops::Deref for KillOnDrop {
-    type Target = std::process::Child;
-    fn deref(&self) -> &Self::Target {
-        &self.0
-    }
-}
-
-impl std::ops::DerefMut for KillOnDrop {
-    fn deref_mut(&mut self) -> &mut Self::Target {
-        &mut self.0
-    }
-}
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        // Both fail harmlessly when the test already stopped it.
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// Starts `dpx-edge serve` on the bundle in `dir` under `service` (with
 /// `extra` arguments) and returns once it says it serves; the stderr reader
 /// stays with the caller, so that the server's later lines (and last words)
@@ -143,20 +119,19 @@ pub fn serve_with(
     dir: &Path,
     service: &str,
     extra: &[&str],
-) -> (KillOnDrop, impl std::io::BufRead) {
+) -> (StopOnDrop, impl std::io::BufRead) {
     use std::io::BufRead;
     use std::process::{Command, Stdio};
-    let mut child = KillOnDrop(
+    let mut child = StopOnDrop::spawn(
         Command::new(edge_binary())
             .arg("serve")
             .args(extra)
             .args(["--service", service, "--bundle"])
             .arg(dir)
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("dpx-edge built by cargo test"),
-    );
+            .stderr(Stdio::piped()),
+    )
+    .expect("dpx-edge built by cargo test");
     let mut err = std::io::BufReader::new(child.stderr.take().expect("piped stderr"));
     let mut line = String::new();
     err.read_line(&mut line).expect("server stderr");
@@ -165,6 +140,6 @@ pub fn serve_with(
 }
 
 /// [`serve_with`] without extra arguments.
-pub fn serve(dir: &Path, service: &str) -> (KillOnDrop, impl std::io::BufRead) {
+pub fn serve(dir: &Path, service: &str) -> (StopOnDrop, impl std::io::BufRead) {
     serve_with(dir, service, &[])
 }

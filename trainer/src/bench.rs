@@ -161,14 +161,14 @@ pub fn run(cfg: &BenchConfig, mut on_row: impl FnMut(&Row)) -> Result<Report> {
                     None => None,
                 };
                 if two_cores {
-                    dpx_edge::affinity::pin_current_thread(0)?;
+                    dpx_edge::ipc::affinity::pin_current_thread(0)?;
                 }
                 let dpx = measure(&data, case, width, cfg, || match torch.as_mut() {
                     Some(t) => t.go(),
                     None => Ok(()),
                 });
                 if two_cores {
-                    dpx_edge::affinity::unpin_current_thread()?;
+                    dpx_edge::ipc::affinity::unpin_current_thread()?;
                 }
                 let steps_per_s = dpx?;
                 let torch_steps_per_s = match torch {

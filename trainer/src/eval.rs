@@ -245,8 +245,8 @@ pub fn evaluate(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dpx_edge::backends::EdgeBackend;
     use dpx_edge::bundle::Bundle;
+    use dpx_edge::bundle::EdgeBackend;
     use dpx_edge::kernel::Isa;
 
     /// A bundle whose actions are not the maze's 2-D moves gets an error
@@ -254,7 +254,7 @@ mod tests {
     #[test]
     fn a_policy_for_other_actions_is_refused_by_the_maze() {
         let dir = tempfile::tempdir().unwrap();
-        dpx_edge::bench::synth(dir.path(), 0, 2, 3, &[8]).unwrap();
+        crate::export::synth::synth(dir.path(), 0, 2, 3, &[8]).unwrap();
         let bundle = Bundle::load(dir.path()).unwrap();
         let backend = EdgeBackend::NativeF32
             .build(&bundle, Isa::detect())

@@ -19,11 +19,11 @@
 use crate::data::Dataset;
 use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
 use crate::plot::{self, Level, Line};
-use crate::served::Served;
 use crate::train::critic::CriticConfig;
 use crate::train::loss::TransitiveLoss;
 use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
 use anyhow::{bail, ensure, Context, Result};
+use dpx_edge::ipc::process::StopOnDrop;
 use dpx_shared::CriticKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -753,7 +753,7 @@ fn evaluate(cfg: &LearnConfig, j: &Job, bundle: &Path, lane: usize) -> Result<Ev
     if let Some(dir) = log.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    let _server = Served::spawn(
+    let _server = StopOnDrop::spawn(
         serve
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&log)?),

@@ -12,7 +12,6 @@ pub mod parity;
 pub mod plot;
 pub mod policy;
 pub mod quickstart;
-pub mod served;
 #[cfg(test)]
 mod testing;
 pub mod train;

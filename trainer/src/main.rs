@@ -2,8 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::Bundle;
+use dpx_edge::bundle::EdgeBackend;
 use dpx_edge::kernel::Isa;
 use dpx_shared::CriticKind;
 use dpx_shared::Selection;
@@ -43,11 +43,17 @@ enum Command {
     /// Write a bundle (manifest, ONNX, native weights) from two checkpoints.
     Export {
         /// Proposer checkpoint or run directory.
-        #[arg(long)]
-        proposer: PathBuf,
+        #[arg(long, required_unless_present = "synth")]
+        proposer: Option<PathBuf>,
         /// Critic checkpoint or run directory.
-        #[arg(long)]
-        critic: PathBuf,
+        #[arg(long, required_unless_present = "synth")]
+        critic: Option<PathBuf>,
+        /// Write an untrained bundle of this size instead, f32 and int8
+        /// (calibrated on standard-normal contexts), for `dpx-edge bench
+        /// --bundle`: `paper` is 3 x 512 proposer and twin critic, obs 29 +
+        /// goal 29, action 8, K = 10.
+        #[arg(long, value_enum, conflicts_with_all = ["proposer", "critic", "quant", "data"])]
+        synth: Option<SynthArg>,
         /// Output bundle folder.
         #[arg(long)]
         out: PathBuf,
@@ -187,6 +193,9 @@ enum Command {
         /// spread to match (1 = plain Glorot).
         #[arg(long, default_value_t = QUICK_CRITIC_FIRST_LAYER_SCALE)]
         critic_first_layer_scale: f64,
+        /// Transitive critic's loss (see `dpx train critic --help`).
+        #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
+        critic_transitive_loss: TransitiveLossArg,
         /// Candidates for random selection and reranking.
         #[arg(long, default_value_t = 16)]
         n: usize,
@@ -567,6 +576,12 @@ impl RunArgs {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum SynthArg {
+    /// The paper's network size.
+    Paper,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum TransitiveLossArg {
     /// TRL's binary cross-entropy against gamma^d.
     Bce,
@@ -752,8 +767,23 @@ fn main() -> Result<()> {
             train::critic::train(&data, &src, &cfg, &ccfg, proposer.as_ref(), &run.out, None)?;
         }
         Command::Export {
-            proposer,
-            critic,
+            synth: Some(SynthArg::Paper),
+            out,
+            noise_seed,
+            ..
+        } => {
+            let m = dpx_trainer::export::synth::synth_paper(&out, noise_seed)?;
+            eprintln!(
+                "wrote untrained paper-size bundle {} (obs {}, action {}, N = {}, f32 + int8)",
+                out.display(),
+                m.obs_dim,
+                m.action_dim,
+                m.default_n
+            );
+        }
+        Command::Export {
+            proposer: Some(proposer),
+            critic: Some(critic),
             out,
             env,
             n,
@@ -762,6 +792,7 @@ fn main() -> Result<()> {
             quant,
             data,
             calibration_contexts,
+            synth: None,
         } => {
             let (p, c) = (Checkpoint::load(&proposer)?, Checkpoint::load(&critic)?);
             let calibration = match (quant, data) {
@@ -799,6 +830,7 @@ fn main() -> Result<()> {
                 }
             );
         }
+        Command::Export { .. } => anyhow::bail!("give --proposer and --critic, or --synth paper"),
         Command::Eval {
             bundle,
             via,
@@ -1034,6 +1066,7 @@ fn main() -> Result<()> {
             tau,
             critic_goals,
             critic_first_layer_scale,
+            critic_transitive_loss,
             n,
             eval_episodes,
             parity_contexts,
@@ -1048,6 +1081,7 @@ fn main() -> Result<()> {
                 anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len())
             })?;
             critic_config.first_layer_scale = critic_first_layer_scale;
+            critic_config.transitive_loss = critic_transitive_loss.into();
             let run = |steps, hidden: Vec<usize>| RunConfig {
                 steps,
                 batch: 256,

@@ -6,12 +6,12 @@
 use crate::data::Dataset;
 use crate::env::PointMaze;
 use crate::eval::{evaluate, Choice, Decider, EvalConfig, EvalResult, LocalDecider};
+use crate::export::quantize::dequantize_net;
+use crate::export::Contexts;
 use crate::policy::CandleBackend;
 use anyhow::Result;
-use dpx_edge::backends::EdgeBackend;
+use dpx_edge::bundle::EdgeBackend;
 use dpx_edge::bundle::{Bundle, MAX_WIDTH};
-use dpx_edge::export::dequantize_net;
-pub use dpx_edge::export::Contexts;
 use dpx_edge::kernel::Isa;
 use dpx_edge::{Backend, BackendError, NativeBackend};
 use dpx_shared::wire::MAX_N;
@@ -263,12 +263,12 @@ pub struct SuccessReport {
     /// Episodes per backend.
     pub episodes: usize,
     /// Success per task.
-    pub per_task: PerTask,
+    pub per_task: PerTaskByBackend,
 }
 
 /// Success per task of each backend.
 #[derive(Debug, Clone, Serialize)]
-pub struct PerTask {
+pub struct PerTaskByBackend {
     /// Native f32.
     pub f32: Vec<f64>,
     /// Native int8.
@@ -299,7 +299,7 @@ pub fn success(
         f32: f32.success,
         int8: int8.as_ref().map(|r| r.success),
         episodes: f32.episodes,
-        per_task: PerTask {
+        per_task: PerTaskByBackend {
             f32: f32.per_task,
             int8: int8.map(|r| r.per_task),
         },

@@ -13,10 +13,11 @@ use crate::eval::{evaluate, EvalConfig, EvalResult, IpcDecider, LocalDecider};
 use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
 use crate::parity::{decide_all, pair, sample_contexts, PairReport, Picks, HOST};
 use crate::policy::CandleBackend;
-use crate::served::Served;
 use crate::train::critic::CriticConfig;
+use crate::train::loss::TransitiveLoss;
 use crate::train::{self, DataSource, RunConfig};
 use anyhow::{bail, Context, Result};
+use dpx_edge::ipc::process::StopOnDrop;
 use dpx_shared::Selection;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -53,7 +54,7 @@ pub struct QuickstartConfig {
 
 /// The table `dpx quickstart` prints and writes as `summary.json`.
 #[derive(Debug, Clone, Serialize)]
-pub struct Summary {
+pub struct QuickstartSummary {
     /// Environment.
     pub env: String,
     /// Seed of data, training and evaluation.
@@ -67,7 +68,7 @@ pub struct Summary {
     /// Mean success (fractions in [0, 1]) per configuration.
     pub success: Successes,
     /// Per-task success per configuration.
-    pub per_task: PerTask,
+    pub per_task: PerTaskSuccesses,
     /// Host f32 (candle) against the served edge (native f32) on the same contexts.
     pub parity: PairReport,
     /// Budget that produced the table.
@@ -87,7 +88,7 @@ pub struct Successes {
 
 /// Per-task success per configuration.
 #[derive(Debug, Clone, Serialize)]
-pub struct PerTask {
+pub struct PerTaskSuccesses {
     /// Plain BC.
     pub bc: Vec<f64>,
     /// Random pick.
@@ -115,6 +116,8 @@ pub struct Budget {
     pub critic_goals: [f64; 4],
     /// Critic's first-layer initial scale (1 = Glorot).
     pub critic_first_layer_scale: f64,
+    /// Transitive critic's loss.
+    pub critic_transitive_loss: TransitiveLoss,
     /// Wall-clock seconds of training (both networks, in parallel).
     pub train_seconds: f64,
     /// Evaluation episodes per task.
@@ -122,7 +125,7 @@ pub struct Budget {
 }
 
 /// Runs the quickstart and returns its summary.
-pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
+pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
     let maze =
         PointMaze::new(&cfg.env).with_context(|| format!("unknown environment '{}'", cfg.env))?;
     if !cfg.edge_bin.exists() {
@@ -223,7 +226,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
                 .args(["serve", "--bundle"])
                 .arg(&bundle_dir)
                 .args(["--service", name]);
-            Served::spawn(&mut serve)
+            StopOnDrop::spawn(&mut serve)
                 .with_context(|| format!("starting {}", cfg.edge_bin.display()))
         })
         .collect::<Result<Vec<_>>>()?;
@@ -274,7 +277,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
     let edge_picks = Picks::record("edge-served", &mut edge, &mut host, &ctx, cfg.n)?;
     let parity = pair(&host_picks, &edge_picks);
 
-    let summary = Summary {
+    let summary = QuickstartSummary {
         env: cfg.env.clone(),
         seed: cfg.seed,
         dataset: match &cfg.data {
@@ -288,7 +291,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
             random: random.success,
             rerank: rerank.success,
         },
-        per_task: PerTask {
+        per_task: PerTaskSuccesses {
             bc: bc.per_task,
             random: random.per_task,
             rerank: rerank.per_task,
@@ -303,6 +306,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
             critic: format!("{:?}", cfg.critic_config.kind),
             critic_goals: cfg.critic_config.goals,
             critic_first_layer_scale: cfg.critic_config.first_layer_scale,
+            critic_transitive_loss: cfg.critic_config.transitive_loss,
             train_seconds,
             episodes_per_task: cfg.episodes_per_task,
         },
@@ -315,7 +319,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<Summary> {
 }
 
 /// The summary as a table for people.
-pub fn table(s: &Summary) -> String {
+pub fn table(s: &QuickstartSummary) -> String {
     let pct = |v: f64| format!("{:>5.1}%", 100.0 * v);
     let tasks = |v: &[f64]| {
         v.iter()

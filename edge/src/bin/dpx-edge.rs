@@ -1,39 +1,20 @@
 //! `dpx-edge`: serves a bundle's reranked decisions over iceoryx2.
 
 use anyhow::{bail, Context, Result};
-use clap::{Parser, Subcommand, ValueEnum};
-use dpx_edge::affinity::{pin_current_thread, unpin_current_thread};
-use dpx_edge::backends::{EdgeBackend, Served};
-use dpx_edge::bench::{self, BenchRow};
+use clap::{Parser, Subcommand};
 use dpx_edge::bundle::Bundle;
+use dpx_edge::bundle::{EdgeBackend, LoadedBackend};
+use dpx_edge::decision::allocations::{thread_allocations, CountingAllocator};
+use dpx_edge::decision::bench::{self, BenchRow};
+use dpx_edge::ipc::affinity::{pin_current_thread, unpin_current_thread};
+use dpx_edge::ipc::process::StopOnDrop;
 use dpx_edge::ipc::{Server, Wait};
 use dpx_edge::kernel::{Isa, IsaKind};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 
-/// The system allocator, counting allocations so that `bench` can report
-/// how many a decision makes.
-struct CountingAlloc;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged.
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, size) }
-    }
-}
-
+// Counted, so that `bench` can report how many allocations a decision makes.
 #[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[derive(Parser)]
 #[command(
@@ -106,13 +87,11 @@ enum Command {
     /// backend, so that its weights are in cache as in a control loop. Reports p50, p99, max and heap allocations per decision.
     /// DPX_KERNEL=portable|avx2|avx512vnni|amx forces the native kernels' path.
     Bench {
-        /// Bundle folder (or use --synth).
-        #[arg(long, required_unless_present = "synth")]
-        bundle: Option<std::path::PathBuf>,
-        /// Time an untrained bundle of this size instead: `paper` is 3 x 512
-        /// proposer and twin critic, obs 29 + goal 29, action 8, K = 10.
-        #[arg(long, value_enum)]
-        synth: Option<Synth>,
+        /// Bundle folder (`dpx export --synth paper --out DIR` writes an
+        /// untrained one of the paper's size: 3 x 512 proposer and twin
+        /// critic, obs 29 + goal 29, action 8, K = 10).
+        #[arg(long)]
+        bundle: std::path::PathBuf,
         /// Candidate counts to time.
         #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
         n: Vec<usize>,
@@ -173,19 +152,12 @@ struct BenchIpcArgs {
     json: bool,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum Synth {
-    /// The paper's network size.
-    Paper,
-}
-
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::BenchIpc(args) => bench_ipc_command(&args),
-        Command::UdsEcho { path } => Ok(dpx_edge::bench_ipc::uds_echo(&path)?),
+        Command::UdsEcho { path } => Ok(dpx_edge::ipc::bench::uds_echo(&path)?),
         Command::Bench {
             bundle,
-            synth,
             n,
             rounds,
             backends,
@@ -194,8 +166,7 @@ fn main() -> Result<()> {
             kernels,
             json,
         } => bench_command(
-            bundle,
-            synth,
+            &bundle,
             &n,
             rounds,
             &backends,
@@ -235,7 +206,8 @@ fn main() -> Result<()> {
 fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend, wait: Wait) -> Result<u64> {
     let isa = Isa::detect();
     let load = move |dir: &std::path::Path| {
-        Served::load(dir, backend, isa).with_context(|| format!("loading bundle {}", dir.display()))
+        LoadedBackend::load(dir, backend, isa)
+            .with_context(|| format!("loading bundle {}", dir.display()))
     };
     let first = load(dir)?;
     let manifest = first.bundle().manifest.clone();
@@ -253,7 +225,7 @@ fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend, wait: Wait)
     );
     let hup = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGHUP, hup.clone())?;
-    let (loaded_tx, loaded) = std::sync::mpsc::channel::<Result<Served>>();
+    let (loaded_tx, loaded) = std::sync::mpsc::channel::<Result<LoadedBackend>>();
     let mut loading = false;
     let mut reported_internal = 0;
     let served = server.run_with(|s| {
@@ -294,8 +266,7 @@ fn serve(service: &str, dir: &std::path::Path, backend: EdgeBackend, wait: Wait)
 }
 
 fn bench_command(
-    bundle: Option<std::path::PathBuf>,
-    synth: Option<Synth>,
+    dir: &std::path::Path,
     ns: &[usize],
     rounds: usize,
     only: &[EdgeBackend],
@@ -303,17 +274,7 @@ fn bench_command(
     onnxruntime_python: Option<std::path::PathBuf>,
     json: bool,
 ) -> Result<()> {
-    let tmp;
-    let dir = match (synth, bundle) {
-        (Some(Synth::Paper), _) => {
-            tmp = std::env::temp_dir().join(format!("dpx-bench-paper-{}", std::process::id()));
-            bench::synth_paper(&tmp, 0)?;
-            tmp.clone()
-        }
-        (None, Some(dir)) => dir,
-        (None, None) => bail!("give --bundle DIR or --synth paper"),
-    };
-    let b = Bundle::load(&dir).with_context(|| format!("loading bundle {}", dir.display()))?;
+    let b = Bundle::load(dir).with_context(|| format!("loading bundle {}", dir.display()))?;
     if let Some(e) = only.iter().find(|e| e.is_int8() && !b.has_int8()) {
         bail!(
             "{} needs int8 files, which {} has not",
@@ -356,19 +317,16 @@ fn bench_command(
         ns,
         rounds,
         &kernels,
-        &|| ALLOCATIONS.load(Ordering::Relaxed),
+        &thread_allocations,
         || bar.inc(1),
     )?;
     bar.finish_and_clear();
     if let Some(python) = onnxruntime_python {
-        rows.extend(onnxruntime_rows(&python, &dir, ns, rounds)?);
-    }
-    if synth.is_some() {
-        std::fs::remove_dir_all(&dir).ok();
+        rows.extend(onnxruntime_rows(&python, dir, ns, rounds)?);
     }
     if json {
         let out = serde_json::json!({
-            "bundle": if synth.is_some() { "synthetic-paper".to_string() } else { dir.display().to_string() },
+            "bundle": dir.display().to_string(),
             "native_int8_path": isa.kind().name(),
             "results": rows,
         });
@@ -443,24 +401,13 @@ fn onnxruntime_rows(
         .collect())
 }
 
-/// A child process of this binary, stopped with SIGTERM when dropped.
-struct Child(std::process::Child);
-
-impl Drop for Child {
-    fn drop(&mut self) {
-        // SAFETY: kill(2) on our own child's pid.
-        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
-        let _ = self.0.wait();
-    }
-}
-
 /// Starts this binary with `args` and waits for a stdout or stderr line
 /// containing `ready`.
 fn start<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(
     args: &[S],
     ready: &str,
     from_stderr: bool,
-) -> Result<Child> {
+) -> Result<StopOnDrop> {
     use std::io::BufRead;
     use std::process::Stdio;
     let piped = || Stdio::piped();
@@ -471,7 +418,7 @@ fn start<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(
     } else {
         cmd.stdout(piped()).stderr(Stdio::null());
     }
-    let mut child = cmd.spawn()?;
+    let mut child = StopOnDrop::spawn(&mut cmd)?;
     let out: Box<dyn std::io::Read + Send> = if from_stderr {
         Box::new(child.stderr.take().context("child stderr")?)
     } else {
@@ -487,7 +434,7 @@ fn start<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(
     }
     // Keep draining, so that the child never writes into a closed pipe.
     std::thread::spawn(move || std::io::copy(&mut lines, &mut std::io::sink()));
-    Ok(Child(child))
+    Ok(child)
 }
 
 fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
@@ -519,13 +466,13 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
     }
     let norm = &b.manifest.normalization;
     let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64);
-    let settings = dpx_edge::bench_ipc::LoopSettings {
+    let settings = dpx_edge::ipc::bench::LoopSettings {
         rate_hz: a.rate,
         seconds: a.seconds,
         n: a.n,
         wait: a.wait,
     };
-    let report = dpx_edge::bench_ipc::run(
+    let report = dpx_edge::ipc::bench::run(
         &service,
         &sock,
         settings,
@@ -539,7 +486,7 @@ fn bench_ipc_command(a: &BenchIpcArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
-    let row = |name: &str, p: &dpx_edge::bench_ipc::Percentiles| {
+    let row = |name: &str, p: &dpx_edge::ipc::bench::Percentiles| {
         println!(
             "{name:<28} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
             p.p50, p.p99, p.p999, p.max

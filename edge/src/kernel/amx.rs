@@ -1,7 +1,7 @@
 //! The AMX override of the int8 matmul (Intel Sapphire Rapids and later):
 //! TDPBUSD multiplies a 16 x 64 u8 tile by a 64 x 16 i8 tile into 16 x 16
 //! i32 sums, exact like VPDPBUSD and sixteen times its work per
-//! instruction. The packed `[in/4][out][4]` layout of [`crate::quant::pack`]
+//! instruction. The packed `[in/4][out][4]` layout of [`crate::kernel::quant::pack`]
 //! is already the layout TDPBUSD wants for the weights: a weight tile is 16
 //! consecutive groups of four inputs, 16 columns wide, one row per group.
 //!
@@ -13,7 +13,7 @@
 
 use super::int8::{forward_with, QLayer, QNet};
 use super::x86::{dequantize_16, matmul_vnni};
-use crate::quant::{padded_input, padded_output};
+use crate::kernel::quant::{padded_input, padded_output};
 use core::arch::asm;
 
 /// Rows of a tile, and groups of four inputs in one K step (64 bytes).
@@ -24,8 +24,8 @@ const BLOCK_ROWS: usize = 2 * TILE_ROWS;
 
 /// Fewer rows than this go to the VPDPBUSD matmul: a tile pass costs its
 /// weight loads whatever its rows, and VNNI was faster at 8 rows and slower
-/// at 12 (`dpx-edge bench --synth paper --n 8,12,16 --backends native-int8
-/// --kernels amx,avx512vnni`, before this threshold).
+/// at 12 (`dpx-edge bench --n 8,12,16 --backends native-int8 --kernels
+/// amx,avx512vnni` on the paper-size bundle, before this threshold).
 const AMX_MIN_ROWS: usize = 12;
 
 /// Columns of one output strip: two 16-column accumulator tiles.

@@ -2,10 +2,10 @@
 //! the layer's calibrated scale, multiplies by per-channel int8 weights with
 //! an exact i32 accumulator, and dequantizes with `s_x * s_w[o]` plus the f32
 //! bias; GELU and LayerNorm stay f32 ([`super::act`]). The formulas are those
-//! of [`crate::quant`] and of the exported int8 ONNX graphs, so the integer
+//! of [`crate::kernel::quant`] and of the exported int8 ONNX graphs, so the integer
 //! tensors equal tract's.
 //!
-//! Weights are packed once ([`crate::quant::pack`]) into the layout the
+//! Weights are packed once ([`crate::kernel::quant::pack`]) into the layout the
 //! VPDPBUSD kernel reads; [`matmul_reference`] is the plain definition on the
 //! unpacked weights that every path is tested against.
 
@@ -13,8 +13,8 @@ use super::act::{gelu_stats, normalize};
 use super::Isa;
 #[cfg(target_arch = "x86_64")]
 use super::IsaKind;
-use crate::backend::BackendError;
-use crate::quant::{packed_len, padded_input, padded_output, quantize_act, quantize_unit};
+use crate::decision::backend::BackendError;
+use crate::kernel::quant::{packed_len, padded_input, padded_output, quantize_act, quantize_unit};
 use dpx_shared::manifest::{ACT_ZERO_POINT, MAX_LINEAR};
 
 /// One packed int8 linear layer, borrowed.
@@ -28,9 +28,9 @@ pub struct QLayer<'a> {
     pub hidden: bool,
     /// `1 / s_x` of this layer's input, computed in f32. The kernel uses it
     /// for the first layer only: hidden layers have it folded into the
-    /// previous LayerNorm ([`crate::quant::fold_into_affine`]).
+    /// previous LayerNorm ([`crate::kernel::quant::fold_into_affine`]).
     pub inv_scale: f32,
-    /// Weights in the [`crate::quant::pack`] layout.
+    /// Weights in the [`crate::kernel::quant::pack`] layout.
     pub packed: &'a [i8],
     /// `128 * column sum`, [`padded_output`] entries.
     pub correction: &'a [i32],
@@ -294,8 +294,8 @@ pub use packed::{PackedLayer, PackedNet};
 #[cfg(feature = "std")]
 mod packed {
     use super::{QLayer, QNet};
-    use crate::backend::BackendError;
-    use crate::quant::{
+    use crate::decision::backend::BackendError;
+    use crate::kernel::quant::{
         fold_into_affine, inv_scale, output_scale, pack, packed_len, padded_output,
     };
     use dpx_shared::weights::Int8Layer;
@@ -420,8 +420,8 @@ mod packed {
 #[cfg(all(test, feature = "std"))]
 mod tests {
     use super::*;
+    use crate::kernel::quant::{pack, quantize_weight, weight_scale};
     use crate::kernel::IsaKind;
-    use crate::quant::{pack, quantize_weight, weight_scale};
     use dpx_shared::weights::Int8Layer;
     use dpx_shared::NetSpec;
     use std::vec::Vec;

@@ -17,6 +17,7 @@ pub mod act;
 pub mod amx;
 pub mod f32;
 pub mod int8;
+pub mod quant;
 #[cfg(target_arch = "x86_64")]
 pub mod x86;
 #[cfg(target_arch = "x86_64")]

@@ -10,7 +10,7 @@
 //! parts keep their operation order whatever the vector width.
 
 use super::int8::{forward_with, QLayer, QNet};
-use crate::quant::{padded_input, padded_output};
+use crate::kernel::quant::{padded_input, padded_output};
 use core::arch::x86_64::*;
 
 /// Rows of one register tile: 8 rows x 32 columns = 16 zmm accumulators,

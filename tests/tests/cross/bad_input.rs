@@ -3,7 +3,7 @@
 //! no transitions), bundles (edited, truncated, foreign schema, missing
 //! files, zero widths) and networks that give NaN.
 
-use dpx_edge::backends::EdgeBackend;
+use dpx_edge::bundle::EdgeBackend;
 use dpx_edge::bundle::{Bundle, BundleError};
 use dpx_edge::kernel::Isa;
 use dpx_edge::{DecideError, Reranker};
@@ -241,7 +241,7 @@ fn a_bench_of_no_rounds_is_refused() {
     random_bundle(dir.path(), &[16], 5).unwrap();
     let bundle = Bundle::load(dir.path()).unwrap();
     let backends = [EdgeBackend::NativeF32];
-    let err = dpx_edge::bench::run(
+    let err = dpx_edge::decision::bench::run(
         &bundle,
         &backends,
         &[2],

@@ -6,11 +6,11 @@
 //! permissions, and spinning servers and clients beside blocking ones.
 
 use dpx_edge::bundle::Bundle;
-use dpx_edge::control::{ControlClient, Source};
+use dpx_edge::ipc::control::{ControlClient, Source};
 use dpx_edge::ipc::{monotonic_ns, Client, ServiceNames, Wait, CLEANUP_EVERY};
 use dpx_edge::kernel::Isa;
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status, MAX_N};
-use dpx_tests::{edge_binary, random_bundle, serve, serve_with, unique_service, KillOnDrop};
+use dpx_tests::{edge_binary, random_bundle, serve, serve_with, unique_service, StopOnDrop};
 use dpx_trainer::eval::{Decider, IpcDecider, LocalDecider};
 use iceoryx2::prelude::*;
 use std::process::{Command, Stdio};
@@ -21,15 +21,14 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[32, 32], 11).unwrap();
     let service = unique_service("ipc");
-    let mut child = KillOnDrop(
+    let mut child = StopOnDrop::spawn(
         Command::new(edge_binary())
             .args(["serve", "--json", "--service", &service, "--bundle"])
             .arg(dir.path())
             .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("dpx-edge built by cargo test"),
-    );
+            .stderr(Stdio::null()),
+    )
+    .expect("dpx-edge built by cargo test");
 
     let bundle = Bundle::load(dir.path()).unwrap();
     let m = &bundle.manifest;
@@ -116,15 +115,14 @@ fn deadlines_get_their_statuses_and_the_server_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[512, 512, 512], 4).unwrap();
     let service = unique_service("deadline");
-    let mut child = KillOnDrop(
+    let mut child = StopOnDrop::spawn(
         Command::new(edge_binary())
             .args(["serve", "--service", &service, "--bundle"])
             .arg(dir.path())
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("dpx-edge built by cargo test"),
-    );
+            .stderr(Stdio::null()),
+    )
+    .expect("dpx-edge built by cargo test");
     let mut client = Client::connect(&service, Duration::from_secs(10)).unwrap();
     let wait = Duration::from_secs(10);
     let req = |seq, deadline| {
@@ -297,15 +295,14 @@ fn killed_clients_neither_block_the_server_nor_keep_their_slots() {
     let (mut server, _server_err) = serve(dir.path(), &service);
     let helpers: Vec<_> = (0..3)
         .map(|_| {
-            let mut c = KillOnDrop(
+            let mut c = StopOnDrop::spawn(
                 Command::new(std::env::current_exe().unwrap())
                     .args(["--ignored", "--exact", "ipc::client_process", "--nocapture"])
                     .env("DPX_TEST_CLIENT_OF", &service)
                     .stdout(Stdio::piped())
-                    .stderr(Stdio::null())
-                    .spawn()
-                    .unwrap(),
-            );
+                    .stderr(Stdio::null()),
+            )
+            .unwrap();
             let mut out = std::io::BufReader::new(c.stdout.take().unwrap());
             let mut line = String::new();
             while !line.contains("connected") {
@@ -516,7 +513,7 @@ fn spinning_and_blocking_sides_answer_each_other_alike_and_servers_stop_on_sigte
 /// the cause for its operator (the wire carries only the status).
 #[test]
 fn an_internal_answer_keeps_its_cause_on_the_server() {
-    use dpx_edge::backends::EdgeBackend;
+    use dpx_edge::bundle::EdgeBackend;
     use dpx_edge::ipc::Server;
     use dpx_edge::DecideError;
     let dir = tempfile::tempdir().unwrap();

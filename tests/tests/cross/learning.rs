@@ -126,18 +126,11 @@ fn prefers_the_oracle(
     for (s, g, dir) in contexts {
         let mut rows = Vec::new();
         for sign in [1.0f32, -1.0] {
-            rows.extend(
-                s.iter()
-                    .zip(&m.normalization.obs_mean)
-                    .zip(&m.normalization.obs_std)
-                    .map(|((v, mu), sd)| (v - mu) / sd),
-            );
-            rows.extend(
-                g.iter()
-                    .zip(&m.normalization.goal_mean)
-                    .zip(&m.normalization.goal_std)
-                    .map(|((v, mu), sd)| (v - mu) / sd),
-            );
+            let n = &m.normalization;
+            let (mut s_std, mut g_std) = (vec![0f32; s.len()], vec![0f32; g.len()]);
+            dpx_shared::standardize(s, &n.obs_mean, &n.obs_std, &mut s_std);
+            dpx_shared::standardize(g, &n.goal_mean, &n.goal_std, &mut g_std);
+            rows.extend(s_std.into_iter().chain(g_std));
             rows.extend([sign * dir[0], sign * dir[1]]);
         }
         let mut q = [0f32; 4];

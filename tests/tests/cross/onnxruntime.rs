@@ -2,8 +2,8 @@
 //! scripts/requirements.txt pins), and compute what the native kernels
 //! compute: the int8 graphs to the bit, the f32 ones to float rounding.
 
-use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::Bundle;
+use dpx_edge::bundle::EdgeBackend;
 use dpx_edge::kernel::Isa;
 use dpx_shared::manifest::FileRole;
 use dpx_tests::random_bundle;

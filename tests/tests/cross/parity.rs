@@ -2,8 +2,8 @@
 //! same exported bundle, contexts and candidate noise, as `dpx parity`
 //! compares them.
 
-use dpx_edge::backends::EdgeBackend;
 use dpx_edge::bundle::Bundle;
+use dpx_edge::bundle::EdgeBackend;
 use dpx_edge::kernel::Isa;
 use dpx_tests::random_bundle;
 use dpx_trainer::env::PointMaze;

@@ -97,15 +97,15 @@ fn a_client_started_before_the_server_gets_its_answer_in_both_wait_modes() {
         print(json.dumps({'status': r.status, 'n': r.n, 'action_len': r.action_len}))\n";
     for wait in ["block", "spin"] {
         let service = unique_service("client-first");
-        let child = Command::new(dpx_tests::python())
-            .args(["-c", client])
-            .arg(root.join("python"))
-            .arg(&service)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("python runs");
-        let mut child = dpx_tests::KillOnDrop(child);
+        let mut child = dpx_tests::StopOnDrop::spawn(
+            Command::new(dpx_tests::python())
+                .args(["-c", client])
+                .arg(root.join("python"))
+                .arg(&service)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped()),
+        )
+        .expect("python runs");
         std::thread::sleep(std::time::Duration::from_secs(2));
         assert!(
             child.try_wait().unwrap().is_none(),

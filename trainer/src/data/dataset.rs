@@ -93,7 +93,7 @@ pub struct Dataset {
 
 /// What `dpx data inspect` reports.
 #[derive(Debug, Serialize)]
-pub struct Summary {
+pub struct DatasetSummary {
     /// The file.
     pub path: String,
     /// Number of rows.
@@ -276,7 +276,7 @@ impl Dataset {
     }
 
     /// A report for people and machines.
-    pub fn summary(&self, path: &Path) -> Summary {
+    pub fn summary(&self, path: &Path) -> DatasetSummary {
         let mut lens = Vec::new();
         let mut start = 0;
         for i in 0..self.rows() {
@@ -302,7 +302,7 @@ impl Dataset {
         if self.actions.iter().any(|a| a.abs() > 1.0) {
             warnings.push("some actions lie outside [-1, 1]".into());
         }
-        Summary {
+        DatasetSummary {
             path: path.display().to_string(),
             rows: self.rows(),
             episodes: lens.len(),

@@ -69,7 +69,7 @@ pub struct PointMaze {
 
 /// One step's outcome.
 #[derive(Debug, Clone, Copy)]
-pub struct Step {
+pub struct MazeStep {
     /// New observation (x, y).
     pub obs: [f64; 2],
     /// Whether the point is within [`GOAL_TOL`] of the goal after the step.
@@ -199,7 +199,7 @@ impl PointMaze {
     }
 
     /// Moves the point by 0.2 * clip(action) and lets the walls stop it.
-    pub fn step(&mut self, action: [f64; 2]) -> Step {
+    pub fn step(&mut self, action: [f64; 2]) -> MazeStep {
         let a = action.map(|v| {
             if v.is_finite() {
                 v.clamp(-1.0, 1.0)
@@ -225,7 +225,7 @@ impl PointMaze {
             }
         }
         self.xy = p;
-        Step {
+        MazeStep {
             obs: p,
             success: self.distance_to_goal() <= GOAL_TOL,
         }

@@ -1,16 +1,59 @@
-//! `dpx export`: the manifest for two checkpoints, and the bundle written by
-//! the edge's bundle writer (f32 ONNX, native weights, and with `--quant
-//! int8` the int8 ONNX and weights calibrated on dataset contexts).
+//! `dpx export`: the manifest for two checkpoints, and the bundle written
+//! from them (f32 ONNX, native weights, and with `--quant int8` the int8
+//! ONNX and weights calibrated on dataset contexts). The edge only reads
+//! bundles ([`dpx_edge::bundle`]); everything that makes one lives here:
+//! [`quantize`] calibrates the int8 form, [`onnx`] writes the graphs,
+//! [`writer`] the files and their manifest, [`synth`] untrained bundles of
+//! any size.
+
+pub mod onnx;
+pub mod quantize;
+pub mod synth;
+pub mod writer;
 
 use crate::data::Dataset;
-use crate::parity::{sample_contexts, Contexts};
+use crate::parity::sample_contexts;
 use crate::train::{Checkpoint, DataSource, Role};
 use anyhow::{bail, Result};
+use dpx_edge::bundle::BundleError;
 use dpx_shared::manifest::{
     CriticSpec, Manifest, Normalization, Provenance, Sha256, SCHEMA_VERSION,
 };
 use dpx_shared::weights::NativeWeights;
+use dpx_shared::ManifestError;
+pub use quantize::Contexts;
 use std::path::Path;
+use std::path::PathBuf;
+
+/// Why a bundle could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// A file could not be written.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The manifest to write does not validate.
+    #[error("{path}: {source}")]
+    Manifest {
+        /// The manifest file.
+        path: PathBuf,
+        /// What is wrong.
+        source: ManifestError,
+    },
+    /// What was asked for cannot make a bundle (sizes, names, calibration).
+    #[error("invalid bundle: {reason}")]
+    Invalid {
+        /// What is wrong.
+        reason: String,
+    },
+    /// The bundle written does not load back as the edge loads it.
+    #[error("the written bundle does not load: {0}")]
+    Reload(#[from] BundleError),
+}
 
 /// Settings that are chosen at export, not in training.
 #[derive(Debug, Clone)]
@@ -164,7 +207,7 @@ pub fn export(
     };
     let quantized = match int8 {
         None => None,
-        Some(c) => Some(dpx_edge::export::quantize(
+        Some(c) => Some(quantize::quantize(
             &m,
             &weights,
             &c.contexts,
@@ -173,7 +216,7 @@ pub fn export(
             c.seed,
         )?),
     };
-    Ok(dpx_edge::export::write(dir, m, &weights, quantized)?)
+    Ok(writer::write(dir, m, &weights, quantized)?)
 }
 
 #[cfg(test)]

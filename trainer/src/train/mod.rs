@@ -93,12 +93,9 @@ impl Normalizer {
 
     /// Appends the standardized `x` to `out`, with the same arithmetic as the edge.
     pub fn push(&self, x: &[f32], out: &mut Vec<f32>) {
-        out.extend(
-            x.iter()
-                .zip(&self.mean)
-                .zip(&self.std)
-                .map(|((v, m), s)| (v - m) / s),
-        );
+        let start = out.len();
+        out.resize(start + x.len(), 0.0);
+        dpx_shared::standardize(x, &self.mean, &self.std, &mut out[start..]);
     }
 }
 

@@ -9,9 +9,15 @@
 //! wake-up to wait for, one core busy (the server's all the time, a client's
 //! while its request is out). Either side may spin whatever the other does.
 
-use crate::backend::Backend;
-use crate::recycled::Recycled;
-use crate::reranker::{DecideError, Reranker};
+pub mod affinity;
+pub mod bench;
+pub mod control;
+pub mod process;
+pub mod recycled;
+
+use crate::decision::backend::Backend;
+use crate::decision::reranker::{DecideError, Reranker};
+use crate::ipc::recycled::Recycled;
 use dpx_shared::manifest::ManifestError;
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Status, MAX_N, WIRE_VERSION};
 use dpx_shared::Manifest;

@@ -5,7 +5,15 @@
 //! file replaced during the load cannot slip in unchecked; int8 weights are
 //! packed for the int8 kernel once, here.
 
-use crate::backend::{BackendError, NativeBackend, NativeInt8Backend};
+#[cfg(feature = "tract")]
+pub mod edge_backend;
+#[cfg(feature = "tract")]
+pub mod tract_backend;
+
+#[cfg(feature = "tract")]
+pub use edge_backend::{EdgeBackend, LoadedBackend};
+
+use crate::decision::backend::{BackendError, NativeBackend, NativeInt8Backend};
 use crate::kernel::int8::{PackedNet, QNet};
 use crate::kernel::Isa;
 use dpx_shared::manifest::{FileEntry, FileRole, Manifest, ManifestError, Sha256};
@@ -66,12 +74,22 @@ pub enum BundleError {
         /// What is wrong.
         reason: String,
     },
-    /// What was asked for cannot make a bundle (export side).
-    #[error("invalid bundle: {reason}")]
-    Invalid {
-        /// What is wrong.
-        reason: String,
+    /// The manifest lists a file role more than once.
+    #[error("the manifest lists {role:?} more than once")]
+    DuplicateFile {
+        /// The role listed twice.
+        role: FileRole,
     },
+    /// The bundle has no file of a role that the backend asked for needs.
+    #[error("the bundle has no {role:?} file")]
+    MissingFile {
+        /// The role.
+        role: FileRole,
+    },
+    /// The networks do not fit the backend asked for (its capacity, or an
+    /// int8 weight off the kernels' grid).
+    #[error("the networks do not fit the backend: {0}")]
+    Backend(BackendError),
     /// The bundle has no int8 models.
     #[error("{dir}: the bundle has no int8 models (export it with --quant int8)")]
     NoInt8 {
@@ -133,9 +151,7 @@ impl Bundle {
             let k = verified
                 .iter()
                 .position(|(r, _)| *r == role)
-                .ok_or_else(|| BundleError::Invalid {
-                    reason: std::format!("the manifest lists {role:?} more than once"),
-                })?;
+                .ok_or(BundleError::DuplicateFile { role })?;
             Ok::<_, BundleError>((dir.join(entry.name.as_str()), verified.swap_remove(k).1))
         };
         let (wpath, wbytes) = take(FileRole::NativeWeights)?;
@@ -295,9 +311,7 @@ impl Bundle {
         let q = self.int8.as_ref().ok_or_else(|| BundleError::NoInt8 {
             dir: self.dir.clone(),
         })?;
-        let invalid = |e: BackendError| BundleError::Invalid {
-            reason: std::format!("{e}"),
-        };
+        let invalid = BundleError::Backend;
         let critics: Vec<QNet<'_>> = q
             .critics
             .iter()

@@ -48,7 +48,7 @@ pub enum Hold {
 
 /// The outcome of one call.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Step<'a> {
+pub struct Actuation<'a> {
     /// The action to apply.
     pub action: &'a [f32],
     /// Where it came from.
@@ -115,7 +115,7 @@ impl ControlClient {
         n: u32,
         noise_key: u64,
         deadline: Duration,
-    ) -> Step<'_> {
+    ) -> Actuation<'_> {
         let t0 = Instant::now();
         if self.client.is_none() {
             self.reconnect();
@@ -133,7 +133,7 @@ impl ControlClient {
             let us = t0.elapsed().as_micros() as u64;
             self.latency.saturating_record(us.max(1));
         }
-        Step {
+        Actuation {
             action: &self.action[..self.action_len],
             source,
         }

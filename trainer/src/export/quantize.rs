@@ -1,32 +1,22 @@
-//! Writing a bundle: the f32 and int8 ONNX graphs, the native weights, the
-//! int8 weights and the manifest that lists them. The format's reader is
-//! [`crate::bundle`]; keeping both sides in this crate keeps one definition
-//! of every file. The trainer supplies trained networks; `dpx-edge bench
-//! --synth` supplies random ones.
-//!
-//! Quantization: weights symmetric int8 per output channel; each layer's
+//! int8 quantization of a bundle's networks: weights symmetric int8 per
+//! output channel (the formulas of [`dpx_edge::kernel::quant`]); each layer's
 //! input scale from the largest magnitude it takes on calibration contexts,
 //! run through the real reranker (normalization, every Euler step, every
 //! candidate), so the scales see the inputs a deployed decision produces.
 //! Hidden layers' inputs are smoothed per channel first
-//! ([`crate::quant::smooth_factor`]): LayerNorm outputs have channels of
+//! ([`dpx_edge::kernel::quant::smooth_factor`]): LayerNorm outputs have channels of
 //! very different ranges, and one per-tensor scale left the narrow ones a
 //! few int8 steps.
 
-use crate::backend::{Backend, BackendError};
-use crate::bundle::{sha256, Bundle, BundleError, MANIFEST_BIN, MANIFEST_JSON};
-use crate::kernel::act::gelu_layer_norm;
-use crate::kernel::f32::linear;
-use crate::onnx::{self, Int8Net};
-use crate::quant::{act_scale, quantize_weight, smooth_factor, weight_scale};
-use crate::reranker::Reranker;
-use dpx_shared::manifest::{Calibration, FileEntry, FileRole, Int8Spec, Manifest, MAX_LINEAR};
+use super::ExportError;
+use dpx_edge::kernel::act::gelu_layer_norm;
+use dpx_edge::kernel::f32::linear;
+use dpx_edge::kernel::quant::{act_scale, quantize_weight, smooth_factor, weight_scale};
+use dpx_edge::{Backend, BackendError, Reranker};
+use dpx_shared::manifest::{Calibration, Int8Spec, Manifest, MAX_LINEAR};
 use dpx_shared::weights::{Int8Layer, Int8Weights, NativeWeights};
 use dpx_shared::wire::MAX_N;
 use dpx_shared::{NetSpec, Selection};
-use std::path::Path;
-use std::string::String;
-use std::vec::Vec;
 
 /// Observation/goal pairs to calibrate on.
 #[derive(Debug, Clone, Default)]
@@ -121,7 +111,7 @@ fn run_recording(
                 *m = m.max(v.abs());
             }
         }
-        let mut y = std::vec![0f32; n * l.output];
+        let mut y = vec![0f32; n * l.output];
         linear(&l, params, &x, n, &mut y);
         if l.hidden {
             gelu_layer_norm(
@@ -152,7 +142,7 @@ impl Backend for Recorder<'_> {
 
     fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
         let m = self.weights.critics.len();
-        let mut q = std::vec![0f32; n];
+        let mut q = vec![0f32; n];
         for (j, params) in self.weights.critics.iter().enumerate() {
             run_recording(
                 &self.manifest.critic.net,
@@ -179,23 +169,22 @@ pub fn quantize(
     candidates: usize,
     source: &str,
     seed: u64,
-) -> Result<(Int8Spec, Int8Weights), BundleError> {
-    let invalid = |reason: String| BundleError::Invalid { reason };
+) -> Result<(Int8Spec, Int8Weights), ExportError> {
+    let invalid = |reason: String| ExportError::Invalid { reason };
     if contexts.obs.is_empty() || contexts.obs.len() != contexts.goals.len() {
         return Err(invalid(
             "calibration needs at least one (observation, goal) context".into(),
         ));
     }
-    let mut reranker = std::boxed::Box::new(
-        Reranker::<MAX_N>::new(manifest).map_err(|e| invalid(std::format!("{e}")))?,
-    );
+    let mut reranker =
+        Box::new(Reranker::<MAX_N>::new(manifest).map_err(|e| invalid(format!("{e}")))?);
     let channels =
-        |s: &NetSpec| -> Vec<Vec<f32>> { s.layers().map(|l| std::vec![0.0; l.input]).collect() };
+        |s: &NetSpec| -> Vec<Vec<f32>> { s.layers().map(|l| vec![0.0; l.input]).collect() };
     let mut rec = Recorder {
         manifest,
         weights,
         proposer_max: channels(&manifest.proposer),
-        critic_max: std::vec![channels(&manifest.critic.net); weights.critics.len()],
+        critic_max: vec![channels(&manifest.critic.net); weights.critics.len()],
     };
     // At least two candidates, or the critic is never asked and never calibrated.
     let candidates = candidates.clamp(2, MAX_N);
@@ -203,9 +192,9 @@ pub fn quantize(
         let key = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ k as u64;
         reranker
             .decide(&mut rec, o, g, candidates, Selection::Critic, key)
-            .map_err(|e| invalid(std::format!("calibration context {k}: {e}")))?;
+            .map_err(|e| invalid(format!("calibration context {k}: {e}")))?;
     }
-    let scales = |s: Vec<f32>| -> Result<heapless::Vec<f32, MAX_LINEAR>, BundleError> {
+    let scales = |s: Vec<f32>| -> Result<heapless::Vec<f32, MAX_LINEAR>, ExportError> {
         heapless::Vec::from_slice(&s).map_err(|_| invalid("more layers than MAX_LINEAR".into()))
     };
     let (proposer, proposer_scales) =
@@ -224,7 +213,7 @@ pub fn quantize(
         critic_scales,
         calibration: Calibration {
             source: heapless::String::try_from(source)
-                .map_err(|_| invalid(std::format!("source name '{source}' is too long")))?,
+                .map_err(|_| invalid(format!("source name '{source}' is too long")))?,
             contexts: contexts.obs.len() as u32,
             candidates: candidates as u32,
             seed,
@@ -232,110 +221,6 @@ pub fn quantize(
     };
     let int8 = Int8Weights { proposer, critics };
     Ok((spec, int8))
-}
-
-/// Writes the bundle into `dir`: every file of `manifest` (whose `files` list
-/// is filled here), int8 files when `int8` is given. Returns the manifest
-/// written, after loading the bundle back as the edge would.
-pub fn write(
-    dir: &Path,
-    mut manifest: Manifest,
-    weights: &NativeWeights,
-    int8: Option<(Int8Spec, Int8Weights)>,
-) -> Result<Manifest, BundleError> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| BundleError::Io { path, source }
-    };
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let members: Vec<&[f32]> = weights.critics.iter().map(|c| c.as_slice()).collect();
-    let mut files = std::vec![
-        (
-            FileRole::ProposerOnnx,
-            "proposer.onnx",
-            onnx::proposer(&manifest.proposer, &weights.proposer, None)
-        ),
-        (
-            FileRole::CriticOnnx,
-            "critic.onnx",
-            onnx::critic(&manifest.critic.net, &members, None)
-        ),
-        (
-            FileRole::NativeWeights,
-            "weights.postcard",
-            encode(weights)?
-        ),
-    ];
-    manifest.int8 = None;
-    if let Some((spec, q)) = int8 {
-        let pnet = Int8Net {
-            layers: &q.proposer,
-            act_scales: &spec.proposer_scales,
-        };
-        let cnets: Vec<Int8Net> = q
-            .critics
-            .iter()
-            .zip(&spec.critic_scales)
-            .map(|(layers, s)| Int8Net {
-                layers,
-                act_scales: s,
-            })
-            .collect();
-        files.push((
-            FileRole::ProposerInt8Onnx,
-            "proposer.int8.onnx",
-            onnx::proposer(&manifest.proposer, &weights.proposer, Some(pnet)),
-        ));
-        files.push((
-            FileRole::CriticInt8Onnx,
-            "critic.int8.onnx",
-            onnx::critic(&manifest.critic.net, &members, Some(&cnets)),
-        ));
-        files.push((FileRole::Int8Weights, "weights.int8.postcard", encode(&q)?));
-        manifest.int8 = Some(spec);
-    }
-    manifest.files.clear();
-    for (role, name, bytes) in files {
-        let path = dir.join(name);
-        std::fs::write(&path, &bytes).map_err(io(&path))?;
-        let entry = FileEntry {
-            role,
-            name: heapless::String::try_from(name).map_err(|_| BundleError::Invalid {
-                reason: "file name too long".into(),
-            })?,
-            bytes: bytes.len() as u64,
-            sha256: sha256(&bytes),
-        };
-        manifest
-            .files
-            .push(entry)
-            .map_err(|_| BundleError::Invalid {
-                reason: "more files than MAX_FILES".into(),
-            })?;
-    }
-    let mpath = dir.join(MANIFEST_BIN);
-    manifest
-        .validate()
-        .map_err(|source| BundleError::Manifest {
-            path: mpath.clone(),
-            source,
-        })?;
-    let bin = postcard::to_allocvec(&manifest).map_err(|e| BundleError::Invalid {
-        reason: std::format!("{e}"),
-    })?;
-    std::fs::write(&mpath, bin).map_err(io(&mpath))?;
-    let jpath = dir.join(MANIFEST_JSON);
-    let json = serde_json::to_string_pretty(&manifest).map_err(|e| BundleError::Invalid {
-        reason: std::format!("{e}"),
-    })?;
-    std::fs::write(&jpath, json).map_err(io(&jpath))?;
-    Ok(Bundle::load(dir)?.manifest)
-}
-
-fn encode<T: serde::Serialize>(v: &T) -> Result<Vec<u8>, BundleError> {
-    postcard::to_allocvec(v).map_err(|e| BundleError::Invalid {
-        reason: std::format!("{e}"),
-    })
 }
 
 #[cfg(test)]

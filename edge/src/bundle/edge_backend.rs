@@ -1,9 +1,9 @@
 //! Every edge backend of a bundle, by the name parity reports and benches use.
 
-use crate::backend::Backend;
+use crate::bundle::tract_backend::{Precision, TractBackend};
 use crate::bundle::{Bundle, BundleError, MAX_WIDTH};
+use crate::decision::backend::Backend;
 use crate::kernel::Isa;
-use crate::tract_backend::{Precision, TractBackend};
 use dpx_shared::wire::MAX_N;
 use std::boxed::Box;
 
@@ -56,13 +56,10 @@ impl EdgeBackend {
         bundle: &'b Bundle,
         isa: Isa,
     ) -> Result<Box<dyn Backend + Send + 'b>, BundleError> {
-        let invalid = |e: crate::BackendError| BundleError::Invalid {
-            reason: std::format!("{e}"),
-        };
         Ok(match self {
             Self::NativeF32 => bundle
                 .native_backend::<MAX_N, MAX_WIDTH>(isa)
-                .map_err(invalid)?,
+                .map_err(BundleError::Backend)?,
             Self::NativeInt8 => bundle.native_int8_backend::<MAX_N, MAX_WIDTH>(isa)?,
             Self::TractF32 => Box::new(TractBackend::new(bundle, Precision::F32)?),
             Self::TractInt8 => Box::new(TractBackend::new(bundle, Precision::Int8)?),
@@ -76,14 +73,14 @@ type BoxedBackend<'b> = Box<dyn Backend + Send + 'b>;
 self_cell::self_cell!(
     /// A loaded bundle and one backend built on it, as one owned value, so
     /// that a server can hold it and swap it for another.
-    pub struct Served {
+    pub struct LoadedBackend {
         owner: Bundle,
         #[not_covariant]
         dependent: BoxedBackend,
     }
 );
 
-impl Served {
+impl LoadedBackend {
     /// Loads (and verifies) the bundle in `dir` and builds `which` on it.
     pub fn load(dir: &std::path::Path, which: EdgeBackend, isa: Isa) -> Result<Self, BundleError> {
         Self::try_new(Bundle::load(dir)?, |b| which.build(b, isa))
@@ -95,7 +92,7 @@ impl Served {
     }
 }
 
-impl Backend for Served {
+impl Backend for LoadedBackend {
     fn velocity(
         &mut self,
         inputs: &[f32],

@@ -1,29 +1,29 @@
 //! Writes the networks as ONNX (opset 17) with tract's protobuf types, f32 or
 //! int8.
 //!
-//! Biases and LayerNorm affine constants are `[1, N]` (DESIGN.md section 2).
+//! Biases and LayerNorm affine constants are `[1, N]`, so that they
+//! broadcast over the batch in every runtime.
 //! GELU and LayerNorm are written out in primitive nodes, the operations of
-//! [`crate::kernel::act`] one for one, rather than as Erf and
+//! [`dpx_edge::kernel::act`] one for one, rather than as Erf and
 //! LayerNormalization, whose approximation and sum order belong to each
-//! runtime: that is what makes tract and the native kernel agree to the bit
-//! (a few ulps apart, an int8 activation would sometimes round the other way).
+//! runtime: with those, the two would drift a few ulps apart and an int8
+//! activation would sometimes round the other way; with these, tract and
+//! onnxruntime make the native int8 kernel's decisions exactly (the
+//! `parity` and `onnxruntime` tests assert it).
 //! An int8 linear layer is QuantizeLinear (scale 1, uint8, zero point 128)
 //! of its input in quantization units (the first layer multiplies by
 //! `1 / s_x`; a hidden layer's LayerNorm has it folded into gamma and beta)
 //! -> MatMulInteger (int8 weights) -> Cast -> Mul by `s_x * s_w` -> Add
 //! bias: tract and onnxruntime run the matmul on integers, and the graph
-//! computes the formulas of [`crate::quant`] that the native kernel
+//! computes the formulas of [`dpx_edge::kernel::quant`] that the native kernel
 //! computes, in tract and onnxruntime alike.
 
-use crate::kernel::act::consts::*;
-use crate::quant::{fold_into_affine, inv_scale, output_scale};
+use dpx_edge::kernel::act::consts::*;
+use dpx_edge::kernel::quant::{fold_into_affine, inv_scale, output_scale};
 use dpx_shared::manifest::ACT_ZERO_POINT;
 use dpx_shared::weights::Int8Layer;
 use dpx_shared::NetSpec;
 use prost::Message;
-use std::string::{String, ToString};
-use std::vec::Vec;
-use std::{format, vec};
 use tract_onnx::pb::{
     attribute_proto::AttributeType,
     tensor_proto::DataType,

@@ -2,8 +2,8 @@
 //! size gets its own plan with concrete shapes (built on first use), since
 //! tract optimizes much better without symbolic dimensions.
 
-use crate::backend::{Backend, BackendError};
 use crate::bundle::{Bundle, BundleError};
+use crate::decision::backend::{Backend, BackendError};
 use dpx_shared::FileRole;
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -25,9 +25,7 @@ impl Graph {
         input: usize,
         output: usize,
     ) -> Result<Self, BundleError> {
-        let (path, mut bytes) = bundle.onnx(role).ok_or_else(|| BundleError::Invalid {
-            reason: std::format!("the bundle has no {role:?} file"),
-        })?;
+        let (path, mut bytes) = bundle.onnx(role).ok_or(BundleError::MissingFile { role })?;
         let model =
             tract_onnx::onnx()
                 .model_for_read(&mut bytes)

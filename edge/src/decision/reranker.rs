@@ -7,9 +7,9 @@
 //! Every buffer is a fixed-size field sized by the const `N` and the
 //! capacities in [`dpx_shared::manifest`]; a decision allocates nothing.
 
-use crate::backend::{Backend, BackendError};
+use crate::decision::backend::{Backend, BackendError};
 use dpx_shared::manifest::{Manifest, ManifestError, MAX_ACTION, MAX_DIM, MAX_ENSEMBLE};
-use dpx_shared::{CandidateNoise, Selection};
+use dpx_shared::{standardize, CandidateNoise, Selection};
 
 /// Widest proposer row: `[obs, goal, x_t, t]`.
 const ROW: usize = 2 * MAX_DIM + MAX_ACTION + 1;
@@ -137,12 +137,9 @@ impl<const N: usize> Reranker<N> {
             return Err(DecideError::NonFinite);
         }
         let mut ctx = [0.0f32; 2 * MAX_DIM];
-        for i in 0..od {
-            ctx[i] = (obs[i] - self.obs_mean[i]) / self.obs_std[i];
-        }
-        for i in 0..gd {
-            ctx[od + i] = (goal[i] - self.goal_mean[i]) / self.goal_std[i];
-        }
+        let (o, g) = ctx.split_at_mut(od);
+        standardize(obs, &self.obs_mean, &self.obs_std, o);
+        standardize(goal, &self.goal_mean, &self.goal_std, g);
         Ok(ctx)
     }
 
