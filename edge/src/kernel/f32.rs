@@ -188,6 +188,7 @@ mod tests {
     use super::*;
     use crate::kernel::IsaKind;
     use dpx_shared::NetSpec;
+    use proptest::strategy::Strategy;
 
     /// Deterministic values in [-1, 1).
     fn values(n: usize, mul: usize, m: usize) -> std::vec::Vec<f32> {
@@ -258,6 +259,79 @@ mod tests {
                         (a - b).abs() <= 1e-5 * (1.0 + b.abs()) * (i as f32).sqrt(),
                         "{name} {i}x{o} n={n}: {a} vs {b}"
                     );
+                }
+            }
+        }
+    }
+
+    /// An f32 of any magnitude the kernels may meet: ordinary, large (whose
+    /// products still fit f32), subnormal, signed zeros.
+    fn any_finite() -> impl proptest::strategy::Strategy<Value = f32> {
+        use proptest::prelude::*;
+        prop_oneof![
+            6 => -1.0f32..1.0,
+            1 => -1e15f32..1e15,
+            1 => prop_oneof![Just(1e-40f32), Just(-1e-42), Just(f32::MIN_POSITIVE)],
+            1 => prop_oneof![Just(0.0f32), Just(-0.0)],
+        ]
+    }
+
+    /// An input value: [`any_finite`], now and then NaN or an infinity.
+    fn any_input() -> impl proptest::strategy::Strategy<Value = f32> {
+        use proptest::prelude::*;
+        prop_oneof![
+            40 => any_finite(),
+            1 => prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(f32::NEG_INFINITY)],
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(64))]
+        /// Each output against the reference within the rounding bound of a
+        /// sum of `i + 1` terms in any order (FMA or not); NaN and infinities
+        /// wherever the reference has them, whatever the order.
+        #[test]
+        fn every_linear_path_matches_the_reference_on_random_shapes_and_values(
+            (i, o, n, params, x) in (1usize..=300, 1usize..=300, 0usize..=40).prop_flat_map(|(i, o, n)| {
+                use proptest::prelude::*;
+                (
+                    Just(i),
+                    Just(o),
+                    Just(n),
+                    proptest::collection::vec(any_finite(), (i + 1) * o),
+                    proptest::collection::vec(any_input(), n * i),
+                )
+            })
+        ) {
+            let spec = NetSpec::new(i, &[], o).unwrap();
+            let layer = spec.layers().next().unwrap();
+            let mut r = std::vec![0f32; n * o];
+            linear_reference(&layer, &params, &x, n, &mut r);
+            let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
+            for (name, linear) in linears() {
+                let mut y = std::vec![f32::NAN; n * o + 1];
+                linear(&layer, &params, &x, n, &mut y);
+                proptest::prop_assert!(y[n * o].is_nan(), "{} wrote past its output", name);
+                for row in 0..n {
+                    for c in 0..o {
+                        let (a, want) = (y[row * o + c], r[row * o + c]);
+                        if !want.is_finite() {
+                            proptest::prop_assert!(
+                                a == want || (a.is_nan() && want.is_nan()),
+                                "{} {}x{} n={} at {},{}: {} vs {}", name, i, o, n, row, c, a, want
+                            );
+                            continue;
+                        }
+                        let mass: f64 = (0..i)
+                            .map(|k| (x[row * i + k] as f64 * w[k * o + c] as f64).abs())
+                            .sum::<f64>()
+                            + (b[c] as f64).abs();
+                        let bound = 2.0 * f32::EPSILON as f64 * (i + 1) as f64 * mass + 1e-37;
+                        proptest::prop_assert!(
+                            ((a as f64) - (want as f64)).abs() <= bound,
+                            "{} {}x{} n={} at {},{}: {} vs {} (bound {})", name, i, o, n, row, c, a, want, bound
+                        );
+                    }
                 }
             }
         }

@@ -424,6 +424,7 @@ mod tests {
     use crate::kernel::IsaKind;
     use dpx_shared::weights::Int8Layer;
     use dpx_shared::NetSpec;
+    use proptest::strategy::Strategy;
     use std::vec::Vec;
 
     /// A deterministic value in [-1, 1) per index.
@@ -463,20 +464,75 @@ mod tests {
             .collect()
     }
 
+    /// The x86 int8 matmul paths this CPU has; prints the ones it has not
+    /// (shown with --nocapture).
+    fn int8_paths() -> Vec<IsaKind> {
+        let mut kinds = Vec::new();
+        #[cfg(target_arch = "x86_64")]
+        for kind in [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx] {
+            if Isa::if_supported(kind).is_some() {
+                kinds.push(kind);
+            } else {
+                std::eprintln!("skipped the {kind:?} matmul: this CPU does not have it");
+            }
+        }
+        kinds
+    }
+
+    /// Every path's matmul of `act` (`[n][i]`) by `weight` (`[i][o]`)
+    /// against the plain i32 one, exactly.
+    fn check_matmul(kinds: &[IsaKind], weight: &[i8], i: usize, o: usize, act: &[u8], n: usize) {
+        let mut want = std::vec![0i32; n * o];
+        matmul_reference(weight, i, o, act, n, &mut want);
+
+        let (ip, op) = (padded_input(i), padded_output(o));
+        let mut packed = std::vec![0i8; packed_len(i, o)];
+        let mut correction = std::vec![0i32; op];
+        pack(weight, i, o, &mut packed, &mut correction);
+        // Unit scale and zero bias make the f32 output the integer sum itself.
+        let ones = std::vec![1.0f32; op];
+        let zeros = std::vec![0.0f32; op];
+        let layer = QLayer {
+            input: i,
+            output: o,
+            hidden: false,
+            inv_scale: 1.0,
+            packed: &packed,
+            correction: &correction,
+            out_scale: &ones,
+            bias: &zeros,
+            gamma: &[],
+            beta: &[],
+        };
+        let mut padded = std::vec![ACT_ZERO_POINT; n * ip];
+        for r in 0..n {
+            padded[r * ip..r * ip + i].copy_from_slice(&act[r * i..(r + 1) * i]);
+        }
+        let mut y = std::vec![0f32; n * op];
+        matmul_portable(&layer, &padded, n, &mut y);
+        for r in 0..n {
+            for c in 0..o {
+                assert_eq!(
+                    y[r * op + c],
+                    want[r * o + c] as f32,
+                    "portable {i}x{o} n={n} at {r},{c}"
+                );
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        for &kind in kinds {
+            let mut v = std::vec![0f32; n * op];
+            // SAFETY: the CPU has the features (int8_paths checked them).
+            unsafe { super::super::x86::matmul_for_tests(kind, &layer, &padded, n, &mut v) };
+            assert_eq!(v, y, "{kind:?} {i}x{o} n={n}");
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = kinds;
+    }
+
     #[test]
     fn every_path_matches_the_reference_matmul_exactly() {
-        #[cfg(target_arch = "x86_64")]
-        let kinds: std::vec::Vec<IsaKind> = [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx]
-            .into_iter()
-            .filter(|&kind| {
-                let have = Isa::if_supported(kind).is_some();
-                if !have {
-                    // Shown with --nocapture: what this machine could not check.
-                    std::eprintln!("skipped the {kind:?} matmul: this CPU does not have it");
-                }
-                have
-            })
-            .collect();
+        let kinds = int8_paths();
         for (i, o, n) in [
             (7, 256, 16),
             (6, 33, 5),
@@ -486,68 +542,50 @@ mod tests {
             (67, 64, 13),
             (67, 64, 20),
             (260, 40, 45),
-            // Extremes only (below): where a u8 x i8 pair sum in i16 would saturate.
-            (64, 32, 4),
         ] {
-            let extremes = (i, o, n) == (64, 32, 4);
-            let weight: Vec<i8> = if extremes {
-                // Pairs of inputs of one sign: (127, 127) and (-127, -127).
-                (0..i * o).map(|k| [127, -127][(k / o / 2) % 2]).collect()
-            } else {
-                (0..i * o).map(|k| (val(k, 1) * 127.0) as i8).collect()
-            };
-            let act: Vec<u8> = if extremes {
-                // Against them (255, 255) and (0, 0): 2 x 255 x 127 > i16::MAX.
-                (0..n * i).map(|k| [255, 255, 0, 0][k % i % 4]).collect()
-            } else {
-                (0..n * i)
-                    .map(|k| ((val(k, 2) + 1.0) * 127.5) as u8)
-                    .collect()
-            };
-            let mut want = std::vec![0i32; n * o];
-            matmul_reference(&weight, i, o, &act, n, &mut want);
+            let weight: Vec<i8> = (0..i * o).map(|k| (val(k, 1) * 127.0) as i8).collect();
+            let act: Vec<u8> = (0..n * i)
+                .map(|k| ((val(k, 2) + 1.0) * 127.5) as u8)
+                .collect();
+            check_matmul(&kinds, &weight, i, o, &act, n);
+        }
+        // Extremes, where a u8 x i8 pair sum in i16 would saturate: pairs of
+        // inputs of one sign, (127, 127) and (-127, -127), against (255, 255)
+        // and (0, 0): 2 x 255 x 127 > i16::MAX.
+        let (i, o, n) = (64, 32, 4);
+        let weight: Vec<i8> = (0..i * o).map(|k| [127, -127][(k / o / 2) % 2]).collect();
+        let act: Vec<u8> = (0..n * i).map(|k| [255, 255, 0, 0][k % i % 4]).collect();
+        check_matmul(&kinds, &weight, i, o, &act, n);
+    }
 
-            let (ip, op) = (padded_input(i), padded_output(o));
-            let mut packed = std::vec![0i8; packed_len(i, o)];
-            let mut correction = std::vec![0i32; op];
-            pack(&weight, i, o, &mut packed, &mut correction);
-            // Unit scale and zero bias make the f32 output the integer sum itself.
-            let ones = std::vec![1.0f32; op];
-            let zeros = std::vec![0.0f32; op];
-            let layer = QLayer {
-                input: i,
-                output: o,
-                hidden: false,
-                inv_scale: 1.0,
-                packed: &packed,
-                correction: &correction,
-                out_scale: &ones,
-                bias: &zeros,
-                gamma: &[],
-                beta: &[],
-            };
-            let mut padded = std::vec![ACT_ZERO_POINT; n * ip];
-            for r in 0..n {
-                padded[r * ip..r * ip + i].copy_from_slice(&act[r * i..(r + 1) * i]);
-            }
-            let mut y = std::vec![0f32; n * op];
-            matmul_portable(&layer, &padded, n, &mut y);
-            for r in 0..n {
-                for c in 0..o {
-                    assert_eq!(
-                        y[r * op + c],
-                        want[r * o + c] as f32,
-                        "portable {i}x{o} n={n} at {r},{c}"
-                    );
-                }
-            }
-            #[cfg(target_arch = "x86_64")]
-            for &kind in &kinds {
-                let mut v = std::vec![0f32; n * op];
-                // SAFETY: the CPU has the features (checked above).
-                unsafe { super::super::x86::matmul_for_tests(kind, &layer, &padded, n, &mut v) };
-                assert_eq!(v, y, "{kind:?} {i}x{o} n={n}");
-            }
+    /// An int8 weight or activation: anywhere on the grid, or at its ends
+    /// (where the AVX2 path's pair sums would saturate if it took them naively).
+    fn grid_i8() -> impl proptest::strategy::Strategy<Value = i8> {
+        use proptest::prelude::*;
+        prop_oneof![3 => -127i8..=127, 1 => prop_oneof![Just(-127i8), Just(127), Just(0)]]
+    }
+
+    fn grid_u8() -> impl proptest::strategy::Strategy<Value = u8> {
+        use proptest::prelude::*;
+        prop_oneof![3 => any::<u8>(), 1 => prop_oneof![Just(0u8), Just(255), Just(ACT_ZERO_POINT)]]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(64))]
+        #[test]
+        fn every_path_matches_the_reference_matmul_on_random_shapes(
+            (i, o, n, weight, act) in (1usize..=300, 1usize..=300, 0usize..=40).prop_flat_map(|(i, o, n)| {
+                use proptest::prelude::*;
+                (
+                    Just(i),
+                    Just(o),
+                    Just(n),
+                    proptest::collection::vec(grid_i8(), i * o),
+                    proptest::collection::vec(grid_u8(), n * i),
+                )
+            })
+        ) {
+            check_matmul(&int8_paths(), &weight, i, o, &act, n);
         }
     }
 
