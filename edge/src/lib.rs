@@ -1,13 +1,19 @@
 //! The edge side of dpx: the fixed-N reranked decision, allocation-free.
+//! It reads bundles and never writes them (that is the trainer's `export`).
 //!
-//! Layers point down: [`quant`] states the int8 formulas; [`kernel`] computes
-//! one MLP (f32 or int8) with borrowed weights and caller-owned scratch;
-//! [`backend`] puts proposer and critic behind one
-//! trait; [`reranker`] draws N candidates from the shared noise, integrates
-//! the flow and picks the best. The core is `#![no_std]`; the `std` feature
-//! adds bundle loading, `tract` the tract-onnx backend,
-//! `ipc` the iceoryx2 service and client, and [`control`] the client for
-//! control loops.
+//! One folder per layer, each pointing only down:
+//! - [`kernel`]: one MLP (f32 or int8) on borrowed weights and caller-owned
+//!   scratch, SIMD paths dispatched at run time beside the portable
+//!   reference, and the int8 formulas ([`kernel::quant`]);
+//! - [`decision`]: the [`Backend`] trait over proposer and critic, and the
+//!   [`Reranker`], which draws N candidates from the shared noise,
+//!   integrates the flow and picks the best;
+//! - [`bundle`] (`std`): loading and verifying a bundle, and building a
+//!   backend on it, tract's among them (`tract`);
+//! - [`ipc`] (`ipc`): the iceoryx2 service, its clients and the control-loop
+//!   client.
+//!
+//! The core (`kernel`, `decision`) is `#![no_std]`.
 #![no_std]
 #![deny(missing_docs)]
 

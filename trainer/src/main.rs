@@ -49,9 +49,8 @@ enum Command {
         #[arg(long, required_unless_present = "synth")]
         critic: Option<PathBuf>,
         /// Write an untrained bundle of this size instead, f32 and int8
-        /// (calibrated on standard-normal contexts), for `dpx-edge bench
-        /// --bundle`: `paper` is 3 x 512 proposer and twin critic, obs 29 +
-        /// goal 29, action 8, K = 10.
+        /// (calibrated on standard-normal contexts): `paper` (for `dpx-edge
+        /// bench --bundle`) or `tiny` (the fuzz targets' seed).
         #[arg(long, value_enum, conflicts_with_all = ["proposer", "critic", "quant", "data"])]
         synth: Option<SynthArg>,
         /// Output bundle folder.
@@ -577,8 +576,11 @@ impl RunArgs {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum SynthArg {
-    /// The paper's network size.
+    /// The paper's size: 3 x 512 proposer and twin critic, obs 29 + goal
+    /// 29, action 8, K = 10.
     Paper,
+    /// Obs 2 + goal 2, action 2, one hidden layer of 8: files of a few kB.
+    Tiny,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -767,17 +769,26 @@ fn main() -> Result<()> {
             train::critic::train(&data, &src, &cfg, &ccfg, proposer.as_ref(), &run.out, None)?;
         }
         Command::Export {
-            synth: Some(SynthArg::Paper),
+            synth: Some(size),
             out,
             noise_seed,
             ..
         } => {
-            let m = dpx_trainer::export::synth::synth_paper(&out, noise_seed)?;
+            use dpx_trainer::export::synth;
+            let m = match size {
+                SynthArg::Paper => synth::synth_paper(&out, noise_seed)?,
+                SynthArg::Tiny => synth::synth_tiny(&out, noise_seed)?,
+            };
             eprintln!(
-                "wrote untrained paper-size bundle {} (obs {}, action {}, N = {}, f32 + int8)",
+                "wrote untrained bundle {} (obs {}, action {}, hidden {:?}, N = {}, f32 + int8)",
                 out.display(),
                 m.obs_dim,
                 m.action_dim,
+                m.proposer
+                    .layers()
+                    .filter(|l| l.hidden)
+                    .map(|l| l.output)
+                    .collect::<Vec<_>>(),
                 m.default_n
             );
         }

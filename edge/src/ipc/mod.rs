@@ -8,6 +8,11 @@
 //! [`Wait::Spin`]s has no listener and polls the shared memory instead: no
 //! wake-up to wait for, one core busy (the server's all the time, a client's
 //! while its request is out). Either side may spin whatever the other does.
+//!
+//! Beside the service: [`control`], the client for control loops;
+//! [`bench`](mod@bench), `dpx-edge bench-ipc`; [`affinity`], pinning threads to CPUs;
+//! [`process`], servers run as child processes; [`recycled`], the
+//! allocation-free shared ownership the ports use.
 
 pub mod affinity;
 pub mod bench;

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 const GRACE: Duration = Duration::from_secs(5);
 
 /// A child process, sent SIGTERM when dropped (so that a server removes its
-/// iceoryx2 files) and killed if it has not exited [`GRACE`] later.
+/// iceoryx2 files) and killed if it has not exited 5 seconds later.
 pub struct StopOnDrop(Child);
 
 impl StopOnDrop {

@@ -4,8 +4,8 @@
 //! compiled with the target features of the kernel that calls them.
 //!
 //! Each function is the same sequence of IEEE operations as the ONNX nodes
-//! that [`crate::onnx`] writes for it (a division is a reciprocal and a
-//! multiply on both sides), so tract, onnxruntime and this kernel compute the
+//! that the trainer's ONNX writer (`dpx_trainer::export::onnx`) writes for
+//! it (a division is a reciprocal and a multiply on both sides), so tract, onnxruntime and this kernel compute the
 //! same bits and an int8 activation never lands on the other side of a
 //! rounding step. The one reduction, the LayerNorm sums, accumulates in f64:
 //! f32 sums depend on the order (tract's SIMD order is not ours), a f64 sum

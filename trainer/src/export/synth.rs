@@ -19,6 +19,13 @@ pub fn synth_paper(dir: &Path, seed: u64) -> Result<Manifest, ExportError> {
     synth(dir, seed, 29, 8, &[512, 512, 512])
 }
 
+/// An untrained bundle with files of a few kB (observation and goal 2,
+/// action 2, one hidden layer of 8), made as [`synth_paper`] makes its own:
+/// the fuzz targets' seed.
+pub fn synth_tiny(dir: &Path, seed: u64) -> Result<Manifest, ExportError> {
+    synth(dir, seed, 2, 2, &[8])
+}
+
 /// An untrained bundle of any size (observation = goal dimension `obs`,
 /// action `act`, the same hidden widths for proposer and critic), made as
 /// [`synth_paper`] makes its own.
