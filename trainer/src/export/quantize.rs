@@ -4,9 +4,9 @@
 //! run through the real reranker (normalization, every Euler step, every
 //! candidate), so the scales see the inputs a deployed decision produces.
 //! Hidden layers' inputs are smoothed per channel first
-//! ([`dpx_edge::kernel::quant::smooth_factor`]): LayerNorm outputs have channels of
-//! very different ranges, and one per-tensor scale left the narrow ones a
-//! few int8 steps.
+//! ([`dpx_edge::kernel::quant::smooth_factor`]): LayerNorm outputs have
+//! channels of very different ranges, and one per-tensor scale left the
+//! narrow ones a few int8 steps.
 
 use super::ExportError;
 use dpx_edge::kernel::act::gelu_layer_norm;
