@@ -11,7 +11,8 @@
 //! - [`bundle`] (`std`): loading and verifying a bundle, and building a
 //!   backend on it, tract's among them (`tract`);
 //! - [`ipc`] (`ipc`): the iceoryx2 service, its clients and the control-loop
-//!   client.
+//!   client;
+//! - `cli` (`ipc` and `tract`): those types as command-line values.
 //!
 //! The core (`kernel`, `decision`) is `#![no_std]`.
 #![no_std]
@@ -25,6 +26,8 @@ pub mod kernel;
 
 #[cfg(feature = "std")]
 pub mod bundle;
+#[cfg(all(feature = "ipc", feature = "tract"))]
+pub mod cli;
 #[cfg(feature = "ipc")]
 pub mod ipc;
 

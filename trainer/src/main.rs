@@ -89,7 +89,7 @@ enum Command {
         #[arg(long)]
         via: Option<String>,
         /// Backend when running the bundle in this process.
-        #[arg(long, value_enum, default_value_t = EdgeBackend::NativeF32)]
+        #[arg(long, value_parser = dpx_edge::cli::backend(), default_value = "native-f32")]
         backend: EdgeBackend,
         /// Built-in environment.
         #[arg(long, default_value = "pointmaze-medium")]

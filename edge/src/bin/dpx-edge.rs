@@ -64,12 +64,12 @@ enum Command {
         #[arg(long)]
         service: String,
         /// Which backend computes the networks.
-        #[arg(long, value_enum, default_value_t = EdgeBackend::NativeF32)]
+        #[arg(long, value_parser = dpx_edge::cli::backend(), default_value = "native-f32")]
         backend: EdgeBackend,
         /// How to wait for requests: `block` sleeps until a client notifies
         /// (no CPU while idle), `spin` polls shared memory and keeps one core
         /// busy for the lowest latency (give it a core of its own).
-        #[arg(long, value_enum, default_value_t = Wait::Block)]
+        #[arg(long, value_parser = dpx_edge::cli::wait(), default_value = "block")]
         wait: Wait,
         /// Pin the serving thread to this CPU (with `--wait spin`, keep the
         /// control loop off it).
@@ -99,7 +99,7 @@ enum Command {
         #[arg(long, default_value_t = 200)]
         rounds: usize,
         /// Backends to time (default: all that the bundle has files for).
-        #[arg(long, value_enum, value_delimiter = ',')]
+        #[arg(long, value_parser = dpx_edge::cli::backend(), value_delimiter = ',')]
         backends: Vec<EdgeBackend>,
         /// Native kernel paths to time side by side, one row each per native
         /// backend (portable, avx2, avx512vnni, amx; default: the one
@@ -135,11 +135,11 @@ struct BenchIpcArgs {
     #[arg(long, default_value_t = 0)]
     n: u32,
     /// Backend of the served bundle.
-    #[arg(long, value_enum, default_value_t = EdgeBackend::NativeInt8)]
+    #[arg(long, value_parser = dpx_edge::cli::backend(), default_value = "native-int8")]
     backend: EdgeBackend,
     /// How the server and the loop wait for each other (see `serve --wait`);
     /// `spin` keeps two cores busy.
-    #[arg(long, value_enum, default_value_t = Wait::Block)]
+    #[arg(long, value_parser = dpx_edge::cli::wait(), default_value = "block")]
     wait: Wait,
     /// Pin the server's serving thread to this CPU.
     #[arg(long)]

@@ -7,21 +7,16 @@ use crate::kernel::Isa;
 use dpx_shared::wire::MAX_N;
 use std::boxed::Box;
 
-/// An edge backend; with `ipc` also a command-line value (`--backend NAME`).
+/// An edge backend, named as reports and `--backend` name it ([`Self::name`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[cfg_attr(feature = "ipc", derive(clap::ValueEnum))]
 pub enum EdgeBackend {
     /// Native f32 kernels, static buffers (no heap per decision).
-    #[cfg_attr(feature = "ipc", value(name = "native-f32", alias = "native"))]
     NativeF32,
     /// Native int8 kernels, static buffers (needs an int8 bundle).
-    #[cfg_attr(feature = "ipc", value(name = "native-int8"))]
     NativeInt8,
     /// tract running the f32 ONNX graphs.
-    #[cfg_attr(feature = "ipc", value(name = "tract-f32", alias = "tract"))]
     TractF32,
     /// tract running the int8 ONNX graphs.
-    #[cfg_attr(feature = "ipc", value(name = "tract-int8"))]
     TractInt8,
 }
 
@@ -41,6 +36,16 @@ impl EdgeBackend {
             Self::NativeInt8 => "native-int8",
             Self::TractF32 => "tract-f32",
             Self::TractInt8 => "tract-int8",
+        }
+    }
+
+    /// The backend called `name` ([`Self::name`]; `native` and `tract` are
+    /// the f32 ones).
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "native" => Some(Self::NativeF32),
+            "tract" => Some(Self::TractF32),
+            _ => Self::ALL.into_iter().find(|b| b.name() == name),
         }
     }
 

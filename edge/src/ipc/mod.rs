@@ -165,7 +165,7 @@ fn quiet_logs() {
 }
 
 /// How a server waits for requests, or a client for its response.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Wait {
     /// Sleep on the event until the other side notifies: no CPU while
     /// waiting; each wake-up costs the scheduler's latency (tens of
@@ -177,6 +177,9 @@ pub enum Wait {
 }
 
 impl Wait {
+    /// Both, in `--wait`'s order.
+    pub const ALL: [Self; 2] = [Self::Block, Self::Spin];
+
     /// The name `--wait` takes.
     pub const fn name(self) -> &'static str {
         match self {

@@ -1,0 +1,43 @@
+//! The edge's types as command-line values, for `dpx-edge` and `dpx`: the
+//! library types stay free of clap, and both binaries parse and list the
+//! same names.
+
+use crate::bundle::EdgeBackend;
+use crate::ipc::Wait;
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+
+/// `--backend NAME`: `native-f32` (alias `native`), `native-int8`,
+/// `tract-f32` (alias `tract`), `tract-int8`.
+pub fn backend() -> impl TypedValueParser<Value = EdgeBackend> {
+    let values = EdgeBackend::ALL.map(|b| {
+        let v = PossibleValue::new(b.name());
+        match b {
+            EdgeBackend::NativeF32 => v
+                .alias("native")
+                .help("native f32 kernels, static buffers (no heap per decision)"),
+            EdgeBackend::NativeInt8 => {
+                v.help("native int8 kernels, static buffers (needs an int8 bundle)")
+            }
+            EdgeBackend::TractF32 => v.alias("tract").help("tract running the f32 ONNX graphs"),
+            EdgeBackend::TractInt8 => v.help("tract running the int8 ONNX graphs"),
+        }
+    });
+    PossibleValuesParser::new(values)
+        .map(|name| EdgeBackend::from_name(&name).expect("clap admits only listed names"))
+}
+
+/// `--wait block|spin`.
+pub fn wait() -> impl TypedValueParser<Value = Wait> {
+    let values = Wait::ALL.map(|w| {
+        PossibleValue::new(w.name()).help(match w {
+            Wait::Block => "sleep on an event until the other side notifies",
+            Wait::Spin => "poll the shared memory, one core busy",
+        })
+    });
+    PossibleValuesParser::new(values).map(|name| {
+        Wait::ALL
+            .into_iter()
+            .find(|w| w.name() == name)
+            .expect("clap admits only listed names")
+    })
+}
