@@ -34,10 +34,6 @@ pub fn wait() -> impl TypedValueParser<Value = Wait> {
             Wait::Spin => "poll the shared memory, one core busy",
         })
     });
-    PossibleValuesParser::new(values).map(|name| {
-        Wait::ALL
-            .into_iter()
-            .find(|w| w.name() == name)
-            .expect("clap admits only listed names")
-    })
+    PossibleValuesParser::new(values)
+        .map(|name| Wait::from_name(&name).expect("clap admits only listed names"))
 }

@@ -13,7 +13,9 @@ use std::sync::OnceLock;
 static DIR: OnceLock<PathBuf> = OnceLock::new();
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&flags, mut rest)) = data.split_first() else { return };
+    let Some((&flags, mut rest)) = data.split_first() else {
+        return;
+    };
     let dir = DIR.get_or_init(|| scratch("bundle"));
     write_files(dir, SEED_BUNDLE);
     while let [index, lo, hi, tail @ ..] = rest {

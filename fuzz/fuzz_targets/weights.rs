@@ -11,10 +11,16 @@ use std::sync::OnceLock;
 static DIR: OnceLock<PathBuf> = OnceLock::new();
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&which, weights)) = data.split_first() else { return };
+    let Some((&which, weights)) = data.split_first() else {
+        return;
+    };
     let dir = DIR.get_or_init(|| scratch("weights"));
     write_files(dir, SEED_BUNDLE);
-    let name = if which % 2 == 0 { "weights.postcard" } else { "weights.int8.postcard" };
+    let name = if which % 2 == 0 {
+        "weights.postcard"
+    } else {
+        "weights.int8.postcard"
+    };
     write_files(dir, [(name, weights)]);
     resign(dir);
     load_and_decide(dir);

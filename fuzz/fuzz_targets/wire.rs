@@ -6,7 +6,7 @@
 use dpx_edge::bundle::Bundle;
 use dpx_edge::kernel::Isa;
 use dpx_edge::{NativeBackend, Reranker};
-use dpx_fuzz::{scratch, write_files, SEED_BUNDLE};
+use dpx_fuzz::{assert_not_malformed, scratch, write_files, SEED_BUNDLE};
 use dpx_shared::wire::MAX_N;
 use dpx_shared::DecisionRequest;
 use libfuzzer_sys::fuzz_target;
@@ -30,16 +30,19 @@ fuzz_target!(|data: &[u8]| {
     });
     let m = &bundle.manifest;
     let (od, gd) = (m.obs_dim as usize, m.goal_dim as usize);
-    let Ok((select, n)) = req.validate(od, gd, m.default_n as usize, MAX_N) else { return };
-    let mut backend: Box<NativeBackend<'_, MAX_N, 64>> =
-        bundle.native_backend(Isa::detect()).expect("the seed bundle fits");
+    let Ok((select, n)) = req.validate(od, gd, m.default_n as usize, MAX_N) else {
+        return;
+    };
+    let mut backend: Box<NativeBackend<'_, MAX_N, 64>> = bundle
+        .native_backend(Isa::detect())
+        .expect("the seed bundle fits");
     let mut reranker = Box::new(Reranker::<MAX_N>::new(m).expect("the seed manifest fits"));
-    let d = reranker.decide(&mut *backend, &req.obs[..od], &req.goal[..gd], n, select, req.noise_key);
-    assert!(
-        !matches!(
-            d,
-            Err(dpx_edge::DecideError::BadLength | dpx_edge::DecideError::NonFinite | dpx_edge::DecideError::BadN)
-        ),
-        "a validated request was refused: {d:?}"
-    );
+    assert_not_malformed(reranker.decide(
+        &mut *backend,
+        &req.obs[..od],
+        &req.goal[..gd],
+        n,
+        select,
+        req.noise_key,
+    ));
 });

@@ -5,7 +5,7 @@
 
 use dpx_edge::bundle::{sha256, Bundle, MANIFEST_BIN};
 use dpx_edge::kernel::Isa;
-use dpx_edge::{DecideError, Reranker};
+use dpx_edge::{DecideError, Decision, Reranker};
 use dpx_shared::wire::MAX_N;
 use dpx_shared::{Manifest, Selection};
 use std::path::{Path, PathBuf};
@@ -13,12 +13,27 @@ use std::path::{Path, PathBuf};
 /// The seed bundle's files, by name.
 pub const SEED_BUNDLE: [(&str, &[u8]); 7] = [
     (MANIFEST_BIN, include_bytes!("../seed-bundle/manifest.bin")),
-    ("proposer.onnx", include_bytes!("../seed-bundle/proposer.onnx")),
+    (
+        "proposer.onnx",
+        include_bytes!("../seed-bundle/proposer.onnx"),
+    ),
     ("critic.onnx", include_bytes!("../seed-bundle/critic.onnx")),
-    ("weights.postcard", include_bytes!("../seed-bundle/weights.postcard")),
-    ("proposer.int8.onnx", include_bytes!("../seed-bundle/proposer.int8.onnx")),
-    ("critic.int8.onnx", include_bytes!("../seed-bundle/critic.int8.onnx")),
-    ("weights.int8.postcard", include_bytes!("../seed-bundle/weights.int8.postcard")),
+    (
+        "weights.postcard",
+        include_bytes!("../seed-bundle/weights.postcard"),
+    ),
+    (
+        "proposer.int8.onnx",
+        include_bytes!("../seed-bundle/proposer.int8.onnx"),
+    ),
+    (
+        "critic.int8.onnx",
+        include_bytes!("../seed-bundle/critic.int8.onnx"),
+    ),
+    (
+        "weights.int8.postcard",
+        include_bytes!("../seed-bundle/weights.int8.postcard"),
+    ),
 ];
 
 /// A folder of this process's own under the temp dir, emptied.
@@ -40,8 +55,12 @@ pub fn write_files<'a>(dir: &Path, files: impl IntoIterator<Item = (&'a str, &'a
 /// SHA-256 it has on disk now. Leaves a manifest that does not decode alone.
 pub fn resign(dir: &Path) {
     let path = dir.join(MANIFEST_BIN);
-    let Ok(bytes) = std::fs::read(&path) else { return };
-    let Ok(mut m) = postcard::from_bytes::<Manifest>(&bytes) else { return };
+    let Ok(bytes) = std::fs::read(&path) else {
+        return;
+    };
+    let Ok(mut m) = postcard::from_bytes::<Manifest>(&bytes) else {
+        return;
+    };
     for entry in m.files.iter_mut() {
         if let Ok(data) = std::fs::read(dir.join(entry.name.as_str())) {
             entry.bytes = data.len() as u64;
@@ -55,28 +74,43 @@ pub fn resign(dir: &Path) {
 /// Loads the bundle in `dir`; when it loads, decides on every native path it
 /// has, which must succeed: a bundle that verifies is one the edge can run.
 pub fn load_and_decide(dir: &Path) {
-    let Ok(bundle) = Bundle::load(dir) else { return };
+    let Ok(bundle) = Bundle::load(dir) else {
+        return;
+    };
     let m = &bundle.manifest;
     let mut reranker = Box::new(Reranker::<MAX_N>::new(m).expect("a loaded manifest fits"));
-    let (obs, goal) = (vec![0.5f32; m.obs_dim as usize], vec![-0.5f32; m.goal_dim as usize]);
+    let (obs, goal) = (
+        vec![0.5f32; m.obs_dim as usize],
+        vec![-0.5f32; m.goal_dim as usize],
+    );
     let isa = Isa::detect();
-    // A backend may refuse a bundle wider than it was built for, and a
-    // decision may refuse networks whose outputs overflow: typed errors. A
-    // request that was well formed must never be called malformed.
-    let well_formed = |d: Result<_, DecideError>| {
-        assert!(
-            !matches!(d, Err(DecideError::BadLength | DecideError::NonFinite | DecideError::BadN)),
-            "{d:?}"
-        )
-    };
+    // A backend may refuse a bundle wider than it was built for (a typed
+    // error); the requests here are well formed.
     if let Ok(mut native) = bundle.native_backend::<MAX_N, 64>(isa) {
-        for (n, select) in [(1, Selection::Critic), (7, Selection::Critic), (MAX_N, Selection::Random)] {
-            well_formed(reranker.decide(&mut *native, &obs, &goal, n, select, 3));
+        for (n, select) in [
+            (1, Selection::Critic),
+            (7, Selection::Critic),
+            (MAX_N, Selection::Random),
+        ] {
+            assert_not_malformed(reranker.decide(&mut *native, &obs, &goal, n, select, 3));
         }
     }
     if bundle.has_int8() {
         if let Ok(mut int8) = bundle.native_int8_backend::<MAX_N, 64>(isa) {
-            well_formed(reranker.decide(&mut *int8, &obs, &goal, 7, Selection::Critic, 5));
+            assert_not_malformed(reranker.decide(&mut *int8, &obs, &goal, 7, Selection::Critic, 5));
         }
     }
+}
+
+/// Panics when a decision on a well-formed request was refused as malformed
+/// (bad length, non-finite input, bad N); a backend's refusal or outputs
+/// that overflow are typed errors, and pass.
+pub fn assert_not_malformed(d: Result<Decision, DecideError>) {
+    assert!(
+        !matches!(
+            d,
+            Err(DecideError::BadLength | DecideError::NonFinite | DecideError::BadN)
+        ),
+        "a well-formed request was refused: {d:?}"
+    );
 }

@@ -180,6 +180,11 @@ impl Wait {
     /// Both, in `--wait`'s order.
     pub const ALL: [Self; 2] = [Self::Block, Self::Spin];
 
+    /// The mode called `name` ([`Self::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|w| w.name() == name)
+    }
+
     /// The name `--wait` takes.
     pub const fn name(self) -> &'static str {
         match self {
