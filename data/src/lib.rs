@@ -7,10 +7,11 @@
 //! row of an episode can be a goal, its last one included: that observation
 //! is where the last valid row's action led.
 
-use npyz::npz::{NpzArchive, NpzWriter};
 use npyz::{TypeChar, WriterBuilder};
 use serde::Serialize;
+use std::io::{BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use zip::result::ZipError;
 
 /// Why a dataset file was refused.
 #[derive(Debug, thiserror::Error)]
@@ -201,7 +202,8 @@ impl Dataset {
             path: path.to_path_buf(),
             source,
         };
-        let mut npz = NpzArchive::open(path).map_err(io)?;
+        let file = std::fs::File::open(path).map_err(io)?;
+        let mut npz = zip::ZipArchive::new(BufReader::new(file)).map_err(|e| io(zip_io(e)))?;
         let (obs, obs_shape) = read_f32(&mut npz, path, "observations")?;
         let (act, act_shape) = read_f32(&mut npz, path, "actions")?;
         let terminals = read_flags(&mut npz, path, "terminals")?;
@@ -232,22 +234,11 @@ impl Dataset {
             ("observations", &self.observations, self.obs_dim),
             ("actions", &self.actions, self.action_dim),
         ] {
-            let mut wr = npz
-                .array::<f32>(key, Default::default())?
-                .default_dtype()
-                .shape(&[rows, w as u64])
-                .begin_nd()?;
-            wr.extend(data.iter().copied())?;
-            wr.finish()?;
+            npz.array(key, &[rows, w as u64], data.iter().copied())?;
         }
-        let mut wr = npz
-            .array::<f32>("terminals", Default::default())?
-            .default_dtype()
-            .shape(&[rows])
-            .begin_nd()?;
-        wr.extend(self.terminals.iter().map(|&t| t as u8 as f32))?;
-        wr.finish()?;
-        Ok(())
+        let terminals = self.terminals.iter().map(|&t| t as u8 as f32);
+        npz.array("terminals", &[rows], terminals)?;
+        npz.finish()
     }
 
     /// Number of rows.
@@ -331,7 +322,57 @@ impl Dataset {
     }
 }
 
-type Archive = NpzArchive<std::io::BufReader<std::fs::File>>;
+/// Writes `.npz` archives as `numpy.savez_compressed` does: one deflated
+/// `KEY.npy` entry per array.
+pub struct NpzWriter {
+    zip: zip::ZipWriter<BufWriter<std::fs::File>>,
+}
+
+impl NpzWriter {
+    /// Starts the archive at `path` (replacing any file there).
+    pub fn create(path: impl AsRef<Path>) -> std::io::Result<Self> {
+        let file = BufWriter::new(std::fs::File::create(path)?);
+        Ok(Self {
+            zip: zip::ZipWriter::new(file),
+        })
+    }
+
+    /// Adds array `key` of `shape` (row-major), its dtype `T`'s own.
+    pub fn array<T: npyz::AutoSerialize>(
+        &mut self,
+        key: &str,
+        shape: &[u64],
+        data: impl IntoIterator<Item = T>,
+    ) -> std::io::Result<()> {
+        let options = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated);
+        self.zip
+            .start_file(format!("{key}.npy"), options)
+            .map_err(zip_io)?;
+        let mut w = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(shape)
+            .writer(&mut self.zip)
+            .begin_nd()?;
+        w.extend(data)?;
+        w.finish()
+    }
+
+    /// Writes the archive's directory: without it the file is not an archive.
+    pub fn finish(self) -> std::io::Result<()> {
+        self.zip.finish().map_err(zip_io)?.flush()
+    }
+}
+
+/// zip's error as the I/O error it wraps, or as invalid data.
+fn zip_io(e: ZipError) -> std::io::Error {
+    match e {
+        ZipError::Io(e) => e,
+        e => std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+    }
+}
+
+type Archive = zip::ZipArchive<BufReader<std::fs::File>>;
 
 /// The largest `.npy` header accepted: NumPy's own limit (`numpy.lib.format`,
 /// since 1.24), far above any real header. npyz allocates the length a
@@ -340,10 +381,10 @@ const MAX_NPY_HEADER: u64 = 10_000;
 
 /// Refuses the entry of array `key` when its `.npy` header declares more
 /// than [`MAX_NPY_HEADER`] bytes; a missing or unreadable entry is left to
-/// npyz to report.
+/// [`array`] to report.
 fn check_header(npz: &mut Archive, path: &Path, key: &'static str) -> Result<(), DatasetError> {
     use std::io::Read;
-    let Ok(entry) = npz.zip_archive().by_name(&format!("{key}.npy")) else {
+    let Ok(entry) = npz.by_name(&format!("{key}.npy")) else {
         return Ok(());
     };
     // Magic (6 bytes), version (2), header length (u16 in version 1, u32 after).
@@ -399,12 +440,14 @@ fn array<'a>(
         source,
     };
     check_header(npz, path, key)?;
-    npz.by_name(key)
-        .map_err(io)?
-        .ok_or(DatasetError::MissingKey {
+    match npz.by_name(&format!("{key}.npy")) {
+        Ok(entry) => npyz::NpyFile::new(entry).map_err(io),
+        Err(ZipError::FileNotFound) => Err(DatasetError::MissingKey {
             path: path.to_path_buf(),
             key,
-        })
+        }),
+        Err(e) => Err(io(zip_io(e))),
+    }
 }
 
 fn read_f32(

@@ -390,6 +390,8 @@ pub enum ManifestError {
     MissingFile(FileRole),
     /// int8 activation scales are missing, extra, zero or not finite.
     Quantization,
+    /// A network's LayerNorm epsilon is not finite and positive.
+    LayerNormEps,
 }
 
 impl fmt::Display for ManifestError {
@@ -425,6 +427,7 @@ impl fmt::Display for ManifestError {
                 f,
                 "int8 activation scales do not match the networks or are not positive"
             ),
+            Self::LayerNormEps => write!(f, "a LayerNorm epsilon is not finite and positive"),
         }
     }
 }
@@ -456,7 +459,8 @@ impl Manifest {
     }
 
     /// Checks what a decision needs: schema, dims within capacity, network
-    /// shapes that fit the dims, usable normalization, positive K and N.
+    /// shapes that fit the dims, positive LayerNorm epsilons, usable
+    /// normalization, positive K and N.
     pub fn validate_shapes(&self) -> Result<(), ManifestError> {
         if self.schema_version != SCHEMA_VERSION {
             return Err(ManifestError::Schema {
@@ -480,6 +484,11 @@ impl Manifest {
         let c = &self.critic.net;
         if c.input as usize != o + g + a || c.output != 1 {
             return Err(ManifestError::NetShape);
+        }
+        // 0 divides a constant row by zero; NaN or infinity spoils every row.
+        let ok_eps = |net: &NetSpec| net.layer_norm_eps.is_finite() && net.layer_norm_eps > 0.0;
+        if !ok_eps(p) || !ok_eps(c) {
+            return Err(ManifestError::LayerNormEps);
         }
         if self.critic.ensemble == 0 || self.critic.ensemble as usize > MAX_ENSEMBLE {
             return Err(ManifestError::Ensemble);

@@ -10,27 +10,8 @@ use dpx_edge::{DecideError, Reranker};
 use dpx_shared::manifest::{Manifest, ManifestError};
 use dpx_shared::Selection;
 use dpx_tests::random_bundle;
-use dpx_trainer::data::{Dataset, DatasetError};
-use npyz::WriterBuilder;
+use dpx_trainer::data::{Dataset, DatasetError, NpzWriter};
 use std::path::Path;
-
-/// One array of `npz`, with its dtype taken from `T`.
-fn put<T: npyz::Serialize + npyz::AutoSerialize + Copy>(
-    npz: &mut npyz::npz::NpzWriter<std::io::BufWriter<std::fs::File>>,
-    key: &str,
-    shape: &[u64],
-    data: &[T],
-) {
-    let mut w = npz
-        .array::<T>(key, Default::default())
-        .unwrap()
-        .default_dtype()
-        .shape(shape)
-        .begin_nd()
-        .unwrap();
-    w.extend(data.iter().copied()).unwrap();
-    w.finish().unwrap();
-}
 
 fn write_npz(
     path: &Path,
@@ -39,17 +20,24 @@ fn write_npz(
     actions: Option<&[f32]>,
     terminals: &[f32],
 ) {
-    let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
+    let mut npz = NpzWriter::create(path).unwrap();
     if let Some(o) = obs {
-        put(&mut npz, "observations", &[o.len() as u64 / 2, 2], o);
+        let shape = [o.len() as u64 / 2, 2];
+        npz.array("observations", &shape, o.iter().copied())
+            .unwrap();
     }
     if let Some(a) = actions {
-        put(&mut npz, "actions", &[a.len() as u64 / 2, 2], a);
+        let shape = [a.len() as u64 / 2, 2];
+        npz.array("actions", &shape, a.iter().copied()).unwrap();
     }
     if let Some(a) = actions_f64 {
-        put(&mut npz, "actions", &[a.len() as u64 / 2, 2], a);
+        let shape = [a.len() as u64 / 2, 2];
+        npz.array("actions", &shape, a.iter().copied()).unwrap();
     }
-    put(&mut npz, "terminals", &[terminals.len() as u64], terminals);
+    let shape = [terminals.len() as u64];
+    npz.array("terminals", &shape, terminals.iter().copied())
+        .unwrap();
+    npz.finish().unwrap();
 }
 
 #[test]
@@ -195,6 +183,18 @@ fn bundles_that_do_not_match_their_manifest_are_refused() {
         Manifest::from_postcard(&postcard::to_allocvec(&zero).unwrap()),
         Err(ManifestError::Width)
     );
+
+    // A LayerNorm epsilon that would make every normalized row NaN or
+    // infinite (found by fuzz/fuzz_targets/manifest.rs: a NaN one decoded).
+    for eps in [f32::NAN, f32::INFINITY, 0.0, -1e-5] {
+        let mut bad = m.clone();
+        bad.proposer.layer_norm_eps = eps;
+        assert_eq!(
+            Manifest::from_postcard(&postcard::to_allocvec(&bad).unwrap()),
+            Err(ManifestError::LayerNormEps),
+            "epsilon {eps}"
+        );
+    }
 
     // A listed file that is gone.
     std::fs::write(&mpath, &good).unwrap();

@@ -5,4 +5,4 @@
 pub mod gen;
 pub mod sampler;
 
-pub use dpx_data::{Dataset, DatasetError, DatasetSummary};
+pub use dpx_data::{Dataset, DatasetError, DatasetSummary, NpzWriter};
