@@ -4,6 +4,7 @@
 
 use crate::bundle::EdgeBackend;
 use crate::ipc::Wait;
+use crate::MemberCombine;
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 
 /// `--backend NAME`: `native-f32` (alias `native`), `native-int8`,
@@ -36,4 +37,16 @@ pub fn wait() -> impl TypedValueParser<Value = Wait> {
     });
     PossibleValuesParser::new(values)
         .map(|name| Wait::from_name(&name).expect("clap admits only listed names"))
+}
+
+/// `--members min|mean`.
+pub fn member_combine() -> impl TypedValueParser<Value = MemberCombine> {
+    let values = MemberCombine::ALL.map(|c| {
+        PossibleValue::new(c.name()).help(match c {
+            MemberCombine::Min => "the worst critic member's value (pessimistic)",
+            MemberCombine::Mean => "the critic members' mean value",
+        })
+    });
+    PossibleValuesParser::new(values)
+        .map(|name| MemberCombine::from_name(&name).expect("clap admits only listed names"))
 }

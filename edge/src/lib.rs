@@ -32,4 +32,4 @@ pub mod cli;
 pub mod ipc;
 
 pub use decision::backend::{Backend, BackendError, NativeBackend, NativeInt8Backend};
-pub use decision::reranker::{DecideError, Decision, Reranker};
+pub use decision::reranker::{DecideError, Decision, MemberCombine, Reranker};

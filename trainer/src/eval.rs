@@ -7,7 +7,7 @@
 use crate::env::pointmaze::{PointMaze, MAX_STEPS};
 use anyhow::{bail, Result};
 use dpx_edge::ipc::Client;
-use dpx_edge::{Backend, Reranker};
+use dpx_edge::{Backend, MemberCombine, Reranker};
 use dpx_shared::wire::{DecisionRequest, MAX_N};
 use dpx_shared::{Manifest, Selection, Status};
 use rand::SeedableRng;
@@ -62,6 +62,12 @@ impl<B: Backend> LocalDecider<B> {
         Ok(Self { reranker, backend })
     }
 
+    /// Combines the critic members' values with `combine` (min by default).
+    pub fn with_member_combine(mut self, combine: MemberCombine) -> Self {
+        self.reranker.set_member_combine(combine);
+        self
+    }
+
     /// The full decision (chosen index, score), for parity checks.
     pub fn decision(
         &mut self,
@@ -76,7 +82,7 @@ impl<B: Backend> LocalDecider<B> {
             .map_err(|e| anyhow::anyhow!("{e}"))
     }
 
-    /// This decider's critic value of `action` (min over members).
+    /// This decider's critic value of `action` (its members combined).
     pub fn value(&mut self, obs: &[f32], goal: &[f32], action: &[f32]) -> Result<f32> {
         self.reranker
             .value(&mut self.backend, obs, goal, action)

@@ -5,6 +5,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use dpx_edge::bundle::Bundle;
 use dpx_edge::bundle::EdgeBackend;
 use dpx_edge::kernel::Isa;
+use dpx_edge::MemberCombine;
 use dpx_shared::CriticKind;
 use dpx_shared::Selection;
 use dpx_trainer::bench;
@@ -100,6 +101,10 @@ enum Command {
         /// How to pick among the candidates.
         #[arg(long, value_enum, default_value_t = SelectArg::Critic)]
         select: SelectArg,
+        /// How a candidate's value is made of the critic members' values
+        /// (in this process only; a served bundle uses min).
+        #[arg(long, value_parser = dpx_edge::cli::member_combine(), default_value = "min")]
+        members: MemberCombine,
         /// Episodes per task.
         #[arg(long, default_value_t = 20)]
         episodes: usize,
@@ -849,6 +854,7 @@ fn main() -> Result<()> {
             env,
             n,
             select,
+            members,
             episodes,
             seed,
             json,
@@ -870,13 +876,17 @@ fn main() -> Result<()> {
                     let name = via
                         .strip_prefix("ipc:")
                         .with_context(|| format!("--via takes ipc:NAME, not '{via}'"))?;
+                    if members != MemberCombine::Min {
+                        anyhow::bail!("--members applies in this process only: give --bundle");
+                    }
                     let mut d = IpcDecider::connect(name)?;
                     evaluate(&maze, &mut d, n, select, &cfg, || bar.inc(1))?
                 }
                 (None, Some(dir)) => {
                     let b = Bundle::load(&dir)?;
                     let backend = backend.build(&b, Isa::detect())?;
-                    let mut d = LocalDecider::new(&b.manifest, backend)?;
+                    let mut d =
+                        LocalDecider::new(&b.manifest, backend)?.with_member_combine(members);
                     evaluate(&maze, &mut d, n, select, &cfg, || bar.inc(1))?
                 }
                 (None, None) => unreachable!("clap requires --bundle without --via"),

@@ -1,7 +1,8 @@
 //! The fixed-N reranked decision: draw N noises from the shared generator,
 //! integrate all N candidates through the frozen proposer as one batch
 //! (K Euler steps), score them with one batched ensemble call, return the
-//! argmax of min over members. N = 1 is plain behavior cloning; the random
+//! argmax of the members' values combined ([`MemberCombine`]: min by
+//! default). N = 1 is plain behavior cloning; the random
 //! selection control picks uniformly among the same candidates.
 //!
 //! Every buffer is a fixed-size field sized by the const `N` and the
@@ -52,6 +53,47 @@ impl core::fmt::Display for DecideError {
 
 impl core::error::Error for DecideError {}
 
+/// How a candidate's value is made of the critic members' values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MemberCombine {
+    /// The worst member's (pessimism against any one member's overrating).
+    #[default]
+    Min,
+    /// The members' mean: each member's own errors average out instead of
+    /// every member's low spots being kept.
+    Mean,
+}
+
+impl MemberCombine {
+    /// Every combination, in the order of [`Self::name`].
+    pub const ALL: [Self; 2] = [Self::Min, Self::Mean];
+
+    /// The combination's name on command lines.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Min => "min",
+            Self::Mean => "mean",
+        }
+    }
+
+    /// The combination named `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+
+    /// The combined value of one candidate's member values; NaN when any
+    /// of them is (`f32::min` alone would pass over it).
+    pub fn of(self, members: &[f32]) -> f32 {
+        if members.iter().any(|q| q.is_nan()) {
+            return f32::NAN;
+        }
+        match self {
+            Self::Min => members.iter().copied().fold(f32::INFINITY, f32::min),
+            Self::Mean => members.iter().sum::<f32>() / members.len() as f32,
+        }
+    }
+}
+
 /// The outcome of one decision.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Decision {
@@ -63,7 +105,7 @@ pub struct Decision {
     pub chosen: usize,
     /// Number of candidates.
     pub n: usize,
-    /// min over members of the critic output for the chosen candidate;
+    /// The members' combined critic output for the chosen candidate;
     /// NaN when the critic was not asked (N = 1 or random selection).
     pub score: f32,
 }
@@ -81,6 +123,7 @@ pub struct Reranker<const N: usize> {
     goal_dim: usize,
     action_dim: usize,
     members: usize,
+    combine: MemberCombine,
     flow_steps: usize,
     obs_mean: [f32; MAX_DIM],
     obs_std: [f32; MAX_DIM],
@@ -108,6 +151,7 @@ impl<const N: usize> Reranker<N> {
             goal_dim: m.goal_dim as usize,
             action_dim: m.action_dim as usize,
             members: m.critic.ensemble as usize,
+            combine: MemberCombine::Min,
             flow_steps: m.flow_steps as usize,
             obs_mean: copy(&norm.obs_mean),
             obs_std: copy(&norm.obs_std),
@@ -119,6 +163,11 @@ impl<const N: usize> Reranker<N> {
             rows: [[0.0; ROW]; N],
             q: [[0.0; MAX_ENSEMBLE]; N],
         })
+    }
+
+    /// Combines the critic members' values with `combine` from now on.
+    pub fn set_member_combine(&mut self, combine: MemberCombine) {
+        self.combine = combine;
     }
 
     /// Largest N this reranker can take.
@@ -143,8 +192,8 @@ impl<const N: usize> Reranker<N> {
         Ok(ctx)
     }
 
-    /// The critic's value of one action, min over members: what a decision
-    /// maximizes, for scoring another backend's pick with this one's critic.
+    /// The critic's value of one action, its members combined: what a
+    /// decision maximizes, for scoring another backend's pick with this one's critic.
     pub fn value<B: Backend>(
         &mut self,
         backend: &mut B,
@@ -165,7 +214,7 @@ impl<const N: usize> Reranker<N> {
         row[od + gd..].copy_from_slice(action);
         let q = &mut self.q[0][..self.members];
         backend.critic(row, 1, q)?;
-        Ok(argmax_of_min(q, self.members).1)
+        Ok(best_candidate(q, self.members, self.combine).1)
     }
 
     /// One decision for observation `obs` and goal `goal` among `n` candidates
@@ -223,7 +272,7 @@ impl<const N: usize> Reranker<N> {
             let m = self.members;
             let q = &mut self.q.as_flattened_mut()[..n * m];
             backend.critic(rows, n, q)?;
-            let best = argmax_of_min(q, m);
+            let best = best_candidate(q, m, self.combine);
             if !best.1.is_finite() {
                 return Err(DecideError::NonFiniteOutput);
             }
@@ -244,15 +293,41 @@ impl<const N: usize> Reranker<N> {
     }
 }
 
-/// Index and value of the candidate whose worst member is best; the first
-/// wins ties, NaN never wins.
-pub fn argmax_of_min(q: &[f32], members: usize) -> (usize, f32) {
+/// Index and value of the candidate whose members' values, combined, are
+/// best; the first wins ties, NaN never wins.
+pub fn best_candidate(q: &[f32], members: usize, combine: MemberCombine) -> (usize, f32) {
     let mut best = (0, f32::NEG_INFINITY);
     for (i, row) in q.chunks_exact(members).enumerate() {
-        let v = row.iter().copied().fold(f32::INFINITY, f32::min);
+        let v = combine.of(row);
         if v > best.1 {
             best = (i, v);
         }
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn min_and_mean_pick_different_candidates() {
+        // Two candidates, two members: the first is better on average, the
+        // second has the better worst member.
+        let q = [1.0, 0.2, 0.5, 0.5];
+        assert_eq!(best_candidate(&q, 2, MemberCombine::Min), (1, 0.5));
+        assert_eq!(best_candidate(&q, 2, MemberCombine::Mean), (0, 0.6));
+        // A candidate with a NaN member never wins under either.
+        let q = [f32::NAN, 2.0, 0.1, 0.3];
+        assert_eq!(best_candidate(&q, 2, MemberCombine::Mean).0, 1);
+        assert_eq!(best_candidate(&q, 2, MemberCombine::Min).0, 1);
+    }
+
+    #[test]
+    fn combinations_are_found_by_name() {
+        for c in MemberCombine::ALL {
+            assert_eq!(MemberCombine::from_name(c.name()), Some(c));
+        }
+        assert_eq!(MemberCombine::from_name("max"), None);
+    }
 }
