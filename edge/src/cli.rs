@@ -23,8 +23,7 @@ pub fn backend() -> impl TypedValueParser<Value = EdgeBackend> {
             EdgeBackend::TractInt8 => v.help("tract running the int8 ONNX graphs"),
         }
     });
-    PossibleValuesParser::new(values)
-        .map(|name| EdgeBackend::from_name(&name).expect("clap admits only listed names"))
+    by_name(values, EdgeBackend::from_name)
 }
 
 /// `--wait block|spin`.
@@ -35,8 +34,7 @@ pub fn wait() -> impl TypedValueParser<Value = Wait> {
             Wait::Spin => "poll the shared memory, one core busy",
         })
     });
-    PossibleValuesParser::new(values)
-        .map(|name| Wait::from_name(&name).expect("clap admits only listed names"))
+    by_name(values, Wait::from_name)
 }
 
 /// `--members min|mean`.
@@ -47,6 +45,15 @@ pub fn member_combine() -> impl TypedValueParser<Value = MemberCombine> {
             MemberCombine::Mean => "the critic members' mean value",
         })
     });
+    by_name(values, MemberCombine::from_name)
+}
+
+/// A parser that admits the names of `values` and maps each through
+/// `from_name`, which must know every one of them.
+fn by_name<T: Clone + Send + Sync + 'static>(
+    values: impl IntoIterator<Item = PossibleValue>,
+    from_name: fn(&str) -> Option<T>,
+) -> impl TypedValueParser<Value = T> {
     PossibleValuesParser::new(values)
-        .map(|name| MemberCombine::from_name(&name).expect("clap admits only listed names"))
+        .map(move |name| from_name(&name).expect("clap admits only listed names"))
 }
