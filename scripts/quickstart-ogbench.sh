@@ -5,18 +5,20 @@
 # among 16, five tasks x EPISODES each. Prints one JSON line per row.
 #
 #   scripts/quickstart-ogbench.sh [OUT] (SEED=0 EPISODES=20 by default;
+#   PRECISION=auto for the bf16 budget where the CPU has bf16 matmuls;
 #   DPX_PYTHON, else .venv's Python, else python3, runs the Python parts)
 set -euo pipefail
 out=${1:-runs/quickstart-ogbench}
 seed=${SEED:-0}
 episodes=${EPISODES:-20}
+precision=${PRECISION:-f32}
 python=${DPX_PYTHON:-python3}
 [ -n "${DPX_PYTHON:-}" ] || [ ! -x .venv/bin/python3 ] || python=.venv/bin/python3
 cargo build --release --quiet
 mkdir -p "$out"
 data="$out/pointmaze-medium-navigate.npz"
 [ -f "$data" ] || "$python" scripts/gen_ogbench_pointmaze.py --out "$data" --seed "$seed"
-[ -f "$out/summary.json" ] || target/release/dpx quickstart --data "$data" --out "$out" --seed "$seed"
+[ -f "$out/summary.json" ] || target/release/dpx quickstart --data "$data" --out "$out" --seed "$seed" --precision "$precision"
 
 service="ogbench-check-$$"
 target/release/dpx-edge serve --bundle "$out/bundle" --service "$service" &
