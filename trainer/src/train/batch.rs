@@ -4,6 +4,7 @@
 
 use super::Normalizer;
 use crate::data::sampler::{GoalMix, Sampler};
+use crate::data::Dataset;
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -58,8 +59,14 @@ impl FlowBatch {
 pub struct Split {
     /// Steps from start to midpoint.
     pub first: u32,
-    /// Steps from midpoint to goal.
+    /// Steps from midpoint to goal, or [`Split::UNKNOWN`].
     pub second: u32,
+}
+
+impl Split {
+    /// The steps to a goal off the start's trajectory: the dataset does not
+    /// say how far it is, so that half always reads the target network.
+    pub const UNKNOWN: u32 = u32::MAX;
 }
 
 /// Transitive critic: `(s_i, g, a_i)` and the two halves through a midpoint.
@@ -74,11 +81,14 @@ pub struct TransitiveBatch {
 }
 
 impl TransitiveBatch {
-    /// `rows` in-trajectory pairs `i <= j` under `mix` (whose random share
-    /// is ignored: a transitive target needs the goal on the start's
-    /// trajectory), each split at a midpoint `w` strictly between `i` and `j`
-    /// when there is one (`j - i >= 2`); otherwise `w = i`, and both halves
-    /// are exact (`gamma^0`, `gamma^(j - i)`).
+    /// `rows` pairs `(i, j)` under `mix`. A goal on the start's trajectory
+    /// (`i <= j <= final`) splits at a midpoint `w` strictly between `i` and
+    /// `j` when there is one (`j - i >= 2`); otherwise `w = i`, and both
+    /// halves are exact (`gamma^0`, `gamma^(j - i)`). Any other goal (from
+    /// the mixture's random share) is backed up one step, `w = i + 1`: the
+    /// only path to it the data vouches for is the start's own next step,
+    /// so those rows ask that the value fall by a step along every
+    /// transition, for goals no trajectory reaches as well.
     pub fn sample(
         &mut self,
         s: &Sampler,
@@ -88,23 +98,116 @@ impl TransitiveBatch {
         rng: &mut impl rand::Rng,
     ) {
         let d = s.data;
-        let mix = GoalMix { rand: 0.0, ..mix };
         self.main.clear();
         self.halves.clear();
         self.splits.clear();
         for _ in 0..rows {
             let i = s.start(rng);
             let j = s.goal(i, mix, rng);
-            let w = midpoint(i, j, rng);
+            let (w, split) = split_at_midpoint(d, i, j, rng);
             push_row(norm, &mut self.main, d.obs(i), d.obs(j), d.action(i));
             push_row(norm, &mut self.halves, d.obs(i), d.obs(w), d.action(i));
             push_row(norm, &mut self.halves, d.obs(w), d.obs(j), d.action(w));
-            self.splits.push(Split {
-                first: (w - i) as u32,
-                second: (j - w) as u32,
+            self.splits.push(split);
+        }
+    }
+}
+
+/// The transitive critic over states: V's pairs `(s_i, s_j)` split like a
+/// [`TransitiveBatch`]'s, and Q's rows `(s_i, s_j, a_i)` with the one step
+/// they are backed up through, to `(s_i+1, s_j)`.
+#[derive(Default)]
+pub struct StateTransitiveBatch {
+    /// `[rows][2 obs]`: `(s_i, s_j)`.
+    pub v_main: Vec<f32>,
+    /// `[3 rows][2 obs]`: `(s_i, s_w)` then `(s_w, s_j)` per row, then
+    /// `(s_i+1, s_j)` per row: every row the target values are read for, in
+    /// one pass.
+    pub v_targets: Vec<f32>,
+    /// Per row, how V's pair splits at its midpoint.
+    pub splits: Vec<Split>,
+    /// `[rows][2 obs + act]`: `(s_i, s_j, a_i)`.
+    pub q_main: Vec<f32>,
+    /// Per row, Q's split: at most one exact step, then the rest from `i + 1`.
+    pub q_splits: Vec<Split>,
+    /// Per row, `(i, j)`.
+    pairs: Vec<(usize, usize)>,
+}
+
+impl StateTransitiveBatch {
+    /// `rows` pairs under `mix`, V's split as in [`TransitiveBatch::sample`].
+    pub fn sample(
+        &mut self,
+        s: &Sampler,
+        norm: &Normalizer,
+        mix: GoalMix,
+        rows: usize,
+        rng: &mut impl rand::Rng,
+    ) {
+        let d = s.data;
+        self.v_main.clear();
+        self.v_targets.clear();
+        self.splits.clear();
+        self.q_main.clear();
+        self.q_splits.clear();
+        self.pairs.clear();
+        for _ in 0..rows {
+            let i = s.start(rng);
+            let j = s.goal(i, mix, rng);
+            let (w, split) = split_at_midpoint(d, i, j, rng);
+            push_row(norm, &mut self.v_main, d.obs(i), d.obs(j), &[]);
+            push_row(norm, &mut self.v_targets, d.obs(i), d.obs(w), &[]);
+            push_row(norm, &mut self.v_targets, d.obs(w), d.obs(j), &[]);
+            push_row(norm, &mut self.q_main, d.obs(i), d.obs(j), d.action(i));
+            self.splits.push(split);
+            self.pairs.push((i, j));
+        }
+        for &(i, j) in &self.pairs {
+            // A start has a next row in its episode: `i + 1` always exists.
+            push_row(norm, &mut self.v_targets, d.obs(i + 1), d.obs(j), &[]);
+            self.q_splits.push(if j == i {
+                Split {
+                    first: 0,
+                    second: 0,
+                }
+            } else if on_trajectory(d, i, j) {
+                Split {
+                    first: 1,
+                    second: (j - i - 1) as u32,
+                }
+            } else {
+                Split {
+                    first: 1,
+                    second: Split::UNKNOWN,
+                }
             });
         }
     }
+}
+
+/// Where the pair `(i, j)` splits: at a uniform midpoint strictly between
+/// them when `j` lies on `i`'s trajectory (`w = i` when `j - i < 2`),
+/// else one step in, `w = i + 1`, with the goal's side [`Split::UNKNOWN`].
+fn split_at_midpoint(d: &Dataset, i: usize, j: usize, rng: &mut impl rand::Rng) -> (usize, Split) {
+    if on_trajectory(d, i, j) {
+        let w = midpoint(i, j, rng);
+        let split = Split {
+            first: (w - i) as u32,
+            second: (j - w) as u32,
+        };
+        (w, split)
+    } else {
+        let split = Split {
+            first: 1,
+            second: Split::UNKNOWN,
+        };
+        (i + 1, split)
+    }
+}
+
+/// Whether row `j` is `i` or comes after it in `i`'s episode.
+fn on_trajectory(d: &Dataset, i: usize, j: usize) -> bool {
+    (i..=d.final_index[i].max(i)).contains(&j)
 }
 
 /// A row strictly between `i` and `j` (uniform), or `i` when there is none.
@@ -186,13 +289,13 @@ mod tests {
         }
     }
 
-    /// Observations are row indices, so a row's standardized values give its
-    /// rows back: each split matches the rows its halves were built from.
-    #[test]
-    fn transitive_rows_are_the_halves_of_their_split() {
+    /// Two episodes, rows 0..=149 and 150..=299, observation = row index, with
+    /// an identity standardization: a row's inputs give its rows back.
+    fn two_episodes() -> (Dataset, Normalizer) {
         let rows = 300;
         let obs: Vec<f32> = (0..rows).map(|r| r as f32).collect();
         let mut terminals = vec![false; rows];
+        terminals[149] = true;
         terminals[rows - 1] = true;
         let d = Dataset::from_arrays(
             std::path::Path::new("t"),
@@ -207,32 +310,95 @@ mod tests {
             mean: vec![0.0],
             std: vec![1.0],
         };
+        (d, norm)
+    }
+
+    /// Every kind of goal, a random share included.
+    const EVERY_GOAL: GoalMix = GoalMix {
+        cur: 0.1,
+        geom: 0.5,
+        traj: 0.4,
+        rand: 0.3,
+    };
+
+    /// Whether `j` is `i` or after it in `i`'s episode of [`two_episodes`].
+    fn on_its_trajectory(i: f32, j: f32) -> bool {
+        let final_row = if i < 150.0 { 149.0 } else { 299.0 };
+        (i..=final_row).contains(&j)
+    }
+
+    /// Each split matches the rows its halves were built from, and a random
+    /// goal off the start's trajectory (earlier in its episode, or in the
+    /// other one) is backed up through the start's next row.
+    #[test]
+    fn transitive_rows_are_the_halves_of_their_split() {
+        let (d, norm) = two_episodes();
         let s = Sampler::new(&d, 0.97);
         let mut b = TransitiveBatch::default();
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-        b.sample(
-            &s,
-            &norm,
-            GoalMix {
-                cur: 0.1,
-                geom: 0.5,
-                traj: 0.4,
-                rand: 0.3,
-            },
-            512,
-            &mut rng,
-        );
+        b.sample(&s, &norm, EVERY_GOAL, 512, &mut rng);
         assert_eq!(b.main.len(), 512 * 3);
+        let mut off_trajectory = 0;
         for (r, split) in b.splits.iter().enumerate() {
             let (i, j) = (b.main[3 * r], b.main[3 * r + 1]);
             let (h1, h2) = (&b.halves[6 * r..6 * r + 3], &b.halves[6 * r + 3..6 * r + 6]);
             let w = h1[1];
             assert_eq!((h1[0], h2[0], h2[1]), (i, w, j));
             assert_eq!(w - i, split.first as f32);
-            assert_eq!(j - w, split.second as f32);
-            if j - i >= 2.0 {
-                assert!(split.first >= 1 && split.second >= 1, "row {r}: {split:?}");
+            if on_its_trajectory(i, j) {
+                assert_eq!(j - w, split.second as f32);
+                if j - i >= 2.0 {
+                    assert!(split.first >= 1 && split.second >= 1, "row {r}: {split:?}");
+                }
+            } else {
+                assert_eq!((split.first, split.second), (1, Split::UNKNOWN), "row {r}");
+                off_trajectory += 1;
             }
         }
+        // About the random share (0.3 of 1.3) lands off the trajectory.
+        assert!((60..=180).contains(&off_trajectory), "{off_trajectory}");
+    }
+
+    /// V's rows split as the action critic's do; each Q row reads V at its
+    /// start's next row, one exact step on (none when the goal is the start).
+    #[test]
+    fn state_rows_back_q_up_one_step_onto_v() {
+        let (d, norm) = two_episodes();
+        let s = Sampler::new(&d, 0.97);
+        let mut b = StateTransitiveBatch::default();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let rows = 512;
+        b.sample(&s, &norm, EVERY_GOAL, rows, &mut rng);
+        assert_eq!(b.v_main.len(), rows * 2);
+        assert_eq!(b.v_targets.len(), 3 * rows * 2);
+        assert_eq!(b.q_main.len(), rows * 3);
+        let (mut at_goal, mut off_trajectory) = (0, 0);
+        for r in 0..rows {
+            let (i, j) = (b.v_main[2 * r], b.v_main[2 * r + 1]);
+            let (split, q_split) = (b.splits[r], b.q_splits[r]);
+            let halves = &b.v_targets[4 * r..4 * r + 4];
+            let w = halves[1];
+            assert_eq!(halves, [i, w, w, j]);
+            assert_eq!(w - i, split.first as f32);
+            assert_eq!(&b.q_main[3 * r..3 * r + 3], [i, j, 0.5]);
+            let next = &b.v_targets[4 * rows + 2 * r..4 * rows + 2 * r + 2];
+            assert_eq!(next, [i + 1.0, j]);
+            if j == i {
+                assert_eq!((q_split.first, q_split.second), (0, 0));
+                at_goal += 1;
+            } else if on_its_trajectory(i, j) {
+                assert_eq!(j - w, split.second as f32);
+                assert_eq!(q_split.first, 1);
+                assert_eq!(q_split.second as f32, j - i - 1.0);
+            } else {
+                assert_eq!((split.first, split.second), (1, Split::UNKNOWN), "row {r}");
+                assert_eq!((q_split.first, q_split.second), (1, Split::UNKNOWN));
+                off_trajectory += 1;
+            }
+        }
+        assert!(
+            at_goal > 0 && off_trajectory > 0,
+            "{at_goal} {off_trajectory}"
+        );
     }
 }
