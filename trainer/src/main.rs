@@ -18,7 +18,7 @@ use dpx_trainer::learn;
 use dpx_trainer::parity;
 use dpx_trainer::quickstart::{self, QuickstartConfig};
 use dpx_trainer::train::engine::{Backend, Engine, Precision};
-use dpx_trainer::train::loss::{TransitiveLoss, TransitiveValue};
+use dpx_trainer::train::loss::TransitiveLoss;
 use dpx_trainer::train::Checkpoint;
 use dpx_trainer::train::{self, critic::CriticConfig, DataSource, RunConfig};
 use std::path::PathBuf;
@@ -606,25 +606,6 @@ impl From<TransitiveLossArg> for TransitiveLoss {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
-enum TransitiveValueArg {
-    /// TRL's Q(s, a, g) through midpoints: far values keep the data
-    /// action's intention.
-    Action,
-    /// V(s, g) through midpoints, and Q fitted one step on to gamma V(s', g):
-    /// an action counts only through the state it leads to.
-    State,
-}
-
-impl From<TransitiveValueArg> for TransitiveValue {
-    fn from(v: TransitiveValueArg) -> Self {
-        match v {
-            TransitiveValueArg::Action => TransitiveValue::Action,
-            TransitiveValueArg::State => TransitiveValue::State,
-        }
-    }
-}
-
-#[derive(Clone, Copy, ValueEnum)]
 enum CriticArg {
     /// Transitive RL (long horizons without long bootstrap chains).
     Transitive,
@@ -670,9 +651,6 @@ enum TrainCmd {
         /// far pairs are told apart as well as near ones.
         #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
         transitive_loss: TransitiveLossArg,
-        /// Transitive critic: what it composes through midpoints.
-        #[arg(long, value_enum, default_value_t = TransitiveValueArg::Action)]
-        transitive_value: TransitiveValueArg,
         /// Expectile (transitive: upward weight; IQL: V expectile).
         #[arg(long)]
         expectile: Option<f64>,
@@ -768,7 +746,6 @@ fn main() -> Result<()> {
             goals,
             distance_lambda,
             transitive_loss,
-            transitive_value,
             expectile,
             ensemble,
             first_layer_scale,
@@ -785,7 +762,6 @@ fn main() -> Result<()> {
             }
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
             ccfg.transitive_loss = transitive_loss.into();
-            ccfg.transitive_value = transitive_value.into();
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             ccfg.ensemble = ensemble;
             ccfg.first_layer_scale = first_layer_scale;

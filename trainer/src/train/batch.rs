@@ -113,78 +113,6 @@ impl TransitiveBatch {
     }
 }
 
-/// The transitive critic over states: V's pairs `(s_i, s_j)` split like a
-/// [`TransitiveBatch`]'s, and Q's rows `(s_i, s_j, a_i)` with the one step
-/// they are backed up through, to `(s_i+1, s_j)`.
-#[derive(Default)]
-pub struct StateTransitiveBatch {
-    /// `[rows][2 obs]`: `(s_i, s_j)`.
-    pub v_main: Vec<f32>,
-    /// `[3 rows][2 obs]`: `(s_i, s_w)` then `(s_w, s_j)` per row, then
-    /// `(s_i+1, s_j)` per row: every row the target values are read for, in
-    /// one pass.
-    pub v_targets: Vec<f32>,
-    /// Per row, how V's pair splits at its midpoint.
-    pub splits: Vec<Split>,
-    /// `[rows][2 obs + act]`: `(s_i, s_j, a_i)`.
-    pub q_main: Vec<f32>,
-    /// Per row, Q's split: at most one exact step, then the rest from `i + 1`.
-    pub q_splits: Vec<Split>,
-    /// Per row, `(i, j)`.
-    pairs: Vec<(usize, usize)>,
-}
-
-impl StateTransitiveBatch {
-    /// `rows` pairs under `mix`, V's split as in [`TransitiveBatch::sample`].
-    pub fn sample(
-        &mut self,
-        s: &Sampler,
-        norm: &Normalizer,
-        mix: GoalMix,
-        rows: usize,
-        rng: &mut impl rand::Rng,
-    ) {
-        let d = s.data;
-        self.v_main.clear();
-        self.v_targets.clear();
-        self.splits.clear();
-        self.q_main.clear();
-        self.q_splits.clear();
-        self.pairs.clear();
-        for _ in 0..rows {
-            let i = s.start(rng);
-            let j = s.goal(i, mix, rng);
-            let (w, split) = split_at_midpoint(d, i, j, rng);
-            push_row(norm, &mut self.v_main, d.obs(i), d.obs(j), &[]);
-            push_row(norm, &mut self.v_targets, d.obs(i), d.obs(w), &[]);
-            push_row(norm, &mut self.v_targets, d.obs(w), d.obs(j), &[]);
-            push_row(norm, &mut self.q_main, d.obs(i), d.obs(j), d.action(i));
-            self.splits.push(split);
-            self.pairs.push((i, j));
-        }
-        for &(i, j) in &self.pairs {
-            // A start has a next row in its episode: `i + 1` always exists.
-            push_row(norm, &mut self.v_targets, d.obs(i + 1), d.obs(j), &[]);
-            self.q_splits.push(if j == i {
-                Split {
-                    first: 0,
-                    second: 0,
-                }
-            } else if on_trajectory(d, i, j) {
-                Split {
-                    first: 1,
-                    second: (j - i - 1) as u32,
-                }
-            } else {
-                Split {
-                    first: 1,
-                    second: Split::UNKNOWN,
-                }
-            });
-        }
-    }
-}
-
 /// Where the pair `(i, j)` splits: at a uniform midpoint strictly between
 /// them when `j` lies on `i`'s trajectory (`w = i` when `j - i < 2`),
 /// else one step in, `w = i + 1`, with the goal's side [`Split::UNKNOWN`].
@@ -271,7 +199,6 @@ impl IqlBatch {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::Dataset;
     use rand::SeedableRng;
 
     #[test]
@@ -357,48 +284,5 @@ mod tests {
         }
         // About the random share (0.3 of 1.3) lands off the trajectory.
         assert!((60..=180).contains(&off_trajectory), "{off_trajectory}");
-    }
-
-    /// V's rows split as the action critic's do; each Q row reads V at its
-    /// start's next row, one exact step on (none when the goal is the start).
-    #[test]
-    fn state_rows_back_q_up_one_step_onto_v() {
-        let (d, norm) = two_episodes();
-        let s = Sampler::new(&d, 0.97);
-        let mut b = StateTransitiveBatch::default();
-        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-        let rows = 512;
-        b.sample(&s, &norm, EVERY_GOAL, rows, &mut rng);
-        assert_eq!(b.v_main.len(), rows * 2);
-        assert_eq!(b.v_targets.len(), 3 * rows * 2);
-        assert_eq!(b.q_main.len(), rows * 3);
-        let (mut at_goal, mut off_trajectory) = (0, 0);
-        for r in 0..rows {
-            let (i, j) = (b.v_main[2 * r], b.v_main[2 * r + 1]);
-            let (split, q_split) = (b.splits[r], b.q_splits[r]);
-            let halves = &b.v_targets[4 * r..4 * r + 4];
-            let w = halves[1];
-            assert_eq!(halves, [i, w, w, j]);
-            assert_eq!(w - i, split.first as f32);
-            assert_eq!(&b.q_main[3 * r..3 * r + 3], [i, j, 0.5]);
-            let next = &b.v_targets[4 * rows + 2 * r..4 * rows + 2 * r + 2];
-            assert_eq!(next, [i + 1.0, j]);
-            if j == i {
-                assert_eq!((q_split.first, q_split.second), (0, 0));
-                at_goal += 1;
-            } else if on_its_trajectory(i, j) {
-                assert_eq!(j - w, split.second as f32);
-                assert_eq!(q_split.first, 1);
-                assert_eq!(q_split.second as f32, j - i - 1.0);
-            } else {
-                assert_eq!((split.first, split.second), (1, Split::UNKNOWN), "row {r}");
-                assert_eq!((q_split.first, q_split.second), (1, Split::UNKNOWN));
-                off_trajectory += 1;
-            }
-        }
-        assert!(
-            at_goal > 0 && off_trajectory > 0,
-            "{at_goal} {off_trajectory}"
-        );
     }
 }

@@ -15,9 +15,9 @@
 //! Each keeps a twin ensemble with Polyak-averaged targets.
 
 use super::backup::{CandidateBank, QBatch, BANK_BATCHES, REUSE};
-use super::batch::{IqlBatch, StateTransitiveBatch, TransitiveBatch};
+use super::batch::{IqlBatch, TransitiveBatch};
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
-use super::loss::{self, TransitiveLoss, TransitiveValue, TransitiveWeights};
+use super::loss::{self, TransitiveLoss, TransitiveWeights};
 use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
 use crate::data::sampler::{GoalMix, Sampler};
 use crate::data::Dataset;
@@ -42,9 +42,6 @@ pub struct CriticConfig {
     /// What the transitive critic's fit to its target measures.
     #[serde(default)]
     pub transitive_loss: TransitiveLoss,
-    /// What the transitive critic composes through midpoints.
-    #[serde(default)]
-    pub transitive_value: TransitiveValue,
     /// Goal mixture (current, geometric, trajectory, random); the transitive
     /// critic backs a random goal off the start's trajectory up one step
     /// instead of through a midpoint.
@@ -92,7 +89,6 @@ impl CriticConfig {
                 expectile: 0.7,
                 distance_lambda: 0.7,
                 transitive_loss: TransitiveLoss::Bce,
-                transitive_value: TransitiveValue::Action,
                 goals: [0.0, 1.0, 0.0, 0.0],
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
@@ -104,7 +100,6 @@ impl CriticConfig {
                 expectile: 0.9,
                 distance_lambda: 0.0,
                 transitive_loss: TransitiveLoss::Bce,
-                transitive_value: TransitiveValue::Action,
                 goals: [v.cur, v.geom, v.traj, v.rand],
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
@@ -148,19 +143,6 @@ enum Extra<E> {
         batch: TransitiveBatch,
         /// Sigmoid of the targets' values of the halves, `[E][2 rows]`.
         halves_q: Vec<f32>,
-    },
-    /// [`TransitiveValue::State`]: V and its targets; the critic's own
-    /// target networks go unused.
-    TransitiveState {
-        batch: StateTransitiveBatch,
-        value: E,
-        value_targets: E,
-        /// Sigmoid of V's target values of the halves, `[E][2 rows]`.
-        v_halves: Vec<f32>,
-        /// The same layout for Q: per row, its exact step and V' of its next
-        /// state.
-        q_halves: Vec<f32>,
-        dv: Vec<f32>,
     },
     Iql {
         batch: IqlBatch,
@@ -259,27 +241,9 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                     dv: Vec::new(),
                 }
             }
-            CriticKind::Transitive => match ccfg.transitive_value {
-                TransitiveValue::Action => Extra::Transitive {
-                    batch: TransitiveBatch::default(),
-                    halves_q: Vec::new(),
-                },
-                TransitiveValue::State => {
-                    let vspec = spec(2 * od)?;
-                    let v0: Vec<Vec<f32>> = (0..ccfg.ensemble)
-                        .map(|_| {
-                            spread_first_layer(&vspec, ccfg.first_layer_scale as f32, &mut rng)
-                        })
-                        .collect();
-                    Extra::TransitiveState {
-                        batch: StateTransitiveBatch::default(),
-                        value: E::build(&cfg.engine, &vspec, &v0, Some(cfg.lr))?,
-                        value_targets: E::build(&cfg.engine, &vspec, &v0, None)?,
-                        v_halves: Vec::new(),
-                        q_halves: Vec::new(),
-                        dv: Vec::new(),
-                    }
-                }
+            CriticKind::Transitive => Extra::Transitive {
+                batch: TransitiveBatch::default(),
+                halves_q: Vec::new(),
             },
         };
         Ok(Self {
@@ -321,53 +285,6 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                     loss::transitive(logits, halves_q, &batch.splits, weights, &mut self.d);
                 self.online.backward_step(&self.d)?;
                 put("loss", l);
-                put("q_mean", q_mean);
-            }
-            Extra::TransitiveState {
-                batch,
-                value,
-                value_targets,
-                v_halves,
-                q_halves,
-                dv,
-            } => {
-                batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
-                // Per member: V's halves (the first two thirds), then each
-                // row's next state (the last third).
-                let tv = value_targets.forward(&batch.v_targets, 3 * b)?;
-                v_halves.clear();
-                q_halves.clear();
-                for member in tv.chunks_exact(3 * b) {
-                    v_halves.extend(member[..2 * b].iter().map(|&x| dpx_mlp::sigmoid(x)));
-                    // Q's first half is one exact step: its value is not read.
-                    for &v_next in &member[2 * b..] {
-                        q_halves.extend([1.0, dpx_mlp::sigmoid(v_next)]);
-                    }
-                }
-                let weights = TransitiveWeights {
-                    gamma,
-                    expectile: self.ccfg.expectile as f32,
-                    distance_lambda: self.ccfg.distance_lambda as f32,
-                    loss: self.ccfg.transitive_loss,
-                };
-                let logits = value.forward_train(&batch.v_main, b)?;
-                dv.resize(logits.len(), 0.0);
-                let (v_loss, _) = loss::transitive(logits, v_halves, &batch.splits, weights, dv);
-                value.backward_step(dv)?;
-                let fit = TransitiveWeights {
-                    expectile: 0.5,
-                    distance_lambda: 0.0,
-                    ..weights
-                };
-                let logits = self.online.forward_train(&batch.q_main, b)?;
-                self.d.resize(logits.len(), 0.0);
-                let (q_loss, q_mean) =
-                    loss::transitive(logits, q_halves, &batch.q_splits, fit, &mut self.d);
-                self.online.backward_step(&self.d)?;
-                value_targets.polyak_from(value, self.cfg.tau)?;
-                put("loss", v_loss + q_loss);
-                put("v_loss", v_loss);
-                put("q_loss", q_loss);
                 put("q_mean", q_mean);
             }
             Extra::Iql {
@@ -440,9 +357,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                 put("q_mean", q_mean);
             }
         }
-        if !matches!(self.extra, Extra::TransitiveState { .. }) {
-            self.targets.polyak_from(&self.online, self.cfg.tau)?;
-        }
+        self.targets.polyak_from(&self.online, self.cfg.tau)?;
         Ok(m)
     }
 

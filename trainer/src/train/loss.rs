@@ -49,21 +49,6 @@ pub enum TransitiveLoss {
     LogDistance,
 }
 
-/// What the transitive critic composes through midpoints.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TransitiveValue {
-    /// TRL's Q(s, a, g): each far value keeps the data action it started
-    /// with, and with it the trajectory's intention, so Q's actions can
-    /// differ by far more than the one step an action moves.
-    #[default]
-    Action,
-    /// V(s, g) over states through midpoints, and Q(s_i, a_i, g) fitted to
-    /// gamma V'(s_i+1, g) one step on: an action changes Q only through the
-    /// state it leads to.
-    State,
-}
-
 /// The transitive critic's settings.
 #[derive(Debug, Clone, Copy)]
 pub struct TransitiveWeights {
