@@ -1,0 +1,268 @@
+//! A research probe, not part of the pipeline: can a quasimetric head keep
+//! a wall's two sides apart where an MLP does not?
+//!
+//! Every transitive critic dpx has trained on `pointmaze-medium` rates the
+//! dead end of task 4 closer to the goal than the one cell it opens onto, so
+//! greedy reranking pushes into the wall there. This trains a transitive
+//! *state* value V(s, g) = gamma^d(s, g) on a navigate dataset, with TRL's
+//! targets and loss (midpoints on the trajectory, expectile 0.7, distance
+//! weight lambda 0.7, binary cross-entropy), in candle, with one of two
+//! heads over the same 3-layer trunk:
+//!
+//! - `mlp`: one MLP over `[s, g]`, its output the logit of gamma^d (the form
+//!   of today's critics);
+//! - `mrn`: one MLP embedding each state alone, and d the metric residual
+//!   distance between the embeddings of s and g (a Euclidean part plus
+//!   max_k relu(x_k - y_k)): a quasimetric whatever the weights, so the
+//!   triangle inequality holds by construction.
+//!
+//! Then, for every free cell as the goal, it rates every free cell's centre
+//! and counts *traps*: cells other than the goal from which no open
+//! neighbour is rated closer, where greedy descent stops. It also prints
+//! the task-4 map (goal (6,1)).
+//!
+//!   cargo run --release --example quasimetric_probe -- DATA.npz mrn 20000 0
+//!
+//! (arguments: dataset, head, steps, seed; one thread, batch 256.)
+
+use anyhow::{bail, Context, Result};
+use candle_core::{Device, Tensor, D};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use dpx_shared::NetSpec;
+use dpx_trainer::data::sampler::{GoalMix, Sampler};
+use dpx_trainer::data::Dataset;
+use dpx_trainer::env::PointMaze;
+use dpx_trainer::nets::Mlp;
+use dpx_trainer::train::batch::TransitiveBatch;
+use dpx_trainer::train::loss::transitive_target;
+use dpx_trainer::train::Normalizer;
+use rand::SeedableRng;
+use std::collections::VecDeque;
+
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+const GAMMA: f32 = 0.99;
+const BATCH: usize = 256;
+const WIDTH: usize = 256;
+/// Embedding size of the `mrn` head, split evenly into its two parts.
+const EMBED: usize = 64;
+/// Steps of distance per unit of the `mrn` embedding's distance, so that
+/// an embedding of LayerNorm scale spans hundreds of steps.
+const STEPS_PER_UNIT: f32 = 50.0;
+
+#[derive(Clone, Copy, PartialEq)]
+enum HeadKind {
+    Mlp,
+    Mrn,
+}
+
+/// V's network and how its output becomes log gamma^d.
+struct Head {
+    kind: HeadKind,
+    net: Mlp,
+}
+
+impl Head {
+    fn new(kind: HeadKind, od: usize, rng: &mut impl rand::Rng, dev: &Device) -> Result<Self> {
+        let spec = match kind {
+            HeadKind::Mlp => NetSpec::new(2 * od, &[WIDTH; 3], 1),
+            HeadKind::Mrn => NetSpec::new(od, &[WIDTH; 3], EMBED),
+        }
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(Self {
+            kind,
+            net: Mlp::new(spec, rng, dev)?,
+        })
+    }
+
+    fn duplicate(&self, dev: &Device) -> Result<Self> {
+        Ok(Self {
+            kind: self.kind,
+            net: self.net.duplicate(dev)?,
+        })
+    }
+
+    /// log V for `[rows, 2 od]` pairs `(s, g)`.
+    fn log_v(&self, pairs: &Tensor, od: usize) -> Result<Tensor> {
+        let ln_gamma = GAMMA.ln() as f64;
+        Ok(match self.kind {
+            HeadKind::Mlp => {
+                // log sigmoid(x) = -softplus(-x).
+                let x = self.net.forward(pairs)?.squeeze(1)?;
+                softplus(&x.neg()?)?.neg()?
+            }
+            HeadKind::Mrn => {
+                let s = self.net.forward(&pairs.narrow(1, 0, od)?)?;
+                let g = self.net.forward(&pairs.narrow(1, od, od)?)?;
+                let diff = (s - g)?;
+                let half = EMBED / 2;
+                let sym = (diff.narrow(1, 0, half)?.sqr()?.sum(D::Minus1)? + 1e-8)?.sqrt()?;
+                let asym = diff.narrow(1, half, half)?.relu()?.max(D::Minus1)?;
+                ((sym + asym)? * (STEPS_PER_UNIT as f64 * ln_gamma))?
+            }
+        })
+    }
+}
+
+/// log(1 + e^x), stable for any x.
+fn softplus(x: &Tensor) -> Result<Tensor> {
+    Ok((x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?)
+}
+
+/// The first `2 od` columns (the state pair) of `[rows, width]` rows.
+fn pairs(rows: &[f32], width: usize, od: usize, dev: &Device) -> Result<Tensor> {
+    let n = rows.len() / width;
+    Ok(Tensor::from_slice(rows, (n, width), dev)?.narrow(1, 0, 2 * od)?)
+}
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let [data, head, steps, seed] = &args[..] else {
+        bail!("usage: quasimetric_probe DATA.npz mlp|mrn STEPS SEED");
+    };
+    let kind = match head.as_str() {
+        "mlp" => HeadKind::Mlp,
+        "mrn" => HeadKind::Mrn,
+        other => bail!("head is mlp or mrn, not {other}"),
+    };
+    dpx_trainer::single_threaded_math();
+    let steps: usize = steps.parse().context("steps")?;
+    let seed: u64 = seed.parse().context("seed")?;
+    let data = Dataset::load(std::path::Path::new(data))?;
+    let (od, width) = (data.obs_dim, 2 * data.obs_dim + data.action_dim);
+    let dev = Device::Cpu;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let norm = Normalizer::of(&data);
+    let sampler = Sampler::new(&data, GAMMA as f64);
+    // The quickstart critic's goals: half geometric, half uniform on the trajectory.
+    let mix = GoalMix {
+        cur: 0.0,
+        geom: 0.5,
+        traj: 0.5,
+        rand: 0.0,
+    };
+    let online = Head::new(kind, od, &mut rng, &dev)?;
+    let target = online.duplicate(&dev)?;
+    let mut opt = AdamW::new(
+        online.net.vars(),
+        ParamsAdamW {
+            lr: 3e-4,
+            weight_decay: 0.0,
+            ..Default::default()
+        },
+    )?;
+    let mut batch = TransitiveBatch::default();
+    let start = std::time::Instant::now();
+    for step in 1..=steps {
+        batch.sample(&sampler, &norm, mix, BATCH, &mut rng);
+        let halves = target
+            .log_v(&pairs(&batch.halves, width, od, &dev)?, od)?
+            .exp()?
+            .to_vec1::<f32>()?;
+        let y: Vec<f32> = (batch.splits.iter().enumerate())
+            .map(|(r, &split)| transitive_target(split, halves[2 * r], halves[2 * r + 1], GAMMA))
+            .collect();
+        let log_v = online.log_v(&pairs(&batch.main, width, od, &dev)?, od)?;
+        let v_now = log_v.exp()?.to_vec1::<f32>()?;
+        // TRL's weights: the expectile's upward 0.7, times (1 / (1 + d))^0.7.
+        let weights: Vec<f32> = (y.iter().zip(&v_now))
+            .map(|(&y, &v)| {
+                let up = if y > v { 0.7 } else { 0.3 };
+                let d = y.ln() / GAMMA.ln();
+                up * (1.0 + d).powf(-0.7) / BATCH as f32
+            })
+            .collect();
+        let yt = Tensor::from_slice(&y, BATCH, &dev)?;
+        let wt = Tensor::from_slice(&weights, BATCH, &dev)?;
+        // log(1 - V), with V kept under 1 for the mrn head's d = 0.
+        let log_not_v = (1.0 - log_v.exp()?)?.clamp(1e-6, 1.0)?.log()?;
+        let bce = ((&yt * &log_v)? + ((1.0 - &yt)? * log_not_v)?)?.neg()?;
+        let loss = (bce * wt)?.sum_all()?;
+        opt.backward_step(&loss)?;
+        target.net.polyak(&online.net, 0.005)?;
+        if step % 2000 == 0 || step == steps {
+            eprintln!(
+                "step {step}: loss {:.5}, {:.0} s",
+                loss.to_scalar::<f32>()?,
+                start.elapsed().as_secs_f64()
+            );
+        }
+    }
+    report(&online, &norm, od, &dev)
+}
+
+/// Traps over every goal cell, and the task-4 map.
+fn report(head: &Head, norm: &Normalizer, od: usize, dev: &Device) -> Result<()> {
+    let maze = PointMaze::new("pointmaze-medium").context("maze")?;
+    let cells = maze.free_cells();
+    let centre = |c| maze.cell_xy(c).map(|v| v as f32);
+    let open = |(i, j): (usize, usize)| {
+        [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)]
+            .into_iter()
+            .filter(|&c| !maze.is_wall(c))
+            .collect::<Vec<_>>()
+    };
+    let distances = |goal| -> Result<Vec<f32>> {
+        let mut rows = Vec::new();
+        for &c in &cells {
+            norm.push(&centre(c), &mut rows);
+            norm.push(&centre(goal), &mut rows);
+        }
+        let t = Tensor::from_slice(&rows, (cells.len(), 2 * od), dev)?;
+        let log_v = head.log_v(&t, od)?.to_vec1::<f32>()?;
+        Ok(log_v.iter().map(|l| l / GAMMA.ln()).collect())
+    };
+    let (mut traps, mut pairs_seen, mut wrong_way) = (0, 0, 0);
+    for &goal in &cells {
+        let d = distances(goal)?;
+        let at = |c| d[cells.iter().position(|&x| x == c).expect("free cell")];
+        let bfs = cell_steps(&maze, goal);
+        for &c in cells.iter().filter(|&&c| c != goal) {
+            pairs_seen += 1;
+            let next = open(c);
+            if next.iter().all(|&n| at(n) >= at(c)) {
+                traps += 1;
+            }
+            let best = *next
+                .iter()
+                .min_by(|&&a, &&b| at(a).total_cmp(&at(b)))
+                .expect("a free cell has an open neighbour");
+            if bfs[best.0][best.1] >= bfs[c.0][c.1] {
+                wrong_way += 1;
+            }
+        }
+    }
+    println!(
+        "traps {traps} of {pairs_seen} (cell, goal) pairs; the best-rated neighbour leads away from the goal in {wrong_way}"
+    );
+    let goal = (6, 1);
+    let d = distances(goal)?;
+    println!("distance to (6,1) at each free cell's centre:");
+    for i in 1..7 {
+        let line: String = (1..7)
+            .map(|j| match cells.iter().position(|&c| c == (i, j)) {
+                Some(k) => format!("{:6.0}", d[k]),
+                None => "    ##".to_string(),
+            })
+            .collect();
+        println!("{line}");
+    }
+    Ok(())
+}
+
+/// Cell steps to `goal` by breadth-first search.
+fn cell_steps(maze: &PointMaze, goal: (usize, usize)) -> Vec<Vec<usize>> {
+    let mut steps = vec![vec![usize::MAX; 8]; 8];
+    steps[goal.0][goal.1] = 0;
+    let mut queue = VecDeque::from([goal]);
+    while let Some((i, j)) = queue.pop_front() {
+        for c in [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)] {
+            if !maze.is_wall(c) && steps[c.0][c.1] == usize::MAX {
+                steps[c.0][c.1] = steps[i][j] + 1;
+                queue.push_back(c);
+            }
+        }
+    }
+    steps
+}
