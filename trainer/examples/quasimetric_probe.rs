@@ -251,7 +251,8 @@ fn report(head: &Head, norm: &Normalizer, od: usize, dev: &Device) -> Result<()>
     Ok(())
 }
 
-/// Cell steps to `goal` by breadth-first search.
+/// Cell steps to `goal` by breadth-first search (pointmaze-medium's map is
+/// 8 x 8 cells, walls all round).
 fn cell_steps(maze: &PointMaze, goal: (usize, usize)) -> Vec<Vec<usize>> {
     let mut steps = vec![vec![usize::MAX; 8]; 8];
     steps[goal.0][goal.1] = 0;
