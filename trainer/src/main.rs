@@ -641,6 +641,8 @@ enum TrainCmd {
         kind: CriticArg,
         /// Goal mixture: current,geometric,trajectory,random shares
         /// (default: 0,1,0,0 for transitive, 0.2,0.5,0,0.3 for IQL and Q-learning).
+        /// The transitive critic backs a random goal up one step, as no
+        /// midpoint on the start's trajectory leads to it.
         #[arg(long, value_delimiter = ',')]
         goals: Option<Vec<f64>>,
         /// Transitive critic: exponent lambda of the (1 / (1 + d))^lambda weight.

@@ -185,6 +185,8 @@ mod tests {
         assert_eq!(t(4, 1, 0.3, 0.4), 0.3 * g);
         assert_eq!(t(4, 5, 0.3, 0.4), 0.3 * 0.4);
         assert_eq!(t(4, 5, 0.0, 0.4), 1e-6);
+        // A goal off the trajectory: one exact step, then the target's value.
+        assert_eq!(t(1, Split::UNKNOWN, 0.3, 0.4), g * 0.4);
     }
 
     /// Two members, three rows, two candidates each: the backup takes each
