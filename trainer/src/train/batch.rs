@@ -216,9 +216,13 @@ mod tests {
         }
     }
 
-    /// Two episodes, rows 0..=149 and 150..=299, observation = row index, with
-    /// an identity standardization: a row's inputs give its rows back.
-    fn two_episodes() -> (Dataset, Normalizer) {
+    /// Each split matches the rows its halves were built from, and a random
+    /// goal off the start's trajectory (earlier in its episode, or in the
+    /// other one) is backed up through the start's next row.
+    #[test]
+    fn transitive_rows_are_the_halves_of_their_split() {
+        // Two episodes, rows 0..=149 and 150..=299, observation = row index,
+        // an identity standardization: a row's inputs give its rows back.
         let rows = 300;
         let obs: Vec<f32> = (0..rows).map(|r| r as f32).collect();
         let mut terminals = vec![false; rows];
@@ -237,33 +241,16 @@ mod tests {
             mean: vec![0.0],
             std: vec![1.0],
         };
-        (d, norm)
-    }
-
-    /// Every kind of goal, a random share included.
-    const EVERY_GOAL: GoalMix = GoalMix {
-        cur: 0.1,
-        geom: 0.5,
-        traj: 0.4,
-        rand: 0.3,
-    };
-
-    /// Whether `j` is `i` or after it in `i`'s episode of [`two_episodes`].
-    fn on_its_trajectory(i: f32, j: f32) -> bool {
-        let final_row = if i < 150.0 { 149.0 } else { 299.0 };
-        (i..=final_row).contains(&j)
-    }
-
-    /// Each split matches the rows its halves were built from, and a random
-    /// goal off the start's trajectory (earlier in its episode, or in the
-    /// other one) is backed up through the start's next row.
-    #[test]
-    fn transitive_rows_are_the_halves_of_their_split() {
-        let (d, norm) = two_episodes();
         let s = Sampler::new(&d, 0.97);
         let mut b = TransitiveBatch::default();
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-        b.sample(&s, &norm, EVERY_GOAL, 512, &mut rng);
+        let every_goal = GoalMix {
+            cur: 0.1,
+            geom: 0.5,
+            traj: 0.4,
+            rand: 0.3,
+        };
+        b.sample(&s, &norm, every_goal, 512, &mut rng);
         assert_eq!(b.main.len(), 512 * 3);
         let mut off_trajectory = 0;
         for (r, split) in b.splits.iter().enumerate() {
@@ -272,7 +259,8 @@ mod tests {
             let w = h1[1];
             assert_eq!((h1[0], h2[0], h2[1]), (i, w, j));
             assert_eq!(w - i, split.first as f32);
-            if on_its_trajectory(i, j) {
+            let final_row = if i < 150.0 { 149.0 } else { 299.0 };
+            if (i..=final_row).contains(&j) {
                 assert_eq!(j - w, split.second as f32);
                 if j - i >= 2.0 {
                     assert!(split.first >= 1 && split.second >= 1, "row {r}: {split:?}");
