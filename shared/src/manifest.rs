@@ -200,6 +200,9 @@ pub enum CriticKind {
     Iql,
     /// Transitive RL; output is the logit of Q = gamma^distance.
     Transitive,
+    /// A Q distilled from a quasimetric distance learned by QRL; output is
+    /// the logit of Q = gamma^distance, as for [`CriticKind::Transitive`].
+    Quasimetric,
 }
 
 /// The critic ensemble: `ensemble` networks of the same shape, aggregated by min.

@@ -14,14 +14,17 @@
 //! - `mrn`: one MLP embedding each state alone, and d the metric residual
 //!   distance between the embeddings of s and g (a Euclidean part plus
 //!   max_k relu(x_k - y_k)): a quasimetric whatever the weights, so the
-//!   triangle inequality holds by construction.
+//!   triangle inequality holds by construction;
+//! - `qrl`: the `mrn` head trained by QRL's objective instead of TRL's
+//!   (random pairs pushed apart, every transition held to one step), as
+//!   dpx's quasimetric critic trains its teacher.
 //!
 //! Then, for every free cell as the goal, it rates every free cell's centre
 //! and counts *traps*: cells other than the goal from which no open
 //! neighbour is rated closer, where greedy descent stops. It also prints
 //! the task-4 map (goal (6,1)).
 //!
-//!   cargo run --release --example quasimetric_probe -- DATA.npz mrn 20000 0
+//!   cargo run --release --example quasimetric_probe -- DATA.npz mlp|mrn|qrl 20000 0
 //!
 //! (arguments: dataset, head, steps, seed; one thread, batch 256.)
 
@@ -55,6 +58,8 @@ const STEPS_PER_UNIT: f32 = 50.0;
 enum HeadKind {
     Mlp,
     Mrn,
+    /// The `mrn` head trained by QRL's objective instead of TRL's.
+    Qrl,
 }
 
 /// V's network and how its output becomes log gamma^d.
@@ -67,7 +72,7 @@ impl Head {
     fn new(kind: HeadKind, od: usize, rng: &mut impl rand::Rng, dev: &Device) -> Result<Self> {
         let spec = match kind {
             HeadKind::Mlp => NetSpec::new(2 * od, &[WIDTH; 3], 1),
-            HeadKind::Mrn => NetSpec::new(od, &[WIDTH; 3], EMBED),
+            HeadKind::Mrn | HeadKind::Qrl => NetSpec::new(od, &[WIDTH; 3], EMBED),
         }
         .map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(Self {
@@ -92,16 +97,19 @@ impl Head {
                 let x = self.net.forward(pairs)?.squeeze(1)?;
                 softplus(&x.neg()?)?.neg()?
             }
-            HeadKind::Mrn => {
-                let s = self.net.forward(&pairs.narrow(1, 0, od)?)?;
-                let g = self.net.forward(&pairs.narrow(1, od, od)?)?;
-                let diff = (s - g)?;
-                let half = EMBED / 2;
-                let sym = (diff.narrow(1, 0, half)?.sqr()?.sum(D::Minus1)? + 1e-8)?.sqrt()?;
-                let asym = diff.narrow(1, half, half)?.relu()?.max(D::Minus1)?;
-                ((sym + asym)? * (STEPS_PER_UNIT as f64 * ln_gamma))?
-            }
+            HeadKind::Mrn | HeadKind::Qrl => (self.steps(pairs, od)? * ln_gamma)?,
         })
+    }
+
+    /// The quasimetric heads' distance in steps for `[rows, 2 od]` pairs.
+    fn steps(&self, pairs: &Tensor, od: usize) -> Result<Tensor> {
+        let s = self.net.forward(&pairs.narrow(1, 0, od)?)?;
+        let g = self.net.forward(&pairs.narrow(1, od, od)?)?;
+        let diff = (s - g)?;
+        let half = EMBED / 2;
+        let sym = (diff.narrow(1, 0, half)?.sqr()?.sum(D::Minus1)? + 1e-8)?.sqrt()?;
+        let asym = diff.narrow(1, half, half)?.relu()?.max(D::Minus1)?;
+        Ok(((sym + asym)? * STEPS_PER_UNIT as f64)?)
     }
 }
 
@@ -119,12 +127,13 @@ fn pairs(rows: &[f32], width: usize, od: usize, dev: &Device) -> Result<Tensor> 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [data, head, steps, seed] = &args[..] else {
-        bail!("usage: quasimetric_probe DATA.npz mlp|mrn STEPS SEED");
+        bail!("usage: quasimetric_probe DATA.npz mlp|mrn|qrl STEPS SEED");
     };
     let kind = match head.as_str() {
         "mlp" => HeadKind::Mlp,
         "mrn" => HeadKind::Mrn,
-        other => bail!("head is mlp or mrn, not {other}"),
+        "qrl" => HeadKind::Qrl,
+        other => bail!("head is mlp, mrn or qrl, not {other}"),
     };
     dpx_trainer::single_threaded_math();
     let steps: usize = steps.parse().context("steps")?;
@@ -143,6 +152,23 @@ fn main() -> Result<()> {
         rand: 0.0,
     };
     let online = Head::new(kind, od, &mut rng, &dev)?;
+    if let Ok(file) = std::env::var("TEACHER") {
+        let bytes = std::fs::read(file)?;
+        let flat: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        let spec = NetSpec::new(od, &[WIDTH; 3], EMBED).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let h = Head {
+            kind: HeadKind::Qrl,
+            net: Mlp::from_flat(spec, &flat, &dev)?,
+        };
+        return report(&h, &norm, od, &dev);
+    }
+    if kind == HeadKind::Qrl {
+        train_qrl(&online, &data, &norm, steps, &mut rng, &dev)?;
+        return report(&online, &norm, od, &dev);
+    }
     let target = online.duplicate(&dev)?;
     let mut opt = AdamW::new(
         online.net.vars(),
@@ -190,6 +216,68 @@ fn main() -> Result<()> {
         }
     }
     report(&online, &norm, od, &dev)
+}
+
+/// QRL's objective (Wang et al. 2023, as OGBench runs it): push the
+/// distance to random goals up, saturating past about 500 steps, subject to
+/// every transition's distance staying within one step, the constraint held
+/// by a Lagrange multiplier. A quasimetric so trained tends to the
+/// shortest-path distance: the push lifts each state as far as the
+/// triangle inequality through its next states allows.
+fn train_qrl(
+    head: &Head,
+    data: &Dataset,
+    norm: &Normalizer,
+    steps: usize,
+    rng: &mut impl rand::Rng,
+    dev: &Device,
+) -> Result<()> {
+    /// Mean squared step-constraint violation the multiplier holds.
+    const EPS: f64 = 0.05;
+    let od = data.obs_dim;
+    let sampler = Sampler::new(data, GAMMA as f64);
+    let log_lam = candle_core::Var::zeros(1, candle_core::DType::F32, dev)?;
+    let mut vars = head.net.vars();
+    vars.push(log_lam.clone());
+    let mut opt = AdamW::new(
+        vars,
+        ParamsAdamW {
+            lr: 3e-4,
+            weight_decay: 0.0,
+            ..Default::default()
+        },
+    )?;
+    let (mut near, mut far) = (Vec::new(), Vec::new());
+    let start = std::time::Instant::now();
+    for step in 1..=steps {
+        near.clear();
+        far.clear();
+        for _ in 0..BATCH {
+            let i = sampler.start(rng);
+            norm.push(data.obs(i), &mut near);
+            norm.push(data.obs(i + 1), &mut near);
+            norm.push(data.obs(i), &mut far);
+            norm.push(data.obs(sampler.start(rng)), &mut far);
+        }
+        let d_pos = head.steps(&Tensor::from_slice(&near, (BATCH, 2 * od), dev)?, od)?;
+        let d_neg = head.steps(&Tensor::from_slice(&far, (BATCH, 2 * od), dev)?, od)?;
+        let push = (softplus(&(5.0 - (d_neg / 100.0)?)?)? * 100.0)?.mean_all()?;
+        let violation = (d_pos - 1.0)?.relu()?.sqr()?.mean_all()?;
+        let lam = log_lam.as_tensor().exp()?.squeeze(0)?;
+        let loss =
+            ((&push + (&violation * lam.detach())?)? + (&lam * (EPS - violation.detach())?)?)?;
+        opt.backward_step(&loss)?;
+        if step % 2000 == 0 || step == steps {
+            eprintln!(
+                "step {step}: push {:.3}, violation {:.4}, lambda {:.3}, {:.0} s",
+                push.to_scalar::<f32>()?,
+                violation.to_scalar::<f32>()?,
+                lam.to_scalar::<f32>()?,
+                start.elapsed().as_secs_f64()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Traps over every goal cell, and the task-4 map.

@@ -196,6 +196,89 @@ impl IqlBatch {
     }
 }
 
+/// Quasimetric critic: QRL's states for the teacher, and the student's rows
+/// with what the teacher needs for their targets. Teacher and student share
+/// each row's start `i`.
+#[derive(Default)]
+pub struct QuasimetricBatch {
+    /// `[3 rows][obs]`: every start `s_i`, then every `s_i+1`, then a
+    /// random dataset state per row.
+    pub teacher: Vec<f32>,
+    /// `[rows][2 obs + act]`: `(s_i, g, a_i)`, `g` under the goal mixture.
+    pub student: Vec<f32>,
+    /// `[2 rows][obs]`: every row's state `s_i+k` ahead on its trajectory,
+    /// then every `g`: the teacher's distance from one to the other gives
+    /// the student's target.
+    pub ahead_and_goal: Vec<f32>,
+    /// Per row, how its target is made.
+    pub ahead: Vec<Ahead>,
+    /// Per row: start, random state, goal.
+    rows: Vec<[usize; 3]>,
+}
+
+/// How far a student row's target follows its trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ahead {
+    /// Steps `k` from `s_i` to the state ahead.
+    pub steps: u32,
+    /// Whether the trajectory reaches the goal within those steps (then the
+    /// target is `gamma^steps` and the teacher is not read).
+    pub reached: bool,
+}
+
+impl QuasimetricBatch {
+    /// `rows` starts, each with a random state and a goal under `mix`; each
+    /// target follows the start's trajectory `lookahead` steps (less where
+    /// its episode ends or it meets the goal first).
+    pub fn sample(
+        &mut self,
+        s: &Sampler,
+        norm: &Normalizer,
+        mix: GoalMix,
+        lookahead: usize,
+        rows: usize,
+        rng: &mut impl rand::Rng,
+    ) {
+        let d = s.data;
+        self.rows.clear();
+        self.rows.extend((0..rows).map(|_| {
+            let i = s.start(rng);
+            [i, s.start(rng), s.goal(i, mix, rng)]
+        }));
+        self.teacher.clear();
+        self.student.clear();
+        self.ahead_and_goal.clear();
+        self.ahead.clear();
+        let blocks: [fn(&[usize; 3]) -> usize; 3] = [|r| r[0], |r| r[0] + 1, |r| r[1]];
+        for block in blocks {
+            for r in &self.rows {
+                norm.push(d.obs(block(r)), &mut self.teacher);
+            }
+        }
+        for &[i, _, g] in &self.rows {
+            push_row(norm, &mut self.student, d.obs(i), d.obs(g), d.action(i));
+            // A valid start has a next row, so at least one step is taken.
+            let end = (i + lookahead.max(1)).min(d.final_index[i].max(i + 1));
+            let ahead = if (i..=end).contains(&g) {
+                Ahead {
+                    steps: (g - i) as u32,
+                    reached: true,
+                }
+            } else {
+                Ahead {
+                    steps: (end - i) as u32,
+                    reached: false,
+                }
+            };
+            norm.push(d.obs(i + ahead.steps as usize), &mut self.ahead_and_goal);
+            self.ahead.push(ahead);
+        }
+        for &[_, _, g] in &self.rows {
+            norm.push(d.obs(g), &mut self.ahead_and_goal);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -216,13 +299,10 @@ mod tests {
         }
     }
 
-    /// Each split matches the rows its halves were built from, and a random
-    /// goal off the start's trajectory (earlier in its episode, or in the
-    /// other one) is backed up through the start's next row.
-    #[test]
-    fn transitive_rows_are_the_halves_of_their_split() {
-        // Two episodes, rows 0..=149 and 150..=299, observation = row index,
-        // an identity standardization: a row's inputs give its rows back.
+    /// Two episodes, rows 0..=149 and 150..=299, observation = row index,
+    /// action 0.5, and an identity standardization: a row's inputs give its
+    /// rows back.
+    fn two_episodes() -> (Dataset, Normalizer) {
         let rows = 300;
         let obs: Vec<f32> = (0..rows).map(|r| r as f32).collect();
         let mut terminals = vec![false; rows];
@@ -241,6 +321,15 @@ mod tests {
             mean: vec![0.0],
             std: vec![1.0],
         };
+        (d, norm)
+    }
+
+    /// Each split matches the rows its halves were built from, and a random
+    /// goal off the start's trajectory (earlier in its episode, or in the
+    /// other one) is backed up through the start's next row.
+    #[test]
+    fn transitive_rows_are_the_halves_of_their_split() {
+        let (d, norm) = two_episodes();
         let s = Sampler::new(&d, 0.97);
         let mut b = TransitiveBatch::default();
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
@@ -272,5 +361,63 @@ mod tests {
         }
         // About the random share (0.3 of 1.3) lands off the trajectory.
         assert!((60..=180).contains(&off_trajectory), "{off_trajectory}");
+    }
+
+    /// The teacher's three blocks are each row's start, its next row and a
+    /// random row; the student's row and the pair its target is read from
+    /// share that start, and the state ahead stops at the goal or the
+    /// episode's end.
+    #[test]
+    fn quasimetric_rows_share_their_start() {
+        let (d, norm) = two_episodes();
+        let s = Sampler::new(&d, 0.97);
+        let mut b = QuasimetricBatch::default();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let mix = GoalMix {
+            cur: 0.2,
+            geom: 0.4,
+            traj: 0.0,
+            rand: 0.4,
+        };
+        let (rows, lookahead) = (512, 10);
+        b.sample(&s, &norm, mix, lookahead, rows, &mut rng);
+        assert_eq!((b.teacher.len(), b.student.len()), (3 * rows, 3 * rows));
+        assert_eq!((b.ahead_and_goal.len(), b.ahead.len()), (2 * rows, rows));
+        let (mut reached, mut cut_short) = (0, 0);
+        for r in 0..rows {
+            let i = b.teacher[r];
+            assert!(i != 149.0 && i != 299.0, "row {r}: a final row has no next");
+            assert_eq!(b.teacher[rows + r], i + 1.0);
+            let (start, g, a) = (b.student[3 * r], b.student[3 * r + 1], b.student[3 * r + 2]);
+            assert_eq!((start, a), (i, 0.5));
+            let (
+                ahead,
+                Ahead {
+                    steps,
+                    reached: met,
+                },
+            ) = (b.ahead_and_goal[r], b.ahead[r]);
+            assert_eq!((ahead, b.ahead_and_goal[rows + r]), (i + steps as f32, g));
+            let final_row = if i < 150.0 { 149.0 } else { 299.0 };
+            if met {
+                assert_eq!(ahead, g, "row {r}: the goal met is where the data stops");
+                reached += 1;
+            } else {
+                assert!(
+                    !(i..=ahead).contains(&g),
+                    "row {r}: goal {g} passed on the way"
+                );
+                assert!(steps as usize == lookahead || ahead == final_row, "row {r}");
+                cut_short += (ahead == final_row && (steps as usize) < lookahead) as usize;
+            }
+        }
+        // The current goals (0.2) and the near geometric ones are met.
+        assert!(
+            (100..=300).contains(&reached),
+            "{reached} of {rows} goals met"
+        );
+        assert!(cut_short > 0, "no row near an episode's end");
+        let random = &b.teacher[2 * rows..];
+        assert!(random.iter().any(|&x| x < 150.0) && random.iter().any(|&x| x >= 150.0));
     }
 }
