@@ -200,8 +200,9 @@ pub enum CriticKind {
     Iql,
     /// Transitive RL; output is the logit of Q = gamma^distance.
     Transitive,
-    /// A Q distilled from a quasimetric distance learned by QRL; output is
-    /// the logit of Q = gamma^distance, as for [`CriticKind::Transitive`].
+    /// Transitive RL whose goals off the data's trajectories are backed up
+    /// through a quasimetric distance learned by QRL; output is the logit of
+    /// Q = gamma^distance, as for [`CriticKind::Transitive`].
     Quasimetric,
 }
 

@@ -48,11 +48,10 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 const GAMMA: f32 = 0.99;
 const BATCH: usize = 256;
 const WIDTH: usize = 256;
-/// Embedding size of the `mrn` head, split evenly into its two parts.
-const EMBED: usize = 64;
-/// Steps of distance per unit of the `mrn` embedding's distance, so that
-/// an embedding of LayerNorm scale spans hundreds of steps.
-const STEPS_PER_UNIT: f32 = 50.0;
+// The quasimetric heads' embedding size and distance scale are the
+// quasimetric critic's teacher's.
+use dpx_trainer::train::loss::MRN_STEPS_PER_UNIT as STEPS_PER_UNIT;
+use dpx_trainer::train::qrl::EMBED;
 
 #[derive(Clone, Copy, PartialEq)]
 enum HeadKind {
@@ -152,19 +151,6 @@ fn main() -> Result<()> {
         rand: 0.0,
     };
     let online = Head::new(kind, od, &mut rng, &dev)?;
-    if let Ok(file) = std::env::var("TEACHER") {
-        let bytes = std::fs::read(file)?;
-        let flat: Vec<f32> = bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-            .collect();
-        let spec = NetSpec::new(od, &[WIDTH; 3], EMBED).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let h = Head {
-            kind: HeadKind::Qrl,
-            net: Mlp::from_flat(spec, &flat, &dev)?,
-        };
-        return report(&h, &norm, od, &dev);
-    }
     if kind == HeadKind::Qrl {
         train_qrl(&online, &data, &norm, steps, &mut rng, &dev)?;
         return report(&online, &norm, od, &dev);

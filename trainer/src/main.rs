@@ -197,10 +197,9 @@ enum Command {
         /// spread to match (1 = plain Glorot).
         #[arg(long, default_value_t = QUICK_CRITIC_FIRST_LAYER_SCALE)]
         critic_first_layer_scale: f64,
-        /// Transitive and quasimetric critics' loss (see `dpx train critic
-        /// --help`) [default: bce, log-distance for quasimetric].
-        #[arg(long, value_enum)]
-        critic_transitive_loss: Option<TransitiveLossArg>,
+        /// Transitive critic's loss (see `dpx train critic --help`).
+        #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
+        critic_transitive_loss: TransitiveLossArg,
         /// Candidates for random selection and reranking.
         #[arg(long, default_value_t = 16)]
         n: usize,
@@ -614,7 +613,8 @@ enum CriticArg {
     Iql,
     /// Q-learning, backed up through the frozen proposer's candidates.
     QLearning,
-    /// A Q distilled from a QRL quasimetric distance (walls kept apart).
+    /// Transitive RL whose random goals read a QRL quasimetric teacher
+    /// (keeps a wall's two sides apart).
     Quasimetric,
 }
 
@@ -644,7 +644,7 @@ enum TrainCmd {
         #[arg(long, value_enum, default_value_t = CriticArg::Transitive)]
         kind: CriticArg,
         /// Goal mixture: current,geometric,trajectory,random shares
-        /// (default: 0,1,0,0 for transitive, 0.2,0.5,0,0.3 for IQL and Q-learning, 0,0.5,0,0.5 for quasimetric).
+        /// (default: 0,1,0,0 for transitive, 0.2,0.5,0,0.3 for IQL and Q-learning, 0,0.8,0,0.2 for quasimetric).
         /// The transitive critic backs a random goal up one step, as no
         /// midpoint on the start's trajectory leads to it.
         #[arg(long, value_delimiter = ',')]
@@ -652,12 +652,11 @@ enum TrainCmd {
         /// Transitive critic: exponent lambda of the (1 / (1 + d))^lambda weight.
         #[arg(long)]
         distance_lambda: Option<f64>,
-        /// Transitive and quasimetric critics: what the fit to the target
-        /// measures. bce is TRL's; log-distance weighs every step of
-        /// distance the same, so far pairs are told apart as well as near
-        /// ones [default: bce, log-distance for quasimetric].
-        #[arg(long, value_enum)]
-        transitive_loss: Option<TransitiveLossArg>,
+        /// Transitive critic: what its fit to the target measures. bce is
+        /// TRL's; log-distance weighs every step of distance the same, so
+        /// far pairs are told apart as well as near ones.
+        #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
+        transitive_loss: TransitiveLossArg,
         /// Expectile (transitive: upward weight; IQL: V expectile).
         #[arg(long)]
         expectile: Option<f64>,
@@ -677,10 +676,6 @@ enum TrainCmd {
         /// target-critic row per training row; K' = 1 evaluates BC itself.
         #[arg(long, default_value_t = CriticConfig::BACKUP_CANDIDATES)]
         backup_candidates: usize,
-        /// Quasimetric: steps k the target follows the data before the
-        /// teacher's distance takes over, gamma^(k + d(s_i+k, g)).
-        #[arg(long, default_value_t = 1)]
-        lookahead: usize,
     },
 }
 
@@ -762,7 +757,6 @@ fn main() -> Result<()> {
             first_layer_scale,
             proposer,
             backup_candidates,
-            lookahead,
         }) => {
             let data = Dataset::load(&run.data)?;
             let src = DataSource::of(&run.data)?;
@@ -773,14 +767,11 @@ fn main() -> Result<()> {
                 })?;
             }
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
-            if let Some(loss) = transitive_loss {
-                ccfg.transitive_loss = loss.into();
-            }
+            ccfg.transitive_loss = transitive_loss.into();
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             ccfg.ensemble = ensemble;
             ccfg.first_layer_scale = first_layer_scale;
             ccfg.backup_candidates = backup_candidates;
-            ccfg.lookahead = lookahead;
             let proposer = match &proposer {
                 Some(path) => Some(Checkpoint::load(path)?),
                 None => None,
@@ -1117,9 +1108,7 @@ fn main() -> Result<()> {
                 anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len())
             })?;
             critic_config.first_layer_scale = critic_first_layer_scale;
-            if let Some(loss) = critic_transitive_loss {
-                critic_config.transitive_loss = loss.into();
-            }
+            critic_config.transitive_loss = critic_transitive_loss.into();
             let run = |steps, hidden: Vec<usize>| RunConfig {
                 steps,
                 batch: 256,

@@ -69,6 +69,20 @@ impl Split {
     pub const UNKNOWN: u32 = u32::MAX;
 }
 
+/// Where a transitive row whose goal is off the start's trajectory splits.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum OffTrajectory {
+    /// One step in, `w = i + 1`: the goal's side then reads the target
+    /// critic, which knows no more of that goal than the start's does.
+    #[default]
+    NextStep,
+    /// Anywhere later on the start's trajectory, `i < w <= final`: for a
+    /// goal side answered by a teacher that knows every pair of states
+    /// ([`super::qrl`]), so the data's own path, as far as it helps, comes
+    /// first.
+    AnyLater,
+}
+
 /// Transitive critic: `(s_i, g, a_i)` and the two halves through a midpoint.
 #[derive(Default)]
 pub struct TransitiveBatch {
@@ -78,6 +92,8 @@ pub struct TransitiveBatch {
     pub halves: Vec<f32>,
     /// Per row, the steps of each half.
     pub splits: Vec<Split>,
+    /// Where rows with a goal off the start's trajectory split.
+    pub off_trajectory: OffTrajectory,
 }
 
 impl TransitiveBatch {
@@ -85,10 +101,11 @@ impl TransitiveBatch {
     /// (`i <= j <= final`) splits at a midpoint `w` strictly between `i` and
     /// `j` when there is one (`j - i >= 2`); otherwise `w = i`, and both
     /// halves are exact (`gamma^0`, `gamma^(j - i)`). Any other goal (from
-    /// the mixture's random share) is backed up one step, `w = i + 1`: the
-    /// only path to it the data vouches for is the start's own next step,
-    /// so those rows ask that the value fall by a step along every
-    /// transition, for goals no trajectory reaches as well.
+    /// the mixture's random share) splits where [`Self::off_trajectory`]
+    /// says, by default one step in, `w = i + 1`: the only path to it the
+    /// data vouches for is the start's own next step, so those rows ask
+    /// that the value fall by a step along every transition, for goals no
+    /// trajectory reaches as well.
     pub fn sample(
         &mut self,
         s: &Sampler,
@@ -104,7 +121,7 @@ impl TransitiveBatch {
         for _ in 0..rows {
             let i = s.start(rng);
             let j = s.goal(i, mix, rng);
-            let (w, split) = split_at_midpoint(d, i, j, rng);
+            let (w, split) = split_at_midpoint(d, i, j, self.off_trajectory, rng);
             push_row(norm, &mut self.main, d.obs(i), d.obs(j), d.action(i));
             push_row(norm, &mut self.halves, d.obs(i), d.obs(w), d.action(i));
             push_row(norm, &mut self.halves, d.obs(w), d.obs(j), d.action(w));
@@ -114,9 +131,15 @@ impl TransitiveBatch {
 }
 
 /// Where the pair `(i, j)` splits: at a uniform midpoint strictly between
-/// them when `j` lies on `i`'s trajectory (`w = i` when `j - i < 2`),
-/// else one step in, `w = i + 1`, with the goal's side [`Split::UNKNOWN`].
-fn split_at_midpoint(d: &Dataset, i: usize, j: usize, rng: &mut impl rand::Rng) -> (usize, Split) {
+/// them when `j` lies on `i`'s trajectory (`w = i` when `j - i < 2`), else
+/// where `off` says, with the goal's side [`Split::UNKNOWN`].
+fn split_at_midpoint(
+    d: &Dataset,
+    i: usize,
+    j: usize,
+    off: OffTrajectory,
+    rng: &mut impl rand::Rng,
+) -> (usize, Split) {
     if on_trajectory(d, i, j) {
         let w = midpoint(i, j, rng);
         let split = Split {
@@ -125,11 +148,16 @@ fn split_at_midpoint(d: &Dataset, i: usize, j: usize, rng: &mut impl rand::Rng) 
         };
         (w, split)
     } else {
+        // A valid start has a next row.
+        let w = match off {
+            OffTrajectory::NextStep => i + 1,
+            OffTrajectory::AnyLater => rng.random_range(i + 1..=d.final_index[i].max(i + 1)),
+        };
         let split = Split {
-            first: 1,
+            first: (w - i) as u32,
             second: Split::UNKNOWN,
         };
-        (i + 1, split)
+        (w, split)
     }
 }
 
@@ -196,85 +224,34 @@ impl IqlBatch {
     }
 }
 
-/// Quasimetric critic: QRL's states for the teacher, and the student's rows
-/// with what the teacher needs for their targets. Teacher and student share
-/// each row's start `i`.
+/// QRL's teacher: per row a start `s_i`, its next state and a random state.
 #[derive(Default)]
-pub struct QuasimetricBatch {
-    /// `[3 rows][obs]`: every start `s_i`, then every `s_i+1`, then a
-    /// random dataset state per row.
-    pub teacher: Vec<f32>,
-    /// `[rows][2 obs + act]`: `(s_i, g, a_i)`, `g` under the goal mixture.
-    pub student: Vec<f32>,
-    /// `[2 rows][obs]`: every row's state `s_i+k` ahead on its trajectory,
-    /// then every `g`: the teacher's distance from one to the other gives
-    /// the student's target.
-    pub ahead_and_goal: Vec<f32>,
-    /// Per row, how its target is made.
-    pub ahead: Vec<Ahead>,
-    /// Per row: start, random state, goal.
-    rows: Vec<[usize; 3]>,
+pub struct QrlBatch {
+    /// `[3 rows][obs]`: every start, then every next state, then every
+    /// random state.
+    pub states: Vec<f32>,
+    /// Per row: start, random state.
+    rows: Vec<[usize; 2]>,
 }
 
-/// How far a student row's target follows its trajectory.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Ahead {
-    /// Steps `k` from `s_i` to the state ahead.
-    pub steps: u32,
-    /// Whether the trajectory reaches the goal within those steps (then the
-    /// target is `gamma^steps` and the teacher is not read).
-    pub reached: bool,
-}
-
-impl QuasimetricBatch {
-    /// `rows` starts, each with a random state and a goal under `mix`; each
-    /// target follows the start's trajectory `lookahead` steps (less where
-    /// its episode ends or it meets the goal first).
+impl QrlBatch {
+    /// `rows` starts with their next states and a random state each.
     pub fn sample(
         &mut self,
         s: &Sampler,
         norm: &Normalizer,
-        mix: GoalMix,
-        lookahead: usize,
         rows: usize,
         rng: &mut impl rand::Rng,
     ) {
-        let d = s.data;
         self.rows.clear();
-        self.rows.extend((0..rows).map(|_| {
-            let i = s.start(rng);
-            [i, s.start(rng), s.goal(i, mix, rng)]
-        }));
-        self.teacher.clear();
-        self.student.clear();
-        self.ahead_and_goal.clear();
-        self.ahead.clear();
-        let blocks: [fn(&[usize; 3]) -> usize; 3] = [|r| r[0], |r| r[0] + 1, |r| r[1]];
+        self.rows
+            .extend((0..rows).map(|_| [s.start(rng), s.start(rng)]));
+        self.states.clear();
+        let blocks: [fn(&[usize; 2]) -> usize; 3] = [|r| r[0], |r| r[0] + 1, |r| r[1]];
         for block in blocks {
             for r in &self.rows {
-                norm.push(d.obs(block(r)), &mut self.teacher);
+                norm.push(s.data.obs(block(r)), &mut self.states);
             }
-        }
-        for &[i, _, g] in &self.rows {
-            push_row(norm, &mut self.student, d.obs(i), d.obs(g), d.action(i));
-            // A valid start has a next row, so at least one step is taken.
-            let end = (i + lookahead.max(1)).min(d.final_index[i].max(i + 1));
-            let ahead = if (i..=end).contains(&g) {
-                Ahead {
-                    steps: (g - i) as u32,
-                    reached: true,
-                }
-            } else {
-                Ahead {
-                    steps: (end - i) as u32,
-                    reached: false,
-                }
-            };
-            norm.push(d.obs(i + ahead.steps as usize), &mut self.ahead_and_goal);
-            self.ahead.push(ahead);
-        }
-        for &[_, _, g] in &self.rows {
-            norm.push(d.obs(g), &mut self.ahead_and_goal);
         }
     }
 }
@@ -363,61 +340,62 @@ mod tests {
         assert!((60..=180).contains(&off_trajectory), "{off_trajectory}");
     }
 
-    /// The teacher's three blocks are each row's start, its next row and a
-    /// random row; the student's row and the pair its target is read from
-    /// share that start, and the state ahead stops at the goal or the
-    /// episode's end.
+    /// With a teacher for the goal's side, a goal off the start's trajectory
+    /// splits anywhere later on that trajectory.
     #[test]
-    fn quasimetric_rows_share_their_start() {
+    fn off_trajectory_goals_can_split_anywhere_later() {
         let (d, norm) = two_episodes();
         let s = Sampler::new(&d, 0.97);
-        let mut b = QuasimetricBatch::default();
-        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-        let mix = GoalMix {
-            cur: 0.2,
-            geom: 0.4,
-            traj: 0.0,
-            rand: 0.4,
+        let mut b = TransitiveBatch {
+            off_trajectory: OffTrajectory::AnyLater,
+            ..TransitiveBatch::default()
         };
-        let (rows, lookahead) = (512, 10);
-        b.sample(&s, &norm, mix, lookahead, rows, &mut rng);
-        assert_eq!((b.teacher.len(), b.student.len()), (3 * rows, 3 * rows));
-        assert_eq!((b.ahead_and_goal.len(), b.ahead.len()), (2 * rows, rows));
-        let (mut reached, mut cut_short) = (0, 0);
-        for r in 0..rows {
-            let i = b.teacher[r];
-            assert!(i != 149.0 && i != 299.0, "row {r}: a final row has no next");
-            assert_eq!(b.teacher[rows + r], i + 1.0);
-            let (start, g, a) = (b.student[3 * r], b.student[3 * r + 1], b.student[3 * r + 2]);
-            assert_eq!((start, a), (i, 0.5));
-            let (
-                ahead,
-                Ahead {
-                    steps,
-                    reached: met,
-                },
-            ) = (b.ahead_and_goal[r], b.ahead[r]);
-            assert_eq!((ahead, b.ahead_and_goal[rows + r]), (i + steps as f32, g));
+        let mut rng = rand::rngs::StdRng::seed_from_u64(6);
+        let random_goals = GoalMix {
+            cur: 0.0,
+            geom: 0.0,
+            traj: 0.0,
+            rand: 1.0,
+        };
+        b.sample(&s, &norm, random_goals, 512, &mut rng);
+        let mut longest = 0;
+        for (r, split) in b.splits.iter().enumerate() {
+            let (i, j) = (b.main[3 * r], b.main[3 * r + 1]);
+            let w = b.halves[6 * r + 1];
             let final_row = if i < 150.0 { 149.0 } else { 299.0 };
-            if met {
-                assert_eq!(ahead, g, "row {r}: the goal met is where the data stops");
-                reached += 1;
-            } else {
-                assert!(
-                    !(i..=ahead).contains(&g),
-                    "row {r}: goal {g} passed on the way"
-                );
-                assert!(steps as usize == lookahead || ahead == final_row, "row {r}");
-                cut_short += (ahead == final_row && (steps as usize) < lookahead) as usize;
+            if (i..=final_row).contains(&j) {
+                continue; // a random goal that happens to lie ahead
             }
+            assert!(
+                i < w && w <= final_row,
+                "row {r}: midpoint {w} of start {i}"
+            );
+            assert_eq!(
+                (split.first, split.second),
+                ((w - i) as u32, Split::UNKNOWN)
+            );
+            longest = longest.max(split.first);
         }
-        // The current goals (0.2) and the near geometric ones are met.
-        assert!(
-            (100..=300).contains(&reached),
-            "{reached} of {rows} goals met"
-        );
-        assert!(cut_short > 0, "no row near an episode's end");
-        let random = &b.teacher[2 * rows..];
+        assert!(longest > 20, "midpoints stay near the start: {longest}");
+    }
+
+    /// QRL's three blocks: each row's start, its next row, a random row.
+    #[test]
+    fn qrl_rows_are_start_next_and_random() {
+        let (d, norm) = two_episodes();
+        let s = Sampler::new(&d, 0.97);
+        let mut b = QrlBatch::default();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let rows = 256;
+        b.sample(&s, &norm, rows, &mut rng);
+        assert_eq!(b.states.len(), 3 * rows);
+        for r in 0..rows {
+            let i = b.states[r];
+            assert!(i != 149.0 && i != 299.0, "row {r}: a final row has no next");
+            assert_eq!(b.states[rows + r], i + 1.0);
+        }
+        let random = &b.states[2 * rows..];
         assert!(random.iter().any(|&x| x < 150.0) && random.iter().any(|&x| x >= 150.0));
+        assert!((0..rows).any(|r| random[r] != b.states[r]));
     }
 }

@@ -11,20 +11,18 @@
 //!   toward r + gamma * mask * V(s', g), with rewards from goal indices;
 //! - *Q-learning*: Q toward r + gamma * mask * max over K' candidates a' of
 //!   the frozen proposer at s' of min Qbar(s', a', g) ([`super::backup`]);
-//! - *quasimetric*: a teacher learns a distance d(s, g) between states by
-//!   QRL, a metric residual network pushed apart on random pairs with every
-//!   transition held to one step ([`loss::qrl`]); the twin, the only part
-//!   exported, fits Q = gamma^(1 + d(s', g)) ([`loss::distill`]). The
-//!   teacher's triangle inequality keeps a wall's two sides apart where a
-//!   smooth critic blurs them (README: "Critic settings").
+//! - *quasimetric*: the transitive critic, with a random goal off the
+//!   start's trajectory backed up through a QRL teacher's distance,
+//!   gamma * gamma^d(s_i+1, g) ([`super::qrl`]), instead of through its own
+//!   target network; the teacher is not exported.
 //!
-//! Each keeps a twin ensemble; the bootstrapped ones (all but the
-//! quasimetric) read Polyak-averaged targets.
+//! Each keeps a twin ensemble with Polyak-averaged targets.
 
 use super::backup::{CandidateBank, QBatch, BANK_BATCHES, REUSE};
-use super::batch::{IqlBatch, QuasimetricBatch, TransitiveBatch};
+use super::batch::{IqlBatch, OffTrajectory, TransitiveBatch};
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
 use super::loss::{self, TransitiveLoss, TransitiveWeights};
+use super::qrl::Teacher;
 use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
 use crate::data::sampler::{GoalMix, Sampler};
 use crate::data::Dataset;
@@ -64,12 +62,6 @@ pub struct CriticConfig {
     /// Q-learning: Euler steps K of those candidates (the bundle's K).
     #[serde(default = "CriticConfig::flow_steps")]
     pub flow_steps: usize,
-    /// Quasimetric: steps k its target follows the data before the
-    /// teacher's distance takes over, `gamma^(k + d(s_i+k, g))`. One step
-    /// tells actions apart by a single step of distance; more carry the
-    /// intention of the data's action, as TRL's in-trajectory targets do.
-    #[serde(default = "CriticConfig::one_step")]
-    pub lookahead: usize,
 }
 
 impl CriticConfig {
@@ -92,10 +84,6 @@ impl CriticConfig {
         dpx_shared::DEFAULT_FLOW_STEPS as usize
     }
 
-    fn one_step() -> usize {
-        1
-    }
-
     /// Defaults from the method's description for `kind`.
     pub fn default_for(kind: CriticKind) -> Self {
         let v = GoalMix::VALUE;
@@ -110,22 +98,13 @@ impl CriticConfig {
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
-                lookahead: 1,
             },
-            // The student fits a teacher, not its own bootstrap: every step
-            // of distance weighs the same, and half its goals are random so
-            // that it learns the teacher's field away from the data's paths.
+            // The transitive critic's, with a share of random goals: the
+            // ones the teacher answers.
             CriticKind::Quasimetric => Self {
                 kind,
-                ensemble: 2,
-                expectile: 0.5,
-                distance_lambda: 0.0,
-                transitive_loss: TransitiveLoss::LogDistance,
-                goals: [0.0, 0.5, 0.0, 0.5],
-                first_layer_scale: Self::GLOROT_FIRST_LAYER,
-                backup_candidates: Self::BACKUP_CANDIDATES,
-                flow_steps: Self::flow_steps(),
-                lookahead: 1,
+                goals: [0.0, 0.8, 0.0, 0.2],
+                ..Self::default_for(CriticKind::Transitive)
             },
             _ => Self {
                 kind,
@@ -137,7 +116,6 @@ impl CriticConfig {
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
-                lookahead: 1,
             },
         }
     }
@@ -169,7 +147,7 @@ struct ProposerOrigin<'a> {
 }
 
 /// Named values of one step, for the metrics log.
-pub type Metrics = heapless::Vec<(&'static str, f32), 4>;
+pub type Metrics = heapless::Vec<(&'static str, f32), 5>;
 
 /// What each critic kind keeps besides the twin and its targets.
 enum Extra<E> {
@@ -177,6 +155,8 @@ enum Extra<E> {
         batch: TransitiveBatch,
         /// Sigmoid of the targets' values of the halves, `[E][2 rows]`.
         halves_q: Vec<f32>,
+        /// The quasimetric critic's teacher.
+        teacher: Option<Teacher<E>>,
     },
     Iql {
         batch: IqlBatch,
@@ -192,27 +172,7 @@ enum Extra<E> {
         proposer: E,
         y: Vec<f32>,
     },
-    Quasimetric {
-        batch: QuasimetricBatch,
-        /// QRL's distance network: state to [`QRL_EMBED`] embedding.
-        teacher: E,
-        /// log of the constraint's Lagrange multiplier.
-        log_lambda: f32,
-        d_teacher: Vec<f32>,
-        y: Vec<f32>,
-    },
 }
-
-/// Embedding width of the quasimetric critic's teacher (half symmetric,
-/// half asymmetric).
-pub const QRL_EMBED: usize = 64;
-/// The mean squared one-step violation QRL's multiplier holds the teacher to.
-const QRL_EPS: f32 = 0.05;
-/// The multiplier's step in log space, each training step, towards holding
-/// the constraint: what Adam's step on it comes to while the violation
-/// keeps one side of `QRL_EPS` (QRL trains it with Adam at the critic's
-/// learning rate).
-const QRL_LAMBDA_STEP: f32 = 3e-4;
 
 /// One critic training run's state.
 pub struct CriticTrainer<'d, E> {
@@ -298,19 +258,22 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             CriticKind::Transitive => Extra::Transitive {
                 batch: TransitiveBatch::default(),
                 halves_q: Vec::new(),
+                teacher: None,
             },
-            CriticKind::Quasimetric => {
-                let tspec =
-                    NetSpec::new(od, &cfg.hidden, QRL_EMBED).map_err(|e| anyhow::anyhow!("{e}"))?;
-                let t0 = crate::nets::glorot(&tspec, &mut rng);
-                Extra::Quasimetric {
-                    batch: QuasimetricBatch::default(),
-                    teacher: E::build(&cfg.engine, &tspec, &[t0], Some(cfg.lr))?,
-                    log_lambda: 0.0,
-                    d_teacher: Vec::new(),
-                    y: Vec::new(),
-                }
-            }
+            CriticKind::Quasimetric => Extra::Transitive {
+                batch: TransitiveBatch {
+                    off_trajectory: OffTrajectory::AnyLater,
+                    ..TransitiveBatch::default()
+                },
+                halves_q: Vec::new(),
+                teacher: Some(Teacher::new(
+                    &cfg.engine,
+                    od,
+                    &cfg.hidden,
+                    cfg.lr,
+                    &mut rng,
+                )?),
+            },
         };
         Ok(Self {
             sampler: Sampler::new(data, cfg.gamma),
@@ -334,11 +297,23 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             let _ = m.push((k, v));
         };
         match &mut self.extra {
-            Extra::Transitive { batch, halves_q } => {
+            Extra::Transitive {
+                batch,
+                halves_q,
+                teacher,
+            } => {
                 batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
                 let tq = self.targets.forward(&batch.halves, 2 * b)?;
                 halves_q.clear();
                 halves_q.extend(tq.iter().map(|&x| dpx_mlp::sigmoid(x)));
+                if let Some(t) = teacher {
+                    let od = self.sampler.data.obs_dim;
+                    t.fill_off_trajectory(batch, od, gamma, halves_q)?;
+                    let (terms, lambda) = t.step(&self.sampler, &self.norm, b, &mut self.rng)?;
+                    put("push", terms.push);
+                    put("violation", terms.violation);
+                    put("lambda", lambda);
+                }
                 let logits = self.online.forward_train(&batch.main, b)?;
                 self.d.resize(logits.len(), 0.0);
                 let weights = TransitiveWeights {
@@ -422,34 +397,6 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                 put("loss", l);
                 put("q_mean", q_mean);
             }
-            Extra::Quasimetric {
-                batch,
-                teacher,
-                log_lambda,
-                d_teacher,
-                y,
-            } => {
-                let (mix, ahead) = (self.ccfg.mix(), self.ccfg.lookahead);
-                batch.sample(&self.sampler, &self.norm, mix, ahead, b, &mut self.rng);
-                let emb = teacher.forward(&batch.ahead_and_goal, 2 * b)?;
-                loss::distill_targets(emb, QRL_EMBED, &batch.ahead, gamma, y);
-                let emb = teacher.forward_train(&batch.teacher, 3 * b)?;
-                d_teacher.resize(emb.len(), 0.0);
-                let lambda = log_lambda.exp();
-                let terms = loss::qrl(emb, QRL_EMBED, lambda, d_teacher);
-                teacher.backward_step(d_teacher)?;
-                *log_lambda += QRL_LAMBDA_STEP * (terms.violation - QRL_EPS).signum();
-                let logits = self.online.forward_train(&batch.student, b)?;
-                self.d.resize(logits.len(), 0.0);
-                let l = loss::distill(logits, y, self.ccfg.transitive_loss, &mut self.d);
-                self.online.backward_step(&self.d)?;
-                put("loss", l);
-                put("push", terms.push);
-                put("violation", terms.violation);
-                put("lambda", lambda);
-                // Nothing reads the twin's targets: it fits the teacher.
-                return Ok(m);
-            }
         }
         self.targets.polyak_from(&self.online, self.cfg.tau)?;
         Ok(m)
@@ -458,14 +405,6 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
     /// The critic members as checkpoint entries.
     pub fn nets(&self) -> Result<Vec<NetParams>> {
         self.online.params()
-    }
-
-    /// TEMP: the quasimetric teacher's flat parameters.
-    pub fn teacher_params(&self) -> Result<Option<Vec<f32>>> {
-        Ok(match &self.extra {
-            Extra::Quasimetric { teacher, .. } => Some(teacher.params()?.remove(0).params),
-            _ => None,
-        })
     }
 
     /// The observation standardization it trains with.
@@ -575,10 +514,6 @@ fn run<E: Ensemble>(
             run.log(line)?;
         }
         if step % cfg.checkpoint_every == 0 || step == cfg.steps {
-            if let Some(p) = t.teacher_params()? {
-                let bytes: Vec<u8> = p.iter().flat_map(|x| x.to_le_bytes()).collect();
-                std::fs::write(dir.join(format!("teacher-{step}.f32")), bytes)?;
-            }
             let ckpt = Checkpoint::new(role, step, t.nets()?, t.normalizer(), source, cfg);
             run.checkpoint(&ckpt, step == cfg.steps)?;
         }

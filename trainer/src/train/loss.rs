@@ -4,7 +4,7 @@
 //! `d` (same layout as the outputs) and returns the loss. The gradient tests
 //! in this module compare them with candle's autograd on the same formulas.
 
-use super::batch::{Ahead, Split};
+use super::batch::Split;
 use dpx_mlp::sigmoid;
 use serde::{Deserialize, Serialize};
 
@@ -47,25 +47,6 @@ pub enum TransitiveLoss {
     /// `(log sigmoid(logit) - log target)^2`, that is `(log gamma)^2 (d -
     /// d_target)^2`: every step of distance weighs the same, near or far.
     LogDistance,
-}
-
-impl TransitiveLoss {
-    /// The loss of `sigmoid(x)` against the target `y` in `(0, 1]`, and its
-    /// derivative in `x`.
-    pub fn fit(self, x: f32, y: f32) -> (f32, f32) {
-        match self {
-            // Stable form: max(x, 0) - x y + log(1 + exp(-|x|)).
-            Self::Bce => (
-                x.max(0.0) - x * y + (-x.abs()).exp().ln_1p(),
-                sigmoid(x) - y,
-            ),
-            Self::LogDistance => {
-                // log sigmoid(x) = -softplus(-x), stable for any x.
-                let e = -((-x).max(0.0) + (-x.abs()).exp().ln_1p()) - y.ln();
-                (e * e, 2.0 * e * (1.0 - sigmoid(x)))
-            }
-        }
-    }
 }
 
 /// The transitive critic's settings.
@@ -114,7 +95,15 @@ pub fn transitive(
                 1.0 - w.expectile
             };
             let weight = up * (1.0 / (1.0 + dist)).powf(w.distance_lambda);
-            let (l, dl) = w.loss.fit(x, y);
+            let (l, dl) = match w.loss {
+                // Stable form: max(x, 0) - x y + log(1 + exp(-|x|)).
+                TransitiveLoss::Bce => (x.max(0.0) - x * y + (-x.abs()).exp().ln_1p(), q - y),
+                TransitiveLoss::LogDistance => {
+                    // log sigmoid(x) = -softplus(-x), stable for any x.
+                    let e = -((-x).max(0.0) + (-x.abs()).exp().ln_1p()) - y.ln();
+                    (e * e, 2.0 * e * (1.0 - q))
+                }
+            };
             loss += weight * l * scale;
             *d = weight * dl * scale;
             q_sum += q;
@@ -211,42 +200,6 @@ pub fn qrl(emb: &[f32], dim: usize, lambda: f32, d: &mut [f32]) -> QrlTerms {
         add_mrn_gradient(row(r), row(2 * rows + r), -sigmoid(z) * scale, ds, dg);
     }
     QrlTerms { push, violation }
-}
-
-/// The quasimetric critic's targets: for row `r`, `gamma^(k + d(s_i+k,
-/// g))` from the teacher's `[2 rows][dim]` embeddings of every state ahead
-/// then every goal (`k` steps along the data, then the teacher's distance),
-/// or `gamma^k` where the data reaches the goal in those `k` steps.
-pub fn distill_targets(emb: &[f32], dim: usize, ahead: &[Ahead], gamma: f32, y: &mut Vec<f32>) {
-    let rows = ahead.len();
-    let row = |r: usize| &emb[r * dim..(r + 1) * dim];
-    y.clear();
-    y.extend(ahead.iter().enumerate().map(|(r, a)| {
-        let rest = if a.reached {
-            0.0
-        } else {
-            mrn_distance(row(r), row(rows + r))
-        };
-        gamma.powf(a.steps as f32 + rest).clamp(1e-6, 1.0)
-    }));
-}
-
-/// The quasimetric critic's student: `loss`'s fit of each member's
-/// `sigmoid(logits[e][r])` to `y[r]`, the mean over rows, summed over members.
-pub fn distill(logits: &[f32], y: &[f32], loss: TransitiveLoss, d: &mut [f32]) -> f32 {
-    let scale = 1.0 / y.len() as f32;
-    let mut total = 0.0;
-    for (x, d) in logits
-        .chunks_exact(y.len())
-        .zip(d.chunks_exact_mut(y.len()))
-    {
-        for ((d, &x), &y) in d.iter_mut().zip(x).zip(y) {
-            let (l, dl) = loss.fit(x, y);
-            total += l * scale;
-            *d = dl * scale;
-        }
-    }
-    total
 }
 
 /// IQL's value loss: `mean(|tau - 1(diff < 0)| diff^2)`, `diff = qmin - v`.
@@ -635,53 +588,6 @@ mod tests {
         let (x, y) = ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0]);
         assert!((mrn_distance(&x, &y) - MRN_STEPS_PER_UNIT).abs() < 1e-2);
         assert!(mrn_distance(&y, &x) < 1e-2);
-    }
-
-    #[test]
-    fn distill_targets_step_once_then_read_the_teacher() {
-        let g = 0.99f32;
-        // Two rows, dim 2 (one symmetric, one asymmetric coordinate):
-        // s'_0 -> g_0 is 1 / S units apart symmetrically (one step), row 1's
-        // goal is its start.
-        let unit = 1.0 / MRN_STEPS_PER_UNIT;
-        let emb = [0.0, 0.0, 5.0, 5.0, unit, 0.0, 7.0, -3.0];
-        let mut y = Vec::new();
-        let ahead = |steps, reached| Ahead { steps, reached };
-        distill_targets(&emb, 2, &[ahead(1, false), ahead(0, true)], g, &mut y);
-        assert!((y[0] - g * g).abs() < 1e-5, "{}", y[0]);
-        assert_eq!(y[1], 1.0);
-        // Three steps along the data, then the teacher's one step; or the
-        // goal met after four steps, whatever the teacher says.
-        distill_targets(&emb, 2, &[ahead(3, false), ahead(4, true)], g, &mut y);
-        assert!((y[0] - g.powi(4)).abs() < 1e-5, "{}", y[0]);
-        assert!((y[1] - g.powi(4)).abs() < 1e-6, "{}", y[1]);
-    }
-
-    #[test]
-    fn distill_gradients_match_candle() {
-        for loss in [TransitiveLoss::Bce, TransitiveLoss::LogDistance] {
-            let mut case = Case::new(6, 1, 2, 16);
-            let y = case.uniform(case.rows, 0.05, 1.0);
-            let fused = case.fused(|logits, d| distill(logits, &y, loss, d));
-            let t = Tensor::from_slice(&y, case.rows, &Device::Cpu).unwrap();
-            let candle = case.candle(|outs| {
-                let mut total = Tensor::zeros((), candle_core::DType::F32, &Device::Cpu)?;
-                for out in outs {
-                    let logit = out.flatten_all()?;
-                    let per_row = match loss {
-                        TransitiveLoss::Bce => {
-                            ((logit.relu()? - (&logit * &t)?)? + softplus(&logit.abs()?.neg()?)?)?
-                        }
-                        TransitiveLoss::LogDistance => {
-                            (softplus(&logit.neg()?)?.neg()? - t.log()?)?.sqr()?
-                        }
-                    };
-                    total = (total + per_row.mean_all()?)?;
-                }
-                Ok(total)
-            });
-            assert_same(&format!("distill {loss:?}"), &case.spec, fused, candle);
-        }
     }
 
     #[test]
