@@ -200,10 +200,6 @@ pub enum CriticKind {
     Iql,
     /// Transitive RL; output is the logit of Q = gamma^distance.
     Transitive,
-    /// Transitive RL whose goals off the data's trajectories are backed up
-    /// through a quasimetric distance learned by QRL; output is the logit of
-    /// Q = gamma^distance, as for [`CriticKind::Transitive`].
-    Quasimetric,
 }
 
 /// The critic ensemble: `ensemble` networks of the same shape, aggregated by min.

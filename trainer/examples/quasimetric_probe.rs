@@ -16,8 +16,8 @@
 //!   max_k relu(x_k - y_k)): a quasimetric whatever the weights, so the
 //!   triangle inequality holds by construction;
 //! - `qrl`: the `mrn` head trained by QRL's objective instead of TRL's
-//!   (random pairs pushed apart, every transition held to one step), as
-//!   dpx's quasimetric critic trains its teacher.
+//!   (Wang et al. 2023: random pairs pushed apart, every transition held
+//!   to one step).
 //!
 //! Then, for every free cell as the goal, it rates every free cell's centre
 //! and counts *traps*: cells other than the goal from which no open
@@ -48,10 +48,11 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 const GAMMA: f32 = 0.99;
 const BATCH: usize = 256;
 const WIDTH: usize = 256;
-// The quasimetric heads' embedding size and distance scale are the
-// quasimetric critic's teacher's.
-use dpx_trainer::train::loss::MRN_STEPS_PER_UNIT as STEPS_PER_UNIT;
-use dpx_trainer::train::qrl::EMBED;
+/// Embedding size of the quasimetric heads, split evenly into its two parts.
+const EMBED: usize = 64;
+/// Steps of distance per unit of the quasimetric heads' embedding distance,
+/// so that an embedding of LayerNorm scale spans hundreds of steps.
+const STEPS_PER_UNIT: f32 = 50.0;
 
 #[derive(Clone, Copy, PartialEq)]
 enum HeadKind {

@@ -176,7 +176,6 @@ fn critic_name(kind: CriticKind) -> &'static str {
         CriticKind::Transitive => "transitive",
         CriticKind::Iql => "iql",
         CriticKind::QLearning => "q-learning",
-        CriticKind::Quasimetric => "quasimetric",
     }
 }
 
@@ -187,7 +186,6 @@ pub fn steps_of(specs: &[String], kind: CriticKind) -> Result<u64> {
         CriticKind::Transitive,
         CriticKind::Iql,
         CriticKind::QLearning,
-        CriticKind::Quasimetric,
     ];
     let mut steps = None;
     for spec in specs {

@@ -613,9 +613,6 @@ enum CriticArg {
     Iql,
     /// Q-learning, backed up through the frozen proposer's candidates.
     QLearning,
-    /// Transitive RL whose random goals read a QRL quasimetric teacher
-    /// (keeps a wall's two sides apart).
-    Quasimetric,
 }
 
 impl From<CriticArg> for CriticKind {
@@ -624,7 +621,6 @@ impl From<CriticArg> for CriticKind {
             CriticArg::Transitive => CriticKind::Transitive,
             CriticArg::Iql => CriticKind::Iql,
             CriticArg::QLearning => CriticKind::QLearning,
-            CriticArg::Quasimetric => CriticKind::Quasimetric,
         }
     }
 }
@@ -644,7 +640,7 @@ enum TrainCmd {
         #[arg(long, value_enum, default_value_t = CriticArg::Transitive)]
         kind: CriticArg,
         /// Goal mixture: current,geometric,trajectory,random shares
-        /// (default: 0,1,0,0 for transitive, 0.2,0.5,0,0.3 for IQL and Q-learning, 0,0.8,0,0.2 for quasimetric).
+        /// (default: 0,1,0,0 for transitive, 0.2,0.5,0,0.3 for IQL and Q-learning).
         /// The transitive critic backs a random goal up one step, as no
         /// midpoint on the start's trajectory leads to it.
         #[arg(long, value_delimiter = ',')]

@@ -1,8 +1,8 @@
 //! Short training runs that must have learned something specific: toward a
 //! goal 25 steps ahead on its trajectory, the proposer heads where the maze's
-//! oracle heads, and the transitive, quasimetric and Q-learning critics (the
-//! last backed up through that proposer's candidates) rank the oracle's
-//! direction above the opposite one.
+//! oracle heads, and the transitive and Q-learning critics (the latter backed
+//! up through that proposer's candidates) rank the oracle's direction above
+//! the opposite one.
 
 use dpx_shared::{CriticKind, Selection};
 use dpx_trainer::data::Dataset;
@@ -51,9 +51,6 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         dir.path().join("c/checkpoint.postcard").exists()
             && dir.path().join("p/metrics.jsonl").exists()
     );
-    let qm = CriticConfig::default_for(CriticKind::Quasimetric);
-    let qm_critic =
-        train::critic::train(&data, &src, &cfg, &qm, None, &dir.path().join("qm"), None).unwrap();
     let q = CriticConfig::default_for(CriticKind::QLearning);
     let q_critic = train::critic::train(
         &data,
@@ -105,11 +102,7 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         cos > 0.2 && cos > 0.4 * data_cos,
         "the proposer does not follow the oracle: mean cosine {cos} (data {data_cos})"
     );
-    for (name, c) in [
-        ("transitive", &critic),
-        ("quasimetric", &qm_critic),
-        ("Q-learning", &q_critic),
-    ] {
+    for (name, c) in [("transitive", &critic), ("Q-learning", &q_critic)] {
         let pref = prefers_the_oracle(&m, CandleBackend::new(&proposer, c).unwrap(), &contexts);
         eprintln!(
             "the {name} critic prefers the oracle's direction in {:.1}%",

@@ -69,20 +69,6 @@ impl Split {
     pub const UNKNOWN: u32 = u32::MAX;
 }
 
-/// Where a transitive row whose goal is off the start's trajectory splits.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub enum OffTrajectory {
-    /// One step in, `w = i + 1`: the goal's side then reads the target
-    /// critic, which knows no more of that goal than the start's does.
-    #[default]
-    NextStep,
-    /// Anywhere later on the start's trajectory, `i < w <= final`: for a
-    /// goal side answered by a teacher that knows every pair of states
-    /// ([`super::qrl`]), so the data's own path, as far as it helps, comes
-    /// first.
-    AnyLater,
-}
-
 /// Transitive critic: `(s_i, g, a_i)` and the two halves through a midpoint.
 #[derive(Default)]
 pub struct TransitiveBatch {
@@ -92,8 +78,6 @@ pub struct TransitiveBatch {
     pub halves: Vec<f32>,
     /// Per row, the steps of each half.
     pub splits: Vec<Split>,
-    /// Where rows with a goal off the start's trajectory split.
-    pub off_trajectory: OffTrajectory,
 }
 
 impl TransitiveBatch {
@@ -101,11 +85,10 @@ impl TransitiveBatch {
     /// (`i <= j <= final`) splits at a midpoint `w` strictly between `i` and
     /// `j` when there is one (`j - i >= 2`); otherwise `w = i`, and both
     /// halves are exact (`gamma^0`, `gamma^(j - i)`). Any other goal (from
-    /// the mixture's random share) splits where [`Self::off_trajectory`]
-    /// says, by default one step in, `w = i + 1`: the only path to it the
-    /// data vouches for is the start's own next step, so those rows ask
-    /// that the value fall by a step along every transition, for goals no
-    /// trajectory reaches as well.
+    /// the mixture's random share) is backed up one step, `w = i + 1`: the
+    /// only path to it the data vouches for is the start's own next step,
+    /// so those rows ask that the value fall by a step along every
+    /// transition, for goals no trajectory reaches as well.
     pub fn sample(
         &mut self,
         s: &Sampler,
@@ -121,7 +104,7 @@ impl TransitiveBatch {
         for _ in 0..rows {
             let i = s.start(rng);
             let j = s.goal(i, mix, rng);
-            let (w, split) = split_at_midpoint(d, i, j, self.off_trajectory, rng);
+            let (w, split) = split_at_midpoint(d, i, j, rng);
             push_row(norm, &mut self.main, d.obs(i), d.obs(j), d.action(i));
             push_row(norm, &mut self.halves, d.obs(i), d.obs(w), d.action(i));
             push_row(norm, &mut self.halves, d.obs(w), d.obs(j), d.action(w));
@@ -131,15 +114,9 @@ impl TransitiveBatch {
 }
 
 /// Where the pair `(i, j)` splits: at a uniform midpoint strictly between
-/// them when `j` lies on `i`'s trajectory (`w = i` when `j - i < 2`), else
-/// where `off` says, with the goal's side [`Split::UNKNOWN`].
-fn split_at_midpoint(
-    d: &Dataset,
-    i: usize,
-    j: usize,
-    off: OffTrajectory,
-    rng: &mut impl rand::Rng,
-) -> (usize, Split) {
+/// them when `j` lies on `i`'s trajectory (`w = i` when `j - i < 2`),
+/// else one step in, `w = i + 1`, with the goal's side [`Split::UNKNOWN`].
+fn split_at_midpoint(d: &Dataset, i: usize, j: usize, rng: &mut impl rand::Rng) -> (usize, Split) {
     if on_trajectory(d, i, j) {
         let w = midpoint(i, j, rng);
         let split = Split {
@@ -148,16 +125,11 @@ fn split_at_midpoint(
         };
         (w, split)
     } else {
-        // A valid start has a next row.
-        let w = match off {
-            OffTrajectory::NextStep => i + 1,
-            OffTrajectory::AnyLater => rng.random_range(i + 1..=d.final_index[i].max(i + 1)),
-        };
         let split = Split {
-            first: (w - i) as u32,
+            first: 1,
             second: Split::UNKNOWN,
         };
-        (w, split)
+        (i + 1, split)
     }
 }
 
@@ -224,38 +196,6 @@ impl IqlBatch {
     }
 }
 
-/// QRL's teacher: per row a start `s_i`, its next state and a random state.
-#[derive(Default)]
-pub struct QrlBatch {
-    /// `[3 rows][obs]`: every start, then every next state, then every
-    /// random state.
-    pub states: Vec<f32>,
-    /// Per row: start, random state.
-    rows: Vec<[usize; 2]>,
-}
-
-impl QrlBatch {
-    /// `rows` starts with their next states and a random state each.
-    pub fn sample(
-        &mut self,
-        s: &Sampler,
-        norm: &Normalizer,
-        rows: usize,
-        rng: &mut impl rand::Rng,
-    ) {
-        self.rows.clear();
-        self.rows
-            .extend((0..rows).map(|_| [s.start(rng), s.start(rng)]));
-        self.states.clear();
-        let blocks: [fn(&[usize; 2]) -> usize; 3] = [|r| r[0], |r| r[0] + 1, |r| r[1]];
-        for block in blocks {
-            for r in &self.rows {
-                norm.push(s.data.obs(block(r)), &mut self.states);
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -276,10 +216,13 @@ mod tests {
         }
     }
 
-    /// Two episodes, rows 0..=149 and 150..=299, observation = row index,
-    /// action 0.5, and an identity standardization: a row's inputs give its
-    /// rows back.
-    fn two_episodes() -> (Dataset, Normalizer) {
+    /// Each split matches the rows its halves were built from, and a random
+    /// goal off the start's trajectory (earlier in its episode, or in the
+    /// other one) is backed up through the start's next row.
+    #[test]
+    fn transitive_rows_are_the_halves_of_their_split() {
+        // Two episodes, rows 0..=149 and 150..=299, observation = row index,
+        // an identity standardization: a row's inputs give its rows back.
         let rows = 300;
         let obs: Vec<f32> = (0..rows).map(|r| r as f32).collect();
         let mut terminals = vec![false; rows];
@@ -298,15 +241,6 @@ mod tests {
             mean: vec![0.0],
             std: vec![1.0],
         };
-        (d, norm)
-    }
-
-    /// Each split matches the rows its halves were built from, and a random
-    /// goal off the start's trajectory (earlier in its episode, or in the
-    /// other one) is backed up through the start's next row.
-    #[test]
-    fn transitive_rows_are_the_halves_of_their_split() {
-        let (d, norm) = two_episodes();
         let s = Sampler::new(&d, 0.97);
         let mut b = TransitiveBatch::default();
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
@@ -338,64 +272,5 @@ mod tests {
         }
         // About the random share (0.3 of 1.3) lands off the trajectory.
         assert!((60..=180).contains(&off_trajectory), "{off_trajectory}");
-    }
-
-    /// With a teacher for the goal's side, a goal off the start's trajectory
-    /// splits anywhere later on that trajectory.
-    #[test]
-    fn off_trajectory_goals_can_split_anywhere_later() {
-        let (d, norm) = two_episodes();
-        let s = Sampler::new(&d, 0.97);
-        let mut b = TransitiveBatch {
-            off_trajectory: OffTrajectory::AnyLater,
-            ..TransitiveBatch::default()
-        };
-        let mut rng = rand::rngs::StdRng::seed_from_u64(6);
-        let random_goals = GoalMix {
-            cur: 0.0,
-            geom: 0.0,
-            traj: 0.0,
-            rand: 1.0,
-        };
-        b.sample(&s, &norm, random_goals, 512, &mut rng);
-        let mut longest = 0;
-        for (r, split) in b.splits.iter().enumerate() {
-            let (i, j) = (b.main[3 * r], b.main[3 * r + 1]);
-            let w = b.halves[6 * r + 1];
-            let final_row = if i < 150.0 { 149.0 } else { 299.0 };
-            if (i..=final_row).contains(&j) {
-                continue; // a random goal that happens to lie ahead
-            }
-            assert!(
-                i < w && w <= final_row,
-                "row {r}: midpoint {w} of start {i}"
-            );
-            assert_eq!(
-                (split.first, split.second),
-                ((w - i) as u32, Split::UNKNOWN)
-            );
-            longest = longest.max(split.first);
-        }
-        assert!(longest > 20, "midpoints stay near the start: {longest}");
-    }
-
-    /// QRL's three blocks: each row's start, its next row, a random row.
-    #[test]
-    fn qrl_rows_are_start_next_and_random() {
-        let (d, norm) = two_episodes();
-        let s = Sampler::new(&d, 0.97);
-        let mut b = QrlBatch::default();
-        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-        let rows = 256;
-        b.sample(&s, &norm, rows, &mut rng);
-        assert_eq!(b.states.len(), 3 * rows);
-        for r in 0..rows {
-            let i = b.states[r];
-            assert!(i != 149.0 && i != 299.0, "row {r}: a final row has no next");
-            assert_eq!(b.states[rows + r], i + 1.0);
-        }
-        let random = &b.states[2 * rows..];
-        assert!(random.iter().any(|&x| x < 150.0) && random.iter().any(|&x| x >= 150.0));
-        assert!((0..rows).any(|r| random[r] != b.states[r]));
     }
 }

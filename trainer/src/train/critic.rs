@@ -10,19 +10,14 @@
 //! - *IQL*: V by expectile regression toward min Qbar on dataset actions, Q
 //!   toward r + gamma * mask * V(s', g), with rewards from goal indices;
 //! - *Q-learning*: Q toward r + gamma * mask * max over K' candidates a' of
-//!   the frozen proposer at s' of min Qbar(s', a', g) ([`super::backup`]);
-//! - *quasimetric*: the transitive critic, with a random goal off the
-//!   start's trajectory backed up through a QRL teacher's distance,
-//!   gamma * gamma^d(s_i+1, g) ([`super::qrl`]), instead of through its own
-//!   target network; the teacher is not exported.
+//!   the frozen proposer at s' of min Qbar(s', a', g) ([`super::backup`]).
 //!
 //! Each keeps a twin ensemble with Polyak-averaged targets.
 
 use super::backup::{CandidateBank, QBatch, BANK_BATCHES, REUSE};
-use super::batch::{IqlBatch, OffTrajectory, TransitiveBatch};
+use super::batch::{IqlBatch, TransitiveBatch};
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
 use super::loss::{self, TransitiveLoss, TransitiveWeights};
-use super::qrl::Teacher;
 use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
 use crate::data::sampler::{GoalMix, Sampler};
 use crate::data::Dataset;
@@ -99,13 +94,6 @@ impl CriticConfig {
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
             },
-            // The transitive critic's, with a share of random goals: the
-            // ones the teacher answers.
-            CriticKind::Quasimetric => Self {
-                kind,
-                goals: [0.0, 0.8, 0.0, 0.2],
-                ..Self::default_for(CriticKind::Transitive)
-            },
             _ => Self {
                 kind,
                 ensemble: 2,
@@ -147,7 +135,7 @@ struct ProposerOrigin<'a> {
 }
 
 /// Named values of one step, for the metrics log.
-pub type Metrics = heapless::Vec<(&'static str, f32), 5>;
+pub type Metrics = heapless::Vec<(&'static str, f32), 4>;
 
 /// What each critic kind keeps besides the twin and its targets.
 enum Extra<E> {
@@ -155,8 +143,6 @@ enum Extra<E> {
         batch: TransitiveBatch,
         /// Sigmoid of the targets' values of the halves, `[E][2 rows]`.
         halves_q: Vec<f32>,
-        /// The quasimetric critic's teacher.
-        teacher: Option<Teacher<E>>,
     },
     Iql {
         batch: IqlBatch,
@@ -258,21 +244,6 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             CriticKind::Transitive => Extra::Transitive {
                 batch: TransitiveBatch::default(),
                 halves_q: Vec::new(),
-                teacher: None,
-            },
-            CriticKind::Quasimetric => Extra::Transitive {
-                batch: TransitiveBatch {
-                    off_trajectory: OffTrajectory::AnyLater,
-                    ..TransitiveBatch::default()
-                },
-                halves_q: Vec::new(),
-                teacher: Some(Teacher::new(
-                    &cfg.engine,
-                    od,
-                    &cfg.hidden,
-                    cfg.lr,
-                    &mut rng,
-                )?),
             },
         };
         Ok(Self {
@@ -297,23 +268,11 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             let _ = m.push((k, v));
         };
         match &mut self.extra {
-            Extra::Transitive {
-                batch,
-                halves_q,
-                teacher,
-            } => {
+            Extra::Transitive { batch, halves_q } => {
                 batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
                 let tq = self.targets.forward(&batch.halves, 2 * b)?;
                 halves_q.clear();
                 halves_q.extend(tq.iter().map(|&x| dpx_mlp::sigmoid(x)));
-                if let Some(t) = teacher {
-                    let od = self.sampler.data.obs_dim;
-                    t.fill_off_trajectory(batch, od, gamma, halves_q)?;
-                    let (terms, lambda) = t.step(&self.sampler, &self.norm, b, &mut self.rng)?;
-                    put("push", terms.push);
-                    put("violation", terms.violation);
-                    put("lambda", lambda);
-                }
                 let logits = self.online.forward_train(&batch.main, b)?;
                 self.d.resize(logits.len(), 0.0);
                 let weights = TransitiveWeights {
@@ -498,7 +457,6 @@ fn run<E: Ensemble>(
         CriticKind::Transitive => "trl",
         CriticKind::Iql => "iql",
         CriticKind::QLearning => "q-learning",
-        CriticKind::Quasimetric => "qrl",
     };
     let bar = progress(multi, cfg.steps, label);
     let role = Role::Critic(ccfg.kind);
@@ -577,7 +535,6 @@ mod tests {
             CriticKind::Transitive,
             CriticKind::Iql,
             CriticKind::QLearning,
-            CriticKind::Quasimetric,
         ] {
             let backup = (kind == CriticKind::QLearning).then_some(&proposer);
             let ccfg = CriticConfig::default_for(kind);

@@ -112,96 +112,6 @@ pub fn transitive(
     (loss, q_sum / logits.len() as f32)
 }
 
-/// Steps of distance per unit of the MRN embeddings' distance, so that
-/// embeddings of Glorot scale already span hundreds of steps.
-pub const MRN_STEPS_PER_UNIT: f32 = 50.0;
-
-/// The metric residual network's distance in steps from embedding `x` to
-/// `y` (Liu et al. 2023): the first half of each is symmetric, the second
-/// asymmetric, `S (|x_s - y_s| + max_k relu(x_a - y_a)_k)` with `S` =
-/// [`MRN_STEPS_PER_UNIT`]. A quasimetric whatever the embeddings: zero on
-/// the diagonal, and the triangle inequality holds by construction.
-pub fn mrn_distance(x: &[f32], y: &[f32]) -> f32 {
-    let half = x.len() / 2;
-    let sym = (x[..half].iter().zip(&y[..half]))
-        .map(|(a, b)| (a - b) * (a - b))
-        .sum::<f32>();
-    let asym = (x[half..].iter().zip(&y[half..]))
-        .map(|(a, b)| a - b)
-        .fold(0.0f32, f32::max);
-    MRN_STEPS_PER_UNIT * ((sym + 1e-8).sqrt() + asym)
-}
-
-/// Adds `scale` times the gradient of [`mrn_distance`] with respect to `x`
-/// into `gx` and with respect to `y` into `gy`.
-fn add_mrn_gradient(x: &[f32], y: &[f32], scale: f32, gx: &mut [f32], gy: &mut [f32]) {
-    let half = x.len() / 2;
-    let sym = (x[..half].iter().zip(&y[..half]))
-        .map(|(a, b)| (a - b) * (a - b))
-        .sum::<f32>();
-    let k = scale * MRN_STEPS_PER_UNIT / (sym + 1e-8).sqrt();
-    for c in 0..half {
-        let g = k * (x[c] - y[c]);
-        gx[c] += g;
-        gy[c] -= g;
-    }
-    // The max's gradient goes to its largest positive difference, if any.
-    let (mut best, mut at) = (0.0f32, None);
-    for c in half..x.len() {
-        if x[c] - y[c] > best {
-            (best, at) = (x[c] - y[c], Some(c));
-        }
-    }
-    if let Some(c) = at {
-        gx[c] += scale * MRN_STEPS_PER_UNIT;
-        gy[c] -= scale * MRN_STEPS_PER_UNIT;
-    }
-}
-
-/// QRL's push on a random pair saturates past about this many steps.
-const QRL_PUSH_SCALE: f32 = 100.0;
-/// ... at `QRL_PUSH_OFFSET` times [`QRL_PUSH_SCALE`].
-const QRL_PUSH_OFFSET: f32 = 5.0;
-
-/// The two terms of QRL's loss.
-#[derive(Debug, Clone, Copy)]
-pub struct QrlTerms {
-    /// The push on random pairs, `mean(100 softplus(5 - d / 100))`: falls
-    /// as their distances grow, and stops pulling past ~500 steps.
-    pub push: f32,
-    /// The one-step constraint's violation, `mean(relu(d(s, s') - 1)^2)`.
-    pub violation: f32,
-}
-
-/// QRL's loss (Wang et al. 2023) on `[3 rows][dim]` embeddings: starts
-/// `s`, their next states `s'`, random states `g` ([`super::batch::QuasimetricBatch`]):
-/// `push + lambda violation`, with `lambda` the Lagrange multiplier of the
-/// constraint that no transition is more than one step long. Pushing every
-/// distance up against that constraint makes a quasimetric tend to the
-/// shortest-path distance, so a dead end is rated farther than its exit.
-pub fn qrl(emb: &[f32], dim: usize, lambda: f32, d: &mut [f32]) -> QrlTerms {
-    let rows = emb.len() / (3 * dim);
-    let row = |r: usize| &emb[r * dim..(r + 1) * dim];
-    d.fill(0.0);
-    let scale = 1.0 / rows as f32;
-    let (mut push, mut violation) = (0.0, 0.0);
-    for r in 0..rows {
-        let (start, rest) = d.split_at_mut((r + 1) * dim);
-        let ds = &mut start[r * dim..];
-        let near = mrn_distance(row(r), row(rows + r));
-        let over = (near - 1.0).max(0.0);
-        violation += over * over * scale;
-        let dn = &mut rest[(rows - 1) * dim..rows * dim];
-        add_mrn_gradient(row(r), row(rows + r), lambda * 2.0 * over * scale, ds, dn);
-        let far = mrn_distance(row(r), row(2 * rows + r));
-        let z = QRL_PUSH_OFFSET - far / QRL_PUSH_SCALE;
-        push += QRL_PUSH_SCALE * (z.max(0.0) + (-z.abs()).exp().ln_1p()) * scale;
-        let dg = &mut rest[(2 * rows - 1) * dim..(2 * rows) * dim];
-        add_mrn_gradient(row(r), row(2 * rows + r), -sigmoid(z) * scale, ds, dg);
-    }
-    QrlTerms { push, violation }
-}
-
 /// IQL's value loss: `mean(|tau - 1(diff < 0)| diff^2)`, `diff = qmin - v`.
 pub fn expectile(v: &[f32], qmin: &[f32], tau: f32, d: &mut [f32]) -> f32 {
     let scale = 1.0 / v.len() as f32;
@@ -315,13 +225,10 @@ mod tests {
 
     impl Case {
         fn new(input: usize, output: usize, members: usize, seed: u64) -> Self {
-            Self::with_rows(input, output, members, seed, 77)
-        }
-
-        fn with_rows(input: usize, output: usize, members: usize, seed: u64, rows: usize) -> Self {
             let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
             let spec = NetSpec::new(input, &[48, 40, 32], output).unwrap();
             let members = (0..members).map(|_| glorot(&spec, &mut rng)).collect();
+            let rows = 77;
             let x = (0..rows * input)
                 .map(|_| rng.random_range(-2.0f32..2.0))
                 .collect();
@@ -407,18 +314,6 @@ mod tests {
         fused: (f32, Vec<Vec<f32>>),
         candle: (f32, Vec<Vec<f32>>),
     ) {
-        assert_same_above(what, spec, fused, candle, 1e-6)
-    }
-
-    /// [`assert_same`], with tensors whose gradient norm is below `floor`
-    /// held to 1e-4 of `floor` instead.
-    fn assert_same_above(
-        what: &str,
-        spec: &NetSpec,
-        fused: (f32, Vec<Vec<f32>>),
-        candle: (f32, Vec<Vec<f32>>),
-        floor: f64,
-    ) {
         assert!(
             (fused.0 - candle.0).abs() <= 1e-5 * (1.0 + candle.0.abs()),
             "{what}: loss {} vs {}",
@@ -443,7 +338,7 @@ mod tests {
                         .sum::<f64>()
                         .sqrt();
                     let norm: f64 = c.iter().map(|b| (*b as f64).powi(2)).sum::<f64>().sqrt();
-                    assert!(err <= 1e-4 * norm.max(floor), "{what}: member {e}, layer at {}, {name}: |fused - candle| = {err:e}, |candle| = {norm:e}", l.offset);
+                    assert!(err <= 1e-4 * norm.max(1e-6), "{what}: member {e}, layer at {}, {name}: |fused - candle| = {err:e}, |candle| = {norm:e}", l.offset);
                     at += n;
                 }
             }
@@ -515,79 +410,6 @@ mod tests {
             });
             assert_same(&format!("transitive {loss:?}"), &case.spec, fused, candle);
         }
-    }
-
-    /// candle's `log(1 + e^x)`, stable for any x.
-    fn softplus(x: &Tensor) -> candle_core::Result<Tensor> {
-        x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?
-    }
-
-    /// The MRN distance in candle ops, rows of `x` to rows of `y`.
-    fn candle_mrn(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
-        let diff = (x - y)?;
-        let half = diff.dim(1)? / 2;
-        let sym = (diff.narrow(1, 0, half)?.sqr()?.sum(1)? + 1e-8)?.sqrt()?;
-        let asym = diff.narrow(1, half, half)?.relu()?.max(1)?;
-        (sym + asym)? * MRN_STEPS_PER_UNIT as f64
-    }
-
-    #[test]
-    fn qrl_gradients_match_candle() {
-        let (pairs, dim, lambda) = (25, 8, 0.3);
-        let mut case = Case::with_rows(3, dim, 1, 14, 3 * pairs);
-        // Next states near their starts, as in a dataset: a few steps apart
-        // (random inputs put every pair hundreds of steps apart, and the
-        // gradients then cancel to below f32's resolution of their terms).
-        let jitter = case.uniform(3 * pairs, -0.003, 0.003);
-        for (k, j) in jitter.iter().enumerate() {
-            case.x[3 * pairs + k] = case.x[k] + j;
-        }
-        let fused = case.fused(|emb, d| {
-            let t = qrl(emb, dim, lambda, d);
-            t.push + lambda * t.violation
-        });
-        let candle = case.candle(|outs| {
-            let part = |k| outs[0].narrow(0, k * pairs, pairs);
-            let (s, next, random) = (part(0)?, part(1)?, part(2)?);
-            let over = (candle_mrn(&s, &next)? - 1.0)?.relu()?;
-            let violation = over.sqr()?.mean_all()?;
-            let z =
-                ((candle_mrn(&s, &random)? / -(QRL_PUSH_SCALE as f64))? + QRL_PUSH_OFFSET as f64)?;
-            let push = (softplus(&z)? * QRL_PUSH_SCALE as f64)?.mean_all()?;
-            push + (violation * lambda as f64)?
-        });
-        // The distance reads only differences of embeddings, so the output
-        // bias and the last LayerNorm's shift get no gradient at all: both
-        // sides give rounding noise there, measured against the whole.
-        let whole = candle.1[0]
-            .iter()
-            .map(|g| (*g as f64).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        assert_same_above("QRL", &case.spec, fused, candle, 1e-3 * whole);
-    }
-
-    #[test]
-    fn mrn_is_a_quasimetric() {
-        let mut case = Case::new(1, 1, 1, 15);
-        let points: Vec<Vec<f32>> = (0..12).map(|_| case.uniform(6, -1.0, 1.0)).collect();
-        for x in &points {
-            assert!(mrn_distance(x, x) < 1e-2);
-            for y in &points {
-                assert!(mrn_distance(x, y) >= 0.0);
-                for z in &points {
-                    let (xz, via) = (mrn_distance(x, z), mrn_distance(x, y) + mrn_distance(y, z));
-                    assert!(
-                        xz <= via + 1e-3,
-                        "d(x, z) = {xz} > d(x, y) + d(y, z) = {via}"
-                    );
-                }
-            }
-        }
-        // Asymmetric: the max part counts only what x has above y.
-        let (x, y) = ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0]);
-        assert!((mrn_distance(&x, &y) - MRN_STEPS_PER_UNIT).abs() < 1e-2);
-        assert!(mrn_distance(&y, &x) < 1e-2);
     }
 
     #[test]

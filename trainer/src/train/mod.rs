@@ -10,7 +10,6 @@ pub mod critic;
 pub mod engine;
 pub mod loss;
 pub mod proposer;
-pub mod qrl;
 
 use crate::data::Dataset;
 use anyhow::{Context, Result};
