@@ -126,8 +126,10 @@ fn pairs(rows: &[f32], width: usize, od: usize, dev: &Device) -> Result<Tensor> 
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let [data, head, steps, seed] = &args[..] else {
-        bail!("usage: quasimetric_probe DATA.npz mlp|mrn|qrl STEPS SEED");
+    let (data, head, steps, seed, bundle) = match &args[..] {
+        [d, h, st, se] => (d, h, st, se, None),
+        [d, h, st, se, b] => (d, h, st, se, Some(b)),
+        _ => bail!("usage: quasimetric_probe DATA.npz mlp|mrn|qrl STEPS SEED [BUNDLE]"),
     };
     let kind = match head.as_str() {
         "mlp" => HeadKind::Mlp,
@@ -154,7 +156,11 @@ fn main() -> Result<()> {
     let online = Head::new(kind, od, &mut rng, &dev)?;
     if kind == HeadKind::Qrl {
         train_qrl(&online, &data, &norm, steps, &mut rng, &dev)?;
-        return report(&online, &norm, od, &dev);
+        report(&online, &norm, od, &dev)?;
+        return match bundle {
+            Some(dir) => rerank_through_the_simulator(&online, &norm, od, dir, seed, &dev),
+            None => Ok(()),
+        };
     }
     let target = online.duplicate(&dev)?;
     let mut opt = AdamW::new(
@@ -264,6 +270,96 @@ fn train_qrl(
             );
         }
     }
+    Ok(())
+}
+
+/// Reranking with V where the decision would need Q: each of the bundle's
+/// proposer's 16 candidates is stepped in the built-in maze itself (a
+/// perfect one-step model, which no deployed critic has) and the one whose
+/// next state V rates nearest the goal is taken. An upper bound on what a
+/// critic of QRL's form, with a learned latent step, could make of this V;
+/// the same tasks, episodes and seed as `dpx eval --n 16 --episodes 20`.
+fn rerank_through_the_simulator(
+    head: &Head,
+    norm: &Normalizer,
+    od: usize,
+    bundle: &str,
+    seed: u64,
+    dev: &Device,
+) -> Result<()> {
+    use dpx_shared::Selection;
+    use dpx_trainer::eval::{evaluate, Choice, Decider, EvalConfig, LocalDecider};
+    use dpx_trainer::policy::CandleBackend;
+
+    struct ThroughTheSimulator<'a> {
+        proposer: LocalDecider<CandleBackend>,
+        maze: PointMaze,
+        head: &'a Head,
+        norm: &'a Normalizer,
+        od: usize,
+        dev: &'a Device,
+    }
+    impl Decider for ThroughTheSimulator<'_> {
+        fn decide(
+            &mut self,
+            obs: &[f32],
+            goal: &[f32],
+            n: usize,
+            _: Selection,
+            key: u64,
+        ) -> Result<Choice> {
+            let (mut rows, mut actions) = (Vec::new(), Vec::new());
+            let xy = |v: &[f32]| [v[0] as f64, v[1] as f64];
+            for k in 0..n {
+                // One candidate per noise stream: the proposer's samples.
+                let key = key.wrapping_mul(n as u64).wrapping_add(k as u64);
+                let a = self
+                    .proposer
+                    .decide(obs, goal, 1, Selection::Critic, key)?
+                    .action;
+                self.maze.reset_to(xy(obs), xy(goal));
+                let next = self.maze.step(xy(&a)).obs.map(|v| v as f32);
+                self.norm.push(&next, &mut rows);
+                self.norm.push(goal, &mut rows);
+                actions.push(a);
+            }
+            let t = Tensor::from_slice(&rows, (n, 2 * self.od), self.dev)?;
+            let log_v = self.head.log_v(&t, self.od)?.to_vec1::<f32>()?;
+            let (chosen, &score) = (log_v.iter().enumerate())
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .context("no candidates")?;
+            Ok(Choice {
+                action: actions.swap_remove(chosen),
+                chosen,
+                score,
+            })
+        }
+    }
+
+    let b = dpx_edge::bundle::Bundle::load(bundle)?;
+    let maze = PointMaze::new("pointmaze-medium").context("maze")?;
+    let mut decider = ThroughTheSimulator {
+        proposer: LocalDecider::new(&b.manifest, CandleBackend::from_bundle(&b)?)?,
+        maze: maze.clone(),
+        head,
+        norm,
+        od,
+        dev,
+    };
+    let cfg = EvalConfig {
+        episodes: 20,
+        tasks: (1..=5).collect(),
+        seed,
+    };
+    let r = evaluate(&maze, &mut decider, 16, Selection::Critic, &cfg, || {})?;
+    println!(
+        "rerank among 16 by V of the simulated next state: {:.0}% (per task {:?})",
+        100.0 * r.success,
+        r.per_task
+            .iter()
+            .map(|p| (100.0 * p).round())
+            .collect::<Vec<_>>()
+    );
     Ok(())
 }
 
