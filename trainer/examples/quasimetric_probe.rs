@@ -26,7 +26,10 @@
 //!
 //!   cargo run --release --example quasimetric_probe -- DATA.npz mlp|mrn|qrl 20000 0
 //!
-//! (arguments: dataset, head, steps, seed; one thread, batch 256.)
+//! (arguments: dataset, head, steps, seed; one thread, batch 256.) With a
+//! fifth argument, a bundle trained on that dataset, the `qrl` head then
+//! reranks its proposer's candidates through the simulator
+//! ([`rerank_through_the_simulator`]).
 
 use anyhow::{bail, Context, Result};
 use candle_core::{Device, Tensor, D};
@@ -276,9 +279,10 @@ fn train_qrl(
 /// Reranking with V where the decision would need Q: each of the bundle's
 /// proposer's 16 candidates is stepped in the built-in maze itself (a
 /// perfect one-step model, which no deployed critic has) and the one whose
-/// next state V rates nearest the goal is taken. An upper bound on what a
-/// critic of QRL's form, with a learned latent step, could make of this V;
-/// the same tasks, episodes and seed as `dpx eval --n 16 --episodes 20`.
+/// next state V rates nearest the goal is taken: what a critic of QRL's
+/// form could make of this V with a perfect latent step. The same tasks,
+/// episodes and seed as `dpx eval --n 16 --episodes 20`, with candidates
+/// drawn one per noise stream.
 fn rerank_through_the_simulator(
     head: &Head,
     norm: &Normalizer,
