@@ -656,11 +656,6 @@ enum TrainCmd {
         /// Expectile (transitive: upward weight; IQL: V expectile).
         #[arg(long)]
         expectile: Option<f64>,
-        /// Transitive critic: the share of on-trajectory pairs split at the
-        /// start's next row (a one-step backup through the data's next
-        /// action) instead of at a uniform midpoint.
-        #[arg(long, default_value_t = 0.0)]
-        next_step_share: f64,
         /// Critic members; decisions use the minimum over them (1 to 4).
         #[arg(long, default_value_t = 2)]
         ensemble: usize,
@@ -754,7 +749,6 @@ fn main() -> Result<()> {
             distance_lambda,
             transitive_loss,
             expectile,
-            next_step_share,
             ensemble,
             first_layer_scale,
             proposer,
@@ -771,7 +765,6 @@ fn main() -> Result<()> {
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
             ccfg.transitive_loss = transitive_loss.into();
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
-            ccfg.next_step_share = next_step_share;
             ccfg.ensemble = ensemble;
             ccfg.first_layer_scale = first_layer_scale;
             ccfg.backup_candidates = backup_candidates;

@@ -94,7 +94,6 @@ impl TransitiveBatch {
         s: &Sampler,
         norm: &Normalizer,
         mix: GoalMix,
-        next_step_share: f64,
         rows: usize,
         rng: &mut impl rand::Rng,
     ) {
@@ -105,7 +104,7 @@ impl TransitiveBatch {
         for _ in 0..rows {
             let i = s.start(rng);
             let j = s.goal(i, mix, rng);
-            let (w, split) = split_at_midpoint(d, i, j, next_step_share, rng);
+            let (w, split) = split_at_midpoint(d, i, j, rng);
             push_row(norm, &mut self.main, d.obs(i), d.obs(j), d.action(i));
             push_row(norm, &mut self.halves, d.obs(i), d.obs(w), d.action(i));
             push_row(norm, &mut self.halves, d.obs(w), d.obs(j), d.action(w));
@@ -117,19 +116,9 @@ impl TransitiveBatch {
 /// Where the pair `(i, j)` splits: at a uniform midpoint strictly between
 /// them when `j` lies on `i`'s trajectory (`w = i` when `j - i < 2`),
 /// else one step in, `w = i + 1`, with the goal's side [`Split::UNKNOWN`].
-fn split_at_midpoint(
-    d: &Dataset,
-    i: usize,
-    j: usize,
-    next_step_share: f64,
-    rng: &mut impl rand::Rng,
-) -> (usize, Split) {
+fn split_at_midpoint(d: &Dataset, i: usize, j: usize, rng: &mut impl rand::Rng) -> (usize, Split) {
     if on_trajectory(d, i, j) {
-        let w = if j >= i + 2 && next_step_share > 0.0 && rng.random_bool(next_step_share) {
-            i + 1
-        } else {
-            midpoint(i, j, rng)
-        };
+        let w = midpoint(i, j, rng);
         let split = Split {
             first: (w - i) as u32,
             second: (j - w) as u32,
@@ -261,7 +250,7 @@ mod tests {
             traj: 0.4,
             rand: 0.3,
         };
-        b.sample(&s, &norm, every_goal, 0.0, 512, &mut rng);
+        b.sample(&s, &norm, every_goal, 512, &mut rng);
         assert_eq!(b.main.len(), 512 * 3);
         let mut off_trajectory = 0;
         for (r, split) in b.splits.iter().enumerate() {

@@ -46,12 +46,6 @@ pub struct CriticConfig {
     /// critic backs a random goal off the start's trajectory up one step
     /// instead of through a midpoint.
     pub goals: [f64; 4],
-    /// Transitive critic: the share of on-trajectory pairs that split at the
-    /// start's next row instead of a uniform midpoint, so that their target
-    /// is one step plus the target network's value from the data's next
-    /// state and action (a one-step backup inside TRL's targets).
-    #[serde(default)]
-    pub next_step_share: f64,
     /// Width of the first layer's initial weights against Glorot's, with
     /// biases spread to match ([`spread_first_layer`]); 1 is plain Glorot.
     #[serde(default = "CriticConfig::glorot_first_layer")]
@@ -96,7 +90,6 @@ impl CriticConfig {
                 distance_lambda: 0.7,
                 transitive_loss: TransitiveLoss::Bce,
                 goals: [0.0, 1.0, 0.0, 0.0],
-                next_step_share: 0.0,
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
@@ -108,7 +101,6 @@ impl CriticConfig {
                 distance_lambda: 0.0,
                 transitive_loss: TransitiveLoss::Bce,
                 goals: [v.cur, v.geom, v.traj, v.rand],
-                next_step_share: 0.0,
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
@@ -277,15 +269,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
         };
         match &mut self.extra {
             Extra::Transitive { batch, halves_q } => {
-                let next_share = self.ccfg.next_step_share;
-                batch.sample(
-                    &self.sampler,
-                    &self.norm,
-                    self.ccfg.mix(),
-                    next_share,
-                    b,
-                    &mut self.rng,
-                );
+                batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
                 let tq = self.targets.forward(&batch.halves, 2 * b)?;
                 halves_q.clear();
                 halves_q.extend(tq.iter().map(|&x| dpx_mlp::sigmoid(x)));
