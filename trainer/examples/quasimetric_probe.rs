@@ -18,16 +18,23 @@
 //! - `qrl`: the `mrn` head trained by QRL's objective instead of TRL's
 //!   (Wang et al. 2023: random pairs pushed apart, every transition held
 //!   to one step).
+//! - `iqe`: QRL's own head, an interval quasimetric embedding (Wang and
+//!   Isola 2022), trained by QRL's objective: per component, the length of
+//!   the union of the intervals from each coordinate of s up to that of g,
+//!   summed where g lies above s; the components' max and mean averaged.
+//!   A sum over coordinates can give a dead end its own coordinate, so that
+//!   its depth adds to every distance out of it, which a Euclidean part and
+//!   a max (`mrn`) cannot.
 //!
 //! Then, for every free cell as the goal, it rates every free cell's centre
 //! and counts *traps*: cells other than the goal from which no open
 //! neighbour is rated closer, where greedy descent stops. It also prints
 //! the task-4 map (goal (6,1)).
 //!
-//!   cargo run --release --example quasimetric_probe -- DATA.npz mlp|mrn|qrl 20000 0
+//!   cargo run --release --example quasimetric_probe -- DATA.npz mlp|mrn|qrl|iqe 20000 0
 //!
 //! (arguments: dataset, head, steps, seed; one thread, batch 256.) With a
-//! fifth argument, a bundle trained on that dataset, the `qrl` head then
+//! fifth argument, a bundle trained on that dataset, the `qrl` or `iqe` head then
 //! reranks its proposer's candidates through the simulator
 //! ([`rerank_through_the_simulator`]).
 
@@ -53,6 +60,10 @@ const BATCH: usize = 256;
 const WIDTH: usize = 256;
 /// Embedding size of the quasimetric heads, split evenly into its two parts.
 const EMBED: usize = 64;
+/// IQE's components and coordinates per component (QRL's 8 x 64 at half
+/// the coordinates, as the trunk here is half as wide).
+const IQE_COMPONENTS: usize = 8;
+const IQE_DIM: usize = 32;
 /// Steps of distance per unit of the quasimetric heads' embedding distance,
 /// so that an embedding of LayerNorm scale spans hundreds of steps.
 const STEPS_PER_UNIT: f32 = 50.0;
@@ -63,6 +74,14 @@ enum HeadKind {
     Mrn,
     /// The `mrn` head trained by QRL's objective instead of TRL's.
     Qrl,
+    /// The interval quasimetric embedding, trained by QRL's objective.
+    Iqe,
+}
+
+impl HeadKind {
+    fn trained_by_qrl(self) -> bool {
+        matches!(self, HeadKind::Qrl | HeadKind::Iqe)
+    }
 }
 
 /// V's network and how its output becomes log gamma^d.
@@ -76,6 +95,7 @@ impl Head {
         let spec = match kind {
             HeadKind::Mlp => NetSpec::new(2 * od, &[WIDTH; 3], 1),
             HeadKind::Mrn | HeadKind::Qrl => NetSpec::new(od, &[WIDTH; 3], EMBED),
+            HeadKind::Iqe => NetSpec::new(od, &[WIDTH; 3], IQE_COMPONENTS * IQE_DIM),
         }
         .map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(Self {
@@ -100,7 +120,7 @@ impl Head {
                 let x = self.net.forward(pairs)?.squeeze(1)?;
                 softplus(&x.neg()?)?.neg()?
             }
-            HeadKind::Mrn | HeadKind::Qrl => (self.steps(pairs, od)? * ln_gamma)?,
+            HeadKind::Mrn | HeadKind::Qrl | HeadKind::Iqe => (self.steps(pairs, od)? * ln_gamma)?,
         })
     }
 
@@ -108,12 +128,62 @@ impl Head {
     fn steps(&self, pairs: &Tensor, od: usize) -> Result<Tensor> {
         let s = self.net.forward(&pairs.narrow(1, 0, od)?)?;
         let g = self.net.forward(&pairs.narrow(1, od, od)?)?;
+        if self.kind == HeadKind::Iqe {
+            return Ok((iqe(&s, &g)? * STEPS_PER_UNIT as f64)?);
+        }
         let diff = (s - g)?;
         let half = EMBED / 2;
         let sym = (diff.narrow(1, 0, half)?.sqr()?.sum(D::Minus1)? + 1e-8)?.sqrt()?;
         let asym = diff.narrow(1, half, half)?.relu()?.max(D::Minus1)?;
         Ok(((sym + asym)? * STEPS_PER_UNIT as f64)?)
     }
+}
+
+/// IQE's distance from `[rows, C * M]` embeddings `x` to `y`: per component
+/// c, the length of the union of the intervals `[x_j, max(x_j, y_j)]`, then
+/// the mean of the components' max and mean. The union's length is the sum,
+/// over the sorted endpoints, of each endpoint times -1 where the covering
+/// count rises from 0 and +1 where it falls back: the sort and the counts
+/// are computed on the host and carry no gradient; the endpoints do, through
+/// `gather`.
+fn iqe(x: &Tensor, y: &Tensor) -> Result<Tensor> {
+    let rows = x.dim(0)?;
+    let (c, m) = (IQE_COMPONENTS, IQE_DIM);
+    let x = x.reshape((rows, c, m))?;
+    let y = y.reshape((rows, c, m))?;
+    let ends = x.maximum(&y)?;
+    let points = Tensor::cat(&[&x, &ends], 2)?;
+    let (xv, yv, pv) = (
+        x.flatten_all()?.to_vec1::<f32>()?,
+        y.flatten_all()?.to_vec1::<f32>()?,
+        points.flatten_all()?.to_vec1::<f32>()?,
+    );
+    let (mut order, mut coef) = (Vec::with_capacity(pv.len()), Vec::with_capacity(pv.len()));
+    let mut idx: Vec<u32> = Vec::with_capacity(2 * m);
+    for r in 0..rows * c {
+        let p = &pv[r * 2 * m..(r + 1) * 2 * m];
+        let nonempty = |j: usize| xv[r * m + j] < yv[r * m + j];
+        idx.clear();
+        idx.extend(0..2 * m as u32);
+        idx.sort_by(|&a, &b| p[a as usize].total_cmp(&p[b as usize]));
+        let mut covering = 0i32;
+        for &k in &idx {
+            let k = k as usize;
+            let before = covering > 0;
+            match k < m {
+                true if nonempty(k) => covering += 1,
+                false if nonempty(k - m) => covering -= 1,
+                _ => {}
+            }
+            order.push(k as u32);
+            coef.push(before as i32 as f32 - (covering > 0) as i32 as f32);
+        }
+    }
+    let dev = x.device();
+    let order = Tensor::from_vec(order, (rows, c, 2 * m), dev)?;
+    let coef = Tensor::from_vec(coef, (rows, c, 2 * m), dev)?;
+    let per_component = (points.gather(&order, 2)? * coef)?.sum(2)?;
+    Ok(((per_component.max(1)? + per_component.mean(1)?)? * 0.5)?)
 }
 
 /// log(1 + e^x), stable for any x.
@@ -132,13 +202,14 @@ fn main() -> Result<()> {
     let (data, head, steps, seed, bundle) = match &args[..] {
         [d, h, st, se] => (d, h, st, se, None),
         [d, h, st, se, b] => (d, h, st, se, Some(b)),
-        _ => bail!("usage: quasimetric_probe DATA.npz mlp|mrn|qrl STEPS SEED [BUNDLE]"),
+        _ => bail!("usage: quasimetric_probe DATA.npz mlp|mrn|qrl|iqe STEPS SEED [BUNDLE]"),
     };
     let kind = match head.as_str() {
         "mlp" => HeadKind::Mlp,
         "mrn" => HeadKind::Mrn,
         "qrl" => HeadKind::Qrl,
-        other => bail!("head is mlp, mrn or qrl, not {other}"),
+        "iqe" => HeadKind::Iqe,
+        other => bail!("head is mlp, mrn, qrl or iqe, not {other}"),
     };
     dpx_trainer::single_threaded_math();
     let steps: usize = steps.parse().context("steps")?;
@@ -157,7 +228,7 @@ fn main() -> Result<()> {
         rand: 0.0,
     };
     let online = Head::new(kind, od, &mut rng, &dev)?;
-    if kind == HeadKind::Qrl {
+    if kind.trained_by_qrl() {
         train_qrl(&online, &data, &norm, steps, &mut rng, &dev)?;
         report(&online, &norm, od, &dev)?;
         return match bundle {
@@ -441,4 +512,35 @@ fn cell_steps(maze: &PointMaze, goal: (usize, usize)) -> Vec<Vec<usize>> {
         }
     }
     steps
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One row, component 0 set from `pairs` of (x_j, y_j), every other
+    /// coordinate an empty interval; returns component 0's union length.
+    fn union_length(pairs: &[(f32, f32)]) -> f32 {
+        let n = IQE_COMPONENTS * IQE_DIM;
+        let (mut x, mut y) = (vec![0.0f32; n], vec![-1.0f32; n]);
+        for (j, &(a, b)) in pairs.iter().enumerate() {
+            (x[j], y[j]) = (a, b);
+        }
+        let t = |v: Vec<f32>| Tensor::from_vec(v, (1, n), &Device::Cpu).unwrap();
+        let d = iqe(&t(x), &t(y)).unwrap().to_vec1::<f32>().unwrap()[0];
+        // Only component 0 is nonzero: max = l, mean = l / C.
+        d / (0.5 * (1.0 + 1.0 / IQE_COMPONENTS as f32))
+    }
+
+    #[test]
+    fn iqe_measures_the_union_of_the_intervals_up_to_g() {
+        let close = |a: f32, b: f32| (a - b).abs() < 1e-5;
+        assert!(close(union_length(&[(0.0, 1.0), (0.0, 2.0)]), 2.0));
+        assert!(close(union_length(&[(0.0, 1.0), (3.0, 5.0)]), 3.0));
+        assert!(close(
+            union_length(&[(0.0, 2.0), (1.0, 3.0), (5.0, 4.0)]),
+            3.0
+        ));
+        assert!(close(union_length(&[(2.0, 1.0)]), 0.0));
+    }
 }
