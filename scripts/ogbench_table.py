@@ -40,7 +40,11 @@ def main():
         env = r["env"]
         loss = r["budget"].get("transitive_loss")
         if loss and loss != "bce":
-            env += f" (transitive: {loss})"
+            # Runs that differ only in their transitive critic are told apart
+            # by its loss and steps.
+            steps = r["budget"]["critic_steps"]
+            steps = steps["transitive"] if isinstance(steps, dict) else steps
+            env += f" (transitive: {loss}, {steps:,} steps)"
         cells = [env, ",".join(map(str, r["seeds"])), pct(find("bc")), pct(find("random"))]
         for c in CRITICS:
             x = find("rerank", c)
