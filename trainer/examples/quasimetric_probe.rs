@@ -141,7 +141,8 @@ impl Head {
 
 /// IQE's distance from `[rows, C * M]` embeddings `x` to `y`: per component
 /// c, the length of the union of the intervals `[x_j, max(x_j, y_j)]`, then
-/// the mean of the components' max and mean. The union's length is the sum,
+/// the mean of the components' max and mean (QRL learns that weight; a
+/// half here). The union's length is the sum,
 /// over the sorted endpoints, of each endpoint times -1 where the covering
 /// count rises from 0 and +1 where it falls back: the sort and the counts
 /// are computed on the host and carry no gradient; the endpoints do, through
