@@ -128,15 +128,23 @@ impl Head {
     fn steps(&self, pairs: &Tensor, od: usize) -> Result<Tensor> {
         let s = self.net.forward(&pairs.narrow(1, 0, od)?)?;
         let g = self.net.forward(&pairs.narrow(1, od, od)?)?;
-        if self.kind == HeadKind::Iqe {
-            return Ok((iqe(&s, &g)? * STEPS_PER_UNIT as f64)?);
-        }
-        let diff = (s - g)?;
-        let half = EMBED / 2;
-        let sym = (diff.narrow(1, 0, half)?.sqr()?.sum(D::Minus1)? + 1e-8)?.sqrt()?;
-        let asym = diff.narrow(1, half, half)?.relu()?.max(D::Minus1)?;
-        Ok(((sym + asym)? * STEPS_PER_UNIT as f64)?)
+        let units = match self.kind {
+            HeadKind::Mlp => bail!("the mlp head has no embedding distance"),
+            HeadKind::Mrn | HeadKind::Qrl => mrn(&s, &g)?,
+            HeadKind::Iqe => iqe(&s, &g)?,
+        };
+        Ok((units * STEPS_PER_UNIT as f64)?)
     }
+}
+
+/// The metric residual distance from `[rows, EMBED]` embeddings `x` to `y`:
+/// a Euclidean part plus max_k relu(x_k - y_k).
+fn mrn(x: &Tensor, y: &Tensor) -> Result<Tensor> {
+    let diff = (x - y)?;
+    let half = EMBED / 2;
+    let sym = (diff.narrow(1, 0, half)?.sqr()?.sum(D::Minus1)? + 1e-8)?.sqrt()?;
+    let asym = diff.narrow(1, half, half)?.relu()?.max(D::Minus1)?;
+    Ok((sym + asym)?)
 }
 
 /// IQE's distance from `[rows, C * M]` embeddings `x` to `y`: per component
@@ -154,16 +162,13 @@ fn iqe(x: &Tensor, y: &Tensor) -> Result<Tensor> {
     let y = y.reshape((rows, c, m))?;
     let ends = x.maximum(&y)?;
     let points = Tensor::cat(&[&x, &ends], 2)?;
-    let (xv, yv, pv) = (
-        x.flatten_all()?.to_vec1::<f32>()?,
-        y.flatten_all()?.to_vec1::<f32>()?,
-        points.flatten_all()?.to_vec1::<f32>()?,
-    );
+    let pv = points.flatten_all()?.to_vec1::<f32>()?;
     let (mut order, mut coef) = (Vec::with_capacity(pv.len()), Vec::with_capacity(pv.len()));
     let mut idx: Vec<u32> = Vec::with_capacity(2 * m);
     for r in 0..rows * c {
         let p = &pv[r * 2 * m..(r + 1) * 2 * m];
-        let nonempty = |j: usize| xv[r * m + j] < yv[r * m + j];
+        // Interval j is empty unless y_j > x_j, that is max(x_j, y_j) > x_j.
+        let nonempty = |j: usize| p[j] < p[m + j];
         idx.clear();
         idx.extend(0..2 * m as u32);
         idx.sort_by(|&a, &b| p[a as usize].total_cmp(&p[b as usize]));
