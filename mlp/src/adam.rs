@@ -49,6 +49,11 @@ impl Adam {
         }
     }
 
+    /// Sets the learning rate of the steps that follow (a schedule's).
+    pub fn set_lr(&mut self, lr: f32) {
+        self.cfg.lr = lr;
+    }
+
     /// Steps taken.
     pub fn steps(&self) -> u32 {
         self.step

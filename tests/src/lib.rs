@@ -9,7 +9,7 @@ use dpx_trainer::export::Contexts;
 use dpx_trainer::export::{export, ExportOptions, Int8Calibration};
 use dpx_trainer::nets::glorot;
 use dpx_trainer::train::engine::Engine;
-use dpx_trainer::train::{Checkpoint, NetParams, Normalizer, Role, RunConfig};
+use dpx_trainer::train::{Checkpoint, LrSchedule, NetParams, Normalizer, Role, RunConfig};
 use rand::SeedableRng;
 use std::path::{Path, PathBuf};
 
@@ -26,6 +26,7 @@ pub fn random_bundle(
         steps: 0,
         batch: 1,
         lr: 0.0,
+        lr_schedule: LrSchedule::Constant,
         hidden: hidden.to_vec(),
         seed,
         gamma: 0.99,

@@ -13,7 +13,7 @@ use crate::train::backup::BANK_BATCHES;
 use crate::train::critic::{CriticConfig, CriticTrainer};
 use crate::train::engine::{Backend, CandleNets, Engine, Ensemble, Fused};
 use crate::train::proposer::ProposerTrainer;
-use crate::train::{Checkpoint, DataSource, Role, RunConfig};
+use crate::train::{Checkpoint, DataSource, LrSchedule, Role, RunConfig};
 use anyhow::{bail, Context, Result};
 use dpx_shared::CriticKind;
 use rand::{RngExt, SeedableRng};
@@ -230,6 +230,7 @@ fn measure(
         steps: 0,
         batch: cfg.batch,
         lr: 3e-4,
+        lr_schedule: LrSchedule::Constant,
         hidden: vec![width; 3],
         seed: 0,
         gamma: 0.99,

@@ -20,7 +20,7 @@ use dpx_trainer::quickstart::{self, QuickstartConfig};
 use dpx_trainer::train::engine::{Backend, Engine, Precision};
 use dpx_trainer::train::loss::TransitiveLoss;
 use dpx_trainer::train::Checkpoint;
-use dpx_trainer::train::{self, critic::CriticConfig, DataSource, RunConfig};
+use dpx_trainer::train::{self, critic::CriticConfig, DataSource, LrSchedule, RunConfig};
 use std::path::PathBuf;
 
 #[global_allocator]
@@ -200,6 +200,9 @@ enum Command {
         /// Transitive critic's loss (see `dpx train critic --help`).
         #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
         critic_transitive_loss: TransitiveLossArg,
+        /// Critic's learning-rate schedule.
+        #[arg(long, value_enum, default_value_t = LrScheduleArg::Constant)]
+        critic_lr_schedule: LrScheduleArg,
         /// Candidates for random selection and reranking.
         #[arg(long, default_value_t = 16)]
         n: usize,
@@ -544,6 +547,9 @@ struct RunArgs {
     /// Adam learning rate.
     #[arg(long, default_value_t = 3e-4)]
     lr: f64,
+    /// How the learning rate moves over the steps.
+    #[arg(long, value_enum, default_value_t = LrScheduleArg::Constant)]
+    lr_schedule: LrScheduleArg,
     /// Hidden widths, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "256,256,256")]
     hidden: Vec<usize>,
@@ -569,6 +575,7 @@ impl RunArgs {
             steps: self.steps.unwrap_or(default_steps),
             batch: self.batch,
             lr: self.lr,
+            lr_schedule: self.lr_schedule.into(),
             hidden: self.hidden.clone(),
             seed: self.seed,
             gamma: self.gamma,
@@ -586,6 +593,23 @@ enum SynthArg {
     Paper,
     /// Obs 2 + goal 2, action 2, one hidden layer of 8: files of a few kB.
     Tiny,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LrScheduleArg {
+    /// The same rate at every step.
+    Constant,
+    /// Half a cosine from the rate down to zero at the last step.
+    Cosine,
+}
+
+impl From<LrScheduleArg> for LrSchedule {
+    fn from(s: LrScheduleArg) -> Self {
+        match s {
+            LrScheduleArg::Constant => Self::Constant,
+            LrScheduleArg::Cosine => Self::Cosine,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -941,6 +965,7 @@ fn main() -> Result<()> {
                 steps,
                 batch: 256,
                 lr: 3e-4,
+                lr_schedule: LrSchedule::Constant,
                 hidden,
                 seed: 0,
                 gamma: 0.99,
@@ -1090,6 +1115,7 @@ fn main() -> Result<()> {
             critic_goals,
             critic_first_layer_scale,
             critic_transitive_loss,
+            critic_lr_schedule,
             n,
             eval_episodes,
             parity_contexts,
@@ -1109,6 +1135,7 @@ fn main() -> Result<()> {
                 steps,
                 batch: 256,
                 lr: 3e-4,
+                lr_schedule: LrSchedule::Constant,
                 hidden,
                 seed,
                 gamma: 0.99,
@@ -1125,10 +1152,13 @@ fn main() -> Result<()> {
                     proposer_steps.unwrap_or(budget.proposer_steps),
                     proposer_hidden.unwrap_or(budget.proposer_hidden.to_vec()),
                 ),
-                critic: run(
-                    critic_steps.unwrap_or(budget.critic_steps),
-                    critic_hidden.unwrap_or(budget.critic_hidden.to_vec()),
-                ),
+                critic: RunConfig {
+                    lr_schedule: critic_lr_schedule.into(),
+                    ..run(
+                        critic_steps.unwrap_or(budget.critic_steps),
+                        critic_hidden.unwrap_or(budget.critic_hidden.to_vec()),
+                    )
+                },
                 critic_config,
                 n,
                 episodes_per_task: eval_episodes,

@@ -15,7 +15,7 @@ use crate::parity::{decide_all, pair, sample_contexts, PairReport, Picks, HOST};
 use crate::policy::CandleBackend;
 use crate::train::critic::CriticConfig;
 use crate::train::loss::TransitiveLoss;
-use crate::train::{self, DataSource, RunConfig};
+use crate::train::{self, DataSource, LrSchedule, RunConfig};
 use anyhow::{bail, Context, Result};
 use dpx_edge::ipc::process::StopOnDrop;
 use dpx_shared::Selection;
@@ -118,6 +118,8 @@ pub struct Budget {
     pub critic_first_layer_scale: f64,
     /// Transitive critic's loss.
     pub critic_transitive_loss: TransitiveLoss,
+    /// Critic's learning-rate schedule.
+    pub critic_lr_schedule: LrSchedule,
     /// Wall-clock seconds of training (both networks, in parallel).
     pub train_seconds: f64,
     /// Evaluation episodes per task.
@@ -307,6 +309,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
             critic_goals: cfg.critic_config.goals,
             critic_first_layer_scale: cfg.critic_config.first_layer_scale,
             critic_transitive_loss: cfg.critic_config.transitive_loss,
+            critic_lr_schedule: cfg.critic.lr_schedule,
             train_seconds,
             episodes_per_task: cfg.episodes_per_task,
         },

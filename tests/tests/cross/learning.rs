@@ -12,7 +12,7 @@ use dpx_trainer::export::{manifest_for, ExportOptions};
 use dpx_trainer::policy::CandleBackend;
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
-use dpx_trainer::train::{self, DataSource, RunConfig};
+use dpx_trainer::train::{self, DataSource, LrSchedule, RunConfig};
 use rand::{RngExt, SeedableRng};
 
 /// Unit vector from `s` toward the oracle's next cell for goal `g`.
@@ -36,6 +36,7 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         steps: 4000,
         batch: 256,
         lr: 1e-3,
+        lr_schedule: LrSchedule::Constant,
         hidden: vec![64, 64],
         seed: 0,
         gamma: 0.99,

@@ -12,7 +12,7 @@ use dpx_trainer::learn::{self, LearnConfig, LearnCritic};
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
 use dpx_trainer::train::loss::TransitiveLoss;
-use dpx_trainer::train::{self, DataSource, RunConfig};
+use dpx_trainer::train::{self, DataSource, LrSchedule, RunConfig};
 use std::path::Path;
 use std::process::Command;
 
@@ -40,6 +40,7 @@ fn tiny_run(steps: u64) -> RunConfig {
         steps,
         batch: 32,
         lr: 1e-3,
+        lr_schedule: LrSchedule::Constant,
         hidden: vec![16, 16],
         seed: 0,
         gamma: 0.99,

@@ -171,6 +171,8 @@ pub struct CriticTrainer<'d, E> {
     extra: Extra<E>,
     d: Vec<f32>,
     rng: rand::rngs::StdRng,
+    /// Steps taken, for the learning-rate schedule.
+    steps_done: u64,
 }
 
 impl<'d, E: Ensemble> CriticTrainer<'d, E> {
@@ -256,11 +258,18 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             extra,
             d: Vec::new(),
             rng,
+            steps_done: 0,
         })
     }
 
     /// One gradient step of every network, then the Polyak update.
     pub fn step(&mut self) -> Result<Metrics> {
+        self.steps_done += 1;
+        let lr = self.cfg.lr_at(self.steps_done);
+        self.online.set_lr(lr)?;
+        if let Extra::Iql { value, .. } = &mut self.extra {
+            value.set_lr(lr)?;
+        }
         let b = self.cfg.batch;
         let gamma = self.cfg.gamma as f32;
         let mut m = Metrics::new();
@@ -493,12 +502,14 @@ mod tests {
     use crate::bench::{synthetic_dataset, Dims};
     use crate::train::engine::{Engine, Precision};
     use crate::train::proposer::ProposerTrainer;
+    use crate::train::LrSchedule;
 
     fn config(precision: Precision) -> RunConfig {
         RunConfig {
             steps: 0,
             batch: 64,
             lr: 3e-4,
+            lr_schedule: LrSchedule::Constant,
             hidden: vec![32, 32],
             seed: 0,
             gamma: 0.99,

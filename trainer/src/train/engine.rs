@@ -114,6 +114,8 @@ pub trait Ensemble: Sized {
     /// Backpropagates dL/d(output) (`[E][rows][output]`) of the last training
     /// forward pass and takes one Adam step.
     fn backward_step(&mut self, d_out: &[f32]) -> Result<()>;
+    /// The learning rate of the optimizer's next steps.
+    fn set_lr(&mut self, lr: f64) -> Result<()>;
     /// `self <- (1 - tau) self + tau online`, in place.
     fn polyak_from(&mut self, online: &Self, tau: f64) -> Result<()>;
     /// Every member's shape and parameters.
@@ -155,6 +157,14 @@ impl Ensemble for Fused {
             .as_mut()
             .context("a target network is not trained")?;
         adam.step(&mut self.net);
+        Ok(())
+    }
+
+    fn set_lr(&mut self, lr: f64) -> Result<()> {
+        self.adam
+            .as_mut()
+            .context("a target network is not trained")?
+            .set_lr(lr as f32);
         Ok(())
     }
 
@@ -267,6 +277,14 @@ impl Ensemble for CandleNets {
         Ok(())
     }
 
+    fn set_lr(&mut self, lr: f64) -> Result<()> {
+        self.opt
+            .as_mut()
+            .context("a target network is not trained")?
+            .set_learning_rate(lr);
+        Ok(())
+    }
+
     fn polyak_from(&mut self, online: &Self, tau: f64) -> Result<()> {
         for (t, m) in self.members.iter().zip(&online.members) {
             t.polyak(m, tau)?;
@@ -284,5 +302,56 @@ impl Ensemble for CandleNets {
                 })
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One Adam step of every backend from the same weights and gradient:
+    /// a rate set by `set_lr` is the rate the step takes (a zero rate leaves
+    /// the weights as they were, a new one moves them as a network built
+    /// with it would).
+    #[test]
+    fn every_backend_steps_with_the_rate_set_last() {
+        let spec = NetSpec::new(3, &[8], 1).unwrap();
+        let init: Vec<f32> = (0..spec.param_count())
+            .map(|i| ((i * 7919) % 23) as f32 / 23.0 - 0.5)
+            .collect();
+        let x = [0.3, -1.2, 0.8, 1.0, 0.1, -0.4];
+        let d_out = [0.5, -0.25];
+        fn stepped<E: Ensemble>(
+            spec: &NetSpec,
+            init: &[f32],
+            x: &[f32],
+            d_out: &[f32],
+            built: f64,
+            set: Option<f64>,
+        ) -> Vec<f32> {
+            let engine = Engine::DEFAULT;
+            let mut net = E::build(&engine, spec, &[init.to_vec()], Some(built)).unwrap();
+            if let Some(lr) = set {
+                net.set_lr(lr).unwrap();
+            }
+            net.forward_train(x, 2).unwrap();
+            net.backward_step(d_out).unwrap();
+            net.params().unwrap().remove(0).params
+        }
+        fn check<E: Ensemble>(spec: &NetSpec, init: &[f32], x: &[f32], d: &[f32], name: &str) {
+            assert_eq!(
+                stepped::<E>(spec, init, x, d, 1e-2, Some(0.0)),
+                init,
+                "{name}"
+            );
+            let built = stepped::<E>(spec, init, x, d, 1e-3, None);
+            let set = stepped::<E>(spec, init, x, d, 1e-2, Some(1e-3));
+            assert_ne!(built, init, "{name}");
+            for (a, b) in built.iter().zip(&set) {
+                assert!((a - b).abs() <= 1e-7, "{name}: {a} against {b}");
+            }
+        }
+        check::<Fused>(&spec, &init, &x, &d_out, "fused");
+        check::<CandleNets>(&spec, &init, &x, &d_out, "candle");
     }
 }

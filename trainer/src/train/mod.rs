@@ -26,8 +26,10 @@ pub struct RunConfig {
     pub steps: u64,
     /// Batch size.
     pub batch: usize,
-    /// Adam learning rate.
+    /// Adam learning rate (the schedule's start).
     pub lr: f64,
+    /// How the learning rate moves over the run's steps.
+    pub lr_schedule: LrSchedule,
     /// Hidden widths.
     pub hidden: Vec<usize>,
     /// Seed of initialization and sampling.
@@ -42,7 +44,36 @@ pub struct RunConfig {
     pub engine: Engine,
 }
 
+/// How the learning rate moves over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LrSchedule {
+    /// The same rate at every step.
+    Constant,
+    /// From the rate down to zero along half a cosine: the last steps move
+    /// the weights least, so the run ends on a settled network rather than
+    /// wherever the last minibatches left it.
+    Cosine,
+}
+
+impl LrSchedule {
+    /// The rate of step `step` (1-based) of `steps`, starting from `lr`.
+    pub fn at(self, lr: f64, step: u64, steps: u64) -> f64 {
+        match self {
+            Self::Constant => lr,
+            Self::Cosine => {
+                let done = (step.saturating_sub(1)) as f64 / steps.max(1) as f64;
+                0.5 * lr * (1.0 + (std::f64::consts::PI * done).cos())
+            }
+        }
+    }
+}
+
 impl RunConfig {
+    /// The learning rate of step `step` (1-based).
+    pub fn lr_at(&self, step: u64) -> f64 {
+        self.lr_schedule.at(self.lr, step, self.steps)
+    }
+
     /// Refuses settings a run cannot train with, before anything is built.
     pub fn check(&self) -> Result<()> {
         anyhow::ensure!(self.batch >= 1, "the batch must hold at least one row");
@@ -301,6 +332,17 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_cosine_schedule_starts_at_the_rate_and_ends_near_zero() {
+        let lr = 3e-4;
+        assert_eq!(LrSchedule::Constant.at(lr, 70, 100), lr);
+        let at = |step| LrSchedule::Cosine.at(lr, step, 100);
+        assert_eq!(at(1), lr);
+        assert!((at(51) - lr / 2.0).abs() < 1e-12, "{}", at(51));
+        assert!(at(100) > 0.0 && at(100) < lr * 1e-3, "{}", at(100));
+        assert!((1..100).all(|s| at(s + 1) < at(s)));
+    }
+
+    #[test]
     fn checkpoints_that_cannot_be_a_runs_networks_are_refused() {
         let spec = NetSpec::new(3, &[4], 1).unwrap();
         let net = NetParams {
@@ -321,6 +363,7 @@ mod tests {
                 steps: 7,
                 batch: 1,
                 lr: 1e-3,
+                lr_schedule: LrSchedule::Constant,
                 hidden: vec![4],
                 seed: 0,
                 gamma: 0.99,

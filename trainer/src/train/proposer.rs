@@ -20,7 +20,9 @@ use std::path::Path;
 pub struct ProposerTrainer<'d, E> {
     sampler: Sampler<'d>,
     norm: Normalizer,
-    batch_rows: usize,
+    cfg: RunConfig,
+    /// Steps taken, for the learning-rate schedule.
+    steps_done: u64,
     net: E,
     batch: FlowBatch,
     d: Vec<f32>,
@@ -39,7 +41,8 @@ impl<'d, E: Ensemble> ProposerTrainer<'d, E> {
         Ok(Self {
             sampler: Sampler::new(data, cfg.gamma),
             norm: Normalizer::of(data),
-            batch_rows: cfg.batch,
+            cfg: cfg.clone(),
+            steps_done: 0,
             net: E::build(&cfg.engine, &spec, &[init], Some(cfg.lr))?,
             batch: FlowBatch::default(),
             d: Vec::new(),
@@ -49,9 +52,12 @@ impl<'d, E: Ensemble> ProposerTrainer<'d, E> {
 
     /// One gradient step; returns the flow-matching loss.
     pub fn step(&mut self) -> Result<f32> {
+        self.steps_done += 1;
+        self.net.set_lr(self.cfg.lr_at(self.steps_done))?;
+        let rows = self.cfg.batch;
         self.batch
-            .sample(&self.sampler, &self.norm, self.batch_rows, &mut self.rng);
-        let v = self.net.forward_train(&self.batch.x, self.batch_rows)?;
+            .sample(&self.sampler, &self.norm, rows, &mut self.rng);
+        let v = self.net.forward_train(&self.batch.x, rows)?;
         self.d.resize(v.len(), 0.0);
         let l = loss::flow_matching(v, &self.batch.target, &mut self.d);
         self.net.backward_step(&self.d)?;
