@@ -11,6 +11,11 @@
 //!
 //! - `mlp`: one MLP over `[s, g]`, its output the logit of gamma^d (the form
 //!   of today's critics);
+//! - `fourier`: the `mlp` head over Fourier features of each state,
+//!   `[x, sin(x B), cos(x B)]` with B fixed and Gaussian (Tancik et al.
+//!   2020; Yang et al. 2022 for value functions): an MLP over raw
+//!   coordinates fits smooth functions first (its spectral bias), which
+//!   may be what smooths the values across a thin wall;
 //! - `mrn`: one MLP embedding each state alone, and d the metric residual
 //!   distance between the embeddings of s and g (a Euclidean part plus
 //!   max_k relu(x_k - y_k)): a quasimetric whatever the weights, so the
@@ -31,7 +36,7 @@
 //! neighbour is rated closer, where greedy descent stops. It also prints
 //! the task-4 map (goal (6,1)).
 //!
-//!   cargo run --release --example quasimetric_probe -- DATA.npz mlp|mrn|qrl|iqe 20000 0
+//!   cargo run --release --example quasimetric_probe -- DATA.npz mlp|fourier|mrn|qrl|iqe 20000 0
 //!
 //! (arguments: dataset, head, steps, seed; one thread, batch 256.) With a
 //! fifth argument, a bundle trained on that dataset, the `qrl` or `iqe` head then
@@ -67,10 +72,16 @@ const IQE_DIM: usize = 32;
 /// Steps of distance per unit of the quasimetric heads' embedding distance,
 /// so that an embedding of LayerNorm scale spans hundreds of steps.
 const STEPS_PER_UNIT: f32 = 50.0;
+/// Fourier features per state, and the standard deviation of B's entries
+/// (the inputs are standardized: a cell is about 0.6 units).
+const FOURIER_FEATURES: usize = 32;
+const FOURIER_SCALE: f64 = 3.0;
 
 #[derive(Clone, Copy, PartialEq)]
 enum HeadKind {
     Mlp,
+    /// The `mlp` head over Fourier features.
+    Fourier,
     Mrn,
     /// The `mrn` head trained by QRL's objective instead of TRL's.
     Qrl,
@@ -88,19 +99,33 @@ impl HeadKind {
 struct Head {
     kind: HeadKind,
     net: Mlp,
+    /// The `fourier` head's fixed projection, `[od, FOURIER_FEATURES]`.
+    projection: Option<Tensor>,
 }
 
 impl Head {
     fn new(kind: HeadKind, od: usize, rng: &mut impl rand::Rng, dev: &Device) -> Result<Self> {
         let spec = match kind {
             HeadKind::Mlp => NetSpec::new(2 * od, &[WIDTH; 3], 1),
+            HeadKind::Fourier => NetSpec::new(2 * (od + 2 * FOURIER_FEATURES), &[WIDTH; 3], 1),
             HeadKind::Mrn | HeadKind::Qrl => NetSpec::new(od, &[WIDTH; 3], EMBED),
             HeadKind::Iqe => NetSpec::new(od, &[WIDTH; 3], IQE_COMPONENTS * IQE_DIM),
         }
         .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let projection = match kind {
+            HeadKind::Fourier => {
+                let normal = rand_distr::Normal::new(0.0, FOURIER_SCALE as f32)?;
+                let b: Vec<f32> = (0..od * FOURIER_FEATURES)
+                    .map(|_| rand::RngExt::sample(rng, normal))
+                    .collect();
+                Some(Tensor::from_slice(&b, (od, FOURIER_FEATURES), dev)?)
+            }
+            _ => None,
+        };
         Ok(Self {
             kind,
             net: Mlp::new(spec, rng, dev)?,
+            projection,
         })
     }
 
@@ -108,6 +133,7 @@ impl Head {
         Ok(Self {
             kind: self.kind,
             net: self.net.duplicate(dev)?,
+            projection: self.projection.clone(),
         })
     }
 
@@ -115,9 +141,20 @@ impl Head {
     fn log_v(&self, pairs: &Tensor, od: usize) -> Result<Tensor> {
         let ln_gamma = GAMMA.ln() as f64;
         Ok(match self.kind {
-            HeadKind::Mlp => {
+            HeadKind::Mlp | HeadKind::Fourier => {
+                let input = match &self.projection {
+                    Some(b) => {
+                        let features = |x: &Tensor| -> Result<Tensor> {
+                            let xb = x.matmul(b)?;
+                            Ok(Tensor::cat(&[x, &xb.sin()?, &xb.cos()?], 1)?)
+                        };
+                        let (s, g) = (pairs.narrow(1, 0, od)?, pairs.narrow(1, od, od)?);
+                        Tensor::cat(&[features(&s)?, features(&g)?], 1)?
+                    }
+                    None => pairs.clone(),
+                };
                 // log sigmoid(x) = -softplus(-x).
-                let x = self.net.forward(pairs)?.squeeze(1)?;
+                let x = self.net.forward(&input)?.squeeze(1)?;
                 softplus(&x.neg()?)?.neg()?
             }
             HeadKind::Mrn | HeadKind::Qrl | HeadKind::Iqe => (self.steps(pairs, od)? * ln_gamma)?,
@@ -129,7 +166,14 @@ impl Head {
         let s = self.net.forward(&pairs.narrow(1, 0, od)?)?;
         let g = self.net.forward(&pairs.narrow(1, od, od)?)?;
         let units = match self.kind {
-            HeadKind::Mlp => bail!("the mlp head has no embedding distance"),
+            HeadKind::Mlp | HeadKind::Fourier => bail!(
+                "the {} head has no embedding distance",
+                if self.kind == HeadKind::Mlp {
+                    "mlp"
+                } else {
+                    "fourier"
+                }
+            ),
             HeadKind::Mrn | HeadKind::Qrl => mrn(&s, &g)?,
             HeadKind::Iqe => iqe(&s, &g)?,
         };
@@ -208,14 +252,15 @@ fn main() -> Result<()> {
     let (data, head, steps, seed, bundle) = match &args[..] {
         [d, h, st, se] => (d, h, st, se, None),
         [d, h, st, se, b] => (d, h, st, se, Some(b)),
-        _ => bail!("usage: quasimetric_probe DATA.npz mlp|mrn|qrl|iqe STEPS SEED [BUNDLE]"),
+        _ => bail!("usage: quasimetric_probe DATA.npz mlp|fourier|mrn|qrl|iqe STEPS SEED [BUNDLE]"),
     };
     let kind = match head.as_str() {
         "mlp" => HeadKind::Mlp,
+        "fourier" => HeadKind::Fourier,
         "mrn" => HeadKind::Mrn,
         "qrl" => HeadKind::Qrl,
         "iqe" => HeadKind::Iqe,
-        other => bail!("head is mlp, mrn, qrl or iqe, not {other}"),
+        other => bail!("head is mlp, fourier, mrn, qrl or iqe, not {other}"),
     };
     dpx_trainer::single_threaded_math();
     let steps: usize = steps.parse().context("steps")?;
