@@ -37,6 +37,7 @@ import ogbench
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
 from dpx_client import DpxClient, Status  # noqa: E402
+from data_field import cells_of  # noqa: E402
 
 # The pick's direction, by the angle of its (dx, dy): x grows with the
 # column, y with the row, so rows are printed top to bottom.
@@ -79,12 +80,8 @@ def quarter_of(dx, dy):
 def dataset_moves_at(path, env, ij):
     """Per direction: how many of the dataset's actions in cell `ij` point that way."""
     d = np.load(path)
-    obs, act = d["observations"], d["actions"]
-    x0, y0 = env.ij_to_xy((0, 0))
-    unit = env.ij_to_xy((1, 1))[0] - x0
-    i = np.round((obs[:, 1] - y0) / unit).astype(int)
-    j = np.round((obs[:, 0] - x0) / unit).astype(int)
-    here = act[(i == ij[0]) & (j == ij[1])]
+    i, j = cells_of(d["observations"], env)
+    here = d["actions"][(i == ij[0]) & (j == ij[1])]
     counts = {a: 0 for a in ARROWS}
     for dx, dy in here[:, :2]:
         counts[ARROWS[quarter_of(dx, dy)]] += 1

@@ -247,6 +247,7 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
         );
         if env.starts_with("pointmaze") {
             critic_field_covers_the_maze(&root, &service);
+            data_field_counts_each_episodes_steps(&root, &file, &data);
         }
     }
 }
@@ -288,6 +289,54 @@ fn critic_field_covers_the_maze(root: &Path, service: &str) {
         (&r["start_ij"], &r["goal_ij"]),
         (&serde_json::json!([6, 5]), &serde_json::json!([6, 1]))
     );
+}
+
+/// `scripts/data_field.py` with the first episode's last cell as the goal
+/// and percentile 0: per cell, the fewest steps from a visit to the goal's
+/// cell later in the same episode, as counted here row by row.
+fn data_field_counts_each_episodes_steps(root: &Path, file: &Path, data: &Dataset) {
+    let maze = PointMaze::new("pointmaze-medium").unwrap();
+    let cell = |r: usize| {
+        let o = &data.observations[r * data.obs_dim..];
+        maze.xy_cell([o[0] as f64, o[1] as f64])
+    };
+    let goal = cell(data.final_index[0]);
+    let mut fewest = [[None::<usize>; 8]; 8];
+    for r in 0..data.observations.len() / data.obs_dim {
+        let arrival = (r..=data.final_index[r]).find(|&t| cell(t) == goal);
+        if let Some(t) = arrival {
+            let (i, j) = cell(r);
+            fewest[i][j] = Some(fewest[i][j].map_or(t - r, |f: usize| f.min(t - r)));
+        }
+    }
+    let goal_arg = format!("{},{}", goal.0, goal.1);
+    let out = python(
+        &root.join("scripts/data_field.py"),
+        &[
+            "--data",
+            file.to_str().unwrap(),
+            "--goal",
+            &goal_arg,
+            "--percentile",
+            "0",
+            "--json",
+        ],
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let steps = r["steps"].as_array().unwrap();
+    let mut reached = 0;
+    for (i, row) in steps.iter().enumerate() {
+        for (j, s) in row.as_array().unwrap().iter().enumerate() {
+            assert_eq!(
+                s.as_f64(),
+                fewest[i][j].map(|f| f as f64),
+                "cell ({i},{j}), goal {goal:?}: {r}"
+            );
+            reached += usize::from(fewest[i][j].is_some());
+        }
+    }
+    assert!(reached >= 2, "only {reached} cells reach the goal: {r}");
+    assert_eq!(steps[goal.0][goal.1].as_f64(), Some(0.0));
 }
 
 /// A proposer and transitive critic trained for a few steps on `data`,
