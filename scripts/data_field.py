@@ -11,6 +11,7 @@ rates a cell nearer than its neighbour and the critic the other way round,
 the error is the critic's, not the data's.
 
   python3 scripts/data_field.py --data FILE.npz --task 4
+  python3 scripts/data_field.py --data FILE.npz --goal 6,1 --percentile 0
 
 Episodes are cut at the dataset's `terminals` (every 1001 rows for the
 quickstart's and OGBench's navigate datasets). --json prints one JSON object.
@@ -51,13 +52,16 @@ def main():
     p.add_argument("--data", required=True, help="the dataset (.npz, OGBench format)")
     p.add_argument("--env", default="pointmaze-medium-navigate-v0", help="an OGBench pointmaze environment")
     p.add_argument("--task", type=int, default=4, help="whose goal (1 to 5)")
+    p.add_argument("--goal", help="I,J: this cell as the goal instead of the task's")
     p.add_argument("--percentile", type=float, default=10.0, help="of the steps to the goal over a cell's visits")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
 
     env = ogbench.make_env_and_datasets(args.env, env_only=True).unwrapped
-    task = env.task_infos[args.task - 1]
-    goal = tuple(int(v) for v in task["goal_ij"])
+    if args.goal:
+        goal = tuple(int(v) for v in args.goal.split(","))
+    else:
+        goal = tuple(int(v) for v in env.task_infos[args.task - 1]["goal_ij"])
     d = np.load(args.data)
     i, j = cells_of(d["observations"], env)
     steps = steps_to(goal, i, j, d["terminals"].astype(bool))
@@ -73,13 +77,13 @@ def main():
             visits[-1].append(None if wall else int(len(here)))
     if args.json:
         json.dump(
-            {"env": args.env, "task": args.task, "goal_ij": list(goal), "percentile": args.percentile,
+            {"env": args.env, "goal_ij": list(goal), "percentile": args.percentile,
              "steps": field, "visits": visits},
             sys.stdout,
         )
         print()
         return
-    print(f"{args.env} task {args.task}: goal {goal}; steps to the goal's cell "
+    print(f"{args.env}: goal {goal}; steps to the goal's cell "
           f"(percentile {args.percentile:g} over visits), and visits that reach it")
     for row_steps, row_visits in zip(field, visits):
         left = "".join("    ##" if v is None else f"{s:6.0f}" if s is not None else "     -" for s, v in zip(row_steps, row_visits))
