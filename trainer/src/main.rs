@@ -200,6 +200,9 @@ enum Command {
         /// Transitive critic's loss (see `dpx train critic --help`).
         #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
         critic_transitive_loss: TransitiveLossArg,
+        /// Critic's Adam learning rate (the proposer's stays at 3e-4).
+        #[arg(long, default_value_t = 3e-4)]
+        critic_lr: f64,
         /// Critic's learning-rate schedule.
         #[arg(long, value_enum, default_value_t = LrScheduleArg::Constant)]
         critic_lr_schedule: LrScheduleArg,
@@ -1115,6 +1118,7 @@ fn main() -> Result<()> {
             critic_goals,
             critic_first_layer_scale,
             critic_transitive_loss,
+            critic_lr,
             critic_lr_schedule,
             n,
             eval_episodes,
@@ -1153,6 +1157,7 @@ fn main() -> Result<()> {
                     proposer_hidden.unwrap_or(budget.proposer_hidden.to_vec()),
                 ),
                 critic: RunConfig {
+                    lr: critic_lr,
                     lr_schedule: critic_lr_schedule.into(),
                     ..run(
                         critic_steps.unwrap_or(budget.critic_steps),

@@ -46,6 +46,7 @@ pub struct RunConfig {
 
 /// How the learning rate moves over a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum LrSchedule {
     /// The same rate at every step.
     Constant,
