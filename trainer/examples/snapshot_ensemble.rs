@@ -26,7 +26,8 @@ fn main() -> Result<()> {
         merged.step = merged.step.max(c.step);
         merged.nets.extend(c.nets);
     }
-    std::fs::write(out, postcard::to_allocvec(&merged)?).with_context(|| format!("writing {out}"))?;
+    std::fs::write(out, postcard::to_allocvec(&merged)?)
+        .with_context(|| format!("writing {out}"))?;
     Checkpoint::load(Path::new(out))?;
     println!("{out}: {} members", merged.nets.len());
     Ok(())
