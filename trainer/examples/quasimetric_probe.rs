@@ -163,21 +163,16 @@ impl Head {
 
     /// The quasimetric heads' distance in steps for `[rows, 2 od]` pairs.
     fn steps(&self, pairs: &Tensor, od: usize) -> Result<Tensor> {
+        let distance = match self.kind {
+            HeadKind::Mrn | HeadKind::Qrl => mrn,
+            HeadKind::Iqe => iqe,
+            HeadKind::Mlp | HeadKind::Fourier => {
+                bail!("only the quasimetric heads have an embedding distance")
+            }
+        };
         let s = self.net.forward(&pairs.narrow(1, 0, od)?)?;
         let g = self.net.forward(&pairs.narrow(1, od, od)?)?;
-        let units = match self.kind {
-            HeadKind::Mlp | HeadKind::Fourier => bail!(
-                "the {} head has no embedding distance",
-                if self.kind == HeadKind::Mlp {
-                    "mlp"
-                } else {
-                    "fourier"
-                }
-            ),
-            HeadKind::Mrn | HeadKind::Qrl => mrn(&s, &g)?,
-            HeadKind::Iqe => iqe(&s, &g)?,
-        };
-        Ok((units * STEPS_PER_UNIT as f64)?)
+        Ok((distance(&s, &g)? * STEPS_PER_UNIT as f64)?)
     }
 }
 
