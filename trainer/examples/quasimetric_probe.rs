@@ -294,7 +294,7 @@ fn main() -> Result<()> {
     let mut batch = TransitiveBatch::default();
     let start = std::time::Instant::now();
     for step in 1..=steps {
-        batch.sample(&sampler, &norm, mix, BATCH, &mut rng);
+        batch.sample(&sampler, &norm, mix, 0.0, BATCH, &mut rng);
         let halves = target
             .log_v(&pairs(&batch.halves, width, od, &dev)?, od)?
             .exp()?

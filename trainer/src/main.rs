@@ -200,6 +200,10 @@ enum Command {
         /// Transitive critic's loss (see `dpx train critic --help`).
         #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
         critic_transitive_loss: TransitiveLossArg,
+        /// Transitive critic's share of rows stitched through a midpoint
+        /// anywhere in the dataset (see `dpx train critic --help`).
+        #[arg(long, default_value_t = 0.0)]
+        critic_stitch: f64,
         /// Critic's Adam learning rate (the proposer's stays at 3e-4).
         #[arg(long, default_value_t = 3e-4)]
         critic_lr: f64,
@@ -675,6 +679,11 @@ enum TrainCmd {
         /// Transitive critic: exponent lambda of the (1 / (1 + d))^lambda weight.
         #[arg(long)]
         distance_lambda: Option<f64>,
+        /// Transitive critic: share of rows whose midpoint is any dataset
+        /// row, joining two trajectories. Such a row only ever shortens
+        /// the distance (a poor midpoint, most of them, leaves it alone).
+        #[arg(long, default_value_t = 0.0)]
+        stitch: f64,
         /// Transitive critic: what its fit to the target measures. bce is
         /// TRL's; log-distance weighs every step of distance the same, so
         /// far pairs are told apart as well as near ones.
@@ -774,6 +783,7 @@ fn main() -> Result<()> {
             kind,
             goals,
             distance_lambda,
+            stitch,
             transitive_loss,
             expectile,
             ensemble,
@@ -790,6 +800,7 @@ fn main() -> Result<()> {
                 })?;
             }
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
+            ccfg.stitch = stitch;
             ccfg.transitive_loss = transitive_loss.into();
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             ccfg.ensemble = ensemble;
@@ -1118,6 +1129,7 @@ fn main() -> Result<()> {
             critic_goals,
             critic_first_layer_scale,
             critic_transitive_loss,
+            critic_stitch,
             critic_lr,
             critic_lr_schedule,
             n,
@@ -1135,6 +1147,7 @@ fn main() -> Result<()> {
             })?;
             critic_config.first_layer_scale = critic_first_layer_scale;
             critic_config.transitive_loss = critic_transitive_loss.into();
+            critic_config.stitch = critic_stitch;
             let run = |steps, hidden: Vec<usize>| RunConfig {
                 steps,
                 batch: 256,

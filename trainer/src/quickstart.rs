@@ -118,6 +118,8 @@ pub struct Budget {
     pub critic_first_layer_scale: f64,
     /// Transitive critic's loss.
     pub critic_transitive_loss: TransitiveLoss,
+    /// Transitive critic's share of stitched rows.
+    pub critic_stitch: f64,
     /// Critic's Adam learning rate (its schedule's start).
     pub critic_lr: f64,
     /// Critic's learning-rate schedule.
@@ -311,6 +313,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
             critic_goals: cfg.critic_config.goals,
             critic_first_layer_scale: cfg.critic_config.first_layer_scale,
             critic_transitive_loss: cfg.critic_config.transitive_loss,
+            critic_stitch: cfg.critic_config.stitch,
             critic_lr: cfg.critic.lr,
             critic_lr_schedule: cfg.critic.lr_schedule,
             train_seconds,

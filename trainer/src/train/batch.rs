@@ -67,6 +67,19 @@ impl Split {
     /// The steps to a goal off the start's trajectory: the dataset does not
     /// say how far it is, so that half always reads the target network.
     pub const UNKNOWN: u32 = u32::MAX;
+
+    /// Both halves through a midpoint from anywhere in the dataset.
+    pub const STITCHED: Self = Self {
+        first: Self::UNKNOWN,
+        second: Self::UNKNOWN,
+    };
+
+    /// Whether the midpoint came from anywhere in the dataset rather than
+    /// from between start and goal: its path is one the data never drove
+    /// in one piece, so it can only vouch that the goal is at most that far.
+    pub fn is_stitched(self) -> bool {
+        self.first == Self::UNKNOWN
+    }
 }
 
 /// Transitive critic: `(s_i, g, a_i)` and the two halves through a midpoint.
@@ -89,11 +102,17 @@ impl TransitiveBatch {
     /// only path to it the data vouches for is the start's own next step,
     /// so those rows ask that the value fall by a step along every
     /// transition, for goals no trajectory reaches as well.
+    ///
+    /// A `stitch` share of rows instead splits at a midpoint drawn from the
+    /// whole dataset ([`Split::STITCHED`]): start to there on one
+    /// trajectory, there to the goal on another. No trajectory alone passes
+    /// both, so these are the rows that can join two of them.
     pub fn sample(
         &mut self,
         s: &Sampler,
         norm: &Normalizer,
         mix: GoalMix,
+        stitch: f64,
         rows: usize,
         rng: &mut impl rand::Rng,
     ) {
@@ -104,7 +123,13 @@ impl TransitiveBatch {
         for _ in 0..rows {
             let i = s.start(rng);
             let j = s.goal(i, mix, rng);
-            let (w, split) = split_at_midpoint(d, i, j, rng);
+            // Drawn only when asked for, so that runs without stitching
+            // keep their random stream.
+            let (w, split) = if stitch > 0.0 && rng.random::<f64>() < stitch {
+                (s.start(rng), Split::STITCHED)
+            } else {
+                split_at_midpoint(d, i, j, rng)
+            };
             push_row(norm, &mut self.main, d.obs(i), d.obs(j), d.action(i));
             push_row(norm, &mut self.halves, d.obs(i), d.obs(w), d.action(i));
             push_row(norm, &mut self.halves, d.obs(w), d.obs(j), d.action(w));
@@ -250,7 +275,7 @@ mod tests {
             traj: 0.4,
             rand: 0.3,
         };
-        b.sample(&s, &norm, every_goal, 512, &mut rng);
+        b.sample(&s, &norm, every_goal, 0.0, 512, &mut rng);
         assert_eq!(b.main.len(), 512 * 3);
         let mut off_trajectory = 0;
         for (r, split) in b.splits.iter().enumerate() {
@@ -272,5 +297,28 @@ mod tests {
         }
         // About the random share (0.3 of 1.3) lands off the trajectory.
         assert!((60..=180).contains(&off_trajectory), "{off_trajectory}");
+
+        // Stitching: about its share of rows split at a dataset row with a
+        // next step, from either episode, with neither half's steps known.
+        b.sample(&s, &norm, every_goal, 0.5, 512, &mut rng);
+        let mut stitched = 0;
+        let mut other_episode = 0;
+        for (r, split) in b.splits.iter().enumerate() {
+            let (i, j) = (b.main[3 * r], b.main[3 * r + 1]);
+            let (h1, h2) = (&b.halves[6 * r..6 * r + 3], &b.halves[6 * r + 3..6 * r + 6]);
+            let w = h1[1];
+            assert_eq!((h1[0], h2[0], h2[1]), (i, w, j));
+            if split.is_stitched() {
+                assert_eq!(*split, Split::STITCHED);
+                assert!(w != 149.0 && w != 299.0, "midpoint {w} has no next step");
+                stitched += 1;
+                other_episode += ((i < 150.0) != (w < 150.0)) as usize;
+            }
+        }
+        assert!((200..=312).contains(&stitched), "{stitched}");
+        assert!(
+            other_episode > stitched / 4,
+            "{other_episode} of {stitched}"
+        );
     }
 }

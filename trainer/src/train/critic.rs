@@ -46,6 +46,12 @@ pub struct CriticConfig {
     /// critic backs a random goal off the start's trajectory up one step
     /// instead of through a midpoint.
     pub goals: [f64; 4],
+    /// Transitive: share of rows whose midpoint comes from anywhere in the
+    /// dataset, a bound that only ever shortens the distance
+    /// ([`super::batch::TransitiveBatch::sample`]); 0 keeps every midpoint
+    /// on the start's trajectory.
+    #[serde(default)]
+    pub stitch: f64,
     /// Width of the first layer's initial weights against Glorot's, with
     /// biases spread to match ([`spread_first_layer`]); 1 is plain Glorot.
     #[serde(default = "CriticConfig::glorot_first_layer")]
@@ -90,6 +96,7 @@ impl CriticConfig {
                 distance_lambda: 0.7,
                 transitive_loss: TransitiveLoss::Bce,
                 goals: [0.0, 1.0, 0.0, 0.0],
+                stitch: 0.0,
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
@@ -101,6 +108,7 @@ impl CriticConfig {
                 distance_lambda: 0.0,
                 transitive_loss: TransitiveLoss::Bce,
                 goals: [v.cur, v.geom, v.traj, v.rand],
+                stitch: 0.0,
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
@@ -204,6 +212,16 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             ccfg.flow_steps
         );
         anyhow::ensure!(
+            (0.0..=1.0).contains(&ccfg.stitch),
+            "the stitched share is a fraction of rows, from 0 to 1, got {}",
+            ccfg.stitch
+        );
+        anyhow::ensure!(
+            ccfg.stitch == 0.0 || ccfg.kind == CriticKind::Transitive,
+            "only the transitive critic splits rows at midpoints to stitch; the {:?} critic has none",
+            ccfg.kind
+        );
+        anyhow::ensure!(
             ccfg.first_layer_scale.is_finite() && ccfg.first_layer_scale > 0.0,
             "the first-layer scale must be a positive number, got {}",
             ccfg.first_layer_scale
@@ -278,7 +296,8 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
         };
         match &mut self.extra {
             Extra::Transitive { batch, halves_q } => {
-                batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
+                let (mix, stitch) = (self.ccfg.mix(), self.ccfg.stitch);
+                batch.sample(&self.sampler, &self.norm, mix, stitch, b, &mut self.rng);
                 let tq = self.targets.forward(&batch.halves, 2 * b)?;
                 halves_q.clear();
                 halves_q.extend(tq.iter().map(|&x| dpx_mlp::sigmoid(x)));

@@ -66,9 +66,9 @@ pub struct TransitiveWeights {
 /// Transitive critic: for each member `e` and row `r`, the [`TransitiveLoss`]
 /// of `logits[e][r]` against [`transitive_target`] from that member's target
 /// values of the two halves (`halves_q[e][2r]`, `halves_q[e][2r + 1]`,
-/// already through the sigmoid), weighted by the expectile and by
-/// `(1 / (1 + d))^lambda` with `d = log(target) / log(gamma)`; the mean over
-/// rows, summed over members. Returns the loss and the members' mean value.
+/// already through the sigmoid), weighted by the expectile (zero below the
+/// value for a [`Split::STITCHED`] row) and by `(1 / (1 + d))^lambda` with
+/// `d = log(target) / log(gamma)`; the mean over rows, summed over members. Returns the loss and the members' mean value.
 pub fn transitive(
     logits: &[f32],
     halves_q: &[f32],
@@ -89,8 +89,12 @@ pub fn transitive(
             let y = transitive_target(split, hq[2 * r], hq[2 * r + 1], w.gamma);
             let q = sigmoid(x);
             let dist = y.ln() / log_gamma;
+            // A stitched midpoint only bounds the distance from above: a
+            // poor one (most of them) says nothing against the value.
             let up = if y > q {
                 w.expectile
+            } else if split.is_stitched() {
+                0.0
             } else {
                 1.0 - w.expectile
             };
@@ -187,6 +191,32 @@ mod tests {
         assert_eq!(t(4, 5, 0.0, 0.4), 1e-6);
         // A goal off the trajectory: one exact step, then the target's value.
         assert_eq!(t(1, Split::UNKNOWN, 0.3, 0.4), g * 0.4);
+    }
+
+    /// A stitched row pulls the value up toward a higher target and never
+    /// down toward a lower one; a trajectory's row pulls both ways.
+    #[test]
+    fn a_stitched_midpoint_only_raises_the_value() {
+        let w = TransitiveWeights {
+            gamma: 0.99,
+            expectile: 0.7,
+            distance_lambda: 0.7,
+            loss: TransitiveLoss::LogDistance,
+        };
+        let long = Split {
+            first: 10,
+            second: 10,
+        };
+        // Value sigmoid(0) = 0.5; the halves' product 0.81 above it, 0.09 below.
+        let grad = |split, half| {
+            let mut d = [0.0];
+            transitive(&[0.0], &[half, half], &[split], w, &mut d);
+            d[0]
+        };
+        assert!(grad(Split::STITCHED, 0.9) < 0.0, "raise toward 0.81");
+        assert_eq!(grad(Split::STITCHED, 0.3), 0.0);
+        assert!(grad(long, 0.9) < 0.0);
+        assert!(grad(long, 0.3) > 0.0, "a trajectory's row lowers the value");
     }
 
     /// Two members, three rows, two candidates each: the backup takes each
@@ -362,9 +392,12 @@ mod tests {
             let rows = case.rows;
             let halves_q = case.uniform(2 * 2 * rows, 0.05, 0.99);
             let splits: Vec<Split> = (0..rows)
-                .map(|r| Split {
-                    first: (r % 4) as u32,
-                    second: (r % 7) as u32,
+                .map(|r| match r % 5 {
+                    4 => Split::STITCHED,
+                    _ => Split {
+                        first: (r % 4) as u32,
+                        second: (r % 7) as u32,
+                    },
                 })
                 .collect();
             let w = TransitiveWeights {
@@ -388,6 +421,8 @@ mod tests {
                         let dist = y.ln() / w.gamma.ln();
                         let up = if y > 1.0 / (1.0 + (-q[r]).exp()) {
                             w.expectile
+                        } else if split == Split::STITCHED {
+                            0.0
                         } else {
                             1.0 - w.expectile
                         };
