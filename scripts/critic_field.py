@@ -28,7 +28,6 @@ between cells matters here. --json prints the same as one JSON object.
 """
 import argparse
 import json
-import math
 import os
 import sys
 
@@ -37,11 +36,7 @@ import ogbench
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
 from dpx_client import DpxClient, Status  # noqa: E402
-from data_field import cells_of  # noqa: E402
-
-# The pick's direction, by the angle of its (dx, dy): x grows with the
-# column, y with the row, so rows are printed top to bottom.
-ARROWS = [">", "v", "<", "^"]
+from data_field import ARROWS, cells_of, quarter_of  # noqa: E402
 
 
 def field(client, maze, ij_to_xy, goal, n):
@@ -71,10 +66,6 @@ def moves_at(client, obs, goal, draws):
             raise RuntimeError(f"draw {k}: the service answered {Status(r.status).name}")
         by[ARROWS[quarter_of(r.action[0], r.action[1])]].append(float(r.score))
     return {a: (len(v), float(np.mean(v)) if v else None) for a, v in by.items()}
-
-
-def quarter_of(dx, dy):
-    return int(round(math.atan2(dy, dx) / (math.pi / 2))) % 4
 
 
 def dataset_moves_at(path, env, ij):

@@ -13,6 +13,13 @@ the error is the critic's, not the data's.
   python3 scripts/data_field.py --data FILE.npz --task 4
   python3 scripts/data_field.py --data FILE.npz --goal 6,1 --percentile 0
 
+--at I,J looks at one cell instead: its visits grouped by the direction of
+the dataset's action there, with the same percentile per direction, the
+data's own order of the moves out of that cell (`critic_field.py --at`
+prints the critic's).
+
+  python3 scripts/data_field.py --data FILE.npz --task 4 --at 6,5
+
 Episodes are cut at the dataset's `terminals` (every 1001 rows for the
 quickstart's and OGBench's navigate datasets). --json prints one JSON object.
 """
@@ -20,8 +27,20 @@ import argparse
 import json
 import sys
 
+import math
+
 import numpy as np
 import ogbench
+
+# A move's direction, by the angle of its (dx, dy): x grows with the
+# column, y with the row, so rows are printed top to bottom.
+ARROWS = [">", "v", "<", "^"]
+
+
+def quarter_of(dx, dy):
+    """The index in ARROWS of the direction of (dx, dy); an exact diagonal (a
+    clipped action's (1, 1)) goes to the even quarter, as round() does."""
+    return int(round(math.atan2(dy, dx) / (math.pi / 2))) % 4
 
 
 def cells_of(obs, env):
@@ -54,6 +73,7 @@ def main():
     p.add_argument("--task", type=int, default=4, help="whose goal (1 to 5)")
     p.add_argument("--goal", help="I,J: this cell as the goal instead of the task's")
     p.add_argument("--percentile", type=float, default=10.0, help="of the steps to the goal over a cell's visits")
+    p.add_argument("--at", help="I,J: this cell's visits by the direction of their action instead of the map")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
 
@@ -65,6 +85,10 @@ def main():
     d = np.load(args.data)
     i, j = cells_of(d["observations"], env)
     steps = steps_to(goal, i, j, d["terminals"].astype(bool))
+    if args.at:
+        at = tuple(int(v) for v in args.at.split(","))
+        moves_at(at, goal, i, j, steps, d["actions"], args)
+        return
     maze = env.maze_map
     field, visits = [], []
     for r in range(maze.shape[0]):
@@ -89,6 +113,26 @@ def main():
         left = "".join("    ##" if v is None else f"{s:6.0f}" if s is not None else "     -" for s, v in zip(row_steps, row_visits))
         right = "".join("     ##" if v is None else f"{v:7d}" for v in row_visits)
         print(f"{left}    {right}")
+
+
+def moves_at(at, goal, i, j, steps, actions, args):
+    """Prints, per direction of the dataset's action in cell `at`, the visits that reach `goal` and their percentile."""
+    here = (i == at[0]) & (j == at[1]) & (steps >= 0)
+    way = np.array([quarter_of(dx, dy) for dx, dy in actions[here, :2]], dtype=np.int64)
+    by = {}
+    for k, arrow in enumerate(ARROWS):
+        s = steps[here][way == k]
+        by[arrow] = {"visits": int(len(s)), "steps": float(np.percentile(s, args.percentile)) if len(s) else None}
+    if args.json:
+        json.dump({"env": args.env, "goal_ij": list(goal), "at": list(at), "percentile": args.percentile, "moves": by},
+                  sys.stdout)
+        print()
+        return
+    print(f"{args.env}: at {at}, goal {goal}; visits by the direction of their action, "
+          f"steps to the goal's cell (percentile {args.percentile:g})")
+    for arrow, m in by.items():
+        steps_text = "-" if m["steps"] is None else f"{m['steps']:.0f}"
+        print(f"  {arrow} {m['visits']:7d} visits, {steps_text:>5} steps")
 
 
 if __name__ == "__main__":

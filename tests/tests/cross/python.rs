@@ -337,6 +337,56 @@ fn data_field_counts_each_episodes_steps(root: &Path, file: &Path, data: &Datase
     }
     assert!(reached >= 2, "only {reached} cells reach the goal: {r}");
     assert_eq!(steps[goal.0][goal.1].as_f64(), Some(0.0));
+
+    // --at: the first row's cell, its visits split by their action's
+    // direction (">", "v", "<", "^": the quarter of its angle, a diagonal
+    // rounded to the even quarter as Python's round does).
+    let at = cell(0);
+    let mut by_way = [(0usize, None::<usize>); 4];
+    for r in 0..data.observations.len() / data.obs_dim {
+        let arrival = (r..=data.final_index[r]).find(|&t| cell(t) == goal);
+        if let (true, Some(t)) = (cell(r) == at, arrival) {
+            let a = &data.actions[r * data.action_dim..];
+            let angle = (a[1] as f64).atan2(a[0] as f64);
+            let quarters = angle / std::f64::consts::FRAC_PI_2;
+            let way = (quarters.round_ties_even() as i64).rem_euclid(4);
+            let (visits, fewest) = &mut by_way[way as usize];
+            *visits += 1;
+            *fewest = Some(fewest.map_or(t - r, |f| f.min(t - r)));
+        }
+    }
+    let at_arg = format!("{},{}", at.0, at.1);
+    let out = python(
+        &root.join("scripts/data_field.py"),
+        &[
+            "--data",
+            file.to_str().unwrap(),
+            "--goal",
+            &goal_arg,
+            "--at",
+            &at_arg,
+            "--percentile",
+            "0",
+            "--json",
+        ],
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let mut visits = 0;
+    for (arrow, (n, fewest)) in [">", "v", "<", "^"].iter().zip(by_way) {
+        let m = &r["moves"][arrow];
+        assert_eq!(
+            m["visits"].as_u64(),
+            Some(n as u64),
+            "{arrow} at {at:?}: {r}"
+        );
+        assert_eq!(
+            m["steps"].as_f64(),
+            fewest.map(|f| f as f64),
+            "{arrow}: {r}"
+        );
+        visits += n;
+    }
+    assert!(visits > 0, "no visit of {at:?} reaches {goal:?}: {r}");
 }
 
 /// A proposer and transitive critic trained for a few steps on `data`,
