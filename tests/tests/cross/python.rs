@@ -310,19 +310,13 @@ fn data_field_counts_each_episodes_steps(root: &Path, file: &Path, data: &Datase
         }
     }
     let goal_arg = format!("{},{}", goal.0, goal.1);
-    let out = python(
-        &root.join("scripts/data_field.py"),
-        &[
-            "--data",
-            file.to_str().unwrap(),
-            "--goal",
-            &goal_arg,
-            "--percentile",
-            "0",
-            "--json",
-        ],
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let data_field = |more: &[&str]| -> serde_json::Value {
+        let mut args = vec!["--data", file.to_str().unwrap(), "--goal", &goal_arg];
+        args.extend_from_slice(more);
+        args.extend(["--percentile", "0", "--json"]);
+        serde_json::from_slice(&python(&root.join("scripts/data_field.py"), &args)).unwrap()
+    };
+    let r = data_field(&[]);
     let steps = r["steps"].as_array().unwrap();
     let mut reached = 0;
     for (i, row) in steps.iter().enumerate() {
@@ -355,22 +349,7 @@ fn data_field_counts_each_episodes_steps(root: &Path, file: &Path, data: &Datase
             *fewest = Some(fewest.map_or(t - r, |f| f.min(t - r)));
         }
     }
-    let at_arg = format!("{},{}", at.0, at.1);
-    let out = python(
-        &root.join("scripts/data_field.py"),
-        &[
-            "--data",
-            file.to_str().unwrap(),
-            "--goal",
-            &goal_arg,
-            "--at",
-            &at_arg,
-            "--percentile",
-            "0",
-            "--json",
-        ],
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let r = data_field(&["--at", &format!("{},{}", at.0, at.1)]);
     let mut visits = 0;
     for (arrow, (n, fewest)) in [">", "v", "<", "^"].iter().zip(by_way) {
         let m = &r["moves"][arrow];

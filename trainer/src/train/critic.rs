@@ -6,7 +6,8 @@
 //!   halves), weighted by an expectile and by (1 / (1 + d))^lambda; no
 //!   rewards, no long bootstrap chains; a random goal off the trajectory,
 //!   where there is no midpoint to take, backs up one step, gamma *
-//!   Qbar(s_i+1, a_i+1, g);
+//!   Qbar(s_i+1, a_i+1, g); an optional stitched share splits at any
+//!   dataset row and only ever raises the value;
 //! - *IQL*: V by expectile regression toward min Qbar on dataset actions, Q
 //!   toward r + gamma * mask * V(s', g), with rewards from goal indices;
 //! - *Q-learning*: Q toward r + gamma * mask * max over K' candidates a' of

@@ -68,7 +68,8 @@ pub struct TransitiveWeights {
 /// values of the two halves (`halves_q[e][2r]`, `halves_q[e][2r + 1]`,
 /// already through the sigmoid), weighted by the expectile (zero below the
 /// value for a [`Split::STITCHED`] row) and by `(1 / (1 + d))^lambda` with
-/// `d = log(target) / log(gamma)`; the mean over rows, summed over members. Returns the loss and the members' mean value.
+/// `d = log(target) / log(gamma)`; the mean over rows, summed over members.
+/// Returns the loss and the members' mean value.
 pub fn transitive(
     logits: &[f32],
     halves_q: &[f32],
