@@ -277,12 +277,18 @@ mod tests {
         };
         b.sample(&s, &norm, every_goal, 0.0, 512, &mut rng);
         assert_eq!(b.main.len(), 512 * 3);
-        let mut off_trajectory = 0;
-        for (r, split) in b.splits.iter().enumerate() {
+        // Row r's start, midpoint and goal, checked to be the rows its
+        // halves were built from.
+        let start_mid_goal = |b: &TransitiveBatch, r: usize| {
             let (i, j) = (b.main[3 * r], b.main[3 * r + 1]);
             let (h1, h2) = (&b.halves[6 * r..6 * r + 3], &b.halves[6 * r + 3..6 * r + 6]);
             let w = h1[1];
-            assert_eq!((h1[0], h2[0], h2[1]), (i, w, j));
+            assert_eq!((h1[0], h2[0], h2[1]), (i, w, j), "row {r}");
+            (i, w, j)
+        };
+        let mut off_trajectory = 0;
+        for (r, split) in b.splits.iter().enumerate() {
+            let (i, w, j) = start_mid_goal(&b, r);
             assert_eq!(w - i, split.first as f32);
             let final_row = if i < 150.0 { 149.0 } else { 299.0 };
             if (i..=final_row).contains(&j) {
@@ -304,10 +310,7 @@ mod tests {
         let mut stitched = 0;
         let mut other_episode = 0;
         for (r, split) in b.splits.iter().enumerate() {
-            let (i, j) = (b.main[3 * r], b.main[3 * r + 1]);
-            let (h1, h2) = (&b.halves[6 * r..6 * r + 3], &b.halves[6 * r + 3..6 * r + 6]);
-            let w = h1[1];
-            assert_eq!((h1[0], h2[0], h2[1]), (i, w, j));
+            let (i, w, _) = start_mid_goal(&b, r);
             if split.is_stitched() {
                 assert_eq!(*split, Split::STITCHED);
                 assert!(w != 149.0 && w != 299.0, "midpoint {w} has no next step");
