@@ -25,9 +25,8 @@ quickstart's and OGBench's navigate datasets). --json prints one JSON object.
 """
 import argparse
 import json
-import sys
-
 import math
+import sys
 
 import numpy as np
 import ogbench
