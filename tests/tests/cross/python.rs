@@ -301,9 +301,12 @@ fn data_field_counts_each_episodes_steps(root: &Path, file: &Path, data: &Datase
         maze.xy_cell([o[0] as f64, o[1] as f64])
     };
     let goal = cell(data.final_index[0]);
+    // Per row: the first row at or after it in its episode inside the goal's cell.
+    let arrivals: Vec<Option<usize>> = (0..data.observations.len() / data.obs_dim)
+        .map(|r| (r..=data.final_index[r]).find(|&t| cell(t) == goal))
+        .collect();
     let mut fewest = [[None::<usize>; 8]; 8];
-    for r in 0..data.observations.len() / data.obs_dim {
-        let arrival = (r..=data.final_index[r]).find(|&t| cell(t) == goal);
+    for (r, &arrival) in arrivals.iter().enumerate() {
         if let Some(t) = arrival {
             let (i, j) = cell(r);
             fewest[i][j] = Some(fewest[i][j].map_or(t - r, |f: usize| f.min(t - r)));
@@ -337,8 +340,7 @@ fn data_field_counts_each_episodes_steps(root: &Path, file: &Path, data: &Datase
     // rounded to the even quarter as Python's round does).
     let at = cell(0);
     let mut by_way = [(0usize, None::<usize>); 4];
-    for r in 0..data.observations.len() / data.obs_dim {
-        let arrival = (r..=data.final_index[r]).find(|&t| cell(t) == goal);
+    for (r, &arrival) in arrivals.iter().enumerate() {
         if let (true, Some(t)) = (cell(r) == at, arrival) {
             let a = &data.actions[r * data.action_dim..];
             let angle = (a[1] as f64).atan2(a[0] as f64);
