@@ -188,6 +188,55 @@ pub struct EvalResult {
     pub episodes: usize,
     /// Mean episode length in steps.
     pub mean_steps: f64,
+    /// Per task, the cells where its failed episodes ended, most first: a
+    /// policy held by a trap ends its episodes there.
+    pub failed_in: Vec<Vec<FailedIn>>,
+}
+
+/// A cell where failed episodes of a task ended.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct FailedIn {
+    /// Maze cell (row, column), as OGBench numbers them.
+    pub cell: [usize; 2],
+    /// How many of the task's failed episodes ended there.
+    pub episodes: usize,
+}
+
+impl EvalResult {
+    /// One line per task with failures: where its failed episodes ended.
+    pub fn failures(&self) -> String {
+        let mut out = String::new();
+        for (task, cells) in self.failed_in.iter().enumerate() {
+            if cells.is_empty() {
+                continue;
+            }
+            let ends: Vec<String> = cells
+                .iter()
+                .map(|f| format!("({},{}) x{}", f.cell[0], f.cell[1], f.episodes))
+                .collect();
+            let failed: usize = cells.iter().map(|f| f.episodes).sum();
+            out += &format!(
+                "  task {}: {failed} failed, ended in {}\n",
+                task + 1,
+                ends.join(", ")
+            );
+        }
+        out
+    }
+}
+
+/// Counts of `ends`, most first, then by cell.
+fn count_cells(ends: &[(usize, usize)]) -> Vec<FailedIn> {
+    let mut counts = std::collections::BTreeMap::new();
+    for &(i, j) in ends {
+        *counts.entry([i, j]).or_insert(0) += 1;
+    }
+    let mut cells: Vec<FailedIn> = counts
+        .into_iter()
+        .map(|(cell, episodes)| FailedIn { cell, episodes })
+        .collect();
+    cells.sort_by(|a, b| b.episodes.cmp(&a.episodes).then(a.cell.cmp(&b.cell)));
+    cells
 }
 
 /// Noise key of a decision: unique per (task, episode, step).
@@ -205,10 +254,10 @@ pub fn evaluate(
     mut progress: impl FnMut(),
 ) -> Result<EvalResult> {
     let mut env = maze.clone();
-    let mut per_task = Vec::new();
+    let (mut per_task, mut failed_in) = (Vec::new(), Vec::new());
     let mut steps_total = 0usize;
     for &task in &cfg.tasks {
-        let mut wins = 0usize;
+        let (mut wins, mut ends) = (0usize, Vec::new());
         for ep in 0..cfg.episodes {
             let mut rng = rand::rngs::StdRng::seed_from_u64(
                 cfg.seed ^ noise_key(task, ep, 0).wrapping_mul(0x9e37_79b9_7f4a_7c15),
@@ -216,6 +265,7 @@ pub fn evaluate(
             let (obs, goal) = env.reset_task(task, &mut rng);
             let goal = goal.map(|v| v as f32);
             let mut obs = obs.map(|v| v as f32);
+            let mut won = false;
             for step in 0..MAX_STEPS {
                 let a = decider
                     .decide(&obs, &goal, n, select, noise_key(task, ep, step))?
@@ -230,13 +280,19 @@ pub fn evaluate(
                 obs = s.obs.map(|v| v as f32);
                 steps_total += 1;
                 if s.success {
-                    wins += 1;
+                    won = true;
                     break;
                 }
+            }
+            if won {
+                wins += 1;
+            } else {
+                ends.push(env.xy_cell(env.xy()));
             }
             progress();
         }
         per_task.push(wins as f64 / cfg.episodes as f64);
+        failed_in.push(count_cells(&ends));
     }
     let episodes = cfg.episodes * cfg.tasks.len();
     let success = per_task.iter().sum::<f64>() / per_task.len().max(1) as f64;
@@ -245,6 +301,7 @@ pub fn evaluate(
         per_task,
         episodes,
         mean_steps: steps_total as f64 / episodes.max(1) as f64,
+        failed_in,
     })
 }
 
@@ -254,6 +311,24 @@ mod tests {
     use dpx_edge::bundle::Bundle;
     use dpx_edge::bundle::EdgeBackend;
     use dpx_edge::kernel::Isa;
+
+    #[test]
+    fn failed_ends_are_counted_most_first() {
+        let cells = count_cells(&[(6, 2), (5, 3), (6, 2), (1, 1), (6, 2), (1, 1)]);
+        let got: Vec<([usize; 2], usize)> = cells.iter().map(|f| (f.cell, f.episodes)).collect();
+        assert_eq!(got, [([6, 2], 3), ([1, 1], 2), ([5, 3], 1)]);
+        let r = EvalResult {
+            success: 0.0,
+            per_task: vec![1.0, 0.0],
+            episodes: 12,
+            mean_steps: 0.0,
+            failed_in: vec![vec![], cells],
+        };
+        assert_eq!(
+            r.failures(),
+            "  task 2: 6 failed, ended in (6,2) x3, (1,1) x2, (5,3) x1\n"
+        );
+    }
 
     /// A bundle whose actions are not the maze's 2-D moves gets an error
     /// that says so, not an index panic.

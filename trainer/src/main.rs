@@ -949,6 +949,7 @@ fn main() -> Result<()> {
                     result.per_task,
                     result.mean_steps
                 );
+                print!("{}", result.failures());
             }
         }
         Command::Parity {
