@@ -684,11 +684,6 @@ enum TrainCmd {
         /// the distance (a poor midpoint, most of them, leaves it alone).
         #[arg(long, default_value_t = 0.0)]
         stitch: f64,
-        /// Checkpoints (and so the exported critic) hold a moving average
-        /// of the online weights, moving this share toward them per step
-        /// (about 1 / RATE steps long); 0 holds the online weights.
-        #[arg(long, default_value_t = 0.0)]
-        average_tau: f64,
         /// Transitive critic: what its fit to the target measures. bce is
         /// TRL's; log-distance weighs every step of distance the same, so
         /// far pairs are told apart as well as near ones.
@@ -789,7 +784,6 @@ fn main() -> Result<()> {
             goals,
             distance_lambda,
             stitch,
-            average_tau,
             transitive_loss,
             expectile,
             ensemble,
@@ -807,7 +801,6 @@ fn main() -> Result<()> {
             }
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
             ccfg.stitch = stitch;
-            ccfg.average_tau = average_tau;
             ccfg.transitive_loss = transitive_loss.into();
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             ccfg.ensemble = ensemble;

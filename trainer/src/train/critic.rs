@@ -53,11 +53,6 @@ pub struct CriticConfig {
     /// on the start's trajectory.
     #[serde(default)]
     pub stitch: f64,
-    /// Rate of the exponential moving average of the online weights that
-    /// checkpoints hold (the exported critic); 0 holds the online weights
-    /// themselves.
-    #[serde(default)]
-    pub average_tau: f64,
     /// Width of the first layer's initial weights against Glorot's, with
     /// biases spread to match ([`spread_first_layer`]); 1 is plain Glorot.
     #[serde(default = "CriticConfig::glorot_first_layer")]
@@ -103,7 +98,6 @@ impl CriticConfig {
                 transitive_loss: TransitiveLoss::Bce,
                 goals: [0.0, 1.0, 0.0, 0.0],
                 stitch: 0.0,
-                average_tau: 0.0,
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
@@ -116,7 +110,6 @@ impl CriticConfig {
                 transitive_loss: TransitiveLoss::Bce,
                 goals: [v.cur, v.geom, v.traj, v.rand],
                 stitch: 0.0,
-                average_tau: 0.0,
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
@@ -184,8 +177,6 @@ pub struct CriticTrainer<'d, E> {
     ccfg: CriticConfig,
     online: E,
     targets: E,
-    /// The moving average checkpoints hold, when `average_tau > 0`.
-    averaged: Option<E>,
     extra: Extra<E>,
     d: Vec<f32>,
     rng: rand::rngs::StdRng,
@@ -232,11 +223,6 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             ccfg.kind
         );
         anyhow::ensure!(
-            (0.0..=1.0).contains(&ccfg.average_tau),
-            "the averaging rate is a fraction per step, from 0 to 1, got {}",
-            ccfg.average_tau
-        );
-        anyhow::ensure!(
             ccfg.first_layer_scale.is_finite() && ccfg.first_layer_scale > 0.0,
             "the first-layer scale must be a positive number, got {}",
             ccfg.first_layer_scale
@@ -250,11 +236,6 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             .collect();
         let online = E::build(&cfg.engine, &qspec, &init, Some(cfg.lr))?;
         let targets = E::build(&cfg.engine, &qspec, &init, None)?;
-        let averaged = if ccfg.average_tau > 0.0 {
-            Some(E::build(&cfg.engine, &qspec, &init, None)?)
-        } else {
-            None
-        };
         let extra = match ccfg.kind {
             CriticKind::QLearning => {
                 let p = proposer.expect("checked above");
@@ -293,7 +274,6 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             ccfg: ccfg.clone(),
             online,
             targets,
-            averaged,
             extra,
             d: Vec::new(),
             rng,
@@ -407,15 +387,12 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             }
         }
         self.targets.polyak_from(&self.online, self.cfg.tau)?;
-        if let Some(averaged) = &mut self.averaged {
-            averaged.polyak_from(&self.online, self.ccfg.average_tau)?;
-        }
         Ok(m)
     }
 
     /// The critic members as checkpoint entries.
     pub fn nets(&self) -> Result<Vec<NetParams>> {
-        self.averaged.as_ref().unwrap_or(&self.online).params()
+        self.online.params()
     }
 
     /// The observation standardization it trains with.
@@ -615,15 +592,17 @@ mod tests {
     fn critic_settings_that_cannot_train_are_refused() {
         let data = synthetic_dataset(Dims::Pointmaze);
         let cfg = config(Precision::F32);
-        let bad: [(&str, fn(&mut CriticConfig)); 8] = [
+        let bad: [(&str, fn(&mut CriticConfig)); 7] = [
             ("first-layer scale", |c| c.first_layer_scale = 0.0),
             ("first-layer scale", |c| c.first_layer_scale = -1.0),
             ("first-layer scale", |c| c.first_layer_scale = f64::NAN),
             ("first-layer scale", |c| c.first_layer_scale = f64::INFINITY),
             ("stitched share", |c| c.stitch = 1.5),
-            ("averaging rate", |c| c.average_tau = -0.1),
-            ("averaging rate", |c| c.average_tau = f64::NAN),
-            ("averaging rate", |c| c.average_tau = 2.0),
+            ("stitched share", |c| c.stitch = f64::NAN),
+            ("only the transitive critic", |c| {
+                c.kind = CriticKind::Iql;
+                c.stitch = 0.5;
+            }),
         ];
         for (what, spoil) in bad {
             let mut ccfg = CriticConfig::default_for(CriticKind::Transitive);
@@ -632,46 +611,6 @@ mod tests {
             let msg = err.map(|e| e.to_string()).unwrap_or_default();
             assert!(msg.contains(what), "{what}: {msg:?}");
         }
-    }
-
-    /// With an averaging rate, checkpoints hold the moving average of the
-    /// online weights, which train exactly as without it.
-    #[test]
-    fn checkpoints_hold_the_moving_average_of_the_online_weights() {
-        let data = synthetic_dataset(Dims::Pointmaze);
-        let cfg = config(Precision::F32);
-        let plain = CriticConfig::default_for(CriticKind::Transitive);
-        let tau = 0.25;
-        let averaged = CriticConfig {
-            average_tau: tau,
-            ..plain.clone()
-        };
-        let mut a = CriticTrainer::<Fused>::new(&data, &cfg, &plain, None).unwrap();
-        let mut b = CriticTrainer::<Fused>::new(&data, &cfg, &averaged, None).unwrap();
-        let flat = |nets: Vec<NetParams>| -> Vec<f32> {
-            nets.into_iter().flat_map(|n| n.params).collect()
-        };
-        let mut expected = flat(a.nets().unwrap());
-        for _ in 0..3 {
-            a.step().unwrap();
-            b.step().unwrap();
-            for (e, o) in expected.iter_mut().zip(flat(a.nets().unwrap())) {
-                *e += tau as f32 * (o - *e);
-            }
-        }
-        assert_eq!(flat(b.online.params().unwrap()), flat(a.nets().unwrap()));
-        let got = flat(b.nets().unwrap());
-        let worst = got
-            .iter()
-            .zip(&expected)
-            .map(|(g, e)| (g - e).abs())
-            .fold(0.0, f32::max);
-        assert!(worst < 1e-6, "largest difference from the average {worst}");
-        assert_ne!(
-            got,
-            flat(a.nets().unwrap()),
-            "the average is not the online weights"
-        );
     }
 
     /// Each setting a run cannot train with, refused by the proposer's and
