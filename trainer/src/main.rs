@@ -684,6 +684,11 @@ enum TrainCmd {
         /// the distance (a poor midpoint, most of them, leaves it alone).
         #[arg(long, default_value_t = 0.0)]
         stitch: f64,
+        /// A random goal (the --goals mixture's last share) is the nearest
+        /// to the start of this many random rows: close, but maybe across
+        /// a wall. 1 draws a plain random row.
+        #[arg(long, default_value_t = 1)]
+        random_goal_candidates: usize,
         /// Transitive critic: what its fit to the target measures. bce is
         /// TRL's; log-distance weighs every step of distance the same, so
         /// far pairs are told apart as well as near ones.
@@ -784,6 +789,7 @@ fn main() -> Result<()> {
             goals,
             distance_lambda,
             stitch,
+            random_goal_candidates,
             transitive_loss,
             expectile,
             ensemble,
@@ -801,6 +807,7 @@ fn main() -> Result<()> {
             }
             ccfg.distance_lambda = distance_lambda.unwrap_or(ccfg.distance_lambda);
             ccfg.stitch = stitch;
+            ccfg.random_goal_candidates = random_goal_candidates;
             ccfg.transitive_loss = transitive_loss.into();
             ccfg.expectile = expectile.unwrap_or(ccfg.expectile);
             ccfg.ensemble = ensemble;

@@ -42,12 +42,56 @@ pub struct Sampler<'d> {
     pub data: &'d Dataset,
     /// Discount of the geometric offsets.
     pub gamma: f64,
+    /// Random goals: the nearest to the start of this many random rows.
+    random_candidates: usize,
+    /// `1 / std` per observation dimension, the distance's scale.
+    inv_std: Vec<f32>,
 }
 
 impl<'d> Sampler<'d> {
     /// A sampler over `data`.
     pub fn new(data: &'d Dataset, gamma: f64) -> Self {
-        Self { data, gamma }
+        Self {
+            data,
+            gamma,
+            random_candidates: 1,
+            inv_std: Vec::new(),
+        }
+    }
+
+    /// Random goals become the nearest of `k` random rows to the start (in
+    /// standardized observation distance): goals close to the start but
+    /// not necessarily reachable from it, such as the far side of a wall.
+    pub fn with_random_candidates(mut self, k: usize) -> Self {
+        self.random_candidates = k.max(1);
+        if self.random_candidates > 1 {
+            let (_, std) = self.data.obs_stats();
+            self.inv_std = std.iter().map(|s| 1.0 / s.max(1e-6)).collect();
+        }
+        self
+    }
+
+    /// The nearest to row `i` of `random_candidates` random rows.
+    fn random_near(&self, i: usize, rng: &mut impl rand::Rng) -> usize {
+        let si = self.data.obs(i);
+        let dist = |j: usize| -> f32 {
+            let sj = self.data.obs(j);
+            si.iter()
+                .zip(sj)
+                .zip(&self.inv_std)
+                .map(|((a, b), w)| ((a - b) * w).powi(2))
+                .sum()
+        };
+        let mut best = self.start(rng);
+        let mut best_d = dist(best);
+        for _ in 1..self.random_candidates {
+            let j = self.start(rng);
+            let d = dist(j);
+            if d < best_d {
+                (best, best_d) = (j, d);
+            }
+        }
+        best
     }
 
     /// A uniformly random valid start row.
@@ -76,6 +120,8 @@ impl<'d> Sampler<'d> {
             } else {
                 i
             }
+        } else if self.random_candidates > 1 {
+            self.random_near(i, rng)
         } else {
             self.start(rng)
         }
@@ -161,5 +207,38 @@ mod tests {
             crossed |= (g < 5) != (i < 5);
         }
         assert!(crossed, "random goals never came from the other episode");
+    }
+
+    /// The nearest of several random rows lies closer to the start than one
+    /// random row, on average by about what order statistics predict, and
+    /// is still a valid row.
+    #[test]
+    fn random_goals_can_be_the_nearest_of_several_rows() {
+        let d = two_episodes();
+        let rand = GoalMix {
+            cur: 0.0,
+            geom: 0.0,
+            traj: 0.0,
+            rand: 1.0,
+        };
+        let mean_gap = |s: &Sampler| {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(2);
+            let draws = 4000;
+            let mut gap = 0.0;
+            for _ in 0..draws {
+                let i = s.start(&mut rng);
+                let g = s.goal(i, rand, &mut rng);
+                assert!(d.valid.contains(&g), "goal {g} is not a valid row");
+                gap += (d.obs(g)[0] - d.obs(i)[0]).abs();
+            }
+            gap / draws as f32
+        };
+        let one = mean_gap(&Sampler::new(&d, 0.99));
+        let three = mean_gap(&Sampler::new(&d, 0.99).with_random_candidates(3));
+        assert!(three < 0.5 * one, "nearest of 3: {three}, one row: {one}");
+        assert!(
+            three > 0.0,
+            "the nearest of 3 is not always the start itself"
+        );
     }
 }

@@ -53,6 +53,10 @@ pub struct CriticConfig {
     /// on the start's trajectory.
     #[serde(default)]
     pub stitch: f64,
+    /// A random goal is the nearest to the start of this many random rows
+    /// ([`Sampler::with_random_candidates`]); 1 is a plain random row.
+    #[serde(default = "CriticConfig::one")]
+    pub random_goal_candidates: usize,
     /// Width of the first layer's initial weights against Glorot's, with
     /// biases spread to match ([`spread_first_layer`]); 1 is plain Glorot.
     #[serde(default = "CriticConfig::glorot_first_layer")]
@@ -78,6 +82,10 @@ impl CriticConfig {
         Self::GLOROT_FIRST_LAYER
     }
 
+    fn one() -> usize {
+        1
+    }
+
     fn backup_candidates() -> usize {
         Self::BACKUP_CANDIDATES
     }
@@ -98,6 +106,7 @@ impl CriticConfig {
                 transitive_loss: TransitiveLoss::Bce,
                 goals: [0.0, 1.0, 0.0, 0.0],
                 stitch: 0.0,
+                random_goal_candidates: 1,
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
@@ -110,6 +119,7 @@ impl CriticConfig {
                 transitive_loss: TransitiveLoss::Bce,
                 goals: [v.cur, v.geom, v.traj, v.rand],
                 stitch: 0.0,
+                random_goal_candidates: 1,
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
@@ -268,7 +278,8 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             },
         };
         Ok(Self {
-            sampler: Sampler::new(data, cfg.gamma),
+            sampler: Sampler::new(data, cfg.gamma)
+                .with_random_candidates(ccfg.random_goal_candidates),
             norm,
             cfg: cfg.clone(),
             ccfg: ccfg.clone(),
