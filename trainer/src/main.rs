@@ -204,6 +204,10 @@ enum Command {
         /// anywhere in the dataset (see `dpx train critic --help`).
         #[arg(long, default_value_t = 0.0)]
         critic_stitch: f64,
+        /// Critic's random goals: the nearest to the start of this many
+        /// random rows (see `dpx train critic --help`).
+        #[arg(long, default_value_t = 1)]
+        critic_random_goal_candidates: usize,
         /// Critic's Adam learning rate (the proposer's stays at 3e-4).
         #[arg(long, default_value_t = 3e-4)]
         critic_lr: f64,
@@ -1138,6 +1142,7 @@ fn main() -> Result<()> {
             critic_first_layer_scale,
             critic_transitive_loss,
             critic_stitch,
+            critic_random_goal_candidates,
             critic_lr,
             critic_lr_schedule,
             n,
@@ -1156,6 +1161,7 @@ fn main() -> Result<()> {
             critic_config.first_layer_scale = critic_first_layer_scale;
             critic_config.transitive_loss = critic_transitive_loss.into();
             critic_config.stitch = critic_stitch;
+            critic_config.random_goal_candidates = critic_random_goal_candidates;
             let run = |steps, hidden: Vec<usize>| RunConfig {
                 steps,
                 batch: 256,

@@ -120,6 +120,8 @@ pub struct Budget {
     pub critic_transitive_loss: TransitiveLoss,
     /// Transitive critic's share of stitched rows.
     pub critic_stitch: f64,
+    /// Critic's random goals: the nearest of this many random rows.
+    pub critic_random_goal_candidates: usize,
     /// Critic's Adam learning rate (its schedule's start).
     pub critic_lr: f64,
     /// Critic's learning-rate schedule.
@@ -314,6 +316,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
             critic_first_layer_scale: cfg.critic_config.first_layer_scale,
             critic_transitive_loss: cfg.critic_config.transitive_loss,
             critic_stitch: cfg.critic_config.stitch,
+            critic_random_goal_candidates: cfg.critic_config.random_goal_candidates,
             critic_lr: cfg.critic.lr,
             critic_lr_schedule: cfg.critic.lr_schedule,
             train_seconds,

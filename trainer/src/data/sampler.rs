@@ -62,8 +62,9 @@ impl<'d> Sampler<'d> {
     /// Random goals become the nearest of `k` random rows to the start (in
     /// standardized observation distance): goals close to the start but
     /// not necessarily reachable from it, such as the far side of a wall.
+    /// `k` = 1 is a plain random row.
     pub fn with_random_candidates(mut self, k: usize) -> Self {
-        self.random_candidates = k.max(1);
+        self.random_candidates = k;
         if self.random_candidates > 1 {
             let (_, std) = self.data.obs_stats();
             self.inv_std = std.iter().map(|s| 1.0 / s.max(1e-6)).collect();

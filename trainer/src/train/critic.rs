@@ -4,10 +4,11 @@
 //!   goals, target = Qbar(s_i, a_i, s_w) * Qbar(s_w, a_w, g) through a
 //!   midpoint w strictly between start and goal (exact gamma^m for one-step
 //!   halves), weighted by an expectile and by (1 / (1 + d))^lambda; no
-//!   rewards, no long bootstrap chains; a random goal off the trajectory,
-//!   where there is no midpoint to take, backs up one step, gamma *
-//!   Qbar(s_i+1, a_i+1, g); an optional stitched share splits at any
-//!   dataset row and only ever raises the value;
+//!   rewards, no long bootstrap chains; a random goal off the trajectory
+//!   (optionally the nearest of K random rows), where there is no midpoint
+//!   to take, backs up one step, gamma * Qbar(s_i+1, a_i+1, g); an optional
+//!   stitched share splits at any dataset row and only ever raises the
+//!   value;
 //! - *IQL*: V by expectile regression toward min Qbar on dataset actions, Q
 //!   toward r + gamma * mask * V(s', g), with rewards from goal indices;
 //! - *Q-learning*: Q toward r + gamma * mask * max over K' candidates a' of
@@ -231,6 +232,11 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             ccfg.stitch == 0.0 || ccfg.kind == CriticKind::Transitive,
             "only the transitive critic splits rows at midpoints to stitch; the {:?} critic has none",
             ccfg.kind
+        );
+        anyhow::ensure!(
+            ccfg.random_goal_candidates >= 1,
+            "a random goal is the nearest of at least one random row, got {} candidates",
+            ccfg.random_goal_candidates
         );
         anyhow::ensure!(
             ccfg.first_layer_scale.is_finite() && ccfg.first_layer_scale > 0.0,
@@ -603,13 +609,14 @@ mod tests {
     fn critic_settings_that_cannot_train_are_refused() {
         let data = synthetic_dataset(Dims::Pointmaze);
         let cfg = config(Precision::F32);
-        let bad: [(&str, fn(&mut CriticConfig)); 7] = [
+        let bad: [(&str, fn(&mut CriticConfig)); 8] = [
             ("first-layer scale", |c| c.first_layer_scale = 0.0),
             ("first-layer scale", |c| c.first_layer_scale = -1.0),
             ("first-layer scale", |c| c.first_layer_scale = f64::NAN),
             ("first-layer scale", |c| c.first_layer_scale = f64::INFINITY),
             ("stitched share", |c| c.stitch = 1.5),
             ("stitched share", |c| c.stitch = f64::NAN),
+            ("at least one random row", |c| c.random_goal_candidates = 0),
             ("only the transitive critic", |c| {
                 c.kind = CriticKind::Iql;
                 c.stitch = 0.5;
