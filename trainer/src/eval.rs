@@ -188,8 +188,8 @@ pub struct EvalResult {
     pub episodes: usize,
     /// Mean episode length in steps.
     pub mean_steps: f64,
-    /// Per task, the cells where its failed episodes ended, most first: a
-    /// policy held by a trap ends its episodes there.
+    /// Per task, in `per_task`'s order, the cells where its failed episodes
+    /// ended, most first: a policy held by a trap ends its episodes there.
     pub failed_in: Vec<Vec<FailedIn>>,
 }
 
@@ -203,10 +203,11 @@ pub struct FailedIn {
 }
 
 impl EvalResult {
-    /// One line per task with failures: where its failed episodes ended.
-    pub fn failures(&self) -> String {
+    /// One line per task with failures: where its failed episodes ended;
+    /// `tasks` are the run's task numbers ([`EvalConfig::tasks`]).
+    pub fn failures(&self, tasks: &[usize]) -> String {
         let mut out = String::new();
-        for (task, cells) in self.failed_in.iter().enumerate() {
+        for (task, cells) in tasks.iter().zip(&self.failed_in) {
             if cells.is_empty() {
                 continue;
             }
@@ -216,8 +217,7 @@ impl EvalResult {
                 .collect();
             let failed: usize = cells.iter().map(|f| f.episodes).sum();
             out += &format!(
-                "  task {}: {failed} failed, ended in {}\n",
-                task + 1,
+                "  task {task}: {failed} failed, ended in {}\n",
                 ends.join(", ")
             );
         }
@@ -325,8 +325,8 @@ mod tests {
             failed_in: vec![vec![], cells],
         };
         assert_eq!(
-            r.failures(),
-            "  task 2: 6 failed, ended in (6,2) x3, (1,1) x2, (5,3) x1\n"
+            r.failures(&[2, 4]),
+            "  task 4: 6 failed, ended in (6,2) x3, (1,1) x2, (5,3) x1\n"
         );
     }
 

@@ -953,7 +953,7 @@ fn main() -> Result<()> {
                     result.per_task,
                     result.mean_steps
                 );
-                print!("{}", result.failures());
+                print!("{}", result.failures(&cfg.tasks));
             }
         }
         Command::Parity {
