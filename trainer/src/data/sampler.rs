@@ -59,15 +59,15 @@ impl<'d> Sampler<'d> {
         }
     }
 
-    /// Random goals become the nearest of `k` random rows to the start (in
-    /// standardized observation distance): goals close to the start but
-    /// not necessarily reachable from it, such as the far side of a wall.
-    /// `k` = 1 is a plain random row.
-    pub fn with_random_candidates(mut self, k: usize) -> Self {
+    /// Random goals become the nearest of `k` random rows to the start, in
+    /// observation distance scaled by `obs_std` (the networks'
+    /// standardization): goals close to the start but not necessarily
+    /// reachable from it, such as the far side of a wall. `k` = 1 is a
+    /// plain random row.
+    pub fn with_random_candidates(mut self, k: usize, obs_std: &[f32]) -> Self {
         self.random_candidates = k;
-        if self.random_candidates > 1 {
-            let (_, std) = self.data.obs_stats();
-            self.inv_std = std.iter().map(|s| 1.0 / s.max(1e-6)).collect();
+        if k > 1 {
+            self.inv_std = obs_std.iter().map(|s| 1.0 / s.max(1e-6)).collect();
         }
         self
     }
@@ -210,9 +210,8 @@ mod tests {
         assert!(crossed, "random goals never came from the other episode");
     }
 
-    /// The nearest of several random rows lies closer to the start than one
-    /// random row, on average by about what order statistics predict, and
-    /// is still a valid row.
+    /// The nearest of several random rows lies much closer to the start, on
+    /// average, than one random row, and is still a valid row.
     #[test]
     fn random_goals_can_be_the_nearest_of_several_rows() {
         let d = two_episodes();
@@ -235,7 +234,8 @@ mod tests {
             gap / draws as f32
         };
         let one = mean_gap(&Sampler::new(&d, 0.99));
-        let three = mean_gap(&Sampler::new(&d, 0.99).with_random_candidates(3));
+        let std = d.obs_stats().1;
+        let three = mean_gap(&Sampler::new(&d, 0.99).with_random_candidates(3, &std));
         assert!(three < 0.5 * one, "nearest of 3: {three}, one row: {one}");
         assert!(
             three > 0.0,

@@ -56,7 +56,7 @@ pub struct CriticConfig {
     pub stitch: f64,
     /// A random goal is the nearest to the start of this many random rows
     /// ([`Sampler::with_random_candidates`]); 1 is a plain random row.
-    #[serde(default = "CriticConfig::one")]
+    #[serde(default = "CriticConfig::random_goal_candidates")]
     pub random_goal_candidates: usize,
     /// Width of the first layer's initial weights against Glorot's, with
     /// biases spread to match ([`spread_first_layer`]); 1 is plain Glorot.
@@ -83,7 +83,7 @@ impl CriticConfig {
         Self::GLOROT_FIRST_LAYER
     }
 
-    fn one() -> usize {
+    fn random_goal_candidates() -> usize {
         1
     }
 
@@ -285,7 +285,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
         };
         Ok(Self {
             sampler: Sampler::new(data, cfg.gamma)
-                .with_random_candidates(ccfg.random_goal_candidates),
+                .with_random_candidates(ccfg.random_goal_candidates, &norm.std),
             norm,
             cfg: cfg.clone(),
             ccfg: ccfg.clone(),
