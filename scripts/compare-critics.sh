@@ -2,8 +2,9 @@
 # Which critic settings make reranking work within the quickstart's budget?
 # One quickstart run's dataset and frozen proposer, several critics trained
 # for the same number of steps (3 x 256, goals half geometric and half
-# uniform on the trajectory, as the quickstart's f32 budget, unless a variant
-# names its own; the Q-learning one backs up through that same proposer), each exported
+# uniform on the trajectory, as the quickstart's f32 budget was before its
+# log-distance recipe, unless a variant names its own; the Q-learning one
+# backs up through that same proposer), each exported
 # with that proposer and scored as critic reranking among 16 on the same
 # episodes (`dpx eval`, in-process native f32). Prints one JSON line per
 # critic; runs two trainings at a time, one per core.

@@ -177,7 +177,7 @@ enum Command {
         #[arg(long, value_delimiter = ',')]
         proposer_hidden: Option<Vec<usize>>,
         /// Critic steps [default: 75000 with bf16 matmuls (`--precision
-        /// bf16`, or `auto` on a CPU with AMX or AVX-512 BF16), else 32000].
+        /// bf16`, or `auto` on a CPU with AMX or AVX-512 BF16), else 64000].
         #[arg(long)]
         critic_steps: Option<u64>,
         /// Critic hidden widths [default: 512,512,512 with bf16 matmuls,
@@ -190,27 +190,31 @@ enum Command {
         /// Polyak rate of the critic's target networks.
         #[arg(long, default_value_t = QUICK_TAU)]
         tau: f64,
-        /// Critic goal mixture: current,geometric,trajectory,random shares.
-        #[arg(long, value_delimiter = ',', default_value = QUICK_CRITIC_GOALS)]
-        critic_goals: Vec<f64>,
+        /// Critic goal mixture: current,geometric,trajectory,random shares
+        /// [default: 0,0.3,0.3,0.4 in f32, 0,0.5,0.5,0 with bf16 matmuls].
+        #[arg(long, value_delimiter = ',')]
+        critic_goals: Option<Vec<f64>>,
         /// Critic's first-layer initial width against Glorot's, biases
         /// spread to match (1 = plain Glorot).
         #[arg(long, default_value_t = QUICK_CRITIC_FIRST_LAYER_SCALE)]
         critic_first_layer_scale: f64,
-        /// Transitive critic's loss (see `dpx train critic --help`).
-        #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
-        critic_transitive_loss: TransitiveLossArg,
+        /// Transitive critic's loss (see `dpx train critic --help`)
+        /// [default: log-distance in f32, bce with bf16 matmuls].
+        #[arg(long, value_enum)]
+        critic_transitive_loss: Option<TransitiveLossArg>,
         /// Transitive critic's share of rows stitched through a midpoint
         /// anywhere in the dataset (see `dpx train critic --help`).
         #[arg(long, default_value_t = 0.0)]
         critic_stitch: f64,
         /// Critic's random goals: the nearest to the start of this many
-        /// random rows (see `dpx train critic --help`).
-        #[arg(long, default_value_t = 1)]
-        critic_random_goal_candidates: usize,
-        /// Critic's Adam learning rate (the proposer's stays at 3e-4).
-        #[arg(long, default_value_t = 3e-4)]
-        critic_lr: f64,
+        /// random rows (see `dpx train critic --help`) [default: 16 in f32,
+        /// 1 with bf16 matmuls, whose mixture has no random goals].
+        #[arg(long)]
+        critic_random_goal_candidates: Option<usize>,
+        /// Critic's Adam learning rate, the proposer's staying at 3e-4
+        /// [default: 6e-4 in f32, 3e-4 with bf16 matmuls].
+        #[arg(long)]
+        critic_lr: Option<f64>,
         /// Critic's learning-rate schedule.
         #[arg(long, value_enum, default_value_t = LrScheduleArg::Constant)]
         critic_lr_schedule: LrScheduleArg,
@@ -241,12 +245,19 @@ enum Command {
 // matmuls it gets a 3 x 512 network, which ranked the easy tasks right more
 // steadily than 3 x 256 at any step count tried; in f32 on an AVX2 core a
 // 3 x 512 critic makes about a ninth of the steps AMX bf16 makes, so it gets
-// 3 x 256.
+// 3 x 256. Each budget's critic recipe is the one its README table
+// measured: f32's (log-distance loss, twice the learning rate, two fifths
+// random goals each the nearest of 16 rows to the start) came out of the
+// variants in README "Critic settings" and was never run with bf16 matmuls.
 struct QuickBudget {
     proposer_steps: u64,
     proposer_hidden: [usize; 3],
     critic_steps: u64,
     critic_hidden: [usize; 3],
+    critic_goals: [f64; 4],
+    critic_transitive_loss: TransitiveLoss,
+    critic_lr: f64,
+    critic_random_goal_candidates: usize,
 }
 
 impl QuickBudget {
@@ -255,10 +266,18 @@ impl QuickBudget {
         proposer_hidden: [256; 3],
         critic_steps: 75_000,
         critic_hidden: [512; 3],
+        critic_goals: HALF_GEOMETRIC_HALF_TRAJECTORY,
+        critic_transitive_loss: TransitiveLoss::Bce,
+        critic_lr: 3e-4,
+        critic_random_goal_candidates: 1,
     };
     const F32: Self = Self {
-        critic_steps: 32_000,
+        critic_steps: 64_000,
         critic_hidden: [256; 3],
+        critic_goals: [0.0, 0.3, 0.3, 0.4],
+        critic_transitive_loss: TransitiveLoss::LogDistance,
+        critic_lr: 6e-4,
+        critic_random_goal_candidates: 16,
         ..Self::BF16
     };
 
@@ -272,21 +291,9 @@ impl QuickBudget {
 
 const QUICK_TAU: f64 = 0.005;
 // Half geometric, half uniform-trajectory goals: farther pairs than the
-// method's geometric-only default, measured better for the far tasks at this
-// budget (scripts/compare-critics.sh).
-const QUICK_CRITIC_GOALS: &str = "0,0.5,0.5,0";
-
-/// Goal shares `current,geometric,trajectory,random`.
-fn parse_goals(s: &str) -> Result<[f64; 4]> {
-    let shares = s
-        .split(',')
-        .map(|v| v.trim().parse::<f64>())
-        .collect::<Result<Vec<_>, _>>()
-        .with_context(|| format!("goal shares must be numbers, got {s:?}"))?;
-    shares
-        .try_into()
-        .map_err(|g: Vec<f64>| anyhow::anyhow!("goal mixtures take 4 shares, got {}", g.len()))
-}
+// method's geometric-only default, measured better for the far tasks with
+// the cross-entropy critic (scripts/compare-critics.sh).
+const HALF_GEOMETRIC_HALF_TRAJECTORY: [f64; 4] = [0.0, 0.5, 0.5, 0.0];
 // Glorot's first layer: a wide one with spread biases (8) won on seed 0's
 // data and lost badly on seed 1's (README: "Critic settings at the f32
 // budget").
@@ -1006,7 +1013,7 @@ fn main() -> Result<()> {
                     cfg.backup_candidates = backup_candidates;
                     if cfg.kind == CriticKind::Transitive {
                         // The quickstart's mixture, which measured better than the method's default.
-                        cfg.goals = parse_goals(QUICK_CRITIC_GOALS)?;
+                        cfg.goals = HALF_GEOMETRIC_HALF_TRAJECTORY;
                         cfg.transitive_loss = transitive_loss.into();
                     }
                     Ok(learn::LearnCritic {
@@ -1155,13 +1162,18 @@ fn main() -> Result<()> {
             let engine = engine.engine();
             let budget = QuickBudget::for_engine(&engine);
             let mut critic_config = CriticConfig::default_for(critic.into());
-            critic_config.goals = critic_goals.try_into().map_err(|g: Vec<f64>| {
-                anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len())
-            })?;
+            critic_config.goals = match critic_goals {
+                Some(g) => g.try_into().map_err(|g: Vec<f64>| {
+                    anyhow::anyhow!("--critic-goals takes 4 shares, got {}", g.len())
+                })?,
+                None => budget.critic_goals,
+            };
             critic_config.first_layer_scale = critic_first_layer_scale;
-            critic_config.transitive_loss = critic_transitive_loss.into();
+            critic_config.transitive_loss = critic_transitive_loss
+                .map_or(budget.critic_transitive_loss, Into::into);
             critic_config.stitch = critic_stitch;
-            critic_config.random_goal_candidates = critic_random_goal_candidates;
+            critic_config.random_goal_candidates =
+                critic_random_goal_candidates.unwrap_or(budget.critic_random_goal_candidates);
             let run = |steps, hidden: Vec<usize>| RunConfig {
                 steps,
                 batch: 256,
@@ -1184,7 +1196,7 @@ fn main() -> Result<()> {
                     proposer_hidden.unwrap_or(budget.proposer_hidden.to_vec()),
                 ),
                 critic: RunConfig {
-                    lr: critic_lr,
+                    lr: critic_lr.unwrap_or(budget.critic_lr),
                     lr_schedule: critic_lr_schedule.into(),
                     ..run(
                         critic_steps.unwrap_or(budget.critic_steps),
