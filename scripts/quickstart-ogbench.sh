@@ -18,7 +18,8 @@ cargo build --release --quiet
 mkdir -p "$out"
 data="$out/pointmaze-medium-navigate.npz"
 [ -f "$data" ] || "$python" scripts/gen_ogbench_pointmaze.py --out "$data" --seed "$seed"
-[ -f "$out/summary.json" ] || target/release/dpx quickstart --data "$data" --out "$out" --seed "$seed" --precision "$precision"
+# The quickstart's own table goes to stderr, so stdout stays JSON lines.
+[ -f "$out/summary.json" ] || target/release/dpx quickstart --data "$data" --out "$out" --seed "$seed" --precision "$precision" >&2
 
 service="ogbench-check-$$"
 target/release/dpx-edge serve --bundle "$out/bundle" --service "$service" &
