@@ -1169,8 +1169,8 @@ fn main() -> Result<()> {
                 None => budget.critic_goals,
             };
             critic_config.first_layer_scale = critic_first_layer_scale;
-            critic_config.transitive_loss = critic_transitive_loss
-                .map_or(budget.critic_transitive_loss, Into::into);
+            critic_config.transitive_loss =
+                critic_transitive_loss.map_or(budget.critic_transitive_loss, Into::into);
             critic_config.stitch = critic_stitch;
             critic_config.random_goal_candidates =
                 critic_random_goal_candidates.unwrap_or(budget.critic_random_goal_candidates);
