@@ -9,12 +9,14 @@
 //!   [`Reranker`], which draws N candidates from the shared noise,
 //!   integrates the flow and picks the best;
 //! - [`bundle`] (`std`): loading and verifying a bundle, and building a
-//!   backend on it, tract's among them (`tract`);
+//!   backend on it (tract's with the `tract` feature);
 //! - [`ipc`] (`ipc`): the iceoryx2 service, its clients and the control-loop
-//!   client;
-//! - `cli` (`ipc` and `tract`): those types as command-line values.
+//!   client.
 //!
-//! The core (`kernel`, `decision`) is `#![no_std]`.
+//! The core (`kernel`, `decision`) is `#![no_std]`. The default features
+//! (`std`, `ipc`) are what a robot program links; `tract` adds the tract
+//! backends, `clap` the command-line values of [`clap_values`]. The
+//! `dpx-edge` binary is the `dpx-edge-cli` crate.
 #![no_std]
 #![deny(missing_docs)]
 
@@ -26,8 +28,8 @@ pub mod kernel;
 
 #[cfg(feature = "std")]
 pub mod bundle;
-#[cfg(all(feature = "ipc", feature = "tract"))]
-pub mod cli;
+#[cfg(feature = "clap")]
+pub mod clap_values;
 #[cfg(feature = "ipc")]
 pub mod ipc;
 

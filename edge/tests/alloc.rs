@@ -7,9 +7,9 @@
 
 use dpx_edge::bundle::Bundle;
 use dpx_edge::bundle::EdgeBackend;
-use dpx_edge::decision::allocations::{thread_allocations as allocations, CountingAllocator};
 use dpx_edge::kernel::Isa;
 use dpx_edge::Reranker;
+use dpx_host::allocations::{thread_allocations as allocations, CountingAllocator};
 use dpx_shared::wire::MAX_N;
 use dpx_shared::Selection;
 
@@ -70,20 +70,35 @@ fn native_decisions_allocate_nothing() {
 #[test]
 fn a_connected_control_client_call_allocates_nothing() {
     use dpx_edge::ipc::control::{ControlClient, Source};
-    use std::io::BufRead;
-    let service = format!("dpx-test-alloc-{}", std::process::id());
-    let mut server = std::process::Command::new(env!("CARGO_BIN_EXE_dpx-edge"))
-        .args(["serve", "--service", &service, "--bundle"])
-        .arg(committed_bundle())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut err = std::io::BufReader::new(server.stderr.take().unwrap());
-    let mut line = String::new();
-    err.read_line(&mut line).unwrap();
-    assert!(line.contains("serving"), "{line}");
-
+    use dpx_edge::ipc::{Server, Wait};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let service = format!("dpx-test-alloc-client-{}", std::process::id());
+    let (stop, stopped) = (
+        Arc::new(AtomicBool::new(false)),
+        Arc::new(AtomicBool::new(false)),
+    );
+    let (path, name, until, ready) = (
+        committed_bundle(),
+        service.clone(),
+        stop.clone(),
+        stopped.clone(),
+    );
+    // The server on a thread of its own: the count is the client's thread's.
+    let server = std::thread::spawn(move || {
+        let bundle = Bundle::load(&path).unwrap();
+        let backend = EdgeBackend::NativeF32
+            .build(&bundle, Isa::detect())
+            .unwrap();
+        let mut server = Server::new(&name, &bundle.manifest, backend, Wait::Block).unwrap();
+        ready.store(true, Ordering::Release);
+        while !until.load(Ordering::Acquire) {
+            server.answer_pending().unwrap();
+        }
+    });
+    while !stopped.load(Ordering::Acquire) {
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
     let mut ctl = ControlClient::new(&service, &[0.0, 0.0]).unwrap();
     let (obs, goal) = ([1.1f32, 2.3], [6.0f32, 1.0]);
     let wait = std::time::Duration::from_millis(200);
@@ -102,8 +117,8 @@ fn a_connected_control_client_call_allocates_nothing() {
         0,
         "allocations in 1000 connected calls"
     );
-    unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGTERM) };
-    assert!(server.wait().unwrap().success());
+    stop.store(true, Ordering::Release);
+    server.join().unwrap();
 }
 
 #[test]

@@ -3,7 +3,8 @@
 //! a manifest so that mutated files get past their checksums to the
 //! decoders behind them, and running a loaded bundle's decisions.
 
-use dpx_edge::bundle::{sha256, Bundle, MANIFEST_BIN};
+use dpx_edge::bundle::{Bundle, MANIFEST_BIN};
+use dpx_shared::manifest::Sha256;
 use dpx_edge::kernel::Isa;
 use dpx_edge::{DecideError, Decision, Reranker};
 use dpx_shared::wire::MAX_N;
@@ -64,7 +65,7 @@ pub fn resign(dir: &Path) {
     for entry in m.files.iter_mut() {
         if let Ok(data) = std::fs::read(dir.join(entry.name.as_str())) {
             entry.bytes = data.len() as u64;
-            entry.sha256 = sha256(&data);
+            entry.sha256 = Sha256::of(&data);
         }
     }
     let bytes = postcard::to_allocvec(&m).expect("a decoded manifest encodes");

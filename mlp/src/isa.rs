@@ -63,44 +63,39 @@ impl Kernels {
     }
 
     fn detect_capped(cap: Option<&str>) -> Self {
-        let rank = |name: &str| match name {
-            "portable" => Some(0),
-            "avx2" => Some(1),
-            "avx512" => Some(2),
-            "avx512bf16" => Some(3),
-            "amx" => Some(4),
-            _ => None,
-        };
         let cap = match cap {
-            None => 4,
-            Some(name) => rank(name).unwrap_or_else(|| {
+            None => Cap::ALL,
+            Some(name) => Cap::named(name).unwrap_or_else(|| {
                 eprintln!(
-                    "DPX_MLP_KERNEL={name} is not one of portable, avx2, avx512, avx512bf16, amx; ignoring it"
+                    "DPX_MLP_KERNEL={name} is not one of {}; ignoring it",
+                    Cap::NAMES.join(", ")
                 );
-                4
+                Cap::ALL
             }),
         };
+        Self::choose(
+            cap,
+            dpx_cpu::Features::detect(),
+            dpx_cpu::request_amx_tile_state,
+        )
+    }
+
+    /// The best kernels of a CPU with `cpu`, at most `cap`; `tiles` asks
+    /// for the AMX tile state, only where AMX would be chosen.
+    fn choose(cap: Cap, cpu: dpx_cpu::Features, tiles: impl FnOnce() -> bool) -> Self {
         let mut k = Self::portable();
-        #[cfg(target_arch = "x86_64")]
-        {
-            if cap >= 1 && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                k.simd = Simd::Avx2;
-            }
-            if cap >= 2
-                && is_x86_feature_detected!("avx512f")
-                && is_x86_feature_detected!("avx512bw")
-                && is_x86_feature_detected!("avx512vl")
-            {
-                k.simd = Simd::Avx512;
-            }
-            if cap >= 3 && k.simd == Simd::Avx512 && cpu_has_avx512_bf16() {
-                k.bf16 = Bf16Matmul::Avx512Bf16;
-            }
-            if cap >= 4 && k.simd == Simd::Avx512 && cpu_has_amx_bf16() && tile_state_granted() {
-                k.bf16 = Bf16Matmul::Amx;
-            }
+        if cap >= Cap(1) && cpu.avx2_fma {
+            k.simd = Simd::Avx2;
         }
-        let _ = cap;
+        if cap >= Cap(2) && cpu.avx512 && cpu.avx2_fma {
+            k.simd = Simd::Avx512;
+        }
+        if cap >= Cap(3) && k.simd == Simd::Avx512 && cpu.avx512_bf16 {
+            k.bf16 = Bf16Matmul::Avx512Bf16;
+        }
+        if cap >= Cap(4) && k.simd == Simd::Avx512 && cpu.amx_bf16 && tiles() {
+            k.bf16 = Bf16Matmul::Amx;
+        }
         k
     }
 
@@ -125,7 +120,7 @@ impl Kernels {
         let bf16 = match (self.bf16, bf16) {
             (have, Bf16Matmul::Amx) => have,
             (Bf16Matmul::Amx | Bf16Matmul::Avx512Bf16, Bf16Matmul::Avx512Bf16)
-                if cpu_has_avx512_bf16() =>
+                if dpx_cpu::Features::detect().avx512_bf16 =>
             {
                 Bf16Matmul::Avx512Bf16
             }
@@ -152,29 +147,21 @@ impl Kernels {
     }
 }
 
-/// Whether CPUID reports AMX-TILE and AMX-BF16 (leaf 7, EDX bits 24 and
-/// 22); `is_x86_feature_detected!` does not take AMX names on stable Rust.
-#[cfg(target_arch = "x86_64")]
-fn cpu_has_amx_bf16() -> bool {
-    let edx = core::arch::x86_64::__cpuid_count(7, 0).edx;
-    edx & (1 << 24) != 0 && edx & (1 << 22) != 0
-}
+/// `DPX_MLP_KERNEL`'s cap: the rank of the fastest path it admits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct Cap(u8);
 
-fn cpu_has_avx512_bf16() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512bf16");
-    #[cfg(not(target_arch = "x86_64"))]
-    return false;
-}
+impl Cap {
+    /// The knob's names, slowest first; a name's rank is its position.
+    const NAMES: [&'static str; 5] = ["portable", "avx2", "avx512", "avx512bf16", "amx"];
+    const ALL: Self = Self(4);
 
-#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
-fn tile_state_granted() -> bool {
-    dpx_edge::kernel::amx::request_tile_state()
-}
-
-#[cfg(all(target_arch = "x86_64", not(target_os = "linux")))]
-fn tile_state_granted() -> bool {
-    false
+    fn named(name: &str) -> Option<Self> {
+        Self::NAMES
+            .iter()
+            .position(|&n| n == name)
+            .map(|r| Self(r as u8))
+    }
 }
 
 /// Defines `fn name(simd: Simd, args...) -> ret` that runs one body compiled
@@ -210,15 +197,61 @@ pub(crate) use multiversion;
 mod tests {
     use super::*;
 
+    use dpx_cpu::Features;
+
+    const EVERYTHING: Features = Features {
+        avx2_fma: true,
+        avx512: true,
+        avx512_vnni: true,
+        avx512_bf16: true,
+        amx_int8: true,
+        amx_bf16: true,
+    };
+
+    fn choose(cap: &str, cpu: Features, tiles: bool) -> Kernels {
+        Kernels::choose(Cap::named(cap).unwrap(), cpu, || tiles)
+    }
+
     #[test]
-    fn the_knob_caps_detection() {
-        assert_eq!(
-            Kernels::detect_capped(Some("portable")),
-            Kernels::portable()
-        );
-        let avx2 = Kernels::detect_capped(Some("avx2"));
-        assert!(avx2.simd() <= Simd::Avx2 && avx2.bf16() == Bf16Matmul::Portable);
-        let full = Kernels::detect_capped(None);
-        assert!(full.simd() >= avx2.simd());
+    fn each_cap_stops_at_its_path() {
+        let at = |cap| {
+            let k = choose(cap, EVERYTHING, true);
+            (k.simd(), k.bf16())
+        };
+        use Bf16Matmul as B;
+        assert_eq!(at("portable"), (Simd::Portable, B::Portable));
+        assert_eq!(at("avx2"), (Simd::Avx2, B::Portable));
+        assert_eq!(at("avx512"), (Simd::Avx512, B::Portable));
+        assert_eq!(at("avx512bf16"), (Simd::Avx512, B::Avx512Bf16));
+        assert_eq!(at("amx"), (Simd::Avx512, B::Amx));
+        assert_eq!(Cap::named("sse2"), None);
+    }
+
+    #[test]
+    fn a_missing_feature_is_never_chosen() {
+        // Without AVX-512 no AVX-512 bf16 matmul, even where the bit is set.
+        let avx2_only = Features {
+            avx512: false,
+            ..EVERYTHING
+        };
+        let k = choose("amx", avx2_only, true);
+        assert_eq!((k.simd(), k.bf16()), (Simd::Avx2, Bf16Matmul::Portable));
+        // AMX refused by the OS: the AVX-512 BF16 matmul instead.
+        let k = choose("amx", EVERYTHING, false);
+        assert_eq!(k.bf16(), Bf16Matmul::Avx512Bf16);
+        assert_eq!(choose("amx", Features::NONE, true), Kernels::portable());
+    }
+
+    #[test]
+    fn the_tile_state_is_asked_for_only_when_amx_would_run() {
+        let asked = std::cell::Cell::new(false);
+        let ask = || {
+            asked.set(true);
+            true
+        };
+        Kernels::choose(Cap::named("avx512bf16").unwrap(), EVERYTHING, ask);
+        assert!(!asked.get());
+        Kernels::choose(Cap::ALL, EVERYTHING, ask);
+        assert!(asked.get());
     }
 }

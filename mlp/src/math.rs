@@ -2,11 +2,11 @@
 //! no calls, no branches, `#[inline(always)]` so that each use is compiled
 //! with the target features of the kernel around it.
 //!
-//! GELU is the edge's exact (erf) GELU, the same function the deployed
-//! kernels compute; its derivative needs `exp`, written here because the
-//! libm call does not vectorize.
+//! GELU is the exact (erf) GELU of [`dpx_shared::gelu`], the function the
+//! deployed kernels compute; its derivative needs `exp`, written here
+//! because the libm call does not vectorize.
 
-use dpx_edge::kernel::act::{consts::ERF_SCALE, erf};
+use dpx_shared::gelu::{consts::ERF_SCALE, erf};
 
 /// `1 / sqrt(2 pi)`, the standard normal density's scale.
 const INV_SQRT_2PI: f32 = 0.398_942_3;
@@ -43,11 +43,7 @@ pub fn gelu_with_grad(x: f32) -> (f32, f32) {
     (x * cdf, cdf + x * pdf)
 }
 
-/// Exact GELU alone (inference).
-#[inline(always)]
-pub fn gelu(x: f32) -> f32 {
-    (x * 0.5) * (erf(x * ERF_SCALE) + 1.0)
-}
+pub use dpx_shared::gelu::gelu;
 
 /// The logistic function, for losses on logits.
 #[inline(always)]

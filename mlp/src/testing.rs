@@ -47,15 +47,23 @@ fn erf64_is_erf() {
     }
 }
 
-/// Every SIMD level this CPU runs, portable first.
+/// Every SIMD level this CPU runs, portable first; records which ran and
+/// which it has not ([`dpx_host::paths`]).
 pub fn levels() -> Vec<crate::Simd> {
+    const KERNEL: &str = "mlp elementwise";
     let best = crate::Kernels::detect().simd();
-    [
-        crate::Simd::Portable,
-        crate::Simd::Avx2,
-        crate::Simd::Avx512,
-    ]
-    .into_iter()
-    .filter(|s| *s <= best)
-    .collect()
+    let mut run = Vec::new();
+    for (s, name) in [
+        (crate::Simd::Portable, "portable"),
+        (crate::Simd::Avx2, "avx2"),
+        (crate::Simd::Avx512, "avx512"),
+    ] {
+        if s <= best {
+            dpx_host::paths::ran(KERNEL, name);
+            run.push(s);
+        } else {
+            dpx_host::paths::skipped(KERNEL, name);
+        }
+    }
+    run
 }

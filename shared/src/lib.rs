@@ -1,6 +1,7 @@
 //! Types that the dpx trainer (host) and edge (robot) both compile against, so
 //! that the two sides cannot drift apart: the bundle [`manifest`], the IPC
-//! [`wire`] types, and the seeded candidate [`noise`] generator.
+//! [`wire`] types, the seeded candidate [`noise`] generator, and the exact
+//! [`gelu`] that training, export and the edge's kernels all compute.
 //!
 //! `#![no_std]` and allocation-free by default; the `std` feature adds the
 //! allocating [`weights`] container, the `ipc` feature the iceoryx2
@@ -11,6 +12,7 @@
 #[cfg(feature = "std")]
 extern crate std;
 
+pub mod gelu;
 pub mod manifest;
 pub mod noise;
 #[cfg(feature = "std")]

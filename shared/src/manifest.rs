@@ -258,6 +258,15 @@ pub enum FileRole {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Sha256(pub [u8; 32]);
 
+impl Sha256 {
+    /// The digest of `bytes`: how the exporter checksums a bundle's files,
+    /// the edge verifies them, and a checkpoint names its dataset.
+    pub fn of(bytes: &[u8]) -> Self {
+        use sha2::Digest;
+        Self(sha2::Sha256::digest(bytes).into())
+    }
+}
+
 /// A file of the bundle with its checksum.
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct FileEntry {

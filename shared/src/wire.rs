@@ -233,6 +233,12 @@ impl DecisionResponse {
     pub const fn status(&self) -> Status {
         Status::from_u32(self.status)
     }
+
+    /// The action's `action_len` values; none when a peer wrote a length
+    /// the wire cannot carry.
+    pub fn action(&self) -> Option<&[f32]> {
+        self.action.get(..self.action_len as usize)
+    }
 }
 
 // The layout is a contract with other languages: pin it.
@@ -274,6 +280,17 @@ mod tests {
         let mut r = req();
         r.select = 7;
         assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadSelect));
+    }
+
+    #[test]
+    fn an_action_length_off_the_wire_gives_no_action() {
+        let mut r = DecisionResponse::status_only(1, Status::Ok);
+        r.action_len = 2;
+        assert_eq!(r.action(), Some(&[0.0, 0.0][..]));
+        r.action_len = MAX_ACTION as u32 + 1;
+        assert_eq!(r.action(), None);
+        r.action_len = u32::MAX;
+        assert_eq!(r.action(), None);
     }
 
     /// Every code up to 63 decodes to the status that encodes back to it,

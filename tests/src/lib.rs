@@ -3,13 +3,13 @@
 //! and the path of the `dpx-edge` binary that `cargo test` builds.
 
 use anyhow::Result;
-pub use dpx_edge::ipc::process::StopOnDrop;
+pub use dpx_host::StopOnDrop;
 use dpx_shared::{CriticKind, Manifest, NetSpec};
 use dpx_trainer::export::Contexts;
 use dpx_trainer::export::{export, ExportOptions, Int8Calibration};
 use dpx_trainer::nets::glorot;
 use dpx_trainer::train::engine::Engine;
-use dpx_trainer::train::{Checkpoint, LrSchedule, NetParams, Normalizer, Role, RunConfig};
+use dpx_trainer::train::{Checkpoint, NetParams, Normalizer, Role, RunConfig};
 use rand::SeedableRng;
 use std::path::{Path, PathBuf};
 
@@ -22,18 +22,8 @@ pub fn random_bundle(
     seed: u64,
 ) -> Result<(Checkpoint, Checkpoint, Manifest)> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let config = RunConfig {
-        steps: 0,
-        batch: 1,
-        lr: 0.0,
-        lr_schedule: LrSchedule::Constant,
-        hidden: hidden.to_vec(),
-        seed,
-        gamma: 0.99,
-        tau: 0.005,
-        checkpoint_every: 1,
-        engine: Engine::CANDLE,
-    };
+    // Never trained: only the checkpoints' record of how.
+    let config = RunConfig::new(0, hidden.to_vec(), seed, Engine::CANDLE);
     let normalizer = Normalizer {
         mean: vec![10.0, 9.0],
         std: vec![6.0, 5.5],

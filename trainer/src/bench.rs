@@ -13,7 +13,7 @@ use crate::train::backup::BANK_BATCHES;
 use crate::train::critic::{CriticConfig, CriticTrainer};
 use crate::train::engine::{Backend, CandleNets, Engine, Ensemble, Fused};
 use crate::train::proposer::ProposerTrainer;
-use crate::train::{Checkpoint, DataSource, LrSchedule, Role, RunConfig};
+use crate::train::{Checkpoint, DataSource, Role, RunConfig};
 use anyhow::{bail, Context, Result};
 use dpx_shared::CriticKind;
 use rand::{RngExt, SeedableRng};
@@ -136,6 +136,8 @@ pub struct Report {
     pub results: Vec<Row>,
     /// dpx's backend and kernels.
     pub engine: String,
+    /// The CPU it ran on.
+    pub cpu: String,
     /// PyTorch's version, when it ran.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub torch: Option<String>,
@@ -150,6 +152,7 @@ pub fn run(cfg: &BenchConfig, mut on_row: impl FnMut(&Row)) -> Result<Report> {
     let mut report = Report {
         results: Vec::new(),
         engine: cfg.engine.describe(),
+        cpu: dpx_host::machine::cpu(),
         torch: None,
     };
     for &dims in &cfg.dims {
@@ -161,14 +164,14 @@ pub fn run(cfg: &BenchConfig, mut on_row: impl FnMut(&Row)) -> Result<Report> {
                     None => None,
                 };
                 if two_cores {
-                    dpx_edge::ipc::affinity::pin_current_thread(0)?;
+                    dpx_host::affinity::pin_current_thread(0)?;
                 }
                 let dpx = measure(&data, case, width, cfg, || match torch.as_mut() {
                     Some(t) => t.go(),
                     None => Ok(()),
                 });
                 if two_cores {
-                    dpx_edge::ipc::affinity::unpin_current_thread()?;
+                    dpx_host::affinity::unpin_current_thread()?;
                 }
                 let steps_per_s = dpx?;
                 let torch_steps_per_s = match torch {
@@ -227,16 +230,9 @@ fn measure(
     go: impl FnOnce() -> Result<()>,
 ) -> Result<f64> {
     let run = RunConfig {
-        steps: 0,
         batch: cfg.batch,
-        lr: 3e-4,
-        lr_schedule: LrSchedule::Constant,
-        hidden: vec![width; 3],
-        seed: 0,
-        gamma: 0.99,
-        tau: 0.005,
         checkpoint_every: u64::MAX,
-        engine: cfg.engine,
+        ..RunConfig::new(0, vec![width; 3], 0, cfg.engine)
     };
     match cfg.engine.backend {
         Backend::Fused => measure_on::<Fused>(data, case, &run, cfg, go),

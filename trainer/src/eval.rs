@@ -5,7 +5,7 @@
 //! seed, task and episode), so differences between them are the policy's.
 
 use crate::env::pointmaze::{PointMaze, MAX_STEPS};
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use dpx_edge::ipc::Client;
 use dpx_edge::{Backend, MemberCombine, Reranker};
 use dpx_shared::wire::{DecisionRequest, MAX_N};
@@ -158,8 +158,14 @@ impl Decider for IpcDecider {
         key: u64,
     ) -> Result<Choice> {
         let r = self.request(obs, goal, n, select, key)?;
+        let action = r.action().with_context(|| {
+            format!(
+                "the server answered an action of {} values, more than the wire carries",
+                r.action_len
+            )
+        })?;
         Ok(Choice {
-            action: r.action[..r.action_len as usize].to_vec(),
+            action: action.to_vec(),
             chosen: r.chosen as usize,
             score: r.score,
         })

@@ -19,11 +19,12 @@
 use crate::data::Dataset;
 use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
 use crate::plot::{self, Level, Line};
-use crate::train::critic::CriticConfig;
+use crate::recipe::{CriticRecipe, Recipe};
+use crate::served::{self, ServeOptions};
 use crate::train::loss::TransitiveLoss;
 use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
-use anyhow::{bail, ensure, Context, Result};
-use dpx_edge::ipc::process::StopOnDrop;
+use anyhow::{ensure, Context, Result};
+use dpx_edge::bundle::EdgeBackend;
 use dpx_shared::CriticKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -46,16 +47,14 @@ pub struct LearnConfig {
     pub out: PathBuf,
     /// Seeds of training and evaluation.
     pub seeds: Vec<u64>,
-    /// Critics, each with its settings and its steps.
-    pub critics: Vec<LearnCritic>,
+    /// What to train for each seed (the runs' seeds are replaced by each
+    /// seed; each critic's steps are a multiple of 10, so that its
+    /// checkpoints fall at 80, 90 and 100%).
+    pub recipe: Recipe,
     /// N of the sweep (1 is BC).
     pub ns: Vec<usize>,
     /// N of random selection.
     pub random_n: usize,
-    /// Proposer training (its seed is replaced by each seed).
-    pub proposer: RunConfig,
-    /// Critic training (likewise; its steps are each critic's own).
-    pub critic: RunConfig,
     /// Episodes per task of the table's rows, BC and random.
     pub episodes: usize,
     /// Episodes per task of the N sweep.
@@ -66,17 +65,6 @@ pub struct LearnConfig {
     pub python: PathBuf,
     /// `python/ogbench_eval.py`.
     pub eval_script: PathBuf,
-}
-
-/// A critic of the sweep.
-#[derive(Debug, Clone)]
-pub struct LearnCritic {
-    /// Its settings.
-    pub config: CriticConfig,
-    /// Its training steps, a multiple of 10 (checkpoints at 80, 90 and 100%):
-    /// the cheap critics can afford more within the same wall time, since the
-    /// two training lanes need not finish together.
-    pub steps: u64,
 }
 
 /// `results.json`.
@@ -113,6 +101,9 @@ pub struct LearnBudget {
     pub transitive_loss: Option<TransitiveLoss>,
     /// The training engine.
     pub engine: String,
+    /// The CPU of this invocation (a resumed sweep's earlier trainings may
+    /// have run on another: see `steps_per_s`).
+    pub cpu: String,
     /// Per network (`proposer` and each critic), training steps per second,
     /// mean over seeds; two trainings shared the machine at a time.
     pub steps_per_s: BTreeMap<String, f64>,
@@ -162,7 +153,7 @@ struct Evaluation {
 /// One evaluation to run (or to read back): seed `seed`'s proposer with
 /// `critic` at fraction `at` of its training.
 struct Job<'a> {
-    critic: &'a LearnCritic,
+    critic: &'a CriticRecipe,
     at: f64,
     n: usize,
     select: &'static str,
@@ -223,21 +214,23 @@ pub fn steps_of(specs: &[String], kind: CriticKind) -> Result<u64> {
 /// Runs the whole sweep and writes `results.json` into `cfg.out`.
 pub fn run(cfg: &LearnConfig) -> Result<Results> {
     ensure!(!cfg.seeds.is_empty(), "give at least one seed");
-    ensure!(!cfg.critics.is_empty(), "give at least one critic");
-    for (i, c) in cfg.critics.iter().enumerate() {
+    let critics = &cfg.recipe.critics;
+    ensure!(!critics.is_empty(), "give at least one critic");
+    for (i, c) in critics.iter().enumerate() {
         let name = critic_name(c.config.kind);
         ensure!(
-            cfg.critics[..i]
-                .iter()
-                .all(|d| d.config.kind != c.config.kind),
+            critics[..i].iter().all(|d| d.config.kind != c.config.kind),
             "the {name} critic is named twice"
         );
         ensure!(
-            c.steps >= 10 && c.steps % 10 == 0,
+            c.run.steps >= 10 && c.run.steps % 10 == 0,
             "the {name} critic's steps must be a positive multiple of 10 (checkpoints at 80, 90 and 100%), got {}",
-            c.steps
+            c.run.steps
         );
+        c.run.check()?;
+        c.config.check()?;
     }
+    cfg.recipe.proposer.check()?;
     let max_n = dpx_shared::wire::MAX_N;
     ensure!(
         cfg.ns
@@ -246,14 +239,12 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
             .all(|&n| (1..=max_n).contains(&n)),
         "every N must be in 1..={max_n}"
     );
-    for file in [&cfg.edge_bin, &cfg.eval_script] {
-        if !file.exists() {
-            bail!(
-                "{} not found (build with cargo build --release; run from the repository root)",
-                file.display()
-            );
-        }
-    }
+    served::check_edge_binary(&cfg.edge_bin)?;
+    ensure!(
+        cfg.eval_script.exists(),
+        "{} not found (run from the repository root, or give --eval-script)",
+        cfg.eval_script.display()
+    );
     let data = Dataset::load(&cfg.data)?;
     let source = DataSource::of(&cfg.data)?;
     std::fs::create_dir_all(&cfg.out)?;
@@ -266,7 +257,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
     );
     let mut rows = Vec::new();
     // BC and random need no critic: the first critic's last bundle serves them.
-    let first = &cfg.critics[0];
+    let first = &critics[0];
     let baseline = |method: &str, n, select: &'static str| -> Vec<Job> {
         cfg.seeds
             .iter()
@@ -280,7 +271,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
     let random = baseline("random", cfg.random_n, "random");
     // The sweep at the last checkpoint.
     let mut sweeps = Vec::new();
-    for c in &cfg.critics {
+    for c in critics {
         for &n in cfg.ns.iter().filter(|&&n| n > 1) {
             let name = format!("sweep-{}-n{n}.json", critic_name(c.config.kind));
             let jobs = cfg
@@ -336,8 +327,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
     // The table: each critic at its best N, at 80, 90 and 100% of training.
     let mut table = Vec::new();
     for &(kind, n, _) in &best {
-        let c = cfg
-            .critics
+        let c = critics
             .iter()
             .find(|c| c.config.kind == kind)
             .expect("a swept critic");
@@ -384,26 +374,24 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         env: cfg.env.clone(),
         seeds: cfg.seeds.clone(),
         budget: LearnBudget {
-            proposer_steps: cfg.proposer.steps,
-            proposer_hidden: cfg.proposer.hidden.clone(),
-            critic_steps: cfg
-                .critics
+            proposer_steps: cfg.recipe.proposer.steps,
+            proposer_hidden: cfg.recipe.proposer.hidden.clone(),
+            critic_steps: critics
                 .iter()
-                .map(|c| (critic_name(c.config.kind).to_string(), c.steps))
+                .map(|c| (critic_name(c.config.kind).to_string(), c.run.steps))
                 .collect(),
-            critic_hidden: cfg.critic.hidden.clone(),
-            batch: cfg.critic.batch,
-            backup_candidates: cfg
-                .critics
+            critic_hidden: first.run.hidden.clone(),
+            batch: first.run.batch,
+            backup_candidates: critics
                 .iter()
                 .find(|c| c.config.kind == CriticKind::QLearning)
                 .map(|c| c.config.backup_candidates),
-            transitive_loss: cfg
-                .critics
+            transitive_loss: critics
                 .iter()
                 .find(|c| c.config.kind == CriticKind::Transitive)
                 .map(|c| c.config.transitive_loss),
-            engine: cfg.critic.engine.describe(),
+            engine: first.run.engine.describe(),
+            cpu: dpx_host::machine::cpu(),
             steps_per_s,
             train_seconds,
         },
@@ -424,6 +412,7 @@ fn plot_sweep(cfg: &LearnConfig, r: &Results) -> Result<()> {
     let level = |method: &str| r.rows.iter().find(|x| x.method == method);
     let (bc, random) = (level("bc"), level("random"));
     let lines: Vec<Line> = cfg
+        .recipe
         .critics
         .iter()
         .map(|c| {
@@ -474,7 +463,7 @@ fn plot_training(cfg: &LearnConfig) -> Result<()> {
         PathBuf::from("proposer"),
         "flow_loss",
     )];
-    for c in &cfg.critics {
+    for c in &cfg.recipe.critics {
         let name = critic_name(c.config.kind);
         runs.push((
             format!("{name} critic (loss)"),
@@ -521,7 +510,7 @@ const TIMING: &str = "timing.json";
 /// The mean training time of each network over the seeds.
 fn timings(cfg: &LearnConfig) -> Result<(BTreeMap<String, f64>, BTreeMap<String, f64>)> {
     let mut names = vec![("proposer".to_string(), PathBuf::from("proposer"))];
-    for c in &cfg.critics {
+    for c in &cfg.recipe.critics {
         let name = critic_name(c.config.kind);
         names.push((name.into(), PathBuf::from(format!("critic-{name}"))));
     }
@@ -556,68 +545,48 @@ fn finished(dir: &Path, steps: u64) -> Option<Checkpoint> {
     (ckpt.step == steps && dir.join(TIMING).exists()).then_some(ckpt)
 }
 
-/// Trains what seed `seed` still lacks: the proposer beside the critics
-/// that do not need it, then the Q-learning critic beside the rest.
+/// Trains what seed `seed` still lacks, in two lanes ([`crate::lanes`]).
 fn train_seed(cfg: &LearnConfig, data: &Dataset, source: &DataSource, seed: u64) -> Result<()> {
     let multi = indicatif::MultiProgress::new();
-    let pcfg = RunConfig {
-        seed,
-        ..cfg.proposer.clone()
-    };
+    let recipe = cfg.recipe.with_seed(seed);
     let pdir = seed_dir(cfg, seed).join("proposer");
-    // Trains into `dir` and records how long it took.
-    let timed =
-        |f: &dyn Fn() -> Result<Checkpoint>, steps: u64, dir: &Path| -> Result<Checkpoint> {
-            let t0 = Instant::now();
-            let c = f()?;
-            let t = Timing {
-                steps,
-                seconds: t0.elapsed().as_secs_f64(),
-            };
-            std::fs::write(dir.join(TIMING), serde_json::to_string(&t)?)?;
-            Ok(c)
-        };
-    let critic = |c: &LearnCritic, proposer: Option<&Checkpoint>| -> Result<()> {
-        let dir = critic_dir(cfg, seed, c.config.kind);
-        if finished(&dir, c.steps).is_some() {
-            return Ok(());
+    // Trains into `dir` unless it holds the finished run, and records how
+    // long it took.
+    let resumed = |dir: &Path, steps: u64, train: &dyn Fn() -> Result<Checkpoint>| {
+        if let Some(done) = finished(dir, steps) {
+            return Ok(done);
         }
-        let run = RunConfig {
-            seed,
-            steps: c.steps,
-            checkpoint_every: c.steps / 10,
-            ..cfg.critic.clone()
+        let t0 = Instant::now();
+        let c = train()?;
+        let t = Timing {
+            steps,
+            seconds: t0.elapsed().as_secs_f64(),
         };
-        let train =
-            || train::critic::train(data, source, &run, &c.config, proposer, &dir, Some(&multi));
-        timed(&train, c.steps, &dir)?;
-        Ok(())
+        std::fs::write(dir.join(TIMING), serde_json::to_string(&t)?)?;
+        Ok(c)
     };
-    let (needs_proposer, apart): (Vec<&LearnCritic>, Vec<&LearnCritic>) = cfg
-        .critics
-        .iter()
-        .partition(|c| c.config.kind == CriticKind::QLearning);
-    // Two lanes, one per core: the proposer then the critics that back up
-    // through it; the other critics on the other lane.
-    std::thread::scope(|s| -> Result<()> {
-        let lane = s.spawn(|| -> Result<()> {
-            for c in &apart {
-                critic(c, None)?;
-            }
-            Ok(())
-        });
-        let proposer = match finished(&pdir, pcfg.steps) {
-            Some(p) => p,
-            None => {
-                let train = || train::proposer::train(data, source, &pcfg, &pdir, Some(&multi));
-                timed(&train, pcfg.steps, &pdir)?
-            }
-        };
-        for c in &needs_proposer {
-            critic(c, Some(&proposer))?;
-        }
-        lane.join().expect("training thread panicked")
-    })
+    let kinds: Vec<CriticKind> = recipe.critics.iter().map(|c| c.config.kind).collect();
+    crate::lanes::train(
+        &kinds,
+        || {
+            let p = &recipe.proposer;
+            resumed(&pdir, p.steps, &|| {
+                train::proposer::train(data, source, p, &pdir, Some(&multi))
+            })
+        },
+        |k, proposer| {
+            let c = &recipe.critics[k];
+            let dir = critic_dir(cfg, seed, c.config.kind);
+            let run = RunConfig {
+                checkpoint_every: c.run.steps / 10,
+                ..c.run.clone()
+            };
+            resumed(&dir, run.steps, &|| {
+                train::critic::train(data, source, &run, &c.config, proposer, &dir, Some(&multi))
+            })
+        },
+    )?;
+    Ok(())
 }
 
 /// The int8 bundle of seed `seed`'s proposer with critic `c` at fraction
@@ -627,10 +596,10 @@ fn bundle(
     data: &Dataset,
     source: &DataSource,
     seed: u64,
-    c: &LearnCritic,
+    c: &CriticRecipe,
     f: f64,
 ) -> Result<PathBuf> {
-    let step = (f * c.steps as f64).round() as u64;
+    let step = (f * c.run.steps as f64).round() as u64;
     let dir = seed_dir(cfg, seed).join(format!("bundle-{}-{step}", critic_name(c.config.kind)));
     if dir.join("manifest.json").exists() {
         return Ok(dir);
@@ -654,7 +623,7 @@ fn bundle(
 fn job<'a>(
     cfg: &LearnConfig,
     seed: u64,
-    critic: &'a LearnCritic,
+    critic: &'a CriticRecipe,
     at: f64,
     n: usize,
     select: &'static str,
@@ -737,28 +706,17 @@ fn run_jobs(
 /// Serves the job's bundle and runs OGBench's protocol against it.
 fn evaluate(cfg: &LearnConfig, j: &Job, bundle: &Path, lane: usize) -> Result<Evaluation> {
     let service = format!("bench-learn-{}-{lane}", std::process::id());
-    let mut serve = Command::new(&cfg.edge_bin);
-    serve.args(["serve", "--bundle"]).arg(bundle).args([
-        "--service",
-        &service,
-        "--backend",
-        "native-int8",
-    ]);
-    // One server per core where there are two.
-    if std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2) {
-        serve.args(["--cpu", &lane.to_string()]);
-    }
     // The server's own words go beside the result, for when it refuses the bundle.
     let log = j.file.with_extension("server.log");
-    if let Some(dir) = log.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let _server = StopOnDrop::spawn(
-        serve
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&log)?),
-    )
-    .with_context(|| format!("starting {}", cfg.edge_bin.display()))?;
+    let options = ServeOptions {
+        backend: Some(EdgeBackend::NativeInt8),
+        // One server per core where there are two.
+        cpu: std::thread::available_parallelism()
+            .is_ok_and(|n| n.get() >= 2)
+            .then_some(lane),
+        log: Some(log.clone()),
+    };
+    let _server = served::serve(&cfg.edge_bin, bundle, &service, &options)?;
     let out = Command::new(&cfg.python)
         .arg(&cfg.eval_script)
         .args(["--env", &cfg.env, "--service", &service])

@@ -1,17 +1,22 @@
 //! dpx host side: datasets, built-in environments, training of the proposer
-//! and critics, the host reference policy, bundle export, evaluation.
+//! and critics, the host reference policy, bundle export, evaluation. The
+//! `dpx` binary (`src/bin/dpx/`) is a thin front over these modules, one
+//! module per command.
 
 pub mod bench;
 pub mod data;
 pub mod env;
 pub mod eval;
 pub mod export;
+pub mod lanes;
 pub mod learn;
 pub mod nets;
 pub mod parity;
 pub mod plot;
 pub mod policy;
 pub mod quickstart;
+pub mod recipe;
+pub mod served;
 #[cfg(test)]
 mod testing;
 pub mod train;

@@ -13,15 +13,14 @@ use crate::eval::{evaluate, EvalConfig, EvalResult, IpcDecider, LocalDecider};
 use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS};
 use crate::parity::{decide_all, pair, sample_contexts, PairReport, Picks, HOST};
 use crate::policy::CandleBackend;
-use crate::train::critic::CriticConfig;
+use crate::recipe::Recipe;
+use crate::served::{self, ServeOptions};
 use crate::train::loss::TransitiveLoss;
-use crate::train::{self, DataSource, LrSchedule, RunConfig};
+use crate::train::{self, DataSource, LrSchedule};
 use anyhow::{bail, Context, Result};
-use dpx_edge::ipc::process::StopOnDrop;
 use dpx_shared::Selection;
 use serde::Serialize;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 
 /// Settings of a quickstart run; the defaults are the budget the README reports.
 #[derive(Debug, Clone)]
@@ -34,12 +33,8 @@ pub struct QuickstartConfig {
     pub episodes: usize,
     /// An OGBench-format dataset to train on instead of a generated one.
     pub data: Option<PathBuf>,
-    /// Proposer training.
-    pub proposer: RunConfig,
-    /// Critic training.
-    pub critic: RunConfig,
-    /// Which critic, with its settings.
-    pub critic_config: CriticConfig,
+    /// What to train: the proposer and one critic.
+    pub recipe: Recipe,
     /// Candidates for random selection and reranking.
     pub n: usize,
     /// Evaluation episodes per task.
@@ -57,6 +52,8 @@ pub struct QuickstartConfig {
 pub struct QuickstartSummary {
     /// Environment.
     pub env: String,
+    /// The CPU it ran on.
+    pub cpu: String,
     /// Seed of data, training and evaluation.
     pub seed: u64,
     /// The training dataset: a file name, or `generated`.
@@ -136,19 +133,18 @@ pub struct Budget {
 pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
     let maze =
         PointMaze::new(&cfg.env).with_context(|| format!("unknown environment '{}'", cfg.env))?;
-    if !cfg.edge_bin.exists() {
+    served::check_edge_binary(&cfg.edge_bin)?;
+    let [critic_recipe] = cfg.recipe.critics.as_slice() else {
         bail!(
-            "{} not found: build the workspace first (cargo build --release)",
-            cfg.edge_bin.display()
+            "the quickstart trains one critic, not {}",
+            cfg.recipe.critics.len()
         );
-    }
-    if cfg.critic_config.kind == dpx_shared::CriticKind::QLearning {
-        bail!(
-            "the quickstart trains its critic beside the proposer, but the Q-learning critic \
-             needs the trained proposer: run `dpx train proposer`, then \
-             `dpx train critic --kind q-learning --proposer DIR`"
-        );
-    }
+    };
+    let (pcfg, ccfg) = (&cfg.recipe.proposer, &critic_recipe.config);
+    let crun = &critic_recipe.run;
+    pcfg.check()?;
+    crun.check()?;
+    ccfg.check()?;
     std::fs::create_dir_all(&cfg.out)?;
     let data_path = match &cfg.data {
         Some(path) => {
@@ -171,7 +167,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
                     seed: cfg.seed,
                 },
                 || bar.inc(1),
-            );
+            )?;
             bar.finish_and_clear();
             data.save(&path)?;
             path
@@ -191,22 +187,23 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
 
     eprintln!(
         "[2/5] training proposer ({} steps) and {:?} critic ({} steps) side by side, {}",
-        cfg.proposer.steps,
-        cfg.critic_config.kind,
-        cfg.critic.steps,
-        cfg.critic.engine.describe()
+        pcfg.steps,
+        ccfg.kind,
+        crun.steps,
+        crun.engine.describe()
     );
     let t0 = std::time::Instant::now();
     let multi = indicatif::MultiProgress::new();
-    let ccfg = &cfg.critic_config;
     let (pdir, cdir) = (cfg.out.join("runs/proposer"), cfg.out.join("runs/critic"));
-    let (proposer, critic) = std::thread::scope(|s| {
-        let p =
-            s.spawn(|| train::proposer::train(&data, &source, &cfg.proposer, &pdir, Some(&multi)));
-        let c = train::critic::train(&data, &source, &cfg.critic, ccfg, None, &cdir, Some(&multi));
-        (p.join().expect("proposer thread panicked"), c)
-    });
-    let (proposer, critic) = (proposer?, critic?);
+    let (proposer, critic) = crate::lanes::train(
+        &[ccfg.kind],
+        || train::proposer::train(&data, &source, pcfg, &pdir, Some(&multi)),
+        |_, p| train::critic::train(&data, &source, crun, ccfg, p, &cdir, Some(&multi)),
+    )?;
+    let critic = critic
+        .into_iter()
+        .next()
+        .context("the critic's checkpoint")?;
     let train_seconds = t0.elapsed().as_secs_f64();
 
     eprintln!("[3/5] exporting bundle");
@@ -228,15 +225,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
         .collect();
     let _servers = services
         .iter()
-        .map(|name| {
-            let mut serve = Command::new(&cfg.edge_bin);
-            serve
-                .args(["serve", "--bundle"])
-                .arg(&bundle_dir)
-                .args(["--service", name]);
-            StopOnDrop::spawn(&mut serve)
-                .with_context(|| format!("starting {}", cfg.edge_bin.display()))
-        })
+        .map(|name| served::serve(&cfg.edge_bin, &bundle_dir, name, &ServeOptions::default()))
         .collect::<Result<Vec<_>>>()?;
     let ecfg = EvalConfig {
         episodes: cfg.episodes_per_task,
@@ -287,12 +276,13 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
 
     let summary = QuickstartSummary {
         env: cfg.env.clone(),
+        cpu: dpx_host::machine::cpu(),
         seed: cfg.seed,
         dataset: match &cfg.data {
             Some(_) => source.name.clone(),
             None => "generated".into(),
         },
-        engine: cfg.critic.engine.describe(),
+        engine: crun.engine.describe(),
         n: cfg.n,
         success: Successes {
             bc: bc.success,
@@ -307,18 +297,18 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
         parity,
         budget: Budget {
             dataset_rows: data.rows(),
-            proposer_steps: cfg.proposer.steps,
-            proposer_hidden: cfg.proposer.hidden.clone(),
-            critic_steps: cfg.critic.steps,
-            critic_hidden: cfg.critic.hidden.clone(),
-            critic: format!("{:?}", cfg.critic_config.kind),
-            critic_goals: cfg.critic_config.goals,
-            critic_first_layer_scale: cfg.critic_config.first_layer_scale,
-            critic_transitive_loss: cfg.critic_config.transitive_loss,
-            critic_stitch: cfg.critic_config.stitch,
-            critic_random_goal_candidates: cfg.critic_config.random_goal_candidates,
-            critic_lr: cfg.critic.lr,
-            critic_lr_schedule: cfg.critic.lr_schedule,
+            proposer_steps: pcfg.steps,
+            proposer_hidden: pcfg.hidden.clone(),
+            critic_steps: crun.steps,
+            critic_hidden: crun.hidden.clone(),
+            critic: format!("{:?}", ccfg.kind),
+            critic_goals: ccfg.goals,
+            critic_first_layer_scale: ccfg.first_layer_scale,
+            critic_transitive_loss: ccfg.transitive_loss,
+            critic_stitch: ccfg.stitch,
+            critic_random_goal_candidates: ccfg.random_goal_candidates,
+            critic_lr: crun.lr,
+            critic_lr_schedule: crun.lr_schedule,
             train_seconds,
             episodes_per_task: cfg.episodes_per_task,
         },
@@ -373,10 +363,4 @@ pub fn table(s: &QuickstartSummary) -> String {
         s.budget.dataset_rows, s.budget.proposer_steps, s.budget.proposer_hidden, s.budget.critic, s.budget.critic_steps, s.budget.critic_hidden, s.budget.train_seconds
     );
     t
-}
-
-/// `dpx-edge` next to the running binary.
-pub fn edge_binary_beside_self() -> PathBuf {
-    let exe = std::env::current_exe().unwrap_or_default();
-    exe.parent().unwrap_or(Path::new(".")).join("dpx-edge")
 }

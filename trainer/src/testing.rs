@@ -2,8 +2,8 @@
 //! edge's [`CountingAllocator`]), so that a test can assert that a training
 //! step allocates nothing.
 
-pub use dpx_edge::decision::allocations::thread_allocations as allocations;
-use dpx_edge::decision::allocations::CountingAllocator;
+pub use dpx_host::allocations::thread_allocations as allocations;
+use dpx_host::allocations::CountingAllocator;
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;

@@ -1,5 +1,7 @@
-//! Every edge backend of a bundle, by the name parity reports and benches use.
+//! Every edge backend of a bundle, by the name parity reports and benches
+//! use; the tract ones are built with the `tract` feature.
 
+#[cfg(feature = "tract")]
 use crate::bundle::tract_backend::{Precision, TractBackend};
 use crate::bundle::{Bundle, BundleError, MAX_WIDTH};
 use crate::decision::backend::Backend;
@@ -39,19 +41,17 @@ impl EdgeBackend {
         }
     }
 
-    /// The backend called `name` ([`Self::name`]; `native` and `tract` are
-    /// the f32 ones).
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "native" => Some(Self::NativeF32),
-            "tract" => Some(Self::TractF32),
-            _ => Self::ALL.into_iter().find(|b| b.name() == name),
-        }
-    }
-
     /// Whether it needs the bundle's int8 models.
     pub const fn is_int8(self) -> bool {
         matches!(self, Self::NativeInt8 | Self::TractInt8)
+    }
+
+    /// Whether this build can run it (the tract ones need the `tract` feature).
+    pub const fn is_built(self) -> bool {
+        match self {
+            Self::NativeF32 | Self::NativeInt8 => true,
+            Self::TractF32 | Self::TractInt8 => cfg!(feature = "tract"),
+        }
     }
 
     /// Builds it on `bundle` for up to [`MAX_N`] candidates; the native
@@ -66,8 +66,17 @@ impl EdgeBackend {
                 .native_backend::<MAX_N, MAX_WIDTH>(isa)
                 .map_err(BundleError::Backend)?,
             Self::NativeInt8 => bundle.native_int8_backend::<MAX_N, MAX_WIDTH>(isa)?,
+            #[cfg(feature = "tract")]
             Self::TractF32 => Box::new(TractBackend::new(bundle, Precision::F32)?),
+            #[cfg(feature = "tract")]
             Self::TractInt8 => Box::new(TractBackend::new(bundle, Precision::Int8)?),
+            #[cfg(not(feature = "tract"))]
+            Self::TractF32 | Self::TractInt8 => {
+                return Err(BundleError::NotBuilt {
+                    backend: self.name(),
+                    feature: "tract",
+                })
+            }
         })
     }
 }

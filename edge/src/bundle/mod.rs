@@ -5,12 +5,10 @@
 //! file replaced during the load cannot slip in unchecked; int8 weights are
 //! packed for the int8 kernel once, here.
 
-#[cfg(feature = "tract")]
 pub mod edge_backend;
 #[cfg(feature = "tract")]
 pub mod tract_backend;
 
-#[cfg(feature = "tract")]
 pub use edge_backend::{EdgeBackend, LoadedBackend};
 
 use crate::decision::backend::{BackendError, NativeBackend, NativeInt8Backend};
@@ -18,7 +16,6 @@ use crate::kernel::int8::{PackedNet, QNet};
 use crate::kernel::Isa;
 use dpx_shared::manifest::{FileEntry, FileRole, Manifest, ManifestError, Sha256};
 use dpx_shared::weights::{Int8Weights, NativeWeights};
-use sha2::Digest;
 use std::path::{Path, PathBuf};
 use std::string::String;
 use std::sync::Arc;
@@ -90,17 +87,20 @@ pub enum BundleError {
     /// int8 weight off the kernels' grid).
     #[error("the networks do not fit the backend: {0}")]
     Backend(BackendError),
+    /// This build of dpx-edge lacks the backend asked for.
+    #[error("{backend} is not in this build: enable dpx-edge's '{feature}' feature")]
+    NotBuilt {
+        /// The backend's name.
+        backend: &'static str,
+        /// The feature that builds it.
+        feature: &'static str,
+    },
     /// The bundle has no int8 models.
     #[error("{dir}: the bundle has no int8 models (export it with --quant int8)")]
     NoInt8 {
         /// The bundle folder.
         dir: PathBuf,
     },
-}
-
-/// SHA-256 of a byte string.
-pub fn sha256(bytes: &[u8]) -> Sha256 {
-    Sha256(sha2::Sha256::digest(bytes).into())
 }
 
 /// A verified bundle: manifest plus decoded native weights.
@@ -311,7 +311,7 @@ impl Bundle {
         let q = self.int8.as_ref().ok_or_else(|| BundleError::NoInt8 {
             dir: self.dir.clone(),
         })?;
-        let invalid = BundleError::Backend;
+        let invalid = |e| BundleError::Backend(BackendError::from(e));
         let critics: Vec<QNet<'_>> = q
             .critics
             .iter()
@@ -321,7 +321,7 @@ impl Bundle {
         // Boxed: the static scratch is N * W * 5 bytes, too much for a thread's stack.
         Ok(std::boxed::Box::new(
             NativeInt8Backend::new(isa, q.proposer.view().map_err(invalid)?, &critics)
-                .map_err(invalid)?,
+                .map_err(BundleError::Backend)?,
         ))
     }
 }
@@ -330,7 +330,7 @@ impl Bundle {
 fn read_verified(dir: &Path, entry: &FileEntry) -> Result<Vec<u8>, BundleError> {
     let path = dir.join(entry.name.as_str());
     let data = read(&path)?;
-    let found = sha256(&data);
+    let found = Sha256::of(&data);
     if data.len() as u64 != entry.bytes || found != entry.sha256 {
         return Err(BundleError::Checksum {
             path,

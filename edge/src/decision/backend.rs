@@ -4,7 +4,7 @@
 //! and int8.
 
 use crate::kernel::int8::{self, QNet};
-use crate::kernel::{mlp_forward, Isa};
+use crate::kernel::{mlp_forward, Isa, KernelError};
 use dpx_shared::manifest::{NetSpec, MAX_ENSEMBLE};
 
 /// Why a backend could not compute.
@@ -36,6 +36,16 @@ impl core::fmt::Display for BackendError {
 }
 
 impl core::error::Error for BackendError {}
+
+impl From<KernelError> for BackendError {
+    fn from(e: KernelError) -> Self {
+        match e {
+            KernelError::Capacity => Self::Capacity,
+            KernelError::Params => Self::Params,
+            KernelError::Int8Range => Self::Int8Range,
+        }
+    }
+}
 
 /// Computes proposer velocities and critic values for a batch of rows.
 /// Inputs arrive already normalized; rows are packed without padding.
@@ -193,7 +203,15 @@ impl<const N: usize, const W: usize> Backend for NativeInt8Backend<'_, N, W> {
             return Err(BackendError::Capacity);
         }
         let (act, y) = (self.act.as_flattened_mut(), self.y.as_flattened_mut());
-        int8::forward(self.isa, &self.proposer, inputs, n, out, act, y)
+        Ok(int8::forward(
+            self.isa,
+            &self.proposer,
+            inputs,
+            n,
+            out,
+            act,
+            y,
+        )?)
     }
 
     fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {

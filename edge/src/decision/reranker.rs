@@ -76,11 +76,6 @@ impl MemberCombine {
         }
     }
 
-    /// The combination named `name`.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|c| c.name() == name)
-    }
-
     /// The combined value of one candidate's member values; NaN when any
     /// of them is (`f32::min` alone would pass over it).
     pub fn of(self, members: &[f32]) -> f32 {
@@ -321,13 +316,5 @@ mod tests {
         let q = [f32::NAN, 2.0, 0.1, 0.3];
         assert_eq!(best_candidate(&q, 2, MemberCombine::Mean).0, 1);
         assert_eq!(best_candidate(&q, 2, MemberCombine::Min).0, 1);
-    }
-
-    #[test]
-    fn combinations_are_found_by_name() {
-        for c in MemberCombine::ALL {
-            assert_eq!(MemberCombine::from_name(c.name()), Some(c));
-        }
-        assert_eq!(MemberCombine::from_name("max"), None);
     }
 }

@@ -12,7 +12,6 @@
 use crate::ipc::{monotonic_ns, Client, RequestError, Wait};
 use dpx_shared::manifest::MAX_ACTION;
 use dpx_shared::wire::{DecisionRequest, Selection, Status};
-use hdrhistogram::Histogram;
 use std::string::String;
 use std::time::{Duration, Instant};
 
@@ -65,7 +64,7 @@ pub struct ControlClient {
     action_len: usize,
     seq: u64,
     misses: u32,
-    latency: Histogram<u64>,
+    answered: u64,
 }
 
 /// A fallback action wider than the wire's [`MAX_ACTION`].
@@ -99,7 +98,7 @@ impl ControlClient {
             action_len: fallback.len(),
             seq: 0,
             misses: 0,
-            latency: Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid bounds"),
+            answered: 0,
         };
         c.reconnect();
         Ok(c)
@@ -116,7 +115,6 @@ impl ControlClient {
         noise_key: u64,
         deadline: Duration,
     ) -> Actuation<'_> {
-        let t0 = Instant::now();
         if self.client.is_none() {
             self.reconnect();
         }
@@ -130,8 +128,7 @@ impl ControlClient {
             }
         };
         if matches!(source, Source::Fresh | Source::Late) {
-            let us = t0.elapsed().as_micros() as u64;
-            self.latency.saturating_record(us.max(1));
+            self.answered += 1;
         }
         Actuation {
             action: &self.action[..self.action_len],
@@ -168,11 +165,12 @@ impl ControlClient {
             Status::Late => Source::Late,
             other => return Err(Hold::Refused(other)),
         };
-        let len = resp.action_len as usize;
-        if len != self.action_len || resp.seq != req.seq {
-            return Err(Hold::Refused(Status::Internal));
+        match resp.action() {
+            Some(a) if a.len() == self.action_len && resp.seq == req.seq => {
+                self.action[..a.len()].copy_from_slice(a)
+            }
+            _ => return Err(Hold::Refused(Status::Internal)),
         }
-        self.action[..len].copy_from_slice(&resp.action[..len]);
         Ok(source)
     }
 
@@ -190,8 +188,9 @@ impl ControlClient {
         self.client.is_some() && self.misses < DEAD_AFTER
     }
 
-    /// Round trips of the answered calls, in microseconds.
-    pub fn latency(&self) -> &Histogram<u64> {
-        &self.latency
+    /// Calls answered with this call's decision ([`Source::Fresh`] or
+    /// [`Source::Late`]) so far.
+    pub fn answered(&self) -> u64 {
+        self.answered
     }
 }

@@ -9,16 +9,15 @@
 //! wake-up to wait for, one core busy (the server's all the time, a client's
 //! while its request is out). Either side may spin whatever the other does.
 //!
-//! Beside the service: [`control`], the client for control loops;
-//! [`bench`](mod@bench), `dpx-edge bench-ipc`; [`affinity`], pinning threads to CPUs;
-//! [`process`], servers run as child processes; [`recycled`], the
-//! allocation-free shared ownership the ports use.
+//! Beside the service: [`info`], what a served bundle takes, as the
+//! service's attributes; [`control`], the client for control loops; and
+//! [`recycled`], the allocation-free shared ownership the ports use.
 
-pub mod affinity;
-pub mod bench;
 pub mod control;
-pub mod process;
+pub mod info;
 pub mod recycled;
+
+pub use info::ServiceInfo;
 
 use crate::decision::backend::Backend;
 use crate::decision::reranker::{DecideError, Reranker};
@@ -55,6 +54,9 @@ pub enum ServerCreateError {
     /// Another live server already serves this name.
     #[error("a decision service named '{0}' is already running: stop it, or serve under another --service")]
     AlreadyServed(String),
+    /// Clients keep the service of a bundle with other dims or default N.
+    #[error("clients still hold the decision service '{0}' of a bundle with other dims or default N: stop them, or serve under another --service")]
+    OtherBundle(String),
 }
 
 /// Why [`Server::swap`] refused a bundle; the served one stays.
@@ -67,6 +69,16 @@ pub enum SwapError {
         new: (u32, u32, u32),
         /// The served bundle's.
         served: (u32, u32, u32),
+    },
+    /// Clients were told the served default N ([`ServiceInfo`]).
+    #[error(
+        "bundle swap refused: default N {new}, served {served} (clients were told the served one)"
+    )]
+    DefaultN {
+        /// The new bundle's.
+        new: u32,
+        /// The served bundle's.
+        served: u32,
     },
     /// The manifest does not fit this build's reranker.
     #[error("bundle swap refused: {0}")]
@@ -82,6 +94,9 @@ pub enum ConnectError {
     /// No server serves this name (within the timeout).
     #[error("no decision service named '{0}' is running")]
     NoServer(String),
+    /// The service does not say what it serves as a dpx server does.
+    #[error(transparent)]
+    Info(#[from] info::BadAttribute),
 }
 
 /// Why [`Client::decide`] has no answer.
@@ -179,11 +194,6 @@ pub enum Wait {
 impl Wait {
     /// Both, in `--wait`'s order.
     pub const ALL: [Self; 2] = [Self::Block, Self::Spin];
-
-    /// The mode called `name` ([`Self::name`]).
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|w| w.name() == name)
-    }
 
     /// The name `--wait` takes.
     pub const fn name(self) -> &'static str {
@@ -326,14 +336,25 @@ impl<B: Backend> Server<B> {
             .notifier_builder()
             .create()
             .map_err(ice("notifier"))?;
+        let info = ServiceInfo::of(manifest);
         let rr = node
             .service_builder(&service_name(&names.decide)?)
             .request_response::<DecisionRequest, DecisionResponse>()
             .max_clients(MAX_PORTS)
             .max_servers(1)
             .max_nodes(MAX_PORTS + 1)
-            .open_or_create()
-            .map_err(ice("decision service"))?;
+            .open_or_create_with_attributes(&info.verifier().map_err(ice("attributes"))?)
+            .map_err(|e| {
+                use iceoryx2::service::builder::request_response::{
+                    RequestResponseOpenError as Open, RequestResponseOpenOrCreateError as Either,
+                };
+                match e {
+                    Either::RequestResponseOpenError(Open::IncompatibleAttributes) => {
+                        ServerCreateError::OtherBundle(name.to_string())
+                    }
+                    e => ice("decision service")(e).into(),
+                }
+            })?;
         // One server per name: a second one would take every other request.
         // Dead servers' ports were cleaned up above, so a taken slot is a live one.
         let server = rr.server_builder().create().map_err(|e| {
@@ -404,7 +425,8 @@ impl<B: Backend> Server<B> {
 
     /// Serves `backend` for `manifest` from the next request on. Refused,
     /// and the current one kept, when its observation, goal or action
-    /// dimension differs: clients are built for those.
+    /// dimension or its default N differs: clients are built for those, and
+    /// the service's attributes ([`ServiceInfo`]) told them.
     pub fn swap(&mut self, manifest: &Manifest, backend: B) -> Result<(), SwapError> {
         let dims = (manifest.obs_dim, manifest.goal_dim, manifest.action_dim);
         if dims != self.dims {
@@ -413,10 +435,15 @@ impl<B: Backend> Server<B> {
                 served: self.dims,
             });
         }
+        if manifest.default_n as usize != self.default_n {
+            return Err(SwapError::DefaultN {
+                new: manifest.default_n,
+                served: self.default_n as u32,
+            });
+        }
         let reranker = Reranker::new(manifest).map_err(SwapError::Manifest)?;
         *self.reranker = reranker;
         self.backend = backend;
-        self.default_n = manifest.default_n as usize;
         self.compute = ComputeTimes::new();
         Ok(())
     }
@@ -519,6 +546,7 @@ fn event(node: &Node<Service>, name: &str) -> Result<EventService, IceoryxError>
 /// A client of a running decision service.
 pub struct Client {
     _node: Node<Service>,
+    info: ServiceInfo,
     client: RrClient<Service, DecisionRequest, (), DecisionResponse, ()>,
     requested: Notifier<Service>,
     /// `None` when spinning.
@@ -551,6 +579,7 @@ impl Client {
                 _ => return Err(ConnectError::NoServer(name.to_string())),
             }
         };
+        let info = ServiceInfo::from_attributes(rr.attributes())?;
         let client = rr.client_builder().create().map_err(ice("client port"))?;
         let requested = event(&node, &names.requested)?
             .notifier_builder()
@@ -567,10 +596,16 @@ impl Client {
         };
         Ok(Self {
             _node: node,
+            info,
             client,
             requested,
             answered,
         })
+    }
+
+    /// What the server takes and answers: dims, default and largest N.
+    pub fn info(&self) -> &ServiceInfo {
+        &self.info
     }
 
     /// Sends one request and blocks until its response or `timeout`.

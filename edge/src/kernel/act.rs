@@ -1,12 +1,13 @@
-//! The f32 parts every hidden layer shares, native f32 and int8 alike: exact
-//! GELU and LayerNorm. Written so that the compiler vectorizes them (no calls,
-//! no branches, sums over explicit lanes); `#[inline(always)]` so that they are
-//! compiled with the target features of the kernel that calls them.
+//! The f32 parts every hidden layer shares, native f32 and int8 alike: the
+//! exact GELU (defined once in [`dpx_shared::gelu`]) and LayerNorm. Written
+//! so that the compiler vectorizes them (no calls, no branches, sums over
+//! explicit lanes); `#[inline(always)]` so that they are compiled with the
+//! target features of the kernel that calls them.
 //!
 //! Each function is the same sequence of IEEE operations as the ONNX nodes
 //! that the trainer's ONNX writer (`dpx_trainer::export::onnx`) writes for
-//! it (a division is a reciprocal and a multiply on both sides), so tract, onnxruntime and this kernel compute the
-//! same bits and an int8 activation never lands on the other side of a
+//! it (a division is a reciprocal and a multiply on both sides), so tract,
+//! onnxruntime and this kernel compute the same bits and an int8 activation never lands on the other side of a
 //! rounding step. The one reduction, the LayerNorm sums, accumulates in f64:
 //! f32 sums depend on the order (tract's SIMD order is not ours), a f64 sum
 //! of f32 values rounded once to f32 practically never does.
@@ -15,58 +16,7 @@
 /// that the additions of a sum do not wait on each other.
 const LANES: usize = 64;
 
-/// The constants of the exported graphs, one place for both sides.
-pub mod consts {
-    /// `1 / sqrt 2`, the erf argument's scale.
-    pub const ERF_SCALE: f32 = core::f32::consts::FRAC_1_SQRT_2;
-    /// erf is +-1 in f32 beyond this.
-    pub const ERF_CLAMP: f32 = 4.0;
-    /// Numerator of erf's rational form in `x^2`, highest power first.
-    pub const ERF_P: [f32; 7] = [
-        -2.726_142_3e-10,
-        2.770_681_4e-8,
-        -2.101_024_1e-6,
-        -5.692_506_4e-5,
-        -7.349_906_3e-4,
-        -2.954_600_2e-3,
-        -1.609_603_3e-2,
-    ];
-    /// Denominator, highest power first.
-    pub const ERF_Q: [f32; 5] = [
-        -1.456_607_2e-5,
-        -2.133_740_6e-4,
-        -1.682_827e-3,
-        -7.373_329_2e-3,
-        -1.426_473_9e-2,
-    ];
-}
-use consts::*;
-
-/// Exact GELU, `(x / 2) (erf(x / sqrt 2) + 1)`, as in the trainer.
-#[inline(always)]
-pub fn gelu(x: f32) -> f32 {
-    (x * 0.5) * (erf(x * ERF_SCALE) + 1.0)
-}
-
-/// erf as a branch-free rational function, `x P(x^2) / Q(x^2)` on [-4, 4]:
-/// within 1e-6 of `libm::erff`, and it vectorizes, while the libm call per
-/// activation made GELU most of a decision's time.
-#[inline(always)]
-pub fn erf(x: f32) -> f32 {
-    let x = x.clamp(-ERF_CLAMP, ERF_CLAMP);
-    let x2 = x * x;
-    (x * horner(&ERF_P, x2)) * (1.0 / horner(&ERF_Q, x2))
-}
-
-/// `c[0] x^(k-1) + ... + c[k-1]`, one multiply and one add per step.
-#[inline(always)]
-fn horner(c: &[f32], x: f32) -> f32 {
-    let mut acc = c[0];
-    for &k in &c[1..] {
-        acc = acc * x + k;
-    }
-    acc
-}
+pub use dpx_shared::gelu::gelu;
 
 /// `sum_i f(x_i)` accumulated in f64 over [`LANES`] partial sums, rounded
 /// once to f32.
@@ -154,16 +104,6 @@ pub fn gelu_layer_norm(y: &mut [f32], w: usize, gamma: &[f32], beta: &[f32], eps
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn fast_erf_matches_libm() {
-        let mut worst = 0f32;
-        for k in -60_000..=60_000 {
-            let x = k as f32 * 1e-4;
-            worst = worst.max((erf(x) - libm::erff(x)).abs());
-        }
-        assert!(worst < 1e-6, "largest error {worst}");
-    }
 
     #[test]
     fn layer_norm_matches_its_definition() {

@@ -205,30 +205,3 @@ pub(crate) unsafe fn matmul_amx(l: &QLayer, act: &[u8], n: usize, y: &mut [f32])
     // SAFETY: returns the tiles to their initial state; no tile is live.
     unsafe { asm!("tilerelease", options(nostack, nomem)) };
 }
-
-/// Whether CPUID reports AMX-TILE and AMX-INT8 (leaf 7, EDX bits 24 and
-/// 25); `is_x86_feature_detected!` does not take AMX names on stable Rust.
-#[cfg(feature = "std")]
-pub fn cpu_has_amx_int8() -> bool {
-    let edx = core::arch::x86_64::__cpuid_count(7, 0).edx;
-    edx & (1 << 24) != 0 && edx & (1 << 25) != 0
-}
-
-/// Asks Linux for the AMX tile data state, which a process must do once
-/// before its first tile instruction; false where the kernel refuses.
-#[cfg(all(feature = "std", target_os = "linux"))]
-pub fn request_tile_state() -> bool {
-    // From arch/x86/include/uapi/asm/prctl.h and the xstate numbering; the
-    // libc crate does not carry them.
-    const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
-    const XFEATURE_XTILEDATA: libc::c_long = 18;
-    // SAFETY: arch_prctl with these arguments only changes this process's
-    // permitted xstate features.
-    unsafe {
-        libc::syscall(
-            libc::SYS_arch_prctl,
-            ARCH_REQ_XCOMP_PERM,
-            XFEATURE_XTILEDATA,
-        ) == 0
-    }
-}

@@ -200,9 +200,10 @@ mod tests {
     /// One path's [`linear`].
     type Linear = fn(&LayerShape, &[f32], &[f32], usize, &mut [f32]);
 
-    /// The linear layer of every path this CPU has, by name; prints the ones
-    /// it has not (shown with --nocapture).
+    /// The linear layer of every path this CPU has, by name; records which
+    /// ran and which it has not ([`dpx_host::paths`]).
     fn linears() -> std::vec::Vec<(&'static str, Linear)> {
+        const KERNEL: &str = "edge f32 matmul";
         let mut paths: std::vec::Vec<(&'static str, Linear)> = std::vec![("portable", linear)];
         #[cfg(target_arch = "x86_64")]
         {
@@ -212,7 +213,7 @@ mod tests {
                     super::super::x86_f32::linear_avx2(l, p, x, n, y)
                 }));
             } else {
-                std::eprintln!("skipped the AVX2 f32 matmul: this CPU does not have it");
+                dpx_host::paths::skipped(KERNEL, "avx2");
             }
             if Isa::if_supported(IsaKind::Avx512Vnni).is_some() {
                 // SAFETY: the CPU has AVX-512 F (checked just above).
@@ -220,8 +221,11 @@ mod tests {
                     super::super::x86_f32::linear_avx512(l, p, x, n, y)
                 }));
             } else {
-                std::eprintln!("skipped the AVX-512 f32 matmul: this CPU does not have it");
+                dpx_host::paths::skipped(KERNEL, "avx512");
             }
+        }
+        for (name, _) in &paths {
+            dpx_host::paths::ran(KERNEL, name);
         }
         paths
     }
@@ -363,8 +367,9 @@ mod tests {
                             "{kind:?}: {a} vs {b}"
                         );
                     }
+                    dpx_host::paths::ran("edge f32 network", kind.name());
                 }
-                None => std::eprintln!("skipped the {kind:?} path: this CPU does not have it"),
+                None => dpx_host::paths::skipped("edge f32 network", kind.name()),
             }
         }
     }

@@ -13,7 +13,7 @@ use super::act::{gelu_stats, normalize};
 use super::Isa;
 #[cfg(target_arch = "x86_64")]
 use super::IsaKind;
-use crate::decision::backend::BackendError;
+use super::KernelError;
 use crate::kernel::quant::{packed_len, padded_input, padded_output, quantize_act, quantize_unit};
 use dpx_shared::manifest::{ACT_ZERO_POINT, MAX_LINEAR};
 
@@ -86,10 +86,10 @@ pub struct QNet<'a> {
 impl<'a> QNet<'a> {
     /// Checks that the layers chain, that every slice has its length and that
     /// only the last layer is not hidden.
-    pub fn new(layers: &[QLayer<'a>], layer_norm_eps: f32) -> Result<Self, BackendError> {
+    pub fn new(layers: &[QLayer<'a>], layer_norm_eps: f32) -> Result<Self, KernelError> {
         let n = layers.len();
         if n == 0 || n > MAX_LINEAR {
-            return Err(BackendError::Capacity);
+            return Err(KernelError::Capacity);
         }
         let chained = layers.windows(2).all(|w| w[0].output == w[1].input);
         let hidden_ok = layers
@@ -97,7 +97,7 @@ impl<'a> QNet<'a> {
             .enumerate()
             .all(|(k, l)| l.hidden == (k + 1 < n));
         if !chained || !hidden_ok || !layers.iter().all(QLayer::is_consistent) {
-            return Err(BackendError::Params);
+            return Err(KernelError::Params);
         }
         let mut a = [QLayer::EMPTY; MAX_LINEAR];
         a[..n].copy_from_slice(layers);
@@ -144,14 +144,14 @@ pub fn forward(
     out: &mut [f32],
     act: &mut [u8],
     y: &mut [f32],
-) -> Result<(), BackendError> {
+) -> Result<(), KernelError> {
     let sw = net.scratch_width();
     if input.len() < n * net.input()
         || out.len() < n * net.output()
         || act.len() < n * sw
         || y.len() < n * sw
     {
-        return Err(BackendError::Capacity);
+        return Err(KernelError::Capacity);
     }
     match isa.kind() {
         // SAFETY: an `Isa` of these kinds exists only where the CPU has them,
@@ -293,8 +293,8 @@ pub use packed::{PackedLayer, PackedNet};
 
 #[cfg(feature = "std")]
 mod packed {
+    use super::super::KernelError;
     use super::{QLayer, QNet};
-    use crate::decision::backend::BackendError;
     use crate::kernel::quant::{
         fold_into_affine, inv_scale, output_scale, pack, packed_len, padded_output,
     };
@@ -332,13 +332,13 @@ mod packed {
             params: &[f32],
             int8: &[Int8Layer],
             act_scales: &[f32],
-        ) -> Result<Self, BackendError> {
+        ) -> Result<Self, KernelError> {
             let shapes: Vec<_> = spec.layers().collect();
             if params.len() != spec.param_count()
                 || int8.len() != shapes.len()
                 || act_scales.len() != shapes.len()
             {
-                return Err(BackendError::Params);
+                return Err(KernelError::Params);
             }
             let mut layers = Vec::with_capacity(shapes.len());
             for (k, ((s, q), &sx)) in shapes.iter().zip(int8).zip(act_scales).enumerate() {
@@ -351,11 +351,11 @@ mod packed {
                     || !smooth_ok
                     || !(sx.is_finite() && sx > 0.0)
                 {
-                    return Err(BackendError::Params);
+                    return Err(KernelError::Params);
                 }
                 if q.weight.contains(&i8::MIN) || !q.scale.iter().all(|w| w.is_finite() && *w > 0.0)
                 {
-                    return Err(BackendError::Int8Range);
+                    return Err(KernelError::Int8Range);
                 }
                 let op = padded_output(o);
                 let mut packed = std::vec![0i8; packed_len(i, o)];
@@ -395,7 +395,7 @@ mod packed {
         }
 
         /// The borrowed view the kernel runs on.
-        pub fn view(&self) -> Result<QNet<'_>, BackendError> {
+        pub fn view(&self) -> Result<QNet<'_>, KernelError> {
             let views: Vec<QLayer<'_>> = self
                 .layers
                 .iter()
@@ -464,16 +464,19 @@ mod tests {
             .collect()
     }
 
-    /// The x86 int8 matmul paths this CPU has; prints the ones it has not
-    /// (shown with --nocapture).
+    /// The x86 int8 matmul paths this CPU has; records which ran (the
+    /// portable one always does) and which it has not ([`dpx_host::paths`]).
     fn int8_paths() -> Vec<IsaKind> {
+        const KERNEL: &str = "edge int8 matmul";
+        dpx_host::paths::ran(KERNEL, IsaKind::Portable.name());
         let mut kinds = Vec::new();
         #[cfg(target_arch = "x86_64")]
         for kind in [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx] {
             if Isa::if_supported(kind).is_some() {
+                dpx_host::paths::ran(KERNEL, kind.name());
                 kinds.push(kind);
             } else {
-                std::eprintln!("skipped the {kind:?} matmul: this CPU does not have it");
+                dpx_host::paths::skipped(KERNEL, kind.name());
             }
         }
         kinds
@@ -613,9 +616,11 @@ mod tests {
         assert!(base.iter().all(|v| v.is_finite()) && base.iter().any(|v| *v != 0.0));
         for kind in IsaKind::ALL {
             match Isa::if_supported(kind) {
-                Some(isa) => assert_eq!(run(isa), base, "{kind:?}"),
-                // Shown with --nocapture: what this machine could not check.
-                None => std::eprintln!("skipped the {kind:?} path: this CPU does not have it"),
+                Some(isa) => {
+                    assert_eq!(run(isa), base, "{kind:?}");
+                    dpx_host::paths::ran("edge int8 network", kind.name());
+                }
+                None => dpx_host::paths::skipped("edge int8 network", kind.name()),
             }
         }
     }
@@ -648,7 +653,7 @@ mod tests {
         bad_scale[0].scale[2] = f32::NAN;
         for bad in [min, bad_scale] {
             let err = PackedNet::new(&spec, &params, &bad, &[1.0, 1.0]).err();
-            assert_eq!(err, Some(BackendError::Int8Range));
+            assert_eq!(err, Some(KernelError::Int8Range));
         }
         let mut edge = int8.clone();
         edge[1].weight[5] = -127;

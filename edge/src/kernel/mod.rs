@@ -25,6 +25,19 @@ pub mod x86_f32;
 
 pub use self::f32::mlp_forward;
 
+/// Why a kernel refused its networks or buffers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KernelError {
+    /// The batch or a width exceeds the buffers' or the network's capacity.
+    Capacity,
+    /// The layers do not chain, or a slice does not have its spec's length.
+    Params,
+    /// An int8 weight is -128 or a weight scale is not a positive number:
+    /// the kernels' symmetric grid is [-127, 127] (AVX2's VPSIGNB would wrap
+    /// -128, so the ISA paths would disagree).
+    Int8Range,
+}
+
 /// An instruction set path of the int8 kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum IsaKind {
@@ -87,28 +100,20 @@ impl Isa {
         self.0
     }
 
-    /// `kind` if this CPU supports it.
+    /// `kind` if this CPU supports it ([`dpx_cpu::Features::detect`]).
     #[cfg(feature = "std")]
     pub fn if_supported(kind: IsaKind) -> Option<Self> {
+        let cpu = dpx_cpu::Features::detect();
         let ok = match kind {
             IsaKind::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            IsaKind::Avx2 => {
-                std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-            }
+            IsaKind::Avx2 => cpu.avx2_fma,
+            // AVX2 and FMA too: the f32 kernel runs its AVX2 matmul on this path.
             #[cfg(target_arch = "x86_64")]
-            IsaKind::Avx512Vnni => {
-                // AVX2 and FMA too: the f32 kernel runs its AVX2 matmul on this path.
-                Self::if_supported(IsaKind::Avx2).is_some()
-                    && std::is_x86_feature_detected!("avx512f")
-                    && std::is_x86_feature_detected!("avx512bw")
-                    && std::is_x86_feature_detected!("avx512vnni")
-            }
-            #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+            IsaKind::Avx512Vnni => cpu.avx2_fma && cpu.avx512_vnni,
+            #[cfg(target_arch = "x86_64")]
             IsaKind::Amx => {
-                Self::if_supported(IsaKind::Avx512Vnni).is_some()
-                    && amx::cpu_has_amx_int8()
-                    && amx::request_tile_state()
+                cpu.avx2_fma && cpu.avx512_vnni && cpu.amx_int8 && dpx_cpu::request_amx_tile_state()
             }
             #[cfg(not(target_arch = "x86_64"))]
             _ => false,

@@ -198,7 +198,17 @@ mod tests {
         .map(|k| best.with_bf16_at_most(k).bf16())
         .collect();
         kernels.dedup();
-        eprintln!("bf16 matmuls tested here: {kernels:?}");
+        for (k, name) in [
+            (Bf16Matmul::Portable, "portable"),
+            (Bf16Matmul::Avx512Bf16, "avx512bf16"),
+            (Bf16Matmul::Amx, "amx"),
+        ] {
+            if kernels.contains(&k) {
+                dpx_host::paths::ran("mlp bf16 matmul", name);
+            } else {
+                dpx_host::paths::skipped("mlp bf16 matmul", name);
+            }
+        }
         for (m, n, k) in [
             (1, 1, 1),
             (16, 16, 32),

@@ -235,31 +235,10 @@ fn networks_that_give_nan_fail_the_decision() {
     );
 }
 
-#[test]
-fn a_bench_of_no_rounds_is_refused() {
-    let dir = tempfile::tempdir().unwrap();
-    random_bundle(dir.path(), &[16], 5).unwrap();
-    let bundle = Bundle::load(dir.path()).unwrap();
-    let backends = [EdgeBackend::NativeF32];
-    let err = dpx_edge::decision::bench::run(
-        &bundle,
-        &backends,
-        &[2],
-        0,
-        &[Isa::portable()],
-        &|| 0,
-        || {},
-    )
-    .unwrap_err();
-    assert!(
-        err.to_string().contains("--rounds must be at least 1"),
-        "{err}"
-    );
-}
-
 /// One random change to a bundle folder's files: what it did, for messages.
 fn mutate(dir: &Path, originals: &[(String, Vec<u8>)], rng: &mut rand::rngs::StdRng) -> String {
-    use dpx_edge::bundle::{sha256, MANIFEST_BIN};
+    use dpx_edge::bundle::MANIFEST_BIN;
+    use dpx_shared::manifest::Sha256;
     use rand::RngExt;
     for (name, bytes) in originals {
         std::fs::write(dir.join(name), bytes).unwrap();
@@ -317,7 +296,7 @@ fn mutate(dir: &Path, originals: &[(String, Vec<u8>)], rng: &mut rand::rngs::Std
     if kind >= 2 && k != manifest_at {
         if let Some(entry) = manifest.files.iter_mut().find(|e| e.name.as_str() == name) {
             entry.bytes = bytes.len() as u64;
-            entry.sha256 = sha256(&bytes);
+            entry.sha256 = Sha256::of(&bytes);
         }
         std::fs::write(
             dir.join(MANIFEST_BIN),

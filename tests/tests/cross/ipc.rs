@@ -217,7 +217,7 @@ fn a_1khz_loop_holds_through_a_server_kill_and_reconnects_after_restart() {
     }
     eprintln!("reconnected {:?} after the restart", ready.elapsed());
     assert!(ctl.server_alive());
-    assert!(ctl.latency().len() >= 271);
+    assert!(ctl.answered() >= 271);
     unsafe { libc::kill(second.id() as libc::pid_t, libc::SIGTERM) };
     assert!(second.wait().unwrap().success());
 }

@@ -12,7 +12,7 @@ use dpx_trainer::export::{manifest_for, ExportOptions};
 use dpx_trainer::policy::CandleBackend;
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
-use dpx_trainer::train::{self, DataSource, LrSchedule, RunConfig};
+use dpx_trainer::train::{self, DataSource, RunConfig};
 use rand::{RngExt, SeedableRng};
 
 /// Unit vector from `s` toward the oracle's next cell for goal `g`.
@@ -33,16 +33,10 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     let data = Dataset::load(&data_path).unwrap();
     let src = DataSource::of(&data_path).unwrap();
     let cfg = RunConfig {
-        steps: 4000,
-        batch: 256,
         lr: 1e-3,
-        lr_schedule: LrSchedule::Constant,
-        hidden: vec![64, 64],
-        seed: 0,
-        gamma: 0.99,
         tau: 0.05,
         checkpoint_every: 4000,
-        engine: Engine::DEFAULT,
+        ..RunConfig::new(4000, vec![64, 64], 0, Engine::DEFAULT)
     };
     let proposer = train::proposer::train(&data, &src, &cfg, &dir.path().join("p"), None).unwrap();
     let trl = CriticConfig::default_for(CriticKind::Transitive);

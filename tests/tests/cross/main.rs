@@ -26,4 +26,5 @@ pub fn small_dataset(episodes: usize, len: usize, seed: u64) -> Dataset {
         },
         || {},
     )
+    .unwrap()
 }

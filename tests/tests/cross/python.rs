@@ -8,11 +8,12 @@ use dpx_tests::{serve_with, unique_service};
 use dpx_trainer::data::Dataset;
 use dpx_trainer::env::PointMaze;
 use dpx_trainer::export::{export, ExportOptions};
-use dpx_trainer::learn::{self, LearnConfig, LearnCritic};
+use dpx_trainer::learn::{self, LearnConfig};
+use dpx_trainer::recipe::{CriticRecipe, Recipe};
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
 use dpx_trainer::train::loss::TransitiveLoss;
-use dpx_trainer::train::{self, DataSource, LrSchedule, RunConfig};
+use dpx_trainer::train::{self, DataSource, RunConfig};
 use std::path::Path;
 use std::process::Command;
 
@@ -37,16 +38,10 @@ fn python(script: &Path, args: &[&str]) -> Vec<u8> {
 /// only the shapes of what it trains matter.
 fn tiny_run(steps: u64) -> RunConfig {
     RunConfig {
-        steps,
         batch: 32,
         lr: 1e-3,
-        lr_schedule: LrSchedule::Constant,
-        hidden: vec![16, 16],
-        seed: 0,
-        gamma: 0.99,
-        tau: 0.005,
         checkpoint_every: steps,
-        engine: Engine::DEFAULT,
+        ..RunConfig::new(steps, vec![16, 16], 0, Engine::DEFAULT)
     }
 }
 
@@ -423,22 +418,23 @@ fn bench_learn_writes_its_results_and_resumes() {
         seeds: vec![3],
         // Transitive gets its own count, as --critic-steps transitive=30
         // gives it, and the log-distance fit.
-        critics: kinds
-            .iter()
-            .map(|&k| {
-                let mut config = CriticConfig::default_for(k);
-                let transitive = k == CriticKind::Transitive;
-                if transitive {
-                    config.transitive_loss = TransitiveLoss::LogDistance;
-                }
-                let steps = if transitive { 30 } else { 20 };
-                LearnCritic { config, steps }
-            })
-            .collect(),
+        recipe: Recipe {
+            proposer: tiny_run(20),
+            critics: kinds
+                .iter()
+                .map(|&k| {
+                    let mut config = CriticConfig::default_for(k);
+                    let transitive = k == CriticKind::Transitive;
+                    if transitive {
+                        config.transitive_loss = TransitiveLoss::LogDistance;
+                    }
+                    let run = tiny_run(if transitive { 30 } else { 20 });
+                    CriticRecipe { run, config }
+                })
+                .collect(),
+        },
         ns: vec![1, 2, 4],
         random_n: 4,
-        proposer: tiny_run(20),
-        critic: tiny_run(20),
         episodes: 1,
         sweep_episodes: 1,
         edge_bin: dpx_tests::edge_binary(),

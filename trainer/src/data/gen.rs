@@ -23,14 +23,71 @@ pub struct GenConfig {
     pub seed: u64,
 }
 
+/// The most rows one generated dataset may hold: 100 times OGBench's
+/// million, about 2.4 GB in memory.
+pub const MAX_ROWS: usize = 100_000_000;
+
+/// Settings [`generate`] refuses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GenError {
+    /// No episodes.
+    #[error("a dataset needs at least 1 episode")]
+    NoEpisodes,
+    /// An episode of fewer than two rows has no transition.
+    #[error("an episode needs at least 2 rows (one transition), got {0}")]
+    ShortEpisodes(usize),
+    /// More rows than [`MAX_ROWS`].
+    #[error(
+        "{episodes} episodes of {episode_len} rows exceed the {MAX_ROWS} rows one dataset may hold"
+    )]
+    TooLarge {
+        /// Episodes asked for.
+        episodes: usize,
+        /// Rows per episode asked for.
+        episode_len: usize,
+    },
+    /// The action noise is not a standard deviation.
+    #[error("the action noise must be a finite number of at least 0, got {0}")]
+    Noise(f64),
+    /// The dataset's own checks refused what was generated (a bug).
+    #[error("the generated dataset failed its checks: {0}")]
+    Refused(String),
+}
+
+impl GenConfig {
+    /// The rows of the dataset these settings make, or why they make none.
+    pub fn rows(&self) -> Result<usize, GenError> {
+        if self.episodes == 0 {
+            return Err(GenError::NoEpisodes);
+        }
+        if self.episode_len < 2 {
+            return Err(GenError::ShortEpisodes(self.episode_len));
+        }
+        if !(self.noise.is_finite() && self.noise >= 0.0) {
+            return Err(GenError::Noise(self.noise));
+        }
+        self.episodes
+            .checked_mul(self.episode_len)
+            .filter(|&r| r <= MAX_ROWS)
+            .ok_or(GenError::TooLarge {
+                episodes: self.episodes,
+                episode_len: self.episode_len,
+            })
+    }
+}
+
 /// Generates a navigate dataset in `maze`; `progress` is called once per episode.
-pub fn generate(maze: &PointMaze, cfg: &GenConfig, mut progress: impl FnMut()) -> Dataset {
+pub fn generate(
+    maze: &PointMaze,
+    cfg: &GenConfig,
+    mut progress: impl FnMut(),
+) -> Result<Dataset, GenError> {
+    let rows = cfg.rows()?;
     let mut env = maze.clone();
     let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
-    let noise = Normal::new(0.0, cfg.noise.max(0.0)).expect("finite std");
+    let noise = Normal::new(0.0, cfg.noise).map_err(|_| GenError::Noise(cfg.noise))?;
     let starts = env.free_cells();
     let goals = env.goal_cells();
-    let rows = cfg.episodes * cfg.episode_len;
     let (mut obs, mut act, mut term) = (
         Vec::with_capacity(rows * 2),
         Vec::with_capacity(rows * 2),
@@ -62,5 +119,37 @@ pub fn generate(maze: &PointMaze, cfg: &GenConfig, mut progress: impl FnMut()) -
         progress();
     }
     Dataset::from_arrays(Path::new(env.name()), 2, obs, 2, act, term)
-        .expect("generated data is well formed")
+        .map_err(|e| GenError::Refused(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(episodes: usize, episode_len: usize, noise: f64) -> GenConfig {
+        GenConfig {
+            episodes,
+            episode_len,
+            noise,
+            seed: 0,
+        }
+    }
+
+    #[test]
+    fn settings_that_make_no_dataset_are_refused() {
+        let maze = PointMaze::new("pointmaze-medium").unwrap();
+        let refused = |c: GenConfig| generate(&maze, &c, || {}).unwrap_err();
+        assert_eq!(refused(config(0, 1001, 0.5)), GenError::NoEpisodes);
+        assert_eq!(refused(config(3, 1, 0.5)), GenError::ShortEpisodes(1));
+        assert_eq!(refused(config(3, 0, 0.5)), GenError::ShortEpisodes(0));
+        assert!(matches!(
+            refused(config(3, 10, f64::NAN)),
+            GenError::Noise(_)
+        ));
+        assert!(matches!(refused(config(3, 10, -1.0)), GenError::Noise(_)));
+        let huge = config(usize::MAX / 2, 1001, 0.5);
+        assert!(matches!(refused(huge), GenError::TooLarge { .. }));
+        let d = generate(&maze, &config(2, 5, 0.0), || {}).unwrap();
+        assert_eq!(d.rows(), 10);
+    }
 }

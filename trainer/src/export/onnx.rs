@@ -4,7 +4,7 @@
 //! Biases and LayerNorm affine constants are `[1, N]`, so that they
 //! broadcast over the batch in every runtime.
 //! GELU and LayerNorm are written out in primitive nodes, the operations of
-//! [`dpx_edge::kernel::act`] one for one, rather than as Erf and
+//! [`dpx_shared::gelu`] and [`dpx_edge::kernel::act`] one for one, rather than as Erf and
 //! LayerNormalization, whose approximation and sum order belong to each
 //! runtime: with those, the two would drift a few ulps apart and an int8
 //! activation would sometimes round the other way; with these, tract and
@@ -18,8 +18,8 @@
 //! computes the formulas of [`dpx_edge::kernel::quant`] that the native kernel
 //! computes, in tract and onnxruntime alike.
 
-use dpx_edge::kernel::act::consts::*;
 use dpx_edge::kernel::quant::{fold_into_affine, inv_scale, output_scale};
+use dpx_shared::gelu::consts::*;
 use dpx_shared::manifest::ACT_ZERO_POINT;
 use dpx_shared::weights::Int8Layer;
 use dpx_shared::NetSpec;
@@ -188,7 +188,7 @@ impl Builder {
         self.constant(hint, &[], &[v])
     }
 
-    /// [`crate::kernel::act::gelu`], one node per operation: `(x * 0.5) * (erf(x) + 1)`.
+    /// [`dpx_shared::gelu::gelu`], one node per operation: `(x * 0.5) * (erf(x) + 1)`.
     fn gelu(&mut self, x: &str) -> String {
         let e = self.erf(x);
         let one = self.scalar("one", 1.0);
@@ -198,7 +198,7 @@ impl Builder {
         self.node("Mul", &[&h, &a], vec![])
     }
 
-    /// [`crate::kernel::act::erf`] of `x / sqrt 2`: clamp, two Horner chains,
+    /// [`dpx_shared::gelu::erf`] of `x / sqrt 2`: clamp, two Horner chains,
     /// a reciprocal (not Div, which tract turns into one and onnxruntime
     /// does not).
     fn erf(&mut self, x: &str) -> String {
@@ -236,7 +236,7 @@ impl Builder {
         self.node("Cast", &[x], vec![attr_int("to", to as i64)])
     }
 
-    /// [`crate::kernel::act::gelu_stats`] and [`crate::kernel::act::normalize`],
+    /// [`dpx_edge::kernel::act::gelu_stats`] and [`dpx_edge::kernel::act::normalize`],
     /// one node per operation, over rows of width `w`, instead of one
     /// LayerNormalization node whose sum order is the runtime's.
     fn layer_norm(&mut self, x: &str, w: usize, gamma: &str, beta: &str, eps: f32) -> String {

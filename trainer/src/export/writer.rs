@@ -5,8 +5,8 @@
 
 use super::onnx::{self, Int8Net};
 use super::ExportError;
-use dpx_edge::bundle::{sha256, Bundle, MANIFEST_BIN, MANIFEST_JSON};
-use dpx_shared::manifest::{FileEntry, FileRole, Int8Spec, Manifest};
+use dpx_edge::bundle::{Bundle, MANIFEST_BIN, MANIFEST_JSON};
+use dpx_shared::manifest::{FileEntry, FileRole, Int8Spec, Manifest, Sha256};
 use dpx_shared::weights::{Int8Weights, NativeWeights};
 use std::path::Path;
 
@@ -80,7 +80,7 @@ pub fn write(
                 reason: "file name too long".into(),
             })?,
             bytes: bytes.len() as u64,
-            sha256: sha256(&bytes),
+            sha256: Sha256::of(&bytes),
         };
         manifest
             .files

@@ -25,6 +25,7 @@ use crate::data::sampler::{GoalMix, Sampler};
 use crate::data::Dataset;
 use crate::nets::spread_first_layer;
 use anyhow::Result;
+use dpx_shared::manifest::MAX_ENSEMBLE;
 use dpx_shared::{CriticKind, NetSpec};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -93,6 +94,58 @@ impl CriticConfig {
 
     fn flow_steps() -> usize {
         dpx_shared::DEFAULT_FLOW_STEPS as usize
+    }
+
+    /// Refuses settings a critic cannot train with, before anything is built.
+    pub fn check(&self) -> Result<()> {
+        anyhow::ensure!(
+            (1..=MAX_ENSEMBLE).contains(&self.ensemble),
+            "a critic has 1 to {MAX_ENSEMBLE} members (the bundle's limit), got {}",
+            self.ensemble
+        );
+        anyhow::ensure!(
+            self.expectile > 0.0 && self.expectile < 1.0,
+            "the expectile must lie in (0, 1), got {}",
+            self.expectile
+        );
+        anyhow::ensure!(
+            self.distance_lambda.is_finite() && self.distance_lambda >= 0.0,
+            "the distance weight's exponent must be a number of at least 0, got {}",
+            self.distance_lambda
+        );
+        anyhow::ensure!(
+            self.goals.iter().all(|g| g.is_finite() && *g >= 0.0)
+                && self.goals.iter().sum::<f64>() > 0.0,
+            "the goal mixture takes 4 shares of at least 0 and not all 0, got {:?}",
+            self.goals
+        );
+        anyhow::ensure!(
+            self.backup_candidates >= 1 && self.flow_steps >= 1,
+            "the backup needs at least one candidate and one flow step, got {} and {}",
+            self.backup_candidates,
+            self.flow_steps
+        );
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&self.stitch),
+            "the stitched share is a fraction of rows, from 0 to 1, got {}",
+            self.stitch
+        );
+        anyhow::ensure!(
+            self.stitch == 0.0 || self.kind == CriticKind::Transitive,
+            "only the transitive critic splits rows at midpoints to stitch; the {:?} critic has none",
+            self.kind
+        );
+        anyhow::ensure!(
+            self.random_goal_candidates >= 1,
+            "a random goal is the nearest of at least one random row, got {} candidates",
+            self.random_goal_candidates
+        );
+        anyhow::ensure!(
+            self.first_layer_scale.is_finite() && self.first_layer_scale > 0.0,
+            "the first-layer scale must be a positive number, got {}",
+            self.first_layer_scale
+        );
+        Ok(())
     }
 
     /// Defaults from the method's description for `kind`.
@@ -217,32 +270,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             ),
             (_, None) => None,
         };
-        anyhow::ensure!(
-            ccfg.backup_candidates >= 1 && ccfg.flow_steps >= 1,
-            "the backup needs at least one candidate and one flow step, got {} and {}",
-            ccfg.backup_candidates,
-            ccfg.flow_steps
-        );
-        anyhow::ensure!(
-            (0.0..=1.0).contains(&ccfg.stitch),
-            "the stitched share is a fraction of rows, from 0 to 1, got {}",
-            ccfg.stitch
-        );
-        anyhow::ensure!(
-            ccfg.stitch == 0.0 || ccfg.kind == CriticKind::Transitive,
-            "only the transitive critic splits rows at midpoints to stitch; the {:?} critic has none",
-            ccfg.kind
-        );
-        anyhow::ensure!(
-            ccfg.random_goal_candidates >= 1,
-            "a random goal is the nearest of at least one random row, got {} candidates",
-            ccfg.random_goal_candidates
-        );
-        anyhow::ensure!(
-            ccfg.first_layer_scale.is_finite() && ccfg.first_layer_scale > 0.0,
-            "the first-layer scale must be a positive number, got {}",
-            ccfg.first_layer_scale
-        );
+        ccfg.check()?;
         let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_c417);
         let (od, ad) = (data.obs_dim, data.action_dim);
         let spec = |input| NetSpec::new(input, &cfg.hidden, 1).map_err(|e| anyhow::anyhow!("{e}"));

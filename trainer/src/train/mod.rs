@@ -71,6 +71,35 @@ impl LrSchedule {
 }
 
 impl RunConfig {
+    /// Rows per batch, unless a recipe says otherwise.
+    pub const BATCH: usize = 256;
+    /// Adam's learning rate, unless a recipe says otherwise.
+    pub const LR: f64 = 3e-4;
+    /// The discount.
+    pub const GAMMA: f64 = 0.99;
+    /// Polyak rate of the critics' target networks.
+    pub const TAU: f64 = 0.005;
+    /// Steps between checkpoints.
+    pub const CHECKPOINT_EVERY: u64 = 10_000;
+
+    /// `steps` steps of a network of `hidden` widths on `engine`, every
+    /// other setting the default above: the one place a run's
+    /// configuration is made, by every command and recipe.
+    pub fn new(steps: u64, hidden: Vec<usize>, seed: u64, engine: Engine) -> Self {
+        Self {
+            steps,
+            batch: Self::BATCH,
+            lr: Self::LR,
+            lr_schedule: LrSchedule::Constant,
+            hidden,
+            seed,
+            gamma: Self::GAMMA,
+            tau: Self::TAU,
+            checkpoint_every: Self::CHECKPOINT_EVERY,
+            engine,
+        }
+    }
+
     /// The learning rate of step `step` (1-based).
     pub fn lr_at(&self, step: u64) -> f64 {
         self.lr_schedule.at(self.lr, step, self.steps)
@@ -264,7 +293,7 @@ impl DataSource {
             .unwrap_or_default();
         Ok(Self {
             name,
-            sha256: dpx_edge::bundle::sha256(&bytes).to_string(),
+            sha256: dpx_shared::manifest::Sha256::of(&bytes).to_string(),
         })
     }
 }

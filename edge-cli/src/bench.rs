@@ -3,17 +3,131 @@
 //! Backends are timed in turns within each round, so that whatever else the
 //! machine does falls on all of them alike; the numbers are ratios first.
 
-use crate::bundle::edge_backend::EdgeBackend;
-use crate::bundle::{Bundle, BundleError};
-use crate::decision::reranker::Reranker;
-use crate::kernel::Isa;
-use crate::DecideError;
+use anyhow::{bail, Context, Result};
+use dpx_edge::bundle::{Bundle, BundleError, EdgeBackend};
+use dpx_edge::kernel::{Isa, IsaKind};
+use dpx_edge::{DecideError, Reranker};
+use dpx_host::allocations::thread_allocations;
 use dpx_shared::wire::MAX_N;
 use dpx_shared::{CandidateNoise, ManifestError, Selection};
 use serde::Serialize;
-use std::string::String;
+use std::path::PathBuf;
 use std::time::Instant;
-use std::vec::Vec;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Bundle folder (`dpx export --synth paper --out DIR` writes an
+    /// untrained one of the paper's size: 3 x 512 proposer and twin
+    /// critic, obs 29 + goal 29, action 8, K = 10).
+    #[arg(long)]
+    bundle: PathBuf,
+    /// Candidate counts to time (each 1 to 64).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+    n: Vec<usize>,
+    /// Timed decisions per backend and N.
+    #[arg(long, default_value_t = 200, value_parser = dpx_host::numbers::count)]
+    rounds: usize,
+    /// Backends to time (default: all that this build has and the bundle
+    /// has files for).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    backends: Vec<EdgeBackend>,
+    /// Native kernel paths to time side by side, one row each per native
+    /// backend (default: the one detected). native-f32 runs its AVX2
+    /// matmul on every x86 path.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    kernels: Vec<IsaKind>,
+    /// Also run onnxruntime (Python, CPU, one thread) on the same ONNX
+    /// files and batched decision.
+    #[arg(long)]
+    with_onnxruntime: bool,
+    /// The Python that runs onnxruntime (the README's test command
+    /// makes one with it in .venv).
+    #[arg(long, env = "DPX_PYTHON", default_value = "python3")]
+    python: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn command(a: &Args) -> Result<()> {
+    let b = Bundle::load(&a.bundle)
+        .with_context(|| format!("loading bundle {}", a.bundle.display()))?;
+    if let Some(e) = a.backends.iter().find(|e| e.is_int8() && !b.has_int8()) {
+        bail!(
+            "{} needs int8 files, which {} has not",
+            e.name(),
+            a.bundle.display()
+        );
+    }
+    let backends: Vec<EdgeBackend> = EdgeBackend::ALL
+        .into_iter()
+        .filter(|e| {
+            if a.backends.is_empty() {
+                e.is_built() && (b.has_int8() || !e.is_int8())
+            } else {
+                a.backends.contains(e)
+            }
+        })
+        .collect();
+    let isa = Isa::detect();
+    let kernels = if a.kernels.is_empty() {
+        vec![isa]
+    } else {
+        a.kernels
+            .iter()
+            .map(|&k| {
+                Isa::if_supported(k)
+                    .with_context(|| format!("this CPU cannot run the {} path", k.name()))
+            })
+            .collect::<Result<Vec<_>>>()?
+    };
+    let bar = indicatif::ProgressBar::new((a.n.len() * (a.rounds + WARMUP)) as u64);
+    let mut rows = run(
+        &b,
+        &backends,
+        &a.n,
+        a.rounds,
+        &kernels,
+        &thread_allocations,
+        || bar.inc(1),
+    )?;
+    bar.finish_and_clear();
+    if a.with_onnxruntime {
+        rows.extend(crate::onnxruntime::rows(
+            &a.python, &a.bundle, &a.n, a.rounds,
+        )?);
+    }
+    if a.json {
+        let out = serde_json::json!({
+            "bundle": a.bundle.display().to_string(),
+            "cpu": dpx_host::machine::cpu(),
+            "native_int8_path": isa.kind().name(),
+            "results": rows,
+        });
+        return Ok(dpx_host::exit::println(&serde_json::to_string_pretty(
+            &out,
+        )?)?);
+    }
+    let mut t = format!("native int8 path: {}\n", isa.kind().name());
+    t += &format!(
+        "{:<24} {:>4} {:>10} {:>10} {:>10} {:>12}\n",
+        "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec"
+    );
+    for r in &rows {
+        let name = match r.kernel {
+            Some(k) if kernels.len() > 1 => format!("{} ({k})", r.backend),
+            _ => r.backend.clone(),
+        };
+        t += &format!(
+            "{:<24} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1}\n",
+            name, r.n, r.p50_us, r.p99_us, r.max_us, r.allocs_per_decision
+        );
+    }
+    Ok(dpx_host::exit::print(&t)?)
+}
+
+/// Untimed rounds before the timed ones.
+const WARMUP: usize = 5;
 
 /// One timed (backend, N) cell.
 #[derive(Debug, Clone, Serialize)]
@@ -31,7 +145,8 @@ pub struct BenchRow {
     pub p99_us: f64,
     /// Slowest decision.
     pub max_us: f64,
-    /// Heap allocations per decision (counted by the binary's allocator).
+    /// Heap allocations per decision (counted by the binary's allocator;
+    /// NaN where nothing counts them: onnxruntime).
     pub allocs_per_decision: f64,
     /// Decisions timed.
     pub decisions: usize,
@@ -39,8 +154,8 @@ pub struct BenchRow {
 
 /// Why a bench could not run.
 #[derive(Debug, thiserror::Error)]
-pub enum BenchError {
-    /// Nothing to time: no kernel path, no rounds, or an N off the wire.
+enum BenchError {
+    /// Nothing to time: no kernel path, or an N off the wire.
     #[error("{0}")]
     Nothing(String),
     /// A backend could not be built from the bundle.
@@ -56,7 +171,7 @@ pub enum BenchError {
 
 /// Times `rounds` decisions per (backend, N) on `bundle`; `allocations`
 /// reads the calling thread's allocation counter.
-pub fn run(
+fn run(
     bundle: &Bundle,
     backends: &[EdgeBackend],
     ns: &[usize],
@@ -69,11 +184,6 @@ pub fn run(
     let first = *kernels
         .first()
         .ok_or_else(|| BenchError::Nothing("no kernel path to time".into()))?;
-    if rounds == 0 {
-        return Err(BenchError::Nothing(
-            "no decisions to time: --rounds must be at least 1".into(),
-        ));
-    }
     // The native backends once per kernel path, side by side like the backends.
     let mut built = Vec::new();
     for &b in backends {
@@ -85,12 +195,12 @@ pub fn run(
             built.push((b, None, b.build(bundle, first)?));
         }
     }
-    let mut reranker = std::boxed::Box::new(Reranker::<MAX_N>::new(m)?);
+    let mut reranker = Box::new(Reranker::<MAX_N>::new(m)?);
     // Standard-normal contexts in normalized units, mapped to raw ones.
     let norm = &m.normalization;
     let noise = CandidateNoise::new(0x5eed);
     let raw = |key: u64, mean: &[f32], std: &[f32]| -> Vec<f32> {
-        let mut v = std::vec![0f32; mean.len()];
+        let mut v = vec![0f32; mean.len()];
         noise.fill_normal(key, &mut v);
         v.iter()
             .zip(mean)
@@ -107,14 +217,13 @@ pub fn run(
     let mut rows = Vec::new();
     for &n in ns {
         if n == 0 || n > MAX_N {
-            return Err(BenchError::Nothing(std::format!(
+            return Err(BenchError::Nothing(format!(
                 "N = {n} is outside 1..={MAX_N}"
             )));
         }
-        let mut times = std::vec![Vec::with_capacity(rounds); built.len()];
-        let mut allocs = std::vec![0u64; built.len()];
-        let warmup = 5;
-        for round in 0..warmup + rounds {
+        let mut times = vec![Vec::with_capacity(rounds); built.len()];
+        let mut allocs = vec![0u64; built.len()];
+        for round in 0..WARMUP + rounds {
             let c = round % obs.len();
             for (k, (_, _, backend)) in built.iter_mut().enumerate() {
                 // An untimed decision first, so that the timed one finds the
@@ -129,7 +238,7 @@ pub fn run(
                 decide(round as u64)?;
                 let dt = t.elapsed().as_secs_f64() * 1e6;
                 let da = allocations() - a0;
-                if round >= warmup {
+                if round >= WARMUP {
                     times[k].push(dt);
                     allocs[k] += da;
                 }

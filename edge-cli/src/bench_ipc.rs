@@ -4,19 +4,174 @@
 //! Unix-domain-socket round trip of the same payload sizes in the same loop,
 //! to another process, as the baseline.
 
-use crate::ipc::{monotonic_ns, Client, ConnectError, IceoryxError, RequestError, Wait};
+use anyhow::{bail, Context, Result};
+use dpx_edge::bundle::{Bundle, EdgeBackend};
+use dpx_edge::ipc::{monotonic_ns, Client, ConnectError, IceoryxError, RequestError, Wait};
+use dpx_host::affinity::pin_current_thread;
+use dpx_host::StopOnDrop;
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status};
 use hdrhistogram::Histogram;
 use serde::Serialize;
-use std::io::{Read, Write};
+use std::ffi::OsString;
+use std::io::{BufRead, Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
-use std::path::Path;
-use std::println;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Bundle folder to serve.
+    #[arg(long)]
+    bundle: PathBuf,
+    /// Control loop rate, periods per second (above 0, at most 100000).
+    #[arg(long, default_value_t = 1000.0, value_parser = rate)]
+    rate: f64,
+    /// How long the loop runs, in seconds (above 0).
+    #[arg(long, default_value_t = 60.0, value_parser = dpx_host::numbers::positive)]
+    seconds: f64,
+    /// Candidates per decision (0: the bundle's default).
+    #[arg(long, default_value_t = 0)]
+    n: u32,
+    /// Backend of the served bundle.
+    #[arg(long, value_enum, default_value_t = EdgeBackend::NativeInt8)]
+    backend: EdgeBackend,
+    /// How the server and the loop wait for each other (see `serve --wait`);
+    /// `spin` keeps two cores busy.
+    #[arg(long, value_enum, default_value_t = Wait::Block)]
+    wait: Wait,
+    /// Pin the server's serving thread to this CPU.
+    #[arg(long)]
+    server_cpu: Option<usize>,
+    /// Pin the control loop to this CPU.
+    #[arg(long)]
+    loop_cpu: Option<usize>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The fastest loop `--rate` takes: a period of 10 us, well under one round
+/// trip, so that every faster rate is a typing error.
+const MAX_RATE_HZ: f64 = 100_000.0;
+
+fn rate(s: &str) -> Result<f64, String> {
+    let v = dpx_host::numbers::positive(s)?;
+    if v <= MAX_RATE_HZ {
+        Ok(v)
+    } else {
+        Err(format!("must be at most {MAX_RATE_HZ} Hz, got {v}"))
+    }
+}
+
+pub fn command(a: &Args) -> Result<()> {
+    let b = Bundle::load(&a.bundle)
+        .with_context(|| format!("loading bundle {}", a.bundle.display()))?;
+    let id = std::process::id();
+    let service = format!("dpx-bench-ipc-{id}");
+    let dir = std::env::temp_dir().join(format!("dpx-bench-ipc-{id}"));
+    std::fs::create_dir_all(&dir)?;
+    let sock = dir.join("echo.sock");
+    let backend = a.backend.name();
+    let mut args: Vec<OsString> = ["serve", "--service", &service, "--backend", backend]
+        .iter()
+        .map(|s| s.into())
+        .collect();
+    args.extend(["--bundle".into(), a.bundle.clone().into()]);
+    args.extend(["--wait".into(), a.wait.name().into()]);
+    if let Some(cpu) = a.server_cpu {
+        args.extend(["--cpu".into(), cpu.to_string().into()]);
+    }
+    let _server = start(&args, "serving", true)?;
+    let _echo = start(
+        &["uds-echo".into(), "--path".into(), sock.clone().into()],
+        "listening",
+        false,
+    )?;
+    // After starting the echo process, which would inherit it.
+    if let Some(cpu) = a.loop_cpu {
+        pin_current_thread(cpu).with_context(|| format!("pinning the loop to CPU {cpu}"))?;
+    }
+    let norm = &b.manifest.normalization;
+    let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64);
+    let settings = LoopSettings {
+        rate_hz: a.rate,
+        seconds: a.seconds,
+        n: a.n,
+        wait: a.wait,
+    };
+    let report = run(
+        &service,
+        &sock,
+        settings,
+        (&norm.obs_mean, &norm.goal_mean),
+        || bar.inc(1),
+    );
+    bar.finish_and_clear();
+    std::fs::remove_dir_all(&dir).ok();
+    let r = report?;
+    if a.json {
+        return Ok(dpx_host::exit::println(&serde_json::to_string_pretty(&r)?)?);
+    }
+    let row = |name: &str, p: &Percentiles| {
+        format!(
+            "{name:<28} {:>9.1} {:>9.1} {:>9.1} {:>9.1}\n",
+            p.p50, p.p99, p.p999, p.max
+        )
+    };
+    let mut t = format!(
+        "{} Hz, {} requests ({backend}, N {}, {}): {} lost, {} late ({} very late), {} refused\n",
+        r.rate_hz, r.sent, r.n, r.wait, r.lost, r.late, r.very_late, r.refused
+    );
+    t += &format!(
+        "{:<28} {:>9} {:>9} {:>9} {:>9}\n",
+        "us", "p50", "p99", "p99.9", "max"
+    );
+    t += &row("iceoryx2 overhead", &r.overhead_us);
+    t += &row("unix socket round trip", &r.uds_us);
+    t += &row("server compute", &r.compute_us);
+    t += &row("loop woke late by", &r.wake_late_us);
+    t += &format!(
+        "{} periods the loop itself woke more than a period late\n",
+        r.stalls
+    );
+    Ok(dpx_host::exit::print(&t)?)
+}
+
+/// Starts this binary with `args` and waits for a stdout or stderr line
+/// containing `ready`.
+fn start(args: &[OsString], ready: &str, from_stderr: bool) -> Result<StopOnDrop> {
+    let mut cmd = std::process::Command::new(std::env::current_exe()?);
+    cmd.args(args);
+    if from_stderr {
+        cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+    } else {
+        cmd.stdout(Stdio::piped()).stderr(Stdio::null());
+    }
+    let mut child = StopOnDrop::spawn(&mut cmd)?;
+    let out: Box<dyn Read + Send> = if from_stderr {
+        Box::new(child.stderr.take().context("child stderr")?)
+    } else {
+        Box::new(child.stdout.take().context("child stdout")?)
+    };
+    let mut lines = std::io::BufReader::new(out);
+    let mut line = String::new();
+    let mut said = String::new();
+    while !line.contains(ready) {
+        line.clear();
+        if lines.read_line(&mut line)? == 0 {
+            bail!("dpx-edge {:?} exited before it was ready: {said}", args);
+        }
+        said += &line;
+    }
+    // Keep draining, so that the child never writes into a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut lines, &mut std::io::sink()));
+    Ok(child)
+}
 
 /// Percentiles of one latency, in microseconds.
 #[derive(Debug, Clone, Serialize)]
-pub struct Percentiles {
+struct Percentiles {
     /// Median.
     pub p50: f64,
     /// 99th percentile.
@@ -41,7 +196,9 @@ impl Percentiles {
 
 /// What `bench-ipc --json` prints.
 #[derive(Debug, Clone, Serialize)]
-pub struct IpcBenchReport {
+struct IpcBenchReport {
+    /// The CPU the loop and the server ran on ([`dpx_host::machine::cpu`]).
+    pub cpu: String,
     /// Loop rate.
     pub rate_hz: f64,
     /// Requests sent.
@@ -79,7 +236,7 @@ pub struct IpcBenchReport {
 /// lost. Far longer than any period, so that an answer held up by the
 /// machine (this VM stops its CPUs for up to about 0.1 s) counts as late,
 /// and lost means what it says: the answer never came.
-pub const LOST_AFTER: Duration = Duration::from_secs(1);
+const LOST_AFTER: Duration = Duration::from_secs(1);
 
 const REQUEST: usize = core::mem::size_of::<DecisionRequest>();
 const RESPONSE: usize = core::mem::size_of::<DecisionResponse>();
@@ -100,7 +257,7 @@ pub fn uds_echo(path: &Path) -> std::io::Result<()> {
 
 /// The control loop `run` times.
 #[derive(Debug, Clone, Copy)]
-pub struct LoopSettings {
+struct LoopSettings {
     /// Periods per second.
     pub rate_hz: f64,
     /// How long it runs.
@@ -113,7 +270,7 @@ pub struct LoopSettings {
 
 /// Why [`run`] stopped.
 #[derive(Debug, thiserror::Error)]
-pub enum BenchIpcError {
+enum BenchIpcError {
     /// The decision service did not answer the connection.
     #[error(transparent)]
     Connect(#[from] ConnectError),
@@ -130,7 +287,7 @@ pub enum BenchIpcError {
 
 /// Runs the loop `settings` describe against the decision service `service`
 /// and the echo socket `uds`; `obs` and `goal` are sent each time.
-pub fn run(
+fn run(
     service: &str,
     uds: &Path,
     settings: LoopSettings,
@@ -195,6 +352,7 @@ pub fn run(
         }
     }
     Ok(IpcBenchReport {
+        cpu: dpx_host::machine::cpu(),
         rate_hz,
         sent,
         lost,

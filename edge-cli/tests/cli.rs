@@ -1,6 +1,8 @@
-//! The `dpx-edge` command line: help that explains, `bench-ipc`'s JSON (blocking and spinning),
-//! and readable refusals of a folder that is not a bundle and of a CPU that does not exist. (Also makes `cargo test` build the
-//! binary that the cross-crate IPC tests start.)
+//! The `dpx-edge` command line: help that explains, `bench-ipc`'s JSON
+//! (blocking and spinning), and readable refusals, never a panic (exit
+//! 101), of a folder that is not a bundle, a CPU that does not exist and
+//! bad numbers. (Also makes `cargo test` build the binary that the
+//! cross-crate IPC tests start.)
 
 use std::process::Command;
 
@@ -44,6 +46,53 @@ fn serve_refuses_a_cpu_the_machine_lacks() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("CPU 100000 does not exist"), "{err}");
+}
+
+/// Runs `args` and asserts a refusal whose message contains `says`.
+fn refused(args: &[&str], says: &str) {
+    let out = Command::new(env!("CARGO_BIN_EXE_dpx-edge"))
+        .args(args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let code = out.status.code();
+    assert!(
+        matches!(code, Some(1 | 2)),
+        "dpx-edge {args:?} exited {code:?} (a panic is 101): {err}"
+    );
+    assert!(!err.contains("panicked"), "dpx-edge {args:?}: {err}");
+    assert!(
+        err.contains(says),
+        "dpx-edge {args:?} said {err:?}, not {says:?}"
+    );
+}
+
+#[test]
+fn bad_numbers_are_refused_before_anything_starts() {
+    let bundle =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium");
+    let bundle = bundle.to_str().unwrap();
+    let ipc = |extra: &[&str], says: &str| {
+        let mut args = vec!["bench-ipc", "--bundle", bundle];
+        args.extend(extra);
+        refused(&args, says);
+    };
+    ipc(&["--rate", "0"], "above 0");
+    ipc(&["--rate=-5"], "above 0");
+    ipc(&["--rate", "NaN"], "finite");
+    ipc(&["--rate", "1e9"], "at most");
+    ipc(&["--seconds", "0"], "above 0");
+    ipc(&["--seconds", "inf"], "finite");
+    ipc(&["--backend", "onnxruntime"], "--backend");
+    let bench = |extra: &[&str], says: &str| {
+        let mut args = vec!["bench", "--bundle", bundle];
+        args.extend(extra);
+        refused(&args, says);
+    };
+    bench(&["--rounds", "0"], "at least 1");
+    bench(&["--n", "0", "--rounds", "1"], "outside 1..=64");
+    bench(&["--n", "65", "--rounds", "1"], "outside 1..=64");
+    bench(&["--kernels", "neon"], "--kernels");
 }
 
 /// Runs `bench-ipc` for 100 requests at 200 Hz with `extra` arguments.

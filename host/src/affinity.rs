@@ -1,4 +1,4 @@
-//! Pinning threads to CPUs. A spinning server ([`crate::ipc::Wait::Spin`])
+//! Pinning threads to CPUs. A spinning server (`dpx-edge serve --wait spin`)
 //! keeps its core busy; when the scheduler wakes the control loop on that
 //! same core, the loop waits for the spinner's time slice (milliseconds).
 //! Pinning each to its own core, as a robot's real-time setup does, removes

@@ -1,0 +1,111 @@
+//! The CPU a measurement ran on, as results files record it: the model
+//! name Linux reports, the AMD core generation where family and model tell
+//! it (virtual machines often report only "AMD EPYC"), and the vector
+//! extensions dpx's kernels use.
+
+use dpx_cpu::Features;
+
+/// A one-line name of this machine's CPU, e.g. `AMD EPYC (Zen 3, family 25
+/// model 1): AVX2`.
+pub fn cpu() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    describe(&info, Features::detect())
+}
+
+/// [`cpu`] from the text of `/proc/cpuinfo` and the detected features.
+fn describe(cpuinfo: &str, f: Features) -> String {
+    let field = |key: &str| {
+        cpuinfo.lines().find_map(|l| {
+            let (k, v) = l.split_once(':')?;
+            (k.trim() == key).then(|| v.trim().to_string())
+        })
+    };
+    let name = field("model name").unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let number = |key| field(key).and_then(|v| v.parse::<u32>().ok());
+    let core = match (
+        field("vendor_id").as_deref(),
+        number("cpu family"),
+        number("model"),
+    ) {
+        (Some("AuthenticAMD"), Some(family), Some(model)) => {
+            let generation = match (family, model) {
+                (23, 0..=0x2f) => Some("Zen 1"),
+                (23, _) => Some("Zen 2"),
+                (25, 0..=0x0f | 0x20..=0x5f) => Some("Zen 3"),
+                (25, _) => Some("Zen 4"),
+                (26, _) => Some("Zen 5"),
+                _ => None,
+            };
+            let fm = format!("family {family} model {model}");
+            Some(generation.map_or(fm.clone(), |g| format!("{g}, {fm}")))
+        }
+        _ => None,
+    };
+    let mut isa: Vec<&str> = Vec::new();
+    if f.avx2_fma {
+        isa.push("AVX2");
+    }
+    if f.avx512 {
+        isa.push("AVX-512");
+    }
+    if f.avx512_vnni {
+        isa.push("VNNI");
+    }
+    if f.avx512_bf16 {
+        isa.push("BF16");
+    }
+    if f.amx_int8 || f.amx_bf16 {
+        isa.push("AMX");
+    }
+    let isa = if isa.is_empty() {
+        "portable paths only".to_string()
+    } else {
+        isa.join(", ")
+    };
+    match core {
+        Some(core) => format!("{name} ({core}): {isa}"),
+        None => format!("{name}: {isa}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_amd_epyc_is_named_by_its_generation() {
+        let info =
+            "vendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 1\nmodel name\t: AMD EPYC\n";
+        let f = Features {
+            avx2_fma: true,
+            ..Features::NONE
+        };
+        assert_eq!(
+            describe(info, f),
+            "AMD EPYC (Zen 3, family 25 model 1): AVX2"
+        );
+        let zen1 = info.replace("25", "23");
+        assert_eq!(
+            describe(&zen1, f),
+            "AMD EPYC (Zen 1, family 23 model 1): AVX2"
+        );
+    }
+
+    #[test]
+    fn other_cpus_keep_their_model_name() {
+        let info = "vendor_id\t: GenuineIntel\ncpu family\t: 6\nmodel\t\t: 143\nmodel name\t: Intel(R) Xeon(R) Platinum 8481C CPU @ 2.70GHz\n";
+        let f = Features {
+            avx2_fma: true,
+            avx512: true,
+            avx512_vnni: true,
+            avx512_bf16: true,
+            amx_int8: true,
+            amx_bf16: true,
+        };
+        assert_eq!(
+            describe(info, f),
+            "Intel(R) Xeon(R) Platinum 8481C CPU @ 2.70GHz: AVX2, AVX-512, VNNI, BF16, AMX"
+        );
+        assert!(describe("", Features::NONE).ends_with(": portable paths only"));
+    }
+}

@@ -1,0 +1,303 @@
+//! `dpx bench`: dpx measured against reference implementations and in
+//! OGBench's environments.
+
+use crate::args::{candidates, CriticArg, EngineArgs, TransitiveLossArg};
+use anyhow::Result;
+use clap::{Subcommand, ValueEnum};
+use dpx_host::exit::{print, println};
+use dpx_host::numbers;
+use dpx_shared::CriticKind;
+use dpx_trainer::bench;
+use dpx_trainer::learn;
+use dpx_trainer::recipe::Recipe;
+use dpx_trainer::train::critic::CriticConfig;
+use std::path::PathBuf;
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Training steps per second, dpx beside PyTorch on the same steps.
+    ///
+    /// Every case (proposer, twin transitive, IQL and Q-learning critics) at
+    /// every dims and width: dpx's real training step on CPU 0 and
+    /// `scripts/torch_train_bench.py` (PyTorch, the same networks, losses,
+    /// batch and Adam) on CPU 1, one thread each, timed over the same
+    /// seconds. Without a Python that has torch, dpx alone.
+    Train {
+        /// Cases: proposer, critic-transitive, critic-iql, critic-q-learning.
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "proposer,critic-transitive,critic-iql,critic-q-learning"
+        )]
+        cases: Vec<CaseArg>,
+        /// Dimensions: pointmaze (obs 2, goal 2, action 2), paper (29, 29, 8).
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "pointmaze,paper"
+        )]
+        dims: Vec<DimsArg>,
+        /// Hidden widths (3 hidden layers each).
+        #[arg(long, value_delimiter = ',', default_value = "256,512", value_parser = numbers::count)]
+        widths: Vec<usize>,
+        /// Batch size.
+        #[arg(long, default_value_t = 256, value_parser = numbers::count)]
+        batch: usize,
+        /// Timed seconds per case.
+        #[arg(long, default_value_t = 5.0, value_parser = numbers::positive)]
+        seconds: f64,
+        /// Untimed steps before each timed run.
+        #[arg(long, default_value_t = 20)]
+        warmup: u64,
+        /// Python with torch for the reference (default: python3, skipped if it lacks torch).
+        #[arg(long)]
+        torch: Option<PathBuf>,
+        /// The reference script.
+        #[arg(long, default_value = "scripts/torch_train_bench.py")]
+        torch_script: PathBuf,
+        /// Measure dpx alone.
+        #[arg(long)]
+        no_torch: bool,
+        #[command(flatten)]
+        engine: EngineArgs,
+        /// Print JSON: {"cpu", "engine", "torch", "results": [{"case", "dims", "width", "batch", "steps_per_s", ...}]}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The method's claim in OGBench's MuJoCo environments, through `dpx-edge serve`.
+    ///
+    /// Per seed: trains the proposer and each critic (the Q-learning one
+    /// through that proposer), two at a time; then evaluates BC (N = 1),
+    /// random among --random-n, every critic's N sweep at its last
+    /// checkpoint (--sweep-episodes per task), and each critic at its best N
+    /// at 80, 90 and 100% of its training (--episodes per task), every
+    /// decision asked of a `dpx-edge serve` process by
+    /// python/ogbench_eval.py, two evaluations at a time. Finished trainings
+    /// and evaluations are kept in --out and not run again, so an
+    /// interrupted run resumes; a seed whose evaluations are all on file is
+    /// not trained at all. Writes OUT/results.json, OUT/n-sweep.png
+    /// (success against N) and OUT/training.png (each network's loss).
+    Learn(Box<LearnArgs>),
+}
+
+#[derive(clap::Args)]
+pub struct LearnArgs {
+    /// OGBench environment (e.g. pointmaze-medium-navigate-v0,
+    /// cube-single-play-v0, puzzle-3x3-play-v0).
+    #[arg(long)]
+    env: String,
+    /// OGBench-format dataset of that environment (scripts/gen_ogbench_*.py).
+    #[arg(long)]
+    data: PathBuf,
+    /// Output folder (a folder per seed, results.json, the plots).
+    #[arg(long)]
+    out: PathBuf,
+    /// Seeds.
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    seeds: Vec<u64>,
+    /// Critics.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "transitive,iql,q-learning"
+    )]
+    critics: Vec<CriticArg>,
+    /// N of the sweep, each 1 to 64.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32", value_parser = candidates)]
+    n: Vec<usize>,
+    /// N of random selection.
+    #[arg(long, default_value_t = 16, value_parser = candidates)]
+    random_n: usize,
+    /// Proposer steps.
+    #[arg(long, default_value_t = 100_000, value_parser = numbers::count_u64)]
+    proposer_steps: u64,
+    /// Proposer hidden widths.
+    #[arg(long, value_delimiter = ',', default_value = "256,256,256", value_parser = numbers::count)]
+    proposer_hidden: Vec<usize>,
+    /// Critic steps, each a multiple of 10: a count for every critic,
+    /// KIND=COUNT for one (e.g. 32000,transitive=128000).
+    #[arg(long, value_delimiter = ',', default_value = "32000")]
+    critic_steps: Vec<String>,
+    /// Critic hidden widths.
+    #[arg(long, value_delimiter = ',', default_value = "256,256,256", value_parser = numbers::count)]
+    critic_hidden: Vec<usize>,
+    /// Q-learning: proposer candidates K' per next state in the backup
+    /// (each costs a target-critic row per training row).
+    #[arg(long, default_value_t = CriticConfig::BACKUP_CANDIDATES, value_parser = numbers::count)]
+    backup_candidates: usize,
+    /// The transitive critic's loss (see `dpx train critic --help`).
+    #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
+    transitive_loss: TransitiveLossArg,
+    /// Episodes per task of BC, random and the table's rows.
+    #[arg(long, default_value_t = 20, value_parser = numbers::count)]
+    episodes: usize,
+    /// Episodes per task of the N sweep.
+    #[arg(long, default_value_t = 10, value_parser = numbers::count)]
+    sweep_episodes: usize,
+    /// A Python with ogbench, mujoco and the iceoryx2 wheel (the
+    /// README's test command makes one in .venv).
+    #[arg(long, env = "DPX_PYTHON", default_value = "python3")]
+    python: PathBuf,
+    /// The evaluation client.
+    #[arg(long, default_value = "python/ogbench_eval.py")]
+    eval_script: PathBuf,
+    #[command(flatten)]
+    engine: EngineArgs,
+    /// Print results.json's content on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum CaseArg {
+    /// The flow-matching proposer.
+    Proposer,
+    /// Twin transitive critic.
+    CriticTransitive,
+    /// Twin IQL critic and value network.
+    CriticIql,
+    /// Twin Q-learning critic, backed up through banked proposer candidates.
+    CriticQLearning,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum DimsArg {
+    /// obs 2, goal 2, action 2.
+    Pointmaze,
+    /// obs 29, goal 29, action 8.
+    Paper,
+}
+
+pub fn run(c: Command) -> Result<()> {
+    match c {
+        Command::Learn(a) => learn_command(*a),
+        Command::Train {
+            cases,
+            dims,
+            widths,
+            batch,
+            seconds,
+            warmup,
+            torch,
+            torch_script,
+            no_torch,
+            engine,
+            json,
+        } => {
+            let torch = match (no_torch, torch) {
+                (true, _) => None,
+                (false, Some(python)) => Some(python),
+                (false, None) => {
+                    let has_torch = std::process::Command::new("python3")
+                        .args(["-c", "import torch"])
+                        .stderr(std::process::Stdio::null())
+                        .status()
+                        .is_ok_and(|s| s.success());
+                    if !has_torch {
+                        eprintln!("python3 has no torch: measuring dpx alone (--torch PYTHON names one that has it)");
+                    }
+                    has_torch.then(|| "python3".into())
+                }
+            };
+            let cfg = bench::BenchConfig {
+                cases: cases
+                    .iter()
+                    .map(|c| match c {
+                        CaseArg::Proposer => bench::Case::Proposer,
+                        CaseArg::CriticTransitive => bench::Case::CriticTransitive,
+                        CaseArg::CriticIql => bench::Case::CriticIql,
+                        CaseArg::CriticQLearning => bench::Case::CriticQLearning,
+                    })
+                    .collect(),
+                dims: dims
+                    .iter()
+                    .map(|d| match d {
+                        DimsArg::Pointmaze => bench::Dims::Pointmaze,
+                        DimsArg::Paper => bench::Dims::Paper,
+                    })
+                    .collect(),
+                widths,
+                batch,
+                seconds,
+                warmup,
+                engine: engine.engine(),
+                torch: torch.map(|python| bench::TorchReference {
+                    python,
+                    script: torch_script,
+                }),
+            };
+            if !json {
+                println(&format!("dpx: {}", cfg.engine.describe()))?;
+                println(&format!(
+                    "{:<18} {:<9} {:>5} {:>5} {:>10} {:>10} {:>7}",
+                    "case", "dims", "width", "batch", "dpx/s", "torch/s", "ratio"
+                ))?;
+            }
+            let mut printed = Ok(());
+            let report = bench::run(&cfg, |r| {
+                if json || printed.is_err() {
+                    return;
+                }
+                let opt = |v: Option<f64>, p: usize| {
+                    v.map_or("-".to_string(), |v| format!("{v:.prec$}", prec = p))
+                };
+                printed = println(&format!(
+                    "{:<18} {:<9} {:>5} {:>5} {:>10.1} {:>10} {:>7}",
+                    r.case.name(),
+                    r.dims.name(),
+                    r.width,
+                    r.batch,
+                    r.steps_per_s,
+                    opt(r.torch_steps_per_s, 1),
+                    opt(r.speedup, 2)
+                ));
+            })?;
+            printed?;
+            if json {
+                print(&(serde_json::to_string_pretty(&report)? + "\n"))?;
+            } else if let Some(v) = &report.torch {
+                println(&format!("PyTorch {v}, one thread each, side by side"))?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn learn_command(a: LearnArgs) -> Result<()> {
+    let kinds: Vec<CriticKind> = a.critics.iter().map(|&c| c.into()).collect();
+    let mut recipe = Recipe::bench_learn(a.engine.engine(), &kinds);
+    recipe.proposer.steps = a.proposer_steps;
+    recipe.proposer.hidden = a.proposer_hidden;
+    for c in &mut recipe.critics {
+        c.run.steps = learn::steps_of(&a.critic_steps, c.config.kind)?;
+        c.run.hidden = a.critic_hidden.clone();
+        c.config.backup_candidates = a.backup_candidates;
+        if c.config.kind == CriticKind::Transitive {
+            c.config.transitive_loss = a.transitive_loss.into();
+        }
+    }
+    let cfg = learn::LearnConfig {
+        env: a.env,
+        data: a.data,
+        out: a.out,
+        seeds: a.seeds,
+        recipe,
+        ns: a.n,
+        random_n: a.random_n,
+        episodes: a.episodes,
+        sweep_episodes: a.sweep_episodes,
+        edge_bin: dpx_trainer::served::edge_binary_beside_self(),
+        python: a.python,
+        eval_script: a.eval_script,
+    };
+    let r = learn::run(&cfg)?;
+    if a.json {
+        print(&(serde_json::to_string_pretty(&r)? + "\n"))?;
+    } else {
+        print(&learn::table(&r))?;
+    }
+    Ok(())
+}
