@@ -5,6 +5,7 @@ The ctypes structs mirror `dpx_shared::wire` field for field (docs/wire.md):
 the same iceoryx2 type names, sizes and alignment, checked at import.
 
     client = DpxClient("my-service")
+    client.info  # {"obs_dim": 2, "goal_dim": 2, "action_dim": 2, "default_n": 16, ...}
     resp = client.decide(obs, goal, n=16, deadline_s=0.001)
     if resp.status == Status.OK: apply(resp.action[: resp.action_len])
 """
@@ -83,6 +84,23 @@ assert DecisionRequest.deadline_ns.offset == 40 and DecisionRequest.obs.offset =
 assert DecisionResponse.action.offset == 40
 
 
+# The decide service's attributes: what the served bundle takes (docs/wire.md,
+# "What the server serves"); every value but `env` is a whole number.
+INFO_KEYS = ["wire_version", "obs_dim", "goal_dim", "action_dim", "default_n", "max_n", "env"]
+
+
+def service_info(attributes):
+    """The server's `dpx.*` attributes as a dict, numbers as ints."""
+    info = {}
+    for key in INFO_KEYS:
+        values = attributes.key_values(iox2.AttributeKey.new(f"dpx.{key}"))
+        if not values:
+            raise ConnectionError(f"the service has no dpx.{key} attribute: not a dpx server")
+        text = values[0].to_string()
+        info[key] = text if key == "env" else int(text)
+    return info
+
+
 class NoAnswer(Exception):
     """No response before the deadline (or the timeout)."""
 
@@ -90,7 +108,10 @@ class NoAnswer(Exception):
 class DpxClient:
     """One connection to the decision service `name`. With `spin=True` it
     polls for its answer instead of sleeping on the `answered` event (lower
-    latency, a core busy while it waits; docs/wire.md)."""
+    latency, a core busy while it waits; docs/wire.md). `info` says what the
+    server takes: observation, goal and action widths, default and largest N.
+    The ports outlive a server restart: after one, `decide` is answered by
+    the new server."""
 
     def __init__(self, name, connect_timeout_s=10.0, spin=False):
         iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
@@ -111,6 +132,7 @@ class DpxClient:
             if time.monotonic() > end:
                 raise ConnectionError(f"no decision service named '{name}' is running")
             time.sleep(0.02)
+        self.info = service_info(rr.attributes)
         self._client = rr.client_builder().create()
         self._requested = self._event(f"dpx/{name}/requested").notifier_builder().create()
         self._answered = None if spin else self._event(f"dpx/{name}/answered").listener_builder().create()

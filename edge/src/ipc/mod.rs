@@ -54,8 +54,9 @@ pub enum ServerCreateError {
     /// Another live server already serves this name.
     #[error("a decision service named '{0}' is already running: stop it, or serve under another --service")]
     AlreadyServed(String),
-    /// Clients keep the service of a bundle with other dims or default N.
-    #[error("clients still hold the decision service '{0}' of a bundle with other dims or default N: stop them, or serve under another --service")]
+    /// Clients keep the service of a bundle with other dims, default N or
+    /// environment ([`ServiceInfo`]).
+    #[error("clients still hold the decision service '{0}' of a bundle with other dims, default N or environment: stop them, or serve under another --service")]
     OtherBundle(String),
 }
 

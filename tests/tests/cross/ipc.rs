@@ -16,6 +16,45 @@ use iceoryx2::prelude::*;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+/// A client learns what the server takes from the service itself. While a
+/// client holds the service of one bundle, a server of another (other
+/// default N and environment) is refused rather than answer clients that
+/// were told otherwise; a server of the same bundle takes over.
+#[test]
+fn clients_learn_the_served_bundle_and_another_bundle_is_refused_under_them() {
+    let dir = tempfile::tempdir().unwrap();
+    random_bundle(dir.path(), &[32, 32], 13).unwrap();
+    let other = tempfile::tempdir().unwrap();
+    dpx_trainer::export::synth::synth_tiny(other.path(), 1).unwrap();
+    let service = unique_service("info");
+    let (mut first, _err) = serve(dir.path(), &service);
+    let client = Client::connect(&service, Duration::from_secs(10)).unwrap();
+    let want = dpx_edge::ipc::ServiceInfo {
+        wire_version: 2,
+        obs_dim: 2,
+        goal_dim: 2,
+        action_dim: 2,
+        default_n: 16,
+        max_n: MAX_N as u32,
+        env: "pointmaze-medium".into(),
+    };
+    assert_eq!(client.info(), &want);
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let refused = Command::new(edge_binary())
+        .args(["serve", "--service", &service, "--bundle"])
+        .arg(other.path())
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("clients still hold"), "{err}");
+    let (_second, _err) = serve(dir.path(), &service);
+    let again = Client::connect(&service, Duration::from_secs(10)).unwrap();
+    assert_eq!(again.info(), &want);
+    drop(client);
+}
+
 #[test]
 fn served_decisions_match_local_and_bad_requests_get_statuses() {
     let dir = tempfile::tempdir().unwrap();

@@ -78,19 +78,25 @@ fn the_python_example_loop_reaches_the_goal_through_the_served_policy() {
 }
 
 /// A Python client started before the server waits for it, as docs/wire.md
-/// says a client does, and gets its answer from a blocking and from a
-/// spinning server (a spinning one once had no `requested` event to open).
+/// says a client does, learns the bundle's dims and default N from the
+/// service, and gets its answer from a blocking and from a spinning server
+/// (a spinning one once had no `requested` event to open); when that server
+/// is killed and another starts, the same client ports get answers again.
 #[test]
 fn a_client_started_before_the_server_gets_its_answer_in_both_wait_modes() {
-    use std::io::Read;
+    use std::io::{BufRead, Write};
     use std::process::Stdio;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let client = "import json, sys\n\
         sys.path.insert(0, sys.argv[1])\n\
-        from dpx_client import DpxClient\n\
+        from dpx_client import DpxClient, NoAnswer\n\
         c = DpxClient(sys.argv[2], connect_timeout_s=60.0)\n\
-        r = c.decide([1.0, 2.0], [20.0, 15.0], n=8, timeout_s=10.0)\n\
-        print(json.dumps({'status': r.status, 'n': r.n, 'action_len': r.action_len}))\n";
+        def ask():\n\
+        \x20   r = c.decide([1.0, 2.0], [20.0, 15.0], n=8, timeout_s=10.0)\n\
+        \x20   print(json.dumps({'status': r.status, 'n': r.n, 'action_len': r.action_len, 'info': c.info}), flush=True)\n\
+        ask()\n\
+        sys.stdin.readline()\n\
+        ask()\n";
     for wait in ["block", "spin"] {
         let service = unique_service("client-first");
         let mut child = dpx_tests::StopOnDrop::spawn(
@@ -98,6 +104,7 @@ fn a_client_started_before_the_server_gets_its_answer_in_both_wait_modes() {
                 .args(["-c", client])
                 .arg(root.join("python"))
                 .arg(&service)
+                .stdin(Stdio::piped())
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped()),
         )
@@ -107,32 +114,32 @@ fn a_client_started_before_the_server_gets_its_answer_in_both_wait_modes() {
             child.try_wait().unwrap().is_none(),
             "{wait}: the client gave up before the server started"
         );
-        let _server = serve_with(
-            &root.join("models/pointmaze-medium"),
-            &service,
-            &["--wait", wait],
-        );
-        let (mut out, mut err) = (String::new(), String::new());
-        child
-            .stdout
-            .take()
-            .unwrap()
-            .read_to_string(&mut out)
-            .unwrap();
+        let bundle = root.join("models/pointmaze-medium");
+        let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+        let mut answer = || {
+            let mut line = String::new();
+            out.read_line(&mut line).unwrap();
+            let r: serde_json::Value =
+                serde_json::from_str(&line).unwrap_or_else(|e| panic!("{wait}: {e}: {line:?}"));
+            let want = serde_json::json!({
+                "status": 0, "n": 8, "action_len": 2,
+                "info": {"wire_version": 2, "obs_dim": 2, "goal_dim": 2, "action_dim": 2,
+                         "default_n": 16, "max_n": 64, "env": "pointmaze-medium"},
+            });
+            assert_eq!(r, want, "{wait}");
+        };
+        let (mut first, _err) = serve_with(&bundle, &service, &["--wait", wait]);
+        answer();
+        // A crash: no cleanup, the client keeps its ports.
+        first.kill().unwrap();
+        first.wait().unwrap();
+        let (_second, _err) = serve_with(&bundle, &service, &["--wait", wait]);
+        writeln!(child.stdin.take().unwrap()).unwrap();
+        answer();
         let status = child.wait().unwrap();
-        child
-            .stderr
-            .take()
-            .unwrap()
-            .read_to_string(&mut err)
-            .unwrap();
+        let mut err = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
         assert!(status.success(), "{wait}: {err}");
-        let r: serde_json::Value = serde_json::from_str(&out).unwrap();
-        assert_eq!(
-            r,
-            serde_json::json!({"status": 0, "n": 8, "action_len": 2}),
-            "{wait}"
-        );
     }
 }
 
