@@ -235,8 +235,14 @@ fn networks_that_give_nan_fail_the_decision() {
     );
 }
 
-/// One random change to a bundle folder's files: what it did, for messages.
-fn mutate(dir: &Path, originals: &[(String, Vec<u8>)], rng: &mut rand::rngs::StdRng) -> String {
+/// One random change to a bundle folder's files: what it did, for messages,
+/// and the file whose checksum no longer matches when the change was not
+/// re-signed in the manifest (the load must refuse it by that checksum).
+fn mutate(
+    dir: &Path,
+    originals: &[(String, Vec<u8>)],
+    rng: &mut rand::rngs::StdRng,
+) -> (String, Option<String>) {
     use dpx_edge::bundle::MANIFEST_BIN;
     use dpx_shared::manifest::Sha256;
     use rand::RngExt;
@@ -288,7 +294,7 @@ fn mutate(dir: &Path, originals: &[(String, Vec<u8>)], rng: &mut rand::rngs::Std
             postcard::to_allocvec(&manifest).unwrap(),
         )
         .unwrap();
-        return what;
+        return (what, None);
     }
     std::fs::write(dir.join(&name), &bytes).unwrap();
     // Kinds 2 and 3 also re-sign a changed data file in the manifest, so that
@@ -303,9 +309,12 @@ fn mutate(dir: &Path, originals: &[(String, Vec<u8>)], rng: &mut rand::rngs::Std
             postcard::to_allocvec(&manifest).unwrap(),
         )
         .unwrap();
-        return format!("{what}, re-signed");
+        return (format!("{what}, re-signed"), None);
     }
-    what
+    // manifest.json is the manifest's copy for people, which the edge never reads.
+    let checked = k != manifest_at && name != dpx_edge::bundle::MANIFEST_JSON;
+    let unsigned = (checked && bytes != originals[k].1).then_some(name);
+    (what, unsigned)
 }
 
 /// 1000 random mutations of a bundle's files (bit flips, truncations, with
@@ -331,9 +340,9 @@ fn a_thousand_mutated_bundles_load_or_are_refused_without_a_panic() {
     originals.sort();
     let dir = tempfile::tempdir().unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-    let (mut decided, mut refused) = (0, 0);
+    let (mut decided, mut refused, mut by_checksum) = (0, 0, 0);
     for round in 0..1000 {
-        let what = mutate(dir.path(), &originals, &mut rng);
+        let (what, unsigned) = mutate(dir.path(), &originals, &mut rng);
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             let bundle = Bundle::load(dir.path()).map_err(|e| e.to_string())?;
             for which in EdgeBackend::ALL {
@@ -351,22 +360,32 @@ fn a_thousand_mutated_bundles_load_or_are_refused_without_a_panic() {
             }
             Ok::<(), String>(())
         }));
-        match outcome {
-            Ok(Ok(())) => decided += 1,
-            Ok(Err(message)) => {
+        match (outcome, unsigned) {
+            (Err(_), _) => panic!("round {round} ({what}): loading or deciding panicked"),
+            // A changed file the manifest was not told of: its checksum,
+            // named, is what refuses it.
+            (Ok(Ok(())), Some(file)) => panic!("round {round} ({what}): {file} loaded unchecked"),
+            (Ok(Err(message)), Some(file)) => {
+                assert!(
+                    message.contains(&file) && message.contains("sha256"),
+                    "round {round} ({what}): {message}"
+                );
+                by_checksum += 1;
+                refused += 1;
+            }
+            (Ok(Ok(())), None) => decided += 1,
+            (Ok(Err(message)), None) => {
                 assert!(
                     !message.is_empty(),
                     "round {round} ({what}): an empty error"
                 );
                 refused += 1;
             }
-            Err(_) => panic!("round {round} ({what}): loading or deciding panicked"),
         }
     }
-    eprintln!("{decided} mutated bundles loaded and decided, {refused} refused");
-    assert_eq!(decided + refused, 1000);
-    assert!(
-        refused >= 500,
-        "{refused} refused: the mutations hardly changed anything"
-    );
+    eprintln!("{decided} mutated bundles loaded and decided, {refused} refused ({by_checksum} by checksum)");
+    // Each kind of outcome happened often enough to have been tested.
+    assert!(by_checksum >= 100, "{by_checksum} unsigned changes");
+    assert!(refused - by_checksum >= 100, "{refused} refused in all");
+    assert!(decided >= 10, "{decided} loaded");
 }

@@ -81,9 +81,10 @@ fn every_backend_pair_on_a_fresh_bundle() {
 #[test]
 fn every_backend_pair_on_the_committed_quickstart_bundle() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium");
-    // Issue 3 asks 95%; the quickstart bundle gets 58.4% here (its critic's best
-    // candidates differ by less than the int8 error; `dpx parity` shows the
-    // int8 critic alone costs that much): this pins the measured state.
+    // The quickstart bundle's int8 picks agree with f32 on 58.4% of these
+    // contexts, short of the 95% wanted (its critic's best candidates differ
+    // by less than the int8 error; `dpx parity` shows the int8 critic alone
+    // costs that much): this pins the measured state.
     all_backends(&Bundle::load(&dir).unwrap(), 0.55);
 }
 
