@@ -99,6 +99,7 @@ pub fn command(a: &Args) -> Result<()> {
     }
     if a.json {
         let out = serde_json::json!({
+            "command": dpx_host::machine::command(),
             "bundle": a.bundle.display().to_string(),
             "cpu": dpx_host::machine::cpu(),
             "native_int8_path": isa.kind().name(),

@@ -197,6 +197,8 @@ impl Percentiles {
 /// What `bench-ipc --json` prints.
 #[derive(Debug, Clone, Serialize)]
 struct IpcBenchReport {
+    /// The command that ran.
+    pub command: String,
     /// The CPU the loop and the server ran on ([`dpx_host::machine::cpu`]).
     pub cpu: String,
     /// Loop rate.
@@ -352,6 +354,7 @@ fn run(
         }
     }
     Ok(IpcBenchReport {
+        command: dpx_host::machine::command(),
         cpu: dpx_host::machine::cpu(),
         rate_hz,
         sent,

@@ -1,7 +1,7 @@
-//! The CPU a measurement ran on, as results files record it: the model
-//! name Linux reports, the AMD core generation where family and model tell
-//! it (virtual machines often report only "AMD EPYC"), and the vector
-//! extensions dpx's kernels use.
+//! Where a measurement came from, as results files record it: the CPU (the
+//! model name Linux reports, the AMD core generation where family and model
+//! tell it, as virtual machines often report only "AMD EPYC", and the
+//! vector extensions dpx's kernels use) and the command that ran.
 
 use dpx_cpu::Features;
 
@@ -10,6 +10,20 @@ use dpx_cpu::Features;
 pub fn cpu() -> String {
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     describe(&info, Features::detect())
+}
+
+/// This process's command line, the program by its file name: what a
+/// results file records as the command that made it.
+pub fn command() -> String {
+    let mut args = std::env::args();
+    let program = args.next().unwrap_or_default();
+    let program = std::path::Path::new(&program)
+        .file_name()
+        .map_or(program.clone(), |f| f.to_string_lossy().into_owned());
+    std::iter::once(program)
+        .chain(args)
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// [`cpu`] from the text of `/proc/cpuinfo` and the detected features.

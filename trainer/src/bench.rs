@@ -136,6 +136,8 @@ pub struct Report {
     pub results: Vec<Row>,
     /// dpx's backend and kernels.
     pub engine: String,
+    /// The command that ran.
+    pub command: String,
     /// The CPU it ran on.
     pub cpu: String,
     /// PyTorch's version, when it ran.
@@ -152,6 +154,7 @@ pub fn run(cfg: &BenchConfig, mut on_row: impl FnMut(&Row)) -> Result<Report> {
     let mut report = Report {
         results: Vec::new(),
         engine: cfg.engine.describe(),
+        command: dpx_host::machine::command(),
         cpu: dpx_host::machine::cpu(),
         torch: None,
     };

@@ -101,6 +101,8 @@ pub struct LearnBudget {
     pub transitive_loss: Option<TransitiveLoss>,
     /// The training engine.
     pub engine: String,
+    /// The command of this invocation.
+    pub command: String,
     /// The CPU of this invocation (a resumed sweep's earlier trainings may
     /// have run on another: see `steps_per_s`).
     pub cpu: String,
@@ -391,6 +393,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
                 .find(|c| c.config.kind == CriticKind::Transitive)
                 .map(|c| c.config.transitive_loss),
             engine: first.run.engine.describe(),
+            command: dpx_host::machine::command(),
             cpu: dpx_host::machine::cpu(),
             steps_per_s,
             train_seconds,

@@ -309,6 +309,10 @@ pub fn success(
 /// What `dpx parity --json` prints.
 #[derive(Debug, Clone, Serialize)]
 pub struct ParityReport {
+    /// The command that ran.
+    pub command: String,
+    /// The CPU it ran on.
+    pub cpu: String,
     /// Bundle folder.
     pub bundle: String,
     /// Contexts compared.
@@ -336,6 +340,8 @@ impl ParityReport {
     ) -> Self {
         let host = &recorded.backends[0];
         Self {
+            command: dpx_host::machine::command(),
+            cpu: dpx_host::machine::cpu(),
             bundle: bundle.dir.display().to_string(),
             contexts: host.choices.len(),
             n,

@@ -52,6 +52,8 @@ pub struct QuickstartConfig {
 pub struct QuickstartSummary {
     /// Environment.
     pub env: String,
+    /// The command that ran.
+    pub command: String,
     /// The CPU it ran on.
     pub cpu: String,
     /// Seed of data, training and evaluation.
@@ -276,6 +278,7 @@ pub fn run(cfg: &QuickstartConfig) -> Result<QuickstartSummary> {
 
     let summary = QuickstartSummary {
         env: cfg.env.clone(),
+        command: dpx_host::machine::command(),
         cpu: dpx_host::machine::cpu(),
         seed: cfg.seed,
         dataset: match &cfg.data {
