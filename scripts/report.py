@@ -110,6 +110,22 @@ def quickstart_rows(paths):
     return runs, rows
 
 
+LOSS = {"bce": "cross-entropy", "log-distance": "log-distance"}
+
+
+def recipe(b):
+    """The budget of a quickstart summary, in a sentence."""
+    width = lambda h: " x ".join(map(str, h))
+    goals = ", ".join(f"{g:g}" for g in b["critic_goals"])
+    near = b["critic_random_goal_candidates"]
+    random_goals = f", each random goal the nearest of {near} random rows to the start" if near > 1 else ""
+    lr = f"{b['critic_lr']:.0e}".replace("e-0", "e-")
+    return (f"Proposer {width(b['proposer_hidden'])}, {b['proposer_steps']:,} steps; {b['critic'].lower()} critic "
+            f"{width(b['critic_hidden'])}, {b['critic_steps']:,} steps, {LOSS[b['critic_transitive_loss']]} loss, "
+            f"Adam {lr}, goals {goals} (current, geometric, trajectory, random){random_goals}; "
+            f"{b['dataset_rows']:,} dataset rows.")
+
+
 QS_HEADER = ["seed", "BC (N = 1)", "random among 16", "rerank among 16", "rerank per task",
              "same pick, host vs served edge", "train s"]
 
@@ -126,13 +142,7 @@ def quickstart_page():
                            ("The bf16 budget (`--precision auto` on a CPU with AMX or AVX-512 BF16)", QUICKSTART_BF16)]:
         paths = files(pattern)
         runs, rows = quickstart_rows(paths)
-        b = runs[0]["budget"]
-        out += [f"## {title}", "",
-                f"Proposer {' x '.join(map(str, b['proposer_hidden']))}, {b['proposer_steps']:,} steps; "
-                f"{b['critic']} critic {' x '.join(map(str, b['critic_hidden']))}, {b['critic_steps']:,} steps, "
-                f"{b['critic_transitive_loss']} loss, Adam {b['critic_lr']:g}, goals "
-                f"{', '.join(f'{g:g}' for g in b['critic_goals'])}, random goals the nearest of "
-                f"{b['critic_random_goal_candidates']}; {b['dataset_rows']:,} rows.", "",
+        out += [f"## {title}", "", recipe(runs[0]["budget"]), "",
                 table(QS_HEADER, rows), "",
                 source([r["command"] for r in runs], [r["cpu"] for r in runs], paths), ""]
     s = load(QUICKSTART_OGBENCH)
@@ -190,7 +200,8 @@ def ogbench_label(r, path):
     loss = b.get("transitive_loss")
     steps = b["critic_steps"]
     if loss and loss != "bce":
-        extra.append(f"transitive: {loss}, {steps['transitive']:,} steps")
+        steps = steps["transitive"] if isinstance(steps, dict) else steps
+        extra.append(f"transitive: {loss}, {steps:,} steps")
     if "screening" in path:
         extra.append(os.path.basename(os.path.dirname(path)))
     return env + (f" ({'; '.join(extra)})" if extra else "")
@@ -236,7 +247,9 @@ def ogbench_page():
         b = r["budget"]
         for name, sps in b["steps_per_s"].items():
             proposer = name == "proposer"
-            steps = b["proposer_steps"] if proposer else b["critic_steps"][name]
+            steps = b["proposer_steps"] if proposer else b["critic_steps"]
+            if isinstance(steps, dict):
+                steps = steps[name]
             width = " x ".join(map(str, b["proposer_hidden"] if proposer else b["critic_hidden"]))
             label = name
             if name == "q-learning" and b.get("backup_candidates"):
@@ -291,8 +304,12 @@ EDGE_PAPER = "results/bench/edge-paper-*.json"
 EDGE_QUICKSTART = "results/bench/edge-quickstart-*.json"
 
 
+# onnxruntime's rows, as scripts/ort_bench.py names them.
+ONNXRUNTIME = {"onnxruntime": "onnxruntime (int8 graphs)", "onnxruntime-f32": "onnxruntime (f32 graphs)"}
+
+
 def bench_label(r):
-    name = r["backend"]
+    name = ONNXRUNTIME.get(r["backend"], r["backend"])
     if r.get("kernel"):
         name += f", {r['kernel']} path"
     return name
@@ -306,7 +323,7 @@ def edge_rows(d, ns):
         last = by_n[max(ns)]
         allocs = last["allocs_per_decision"]
         rows.append([name] + [us(by_n[n]["p50_us"]) if n in by_n else "-" for n in ns]
-                    + [us(last["p99_us"]), "not counted" if allocs is None else f"{allocs:g}"])
+                    + [us(last["p99_us"]), "not counted" if allocs is None else f"{allocs:,.0f}"])
     rows.sort(key=lambda row: float(row[len(ns)].replace(",", "").split()[0]) if row[len(ns)] != "-" else 1e18)
     return rows
 
@@ -366,8 +383,8 @@ def ipc_rows(paths):
         runs.append(r)
         o, u, c = r["overhead_us"], r["uds_us"], r["compute_us"]
         backend = re.search(r"--backend (\S+)", r["command"])
-        rows.append([r["wait"], f"{backend.group(1) if backend else 'native-int8'}, {r['n']}", f"{r['sent']:,}", r["lost"],
-                     r["late"], f"{r['refused']:,}", f"{o['p50']:.1f} / {o['p99']:.1f} / {o['max']:,.0f} us",
+        rows.append([r["wait"], f"{backend.group(1) if backend else 'native-int8'}, {r['n']}", f"{r['sent']:,}",
+                     f"{r['lost']:,}", f"{r['late']:,}", f"{r['refused']:,}", f"{o['p50']:.1f} / {o['p99']:.1f} / {o['max']:,.0f} us",
                      f"{u['p50']:.1f} / {u['p99']:.1f} us", f"{c['p50']:,.0f} us"])
     return runs, rows
 
@@ -406,7 +423,8 @@ def parity_rows(d):
         same = f"{100 * p['same_pick']:.2f}%"
         if p["a"] == "native-int8" and p["b"] == "tract-int8":
             same = f"**{same}**"
-        rows.append([p["a"], p["b"], same, f"{p['max_action_diff']:.1e}", f"{p['max_q_diff']:.1e}", f"{p['regret_mean']:.1e}"])
+        sci = lambda v: "" if v is None else f"{v:.1e}"
+        rows.append([p["a"], p["b"], same, sci(p["max_action_diff"]), sci(p["max_q_diff"]), sci(p["regret_mean"])])
     return rows
 
 

@@ -153,8 +153,7 @@ pub fn glorot(spec: &NetSpec, rng: &mut impl rand::Rng) -> Vec<f32> {
 /// bends all over the input range, like random Fourier features; the
 /// network's shape, and so the bundle, stays the same. `scale = 1` is
 /// [`glorot`] exactly, and the default: at the quickstart's budget a scale
-/// of 8 won on one seed and lost badly on two (README: "Critic settings at
-/// the f32 budget").
+/// of 8 won on one seed's quickstart and lost badly on the two others.
 pub fn spread_first_layer(spec: &NetSpec, scale: f32, rng: &mut impl rand::Rng) -> Vec<f32> {
     let mut flat = glorot(spec, rng);
     if scale == 1.0 {

@@ -22,7 +22,7 @@ use dpx_shared::Selection;
 use serde::Serialize;
 use std::path::PathBuf;
 
-/// Settings of a quickstart run; the defaults are the budget the README reports.
+/// Settings of a quickstart run (its recipe: [`Recipe::quickstart`]).
 #[derive(Debug, Clone)]
 pub struct QuickstartConfig {
     /// Output folder.

@@ -39,7 +39,7 @@ fn all_backends(bundle: &Bundle, min_int8_pick: f64) {
         }
     }
     // GELU and LayerNorm are the same IEEE operations on both sides, so the
-    // int8 backends agree to the bit, as the README says.
+    // int8 backends agree to the bit, as docs/int8.md says.
     let int8 = find("native-int8", "tract-int8");
     assert_eq!(int8.same_pick, 1.0, "{int8:?}");
     assert_eq!(int8.max_action_diff, 0.0, "{int8:?}");

@@ -54,7 +54,7 @@ impl Engine {
     /// The default: the fused backend in f32. bf16 matmuls are faster where
     /// the CPU multiplies bf16 natively, but they become the default only
     /// once a side-by-side run shows they learn as well as f32, which none
-    /// has yet (README: "Quickstart").
+    /// has yet (docs/method.md, "Recipes").
     pub const DEFAULT: Self = Self {
         backend: Backend::Fused,
         precision: Precision::F32,

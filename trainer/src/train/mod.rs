@@ -52,8 +52,8 @@ pub enum LrSchedule {
     Constant,
     /// From the rate down to zero along half a cosine: the last steps move
     /// the weights least, so the run ends on a settled network rather than
-    /// wherever the last minibatches left it. (The transitive critic
-    /// decides much worse so settled: README, "Critic settings".)
+    /// wherever the last minibatches left it. (The quickstart's transitive
+    /// critic decided much worse so settled, over three seeds.)
     Cosine,
 }
 
