@@ -3,7 +3,7 @@
 //! paths the CPU lacks; with `DPX_PATHS_LOG=FILE` each call appends a line
 //! `kernel<TAB>path<TAB>ran|skipped` to FILE, which `scripts/check_paths.py`
 //! turns into the table CI prints, failing where a kernel ran no SIMD path.
-//! The lines also go to stderr (shown with `--nocapture`).
+//! A skip is also said on stderr (shown with `--nocapture`).
 
 use std::io::Write;
 
