@@ -5,9 +5,11 @@ with DPX_PATHS_LOG=FILE (see host/src/paths.rs).
 Prints one row per kernel: the paths that ran and those skipped on this CPU.
 With --require-simd it fails unless every kernel with a path for any x86-64
 CPU with AVX2 ran its portable path and at least one SIMD path: on such a
-CPU a kernel test that runs no SIMD path tests nothing the CPU runs.
+CPU a kernel test that runs no SIMD path tests nothing the CPU runs. With
+--require 'KERNEL=PATH,PATH' it fails unless KERNEL ran those paths.
 
     python3 scripts/check_paths.py target/paths.log --require-simd
+    python3 scripts/check_paths.py LOG --require 'edge int8 matmul=dotprod,i8mm'
 """
 import argparse
 import sys
@@ -27,6 +29,8 @@ def main():
     ap.add_argument("log", help="the file DPX_PATHS_LOG named")
     ap.add_argument("--require-simd", action="store_true",
                     help="fail unless each kernel with an AVX2 path ran portable and a SIMD path")
+    ap.add_argument("--require", action="append", default=[], metavar="KERNEL=PATH,PATH",
+                    help="fail unless KERNEL ran each of these paths")
     a = ap.parse_args()
     ran, skipped = {}, {}
     with open(a.log) as f:
@@ -37,16 +41,22 @@ def main():
     width = max(len(k) for k in kernels) if kernels else 10
     print(f"{'kernel':<{width}}  ran | skipped on this CPU")
     for k in kernels:
-        r, s = sorted(ran.get(k, ())), sorted(skipped.get(k, ()) - ran.get(k, set()))
+        r, s = sorted(ran.get(k, set())), sorted(skipped.get(k, set()) - ran.get(k, set()))
         print(f"{k:<{width}}  {', '.join(r) or '-'} | {', '.join(s) or '-'}")
-    if not a.require_simd:
-        return 0
-    missing = [k for k in WITH_AVX2_PATH
-               if "portable" not in ran.get(k, ()) or not (ran.get(k, set()) - {"portable"})]
-    if missing:
-        print(f"no portable or no SIMD path ran for: {', '.join(missing)}", file=sys.stderr)
-        return 1
-    return 0
+    failed = False
+    if a.require_simd:
+        missing = [k for k in WITH_AVX2_PATH
+                   if "portable" not in ran.get(k, ()) or not (ran.get(k, set()) - {"portable"})]
+        if missing:
+            print(f"no portable or no SIMD path ran for: {', '.join(missing)}", file=sys.stderr)
+            failed = True
+    for spec in a.require:
+        kernel, _, paths = spec.partition("=")
+        absent = [p for p in paths.split(",") if p and p not in ran.get(kernel, set())]
+        if absent:
+            print(f"{kernel} did not run {', '.join(absent)}", file=sys.stderr)
+            failed = True
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

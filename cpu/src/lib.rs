@@ -28,6 +28,12 @@ pub struct Features {
     pub amx_int8: bool,
     /// AMX-TILE with AMX-BF16 (x86_64); likewise.
     pub amx_bf16: bool,
+    /// Advanced SIMD with FMA (aarch64; every aarch64 Linux CPU has it).
+    pub neon: bool,
+    /// SDOT, the int8 dot product of ARMv8.2 (aarch64, `dotprod`).
+    pub dotprod: bool,
+    /// SMMLA, the int8 matrix multiply-accumulate of ARMv8.6 (aarch64, `i8mm`).
+    pub i8mm: bool,
 }
 
 impl Features {
@@ -39,6 +45,9 @@ impl Features {
         avx512_bf16: false,
         amx_int8: false,
         amx_bf16: false,
+        neon: false,
+        dotprod: false,
+        i8mm: false,
     };
 
     /// What this CPU has, detected on the first call and remembered.
@@ -64,10 +73,26 @@ fn detect_now() -> Features {
         avx512_bf16: avx512 && has!("avx512bf16"),
         amx_int8: bit(24) && bit(25),
         amx_bf16: bit(24) && bit(22),
+        ..Features::NONE
     }
 }
 
-#[cfg(all(feature = "std", not(target_arch = "x86_64")))]
+#[cfg(all(feature = "std", target_arch = "aarch64"))]
+fn detect_now() -> Features {
+    use std::arch::is_aarch64_feature_detected as has;
+    let neon = has!("neon");
+    Features {
+        neon,
+        dotprod: neon && has!("dotprod"),
+        i8mm: neon && has!("i8mm"),
+        ..Features::NONE
+    }
+}
+
+#[cfg(all(
+    feature = "std",
+    not(any(target_arch = "x86_64", target_arch = "aarch64"))
+))]
 fn detect_now() -> Features {
     Features::NONE
 }
@@ -116,6 +141,12 @@ mod tests {
         // Every AVX-512 CPU has AVX2 and FMA; VNNI and BF16 are AVX-512 here.
         assert!(!f.avx512 || f.avx2_fma, "{f:?}");
         assert!(!(f.avx512_vnni || f.avx512_bf16) || f.avx512, "{f:?}");
+        assert!(!(f.dotprod || f.i8mm) || f.neon, "{f:?}");
+        // Each architecture detects only its own extensions.
+        let x86 = f.avx2_fma || f.avx512 || f.amx_int8 || f.amx_bf16;
+        assert!(!(x86 && f.neon), "{f:?}");
+        #[cfg(target_arch = "aarch64")]
+        assert!(f.neon, "every aarch64 Linux CPU has Advanced SIMD");
         assert_eq!(Features::detect(), f, "detection is remembered");
         if !(f.amx_int8 || f.amx_bf16) {
             assert!(!request_amx_tile_state());

@@ -54,6 +54,9 @@ impl ValueEnum for IsaKind {
             Self::Avx2 => v.help("AVX2 and FMA (x86_64)"),
             Self::Avx512Vnni => v.help("AVX-512 with VNNI (x86_64)"),
             Self::Amx => v.help("AMX tiles for int8 matmuls (x86_64, Linux)"),
+            Self::Neon => v.help("NEON FMA for f32 matmuls (aarch64)"),
+            Self::Dotprod => v.help("SDOT for int8 matmuls, NEON for f32 (aarch64)"),
+            Self::I8mm => v.help("SMMLA for int8 matmuls, NEON for f32 (aarch64)"),
         })
     }
 }

@@ -67,6 +67,7 @@ fn native_decisions_allocate_nothing() {
     }
 }
 
+#[cfg(feature = "ipc")]
 #[test]
 fn a_connected_control_client_call_allocates_nothing() {
     use dpx_edge::ipc::control::{ControlClient, Source};
@@ -121,6 +122,7 @@ fn a_connected_control_client_call_allocates_nothing() {
     server.join().unwrap();
 }
 
+#[cfg(feature = "ipc")]
 #[test]
 fn a_warm_server_allocates_only_iceoryx2s_loan_counter_per_request() {
     use dpx_edge::ipc::{Client, Server, Wait};

@@ -71,6 +71,15 @@ fn describe(cpuinfo: &str, f: Features) -> String {
     if f.amx_int8 || f.amx_bf16 {
         isa.push("AMX");
     }
+    if f.neon {
+        isa.push("NEON");
+    }
+    if f.dotprod {
+        isa.push("dotprod");
+    }
+    if f.i8mm {
+        isa.push("i8mm");
+    }
     let isa = if isa.is_empty() {
         "portable paths only".to_string()
     } else {
@@ -115,6 +124,7 @@ mod tests {
             avx512_bf16: true,
             amx_int8: true,
             amx_bf16: true,
+            ..Features::NONE
         };
         assert_eq!(
             describe(info, f),

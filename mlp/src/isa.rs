@@ -206,6 +206,7 @@ mod tests {
         avx512_bf16: true,
         amx_int8: true,
         amx_bf16: true,
+        ..Features::NONE
     };
 
     fn choose(cap: &str, cpu: Features, tiles: bool) -> Kernels {

@@ -1,13 +1,13 @@
 //! The native f32 MLP: Linear -> exact GELU -> LayerNorm per hidden layer,
 //! plain Linear last, in the flat parameter layout that
 //! [`dpx_shared::NetSpec`] documents (weights `[in][out]`). [`linear`] is
-//! portable Rust that the compiler vectorizes, [`super::x86_f32`] overrides
-//! it with AVX2 or AVX-512 FMA, and [`linear_reference`] is the plain
-//! definition all are tested against.
+//! portable Rust that the compiler vectorizes, `x86_f32` overrides it with
+//! AVX2 or AVX-512 FMA and `aarch64` with NEON FMA, and [`linear_reference`]
+//! is the plain definition all are tested against.
 
 use super::act::gelu_layer_norm;
 use super::Isa;
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 use super::IsaKind;
 use dpx_shared::manifest::{LayerShape, NetSpec};
 
@@ -139,6 +139,10 @@ pub fn mlp_forward(
         IsaKind::Avx512Vnni | IsaKind::Amx => unsafe {
             super::x86_f32::forward_avx512(spec, params, input, n, out, a, b)
         },
+        #[cfg(target_arch = "aarch64")]
+        IsaKind::Neon | IsaKind::Dotprod | IsaKind::I8mm => {
+            super::aarch64::forward_neon(spec, params, input, n, out, a, b)
+        }
         _ => forward_with(linear, spec, params, input, n, out, a, b),
     }
 }
@@ -222,6 +226,14 @@ mod tests {
                 }));
             } else {
                 dpx_host::paths::skipped(KERNEL, "avx512");
+            }
+        }
+        #[cfg(target_arch = "aarch64")]
+        {
+            if Isa::if_supported(IsaKind::Neon).is_some() {
+                paths.push(("neon", super::super::aarch64::linear_neon));
+            } else {
+                dpx_host::paths::skipped(KERNEL, "neon");
             }
         }
         for (name, _) in &paths {

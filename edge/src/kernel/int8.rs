@@ -11,7 +11,7 @@
 
 use super::act::{gelu_stats, normalize};
 use super::Isa;
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 use super::IsaKind;
 use super::KernelError;
 use crate::kernel::quant::{packed_len, padded_input, padded_output, quantize_act, quantize_unit};
@@ -164,6 +164,10 @@ pub fn forward(
         },
         #[cfg(target_arch = "x86_64")]
         IsaKind::Avx2 => unsafe { super::x86::forward_avx2(net, input, n, out, act, y) },
+        #[cfg(target_arch = "aarch64")]
+        IsaKind::Dotprod => unsafe { super::aarch64::forward_dotprod(net, input, n, out, act, y) },
+        #[cfg(target_arch = "aarch64")]
+        IsaKind::I8mm => unsafe { super::aarch64::forward_i8mm(net, input, n, out, act, y) },
         _ => forward_with(matmul_portable, net, input, n, out, act, y),
     }
     Ok(())
@@ -464,14 +468,20 @@ mod tests {
             .collect()
     }
 
-    /// The x86 int8 matmul paths this CPU has; records which ran (the
-    /// portable one always does) and which it has not ([`dpx_host::paths`]).
+    /// The SIMD int8 matmul paths of this architecture the CPU has;
+    /// records which ran (the portable one always does) and which it has
+    /// not ([`dpx_host::paths`]).
     fn int8_paths() -> Vec<IsaKind> {
         const KERNEL: &str = "edge int8 matmul";
         dpx_host::paths::ran(KERNEL, IsaKind::Portable.name());
         let mut kinds = Vec::new();
         #[cfg(target_arch = "x86_64")]
-        for kind in [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx] {
+        let simd = [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx];
+        #[cfg(target_arch = "aarch64")]
+        let simd = [IsaKind::Dotprod, IsaKind::I8mm];
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+        let simd: [IsaKind; 0] = [];
+        for kind in simd {
             if Isa::if_supported(kind).is_some() {
                 dpx_host::paths::ran(KERNEL, kind.name());
                 kinds.push(kind);
@@ -522,15 +532,19 @@ mod tests {
                 );
             }
         }
-        #[cfg(target_arch = "x86_64")]
         for &kind in kinds {
             let mut v = std::vec![0f32; n * op];
             // SAFETY: the CPU has the features (int8_paths checked them).
-            unsafe { super::super::x86::matmul_for_tests(kind, &layer, &padded, n, &mut v) };
+            #[cfg(target_arch = "x86_64")]
+            unsafe {
+                super::super::x86::matmul_for_tests(kind, &layer, &padded, n, &mut v)
+            };
+            #[cfg(target_arch = "aarch64")]
+            unsafe {
+                super::super::aarch64::matmul_for_tests(kind, &layer, &padded, n, &mut v)
+            };
             assert_eq!(v, y, "{kind:?} {i}x{o} n={n}");
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = kinds;
     }
 
     #[test]

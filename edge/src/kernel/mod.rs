@@ -5,13 +5,17 @@
 //! well-kept no_std crate runs an MLP on borrowed weights, let alone an int8
 //! matmul: tract and onnxruntime need std and allocate on every run.
 //!
-//! The portable paths are the baseline and build for any target; [`x86`]
-//! overrides the int8 matmul with AVX-512 VNNI or with AVX2 (and compiles
-//! the rest for those features), [`amx`] with AMX tiles, and [`x86_f32`] the
-//! f32 matmul with AVX2 or AVX-512 FMA. The [`Isa`] chosen once at start says which path runs,
-//! and `DPX_KERNEL` forces one (`portable`, `avx2`, `avx512vnni`, `amx`) so
-//! that paths can be compared on one machine.
+//! The portable paths are the baseline and build for any target. On x86_64
+//! [`x86`] overrides the int8 matmul with AVX-512 VNNI or with AVX2 (and
+//! compiles the rest for those features), [`amx`] with AMX tiles, and
+//! [`x86_f32`] the f32 matmul with AVX2 or AVX-512 FMA; on aarch64
+//! [`aarch64`] overrides the f32 matmul with NEON FMA and the int8 one with
+//! SDOT or SMMLA. The [`Isa`] chosen once at start says which path runs,
+//! and `DPX_KERNEL` forces one (`portable`, `avx2`, `avx512vnni`, `amx`,
+//! `neon`, `dotprod`, `i8mm`) so that paths can be compared on one machine.
 
+#[cfg(target_arch = "aarch64")]
+pub mod aarch64;
 pub mod act;
 #[cfg(target_arch = "x86_64")]
 pub mod amx;
@@ -52,15 +56,26 @@ pub enum IsaKind {
     /// AMX tile int8 matmul, otherwise as [`Self::Avx512Vnni`] (x86_64;
     /// Linux grants the tile state on detection).
     Amx,
+    /// NEON FMA f32 matmul, the portable int8 matmul (aarch64).
+    Neon,
+    /// SDOT int8 matmul, otherwise as [`Self::Neon`] (aarch64 with
+    /// `dotprod`: Cortex-A75 and later, Neoverse N1 and later).
+    Dotprod,
+    /// SMMLA int8 matmul, otherwise as [`Self::Neon`] (aarch64 with `i8mm`:
+    /// Cortex-A710 and later, Neoverse V1 and later).
+    I8mm,
 }
 
 impl IsaKind {
-    /// Every path, slowest first.
-    pub const ALL: [IsaKind; 4] = [
+    /// Every path, slowest first within each architecture.
+    pub const ALL: [IsaKind; 7] = [
         IsaKind::Portable,
         IsaKind::Avx2,
         IsaKind::Avx512Vnni,
         IsaKind::Amx,
+        IsaKind::Neon,
+        IsaKind::Dotprod,
+        IsaKind::I8mm,
     ];
 
     /// Short name, as `DPX_KERNEL` takes it.
@@ -70,6 +85,9 @@ impl IsaKind {
             Self::Avx2 => "avx2",
             Self::Avx512Vnni => "avx512vnni",
             Self::Amx => "amx",
+            Self::Neon => "neon",
+            Self::Dotprod => "dotprod",
+            Self::I8mm => "i8mm",
         }
     }
 }
@@ -115,7 +133,12 @@ impl Isa {
             IsaKind::Amx => {
                 cpu.avx2_fma && cpu.avx512_vnni && cpu.amx_int8 && dpx_cpu::request_amx_tile_state()
             }
-            #[cfg(not(target_arch = "x86_64"))]
+            #[cfg(target_arch = "aarch64")]
+            IsaKind::Neon => cpu.neon,
+            #[cfg(target_arch = "aarch64")]
+            IsaKind::Dotprod => cpu.neon && cpu.dotprod,
+            #[cfg(target_arch = "aarch64")]
+            IsaKind::I8mm => cpu.neon && cpu.i8mm,
             _ => false,
         };
         ok.then_some(Self(kind))
