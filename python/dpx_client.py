@@ -18,6 +18,8 @@ import iceoryx2 as iox2
 WIRE_VERSION = 2
 MAX_DIM = 64
 MAX_ACTION = 16
+# DecisionRequest.flags: the most candidates, up to n, that fit the deadline.
+FIT_DEADLINE = 1
 
 
 class Status(enum.IntEnum):
@@ -44,7 +46,7 @@ class DecisionRequest(ctypes.Structure):
         ("goal_len", ctypes.c_uint32),
         ("n", ctypes.c_uint32),
         ("select", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("flags", ctypes.c_uint32),
         ("seq", ctypes.c_uint64),
         ("noise_key", ctypes.c_uint64),
         ("deadline_ns", ctypes.c_uint64),
@@ -143,10 +145,11 @@ class DpxClient:
         # with its own settings (docs/wire.md, "Connecting").
         return self._node.service_builder(iox2.ServiceName.new(name)).event().open()
 
-    def decide(self, obs, goal, n=0, select=0, noise_key=0, deadline_s=None, timeout_s=1.0):
+    def decide(self, obs, goal, n=0, select=0, noise_key=0, deadline_s=None, timeout_s=1.0, fit=False):
         """One decision; returns the `DecisionResponse` (check `.status`), or
         raises `NoAnswer` when none came within `deadline_s` (or `timeout_s`
-        without a deadline)."""
+        without a deadline). With `fit` and a deadline the server uses the
+        most candidates, up to `n`, that fit it (the response's `n`)."""
         self._seq += 1
         req = DecisionRequest(
             version=WIRE_VERSION,
@@ -154,6 +157,7 @@ class DpxClient:
             goal_len=len(goal),
             n=n,
             select=select,
+            flags=FIT_DEADLINE if fit else 0,
             seq=self._seq,
             noise_key=noise_key,
         )

@@ -372,8 +372,19 @@ def latency_readme():
 # -------------------------------------------------------------------- IPC
 
 IPC = "results/ipc/*.json"
-IPC_HEADER = ["wait", "backend, N", "sent", "lost", "late", "refused", "iceoryx2 overhead p50 / p99 / max",
-              "Unix socket p50 / p99", "server compute p50"]
+IPC_HEADER = ["bundle", "wait", "backend, N", "N used", "sent", "lost", "late", "refused",
+              "iceoryx2 overhead p50 / p99 / max", "Unix socket p50 / p99", "server compute p50"]
+
+
+def n_used(r):
+    """The Ns the answers used, by share, as `16: 57%, 15: 16%, ...` (the
+    largest shares, at most four)."""
+    used = {int(k): v for k, v in r.get("n_used", {}).items()}
+    total = sum(used.values())
+    if len(used) <= 1:
+        return "all " + str(next(iter(used), r["n"])) if used else "-"
+    top = sorted(used.items(), key=lambda kv: -kv[1])[:4]
+    return ", ".join(f"{n}: {100 * k / total:.0f}%" for n, k in top)
 
 
 def ipc_rows(paths):
@@ -383,8 +394,10 @@ def ipc_rows(paths):
         runs.append(r)
         o, u, c = r["overhead_us"], r["uds_us"], r["compute_us"]
         backend = re.search(r"--backend (\S+)", r["command"])
-        rows.append([r["wait"], f"{backend.group(1) if backend else 'native-int8'}, {r['n']}", f"{r['sent']:,}",
-                     f"{r['lost']:,}", f"{r['late']:,}", f"{r['refused']:,}", f"{o['p50']:.1f} / {o['p99']:.1f} / {o['max']:,.0f} us",
+        bundle = re.search(r"--bundle (\S+)", r["command"]).group(1)
+        n = f"up to {r['n']}" if r.get("fit") else str(r["n"])
+        rows.append([f"`{bundle}`", r["wait"], f"{backend.group(1) if backend else 'native-int8'}, {n}", n_used(r),
+                     f"{r['sent']:,}", f"{r['lost']:,}", f"{r['late']:,}", f"{r['refused']:,}", f"{o['p50']:.1f} / {o['p99']:.1f} / {o['max']:,.0f} us",
                      f"{u['p50']:.1f} / {u['p99']:.1f} us", f"{c['p50']:,.0f} us"])
     return runs, rows
 
@@ -394,20 +407,27 @@ def ipc_page():
     runs, rows = ipc_rows(paths)
     return "\n".join([
         GENERATED, "", "# The service under a control loop (`dpx-edge bench-ipc`)", "",
-        "A loop at 1 kHz against `dpx-edge serve` on the committed quickstart bundle for 60 s: each",
-        "period one decision over iceoryx2 with the period as its deadline, and one Unix-socket round",
-        "trip of the same sizes to another process as the baseline. The overhead is the round trip",
-        "minus the server's compute time. Lost: no answer within 1 s; late: answered after the",
-        "period; refused: answered `WouldMiss` (the decision at this N does not fit the period) or",
-        "another status without an action, which the loop holds its last action for.", "",
+        "A loop at 1 kHz against `dpx-edge serve` for 60 s, on the committed bundle",
+        "(`models/pointmaze-medium`: critic 3 x 128) or on today's quickstart bundle (`runs/quickstart/bundle`,",
+        "proposer and critic 3 x 256, from the seed-0 run of [the quickstart](quickstart.md)): each",
+        "period one decision over iceoryx2 with the period as its deadline,",
+        "and one Unix-socket round trip of the same sizes to another process as the baseline. The",
+        "overhead is the round trip minus the server's compute time. Lost: no answer within 1 s;",
+        "late: answered after the period; refused: answered `WouldMiss` (the decision at this N does",
+        "not fit the period), `DeadlinePassed` or another status without an action, which the loop",
+        "holds its last action for. \"Up to N\" asks for the most candidates that fit the period",
+        "(`--fit`); \"N used\" gives the largest shares of the Ns the answers used. These 2-core",
+        "virtual machines stall their CPUs for milliseconds at a time, so every run has late",
+        "answers the loop's own wake-ups explain (its `wake_late_us` and `stalls` in the files).", "",
         table(IPC_HEADER, rows), "", source([r["command"] for r in runs], [r["cpu"] for r in runs], paths), ""])
 
 
 def ipc_readme():
     paths = files(IPC)
     _, rows = ipc_rows(paths)
-    short = [[r[0], r[1], r[3], r[5], r[6]] for r in rows]
-    return "\n".join([table(["wait", "backend, N", "lost", "refused", "overhead p50 / p99 / max"], short), "",
+    short = [[r[0], r[1], r[2], r[5], r[6], r[7], r[8]] for r in rows]
+    return "\n".join([table(["bundle", "wait", "backend, N", "lost", "late", "refused", "overhead p50 / p99 / max"],
+                             short), "",
                       source_readme(paths, "docs/results/ipc.md")])
 
 

@@ -30,9 +30,14 @@ pub struct Args {
     /// How long the loop runs, in seconds (above 0).
     #[arg(long, default_value_t = 60.0, value_parser = dpx_host::numbers::positive)]
     seconds: f64,
-    /// Candidates per decision (0: the bundle's default).
+    /// Candidates per decision (0: the bundle's default); with --fit, the
+    /// most.
     #[arg(long, default_value_t = 0)]
     n: u32,
+    /// Ask for the most candidates, up to --n, whose decision fits the
+    /// period, instead of --n exactly (the report counts the N used).
+    #[arg(long)]
+    fit: bool,
     /// Backend of the served bundle.
     #[arg(long, value_enum, default_value_t = EdgeBackend::NativeInt8)]
     backend: EdgeBackend,
@@ -98,6 +103,7 @@ pub fn command(a: &Args) -> Result<()> {
         rate_hz: a.rate,
         seconds: a.seconds,
         n: a.n,
+        fit: a.fit,
         wait: a.wait,
     };
     let report = run(
@@ -120,9 +126,19 @@ pub fn command(a: &Args) -> Result<()> {
         )
     };
     let mut t = format!(
-        "{} Hz, {} requests ({backend}, N {}, {}): {} lost, {} late ({} very late), {} refused\n",
-        r.rate_hz, r.sent, r.n, r.wait, r.lost, r.late, r.very_late, r.refused
+        "{} Hz, {} requests ({backend}, N {}{}, {}): {} lost, {} late ({} very late), {} refused\n",
+        r.rate_hz,
+        r.sent,
+        r.n,
+        if r.fit { " at most" } else { "" },
+        r.wait,
+        r.lost,
+        r.late,
+        r.very_late,
+        r.refused
     );
+    let used: Vec<String> = r.n_used.iter().map(|(n, k)| format!("{n}: {k}")).collect();
+    t += &format!("N used (N: answers): {}\n", used.join(", "));
     t += &format!(
         "{:<28} {:>9} {:>9} {:>9} {:>9}\n",
         "us", "p50", "p99", "p99.9", "max"
@@ -215,9 +231,13 @@ struct IpcBenchReport {
     /// Requests answered with a status other than Ok or Late (such as
     /// WouldMiss: the decision does not fit the period at this N).
     pub refused: u64,
-    /// Candidates per decision, as the server answered (the requested N
-    /// when none was answered).
+    /// Candidates per decision asked for (the bundle's default when the
+    /// loop asked for 0: the largest N answered), or with `fit` the most.
     pub n: u32,
+    /// Whether the loop asked for the most candidates that fit the period.
+    pub fit: bool,
+    /// How many answers with an action used each N.
+    pub n_used: std::collections::BTreeMap<u32, u64>,
     /// How the server and the loop waited (`block` or `spin`).
     pub wait: &'static str,
     /// Round trip minus the server's compute time.
@@ -266,6 +286,8 @@ struct LoopSettings {
     pub seconds: f64,
     /// Candidates per decision (0: the bundle's default).
     pub n: u32,
+    /// Whether to ask for the most candidates, up to `n`, that fit.
+    pub fit: bool,
     /// How it waits for each answer.
     pub wait: Wait,
 }
@@ -300,6 +322,7 @@ fn run(
         rate_hz,
         seconds,
         n,
+        fit,
         wait,
     } = settings;
     let mut client = Client::connect_with(service, Duration::from_secs(10), wait)?;
@@ -310,7 +333,7 @@ fn run(
     let (mut sent, mut lost, mut late, mut very_late, mut refused, mut stalls) = (0, 0, 0, 0, 0, 0);
     let ticks = (seconds * rate_hz).round() as u64;
     let (req_bytes, mut resp_bytes) = ([1u8; REQUEST], [0u8; RESPONSE]);
-    let mut answered_n = n;
+    let mut n_used = std::collections::BTreeMap::new();
     let start = Instant::now();
     for k in 0..ticks {
         let tick = start + period.mul_f64(k as f64);
@@ -321,9 +344,12 @@ fn run(
             stalls += 1;
         }
         let t0 = monotonic_ns();
-        let req = DecisionRequest::new(k, obs, goal, n, Selection::Critic, k)
+        let mut req = DecisionRequest::new(k, obs, goal, n, Selection::Critic, k)
             .ok_or(BenchIpcError::TooWide)?
             .with_deadline(t0 + period.as_nanos() as u64);
+        if fit {
+            req = req.fitting();
+        }
         sent += 1;
         match client.decide(&req, LOST_AFTER) {
             Ok(resp) => {
@@ -335,7 +361,7 @@ fn run(
                     very_late += 1;
                 }
                 if matches!(resp.status(), Status::Ok | Status::Late) {
-                    answered_n = resp.n;
+                    *n_used.entry(resp.n).or_insert(0) += 1;
                 } else {
                     refused += 1;
                 }
@@ -362,7 +388,13 @@ fn run(
         late,
         very_late,
         refused,
-        n: answered_n,
+        n: if n == 0 {
+            n_used.keys().copied().max().unwrap_or(0)
+        } else {
+            n
+        },
+        fit,
+        n_used,
         wait: wait.name(),
         overhead_us: Percentiles::of(&overhead),
         compute_us: Percentiles::of(&compute),

@@ -45,7 +45,8 @@ enum Command {
     /// ratios. Each timed decision follows an untimed one on the same
     /// backend, so that its weights are in cache as in a control loop.
     /// Reports p50, p99, max and heap allocations per decision.
-    /// DPX_KERNEL=portable|avx2|avx512vnni|amx forces the native kernels' path.
+    /// DPX_KERNEL=portable|avx2|avx512vnni|amx|neon|dotprod|i8mm forces the
+    /// native kernels' path.
     Bench(bench::Args),
     /// Time the IPC of a control loop against a served bundle.
     ///

@@ -92,7 +92,9 @@ fn bad_numbers_are_refused_before_anything_starts() {
     bench(&["--rounds", "0"], "at least 1");
     bench(&["--n", "0", "--rounds", "1"], "outside 1..=64");
     bench(&["--n", "65", "--rounds", "1"], "outside 1..=64");
-    bench(&["--kernels", "neon"], "--kernels");
+    bench(&["--kernels", "sse9"], "--kernels");
+    #[cfg(target_arch = "x86_64")]
+    bench(&["--kernels", "neon"], "this CPU cannot run the neon path");
 }
 
 /// Runs `bench-ipc` for 100 requests at 200 Hz with `extra` arguments.
@@ -112,6 +114,23 @@ fn bench_ipc(extra: &[&str]) -> serde_json::Value {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn bench_ipc_with_fit_counts_the_n_it_was_answered_with() {
+    let r = bench_ipc(&["--fit", "--n", "16"]);
+    assert_eq!(
+        (r["fit"].as_bool(), r["n"].as_u64()),
+        (Some(true), Some(16)),
+        "{r}"
+    );
+    let used = r["n_used"].as_object().unwrap();
+    let answered: u64 = used.values().map(|v| v.as_u64().unwrap()).sum();
+    assert!(answered >= 50, "{r}");
+    for n in used.keys() {
+        let n: u32 = n.parse().unwrap();
+        assert!((1..=16).contains(&n), "{r}");
+    }
 }
 
 #[test]

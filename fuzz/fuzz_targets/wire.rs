@@ -30,7 +30,7 @@ fuzz_target!(|data: &[u8]| {
     });
     let m = &bundle.manifest;
     let (od, gd) = (m.obs_dim as usize, m.goal_dim as usize);
-    let Ok((select, n)) = req.validate(od, gd, m.default_n as usize, MAX_N) else {
+    let Ok(checked) = req.validate(od, gd, m.default_n as usize, MAX_N) else {
         return;
     };
     let mut backend: Box<NativeBackend<'_, MAX_N, 64>> = bundle
@@ -41,8 +41,8 @@ fuzz_target!(|data: &[u8]| {
         &mut *backend,
         &req.obs[..od],
         &req.goal[..gd],
-        n,
-        select,
+        checked.n,
+        checked.select,
         req.noise_key,
     ));
 });

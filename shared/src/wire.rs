@@ -15,6 +15,12 @@ pub const WIRE_VERSION: u32 = 2;
 /// Largest number of candidates a request may ask for.
 pub const MAX_N: usize = 64;
 
+/// [`DecisionRequest::flags`] bit: answer with the largest N up to the
+/// request's whose decision the server expects to finish before the
+/// deadline, rather than refusing it as [`Status::WouldMiss`]; the
+/// response's `n` says which N it used.
+pub const FIT_DEADLINE: u32 = 1;
+
 /// How the served decision picks among the candidates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
@@ -42,8 +48,8 @@ impl Selection {
 pub enum Status {
     /// The action is valid.
     Ok = 0,
-    /// `version` is not [`WIRE_VERSION`], or `reserved` is not zero (a field
-    /// this version does not define).
+    /// `version` is not [`WIRE_VERSION`], or `flags` has a bit this version
+    /// does not define.
     BadVersion = 1,
     /// `obs_len` or `goal_len` differs from the bundle's dims.
     BadLength = 2,
@@ -99,8 +105,8 @@ pub struct DecisionRequest {
     pub n: u32,
     /// [`Selection`] as u32.
     pub select: u32,
-    /// Reserved, zero; anything else is answered [`Status::BadVersion`].
-    pub reserved: u32,
+    /// [`FIT_DEADLINE`] or 0; any other bit is answered [`Status::BadVersion`].
+    pub flags: u32,
     /// Echoed in the response so that the client can match it.
     pub seq: u64,
     /// Stream of the candidate noise (see [`crate::noise`]).
@@ -163,7 +169,7 @@ impl DecisionRequest {
             goal_len: goal.len() as u32,
             n,
             select: select as u32,
-            reserved: 0,
+            flags: 0,
             seq,
             noise_key,
             deadline_ns: 0,
@@ -175,6 +181,14 @@ impl DecisionRequest {
         Some(r)
     }
 
+    /// The same request asking for the largest N up to its `n` whose
+    /// decision the server expects to finish before the deadline
+    /// ([`FIT_DEADLINE`]).
+    pub const fn fitting(mut self) -> Self {
+        self.flags |= FIT_DEADLINE;
+        self
+    }
+
     /// The same request with a deadline (`CLOCK_MONOTONIC` nanoseconds).
     pub const fn with_deadline(mut self, deadline_ns: u64) -> Self {
         self.deadline_ns = deadline_ns;
@@ -182,15 +196,14 @@ impl DecisionRequest {
     }
 
     /// Checks the request against a bundle's dims and the server's largest N.
-    /// Returns the selection and the N to use.
     pub fn validate(
         &self,
         obs_dim: usize,
         goal_dim: usize,
         default_n: usize,
         max_n: usize,
-    ) -> Result<(Selection, usize), Status> {
-        if self.version != WIRE_VERSION || self.reserved != 0 {
+    ) -> Result<Checked, Status> {
+        if self.version != WIRE_VERSION || self.flags & !FIT_DEADLINE != 0 {
             return Err(Status::BadVersion);
         }
         if self.obs_len as usize != obs_dim || self.goal_len as usize != goal_dim {
@@ -209,8 +222,24 @@ impl DecisionRequest {
             return Err(Status::BadN);
         }
         let select = Selection::from_u32(self.select).ok_or(Status::BadSelect)?;
-        Ok((select, n))
+        Ok(Checked {
+            select,
+            n,
+            fit: self.flags & FIT_DEADLINE != 0,
+        })
     }
+}
+
+/// What a valid [`DecisionRequest`] asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Checked {
+    /// How to pick.
+    pub select: Selection,
+    /// Candidates (the bundle's default for a request with `n = 0`), or with
+    /// `fit` the most candidates.
+    pub n: usize,
+    /// Whether the server may use fewer candidates to meet the deadline.
+    pub fit: bool,
 }
 
 impl DecisionResponse {
@@ -256,10 +285,16 @@ mod tests {
 
     #[test]
     fn valid_request_passes() {
-        assert_eq!(req().validate(2, 2, 16, 64), Ok((Selection::Critic, 16)));
+        let checked = |n, fit| Checked {
+            select: Selection::Critic,
+            n,
+            fit,
+        };
+        assert_eq!(req().validate(2, 2, 16, 64), Ok(checked(16, false)));
         let mut r = req();
         r.n = 0;
-        assert_eq!(r.validate(2, 2, 8, 64), Ok((Selection::Critic, 8)));
+        assert_eq!(r.validate(2, 2, 8, 64), Ok(checked(8, false)));
+        assert_eq!(req().fitting().validate(2, 2, 8, 64), Ok(checked(16, true)));
     }
 
     #[test]
@@ -268,7 +303,9 @@ mod tests {
         r.version = 99;
         assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadVersion));
         let mut r = req();
-        r.reserved = 1;
+        r.flags = 2;
+        assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadVersion));
+        r.flags = FIT_DEADLINE | 4;
         assert_eq!(r.validate(2, 2, 16, 64), Err(Status::BadVersion));
         assert_eq!(req().validate(3, 2, 16, 64), Err(Status::BadLength));
         let mut r = req();

@@ -65,6 +65,7 @@ pub struct ControlClient {
     seq: u64,
     misses: u32,
     answered: u64,
+    fit: bool,
 }
 
 /// A fallback action wider than the wire's [`MAX_ACTION`].
@@ -99,9 +100,21 @@ impl ControlClient {
             seq: 0,
             misses: 0,
             answered: 0,
+            fit: false,
         };
         c.reconnect();
         Ok(c)
+    }
+
+    /// Asks for the most candidates, up to each call's `n`, whose decision
+    /// fits its deadline, instead of `n` exactly ([`FIT_DEADLINE`]): where
+    /// `n` does not fit the period, the loop gets fresh decisions of fewer
+    /// candidates rather than held actions.
+    ///
+    /// [`FIT_DEADLINE`]: dpx_shared::wire::FIT_DEADLINE
+    pub fn fitting(mut self) -> Self {
+        self.fit = true;
+        self
     }
 
     /// One decision for `obs` and `goal` among `n` candidates (0: the
@@ -146,9 +159,12 @@ impl ControlClient {
     ) -> Result<Source, Hold> {
         let client = self.client.as_mut().ok_or(Hold::NotConnected)?;
         self.seq += 1;
-        let req = DecisionRequest::new(self.seq, obs, goal, n, Selection::Critic, noise_key)
+        let mut req = DecisionRequest::new(self.seq, obs, goal, n, Selection::Critic, noise_key)
             .ok_or(Hold::Refused(Status::BadLength))?
             .with_deadline(monotonic_ns() + deadline.as_nanos() as u64);
+        if self.fit {
+            req = req.fitting();
+        }
         let resp = match client.decide(&req, deadline) {
             Ok(r) => r,
             Err(RequestError::Timeout(_)) => return Err(Hold::NoAnswer),

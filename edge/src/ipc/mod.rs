@@ -13,6 +13,7 @@
 //! service's attributes; [`control`], the client for control loops; and
 //! [`recycled`], the allocation-free shared ownership the ports use.
 
+mod compute_times;
 pub mod control;
 pub mod info;
 pub mod recycled;
@@ -22,6 +23,7 @@ pub use info::ServiceInfo;
 use crate::decision::backend::Backend;
 use crate::decision::reranker::{DecideError, Reranker};
 use crate::ipc::recycled::Recycled;
+use compute_times::ComputeTimes;
 use dpx_shared::manifest::ManifestError;
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Status, MAX_N, WIRE_VERSION};
 use dpx_shared::Manifest;
@@ -229,53 +231,6 @@ pub fn monotonic_ns() -> u64 {
     t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
 }
 
-/// Recent decision times per N, to answer [`Status::WouldMiss`] before
-/// computing. The test is the fastest of the last [`SAMPLES`] at that N, so
-/// that one preempted decision does not refuse the ones after it; and every
-/// [`PROBE_EVERY`]th refusal in a row computes anyway, so that a server that
-/// got fast again finds out.
-struct ComputeTimes {
-    recent: [[u64; SAMPLES]; MAX_N + 1],
-    next: [usize; MAX_N + 1],
-    refusals: [u32; MAX_N + 1],
-}
-
-/// Decision times kept per N.
-const SAMPLES: usize = 8;
-
-/// Refusals in a row after which a request at that N is computed anyway.
-const PROBE_EVERY: u32 = 16;
-
-impl ComputeTimes {
-    const fn new() -> Self {
-        Self {
-            recent: [[0; SAMPLES]; MAX_N + 1],
-            next: [0; MAX_N + 1],
-            refusals: [0; MAX_N + 1],
-        }
-    }
-
-    /// Whether a decision at `n` cannot finish in `left` nanoseconds, as far
-    /// as the recent ones tell (never before the first one).
-    fn would_miss(&mut self, n: usize, left: u64) -> bool {
-        let fastest = self.recent[n].iter().copied().filter(|&t| t > 0).min();
-        let miss = fastest.is_some_and(|t| t > left);
-        if miss {
-            self.refusals[n] += 1;
-            if self.refusals[n] % PROBE_EVERY == 0 {
-                return false;
-            }
-        }
-        miss
-    }
-
-    fn record(&mut self, n: usize, ns: u64) {
-        self.recent[n][self.next[n]] = ns.max(1);
-        self.next[n] = (self.next[n] + 1) % SAMPLES;
-        self.refusals[n] = 0;
-    }
-}
-
 /// Serves decisions for one bundle until the process is signalled.
 pub struct Server<B: Backend> {
     node: Node<Service>,
@@ -470,17 +425,24 @@ impl<B: Backend> Server<B> {
 
     fn respond(&mut self, req: &DecisionRequest) -> DecisionResponse {
         let (od, gd) = (self.dims.0 as usize, self.dims.1 as usize);
-        let (select, n) = match req.validate(od, gd, self.default_n, MAX_N) {
+        let checked = match req.validate(od, gd, self.default_n, MAX_N) {
             Ok(v) => v,
             Err(status) => return DecisionResponse::status_only(req.seq, status),
         };
+        let (select, mut n) = (checked.select, checked.n);
         let deadline = req.deadline_ns;
         let start = monotonic_ns();
         if deadline != 0 {
             if start >= deadline {
                 return DecisionResponse::status_only(req.seq, Status::DeadlinePassed);
             }
-            if self.compute.would_miss(n, deadline - start) {
+            let left = deadline - start;
+            if checked.fit {
+                match self.compute.fit(n, left) {
+                    Some(fits) => n = fits,
+                    None => return DecisionResponse::status_only(req.seq, Status::WouldMiss),
+                }
+            } else if self.compute.would_miss(n, left) {
                 return DecisionResponse::status_only(req.seq, Status::WouldMiss);
             }
         }

@@ -97,7 +97,7 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     r.version = 999;
     cases.push((r, Status::BadVersion));
     let mut r = good;
-    r.reserved = 7;
+    r.flags = 7;
     cases.push((r, Status::BadVersion));
     let mut r = good;
     r.obs_len = 3;
@@ -197,6 +197,24 @@ fn deadlines_get_their_statuses_and_the_server_goes_on() {
         late.action[..2],
         "same request, same action"
     );
+    // Asked to fit the deadline, the request that was refused gets fewer
+    // candidates instead, and says how many.
+    let fitted = client
+        .decide(
+            &req(5, monotonic_ns() + late.compute_ns / 2).fitting(),
+            wait,
+        )
+        .unwrap();
+    assert!(
+        matches!(fitted.status(), Status::Ok | Status::Late),
+        "{fitted:?}"
+    );
+    assert!(fitted.n >= 1 && fitted.n < 64, "{fitted:?}");
+    // A fitting request with time for all it asks gets them all.
+    let all = client
+        .decide(&req(6, monotonic_ns() + 10_000_000_000).fitting(), wait)
+        .unwrap();
+    assert_eq!((all.status(), all.n), (Status::Ok, 64));
 
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
     assert!(child.wait().unwrap().success());

@@ -105,7 +105,7 @@ fn wire_layout_is_the_documented_one() {
     );
     assert_eq!(
         request.fields,
-        fields!(DecisionRequest: version, obs_len, goal_len, n, select, reserved, seq, noise_key, deadline_ns, obs, goal)
+        fields!(DecisionRequest: version, obs_len, goal_len, n, select, flags, seq, noise_key, deadline_ns, obs, goal)
     );
     let response = doc_layout(&doc, "DpxDecisionResponse");
     assert_eq!(
