@@ -1,6 +1,7 @@
 //! A control loop asking a served bundle once per period: the loop never
-//! waits past its deadline, and holds its last action when the server is
-//! late, refuses or is gone. Start a server first:
+//! waits past its deadline, asks for as many candidates as fit it (up to
+//! the bundle's N), and holds its last action when the server is late,
+//! refuses or is gone. Start a server first:
 //!
 //!     target/release/dpx-edge serve --bundle models/pointmaze-medium --service maze
 //!     cargo run --release -p dpx-edge --example control_loop -- maze 2
@@ -22,7 +23,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     // The point-maze bundle's action: two values, held at zero until the
     // first answer.
-    let mut ctl = ControlClient::new(&service, &[0.0, 0.0])?;
+    let mut ctl = ControlClient::new(&service, &[0.0, 0.0])?.fitting();
     let (mut obs, goal) = ([1.0f32, 1.0], [6.0f32, 1.0]);
     let (mut fresh, mut held) = (0u64, 0u64);
     let start = Instant::now();
