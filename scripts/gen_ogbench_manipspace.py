@@ -1,16 +1,21 @@
 #!/usr/bin/env python3
 """Writes an OGBench manipulation *play* dataset (cube-single-play,
-puzzle-3x3-play) with OGBench's own MuJoCo environments and scripted oracles
-(the `ogbench` pip package), in OGBench's protocol, as an OGBench-format .npz.
+cube-double-play, scene-play, puzzle-3x3-play, puzzle-4x4-play) with
+OGBench's own MuJoCo environments and scripted oracles (the `ogbench` pip
+package), in OGBench's protocol, as an OGBench-format .npz.
 
 The protocol is that of OGBench's published play datasets: the environment
 in data-collection mode, which draws a random task at reset and whenever the
 current one is done; each task is carried out by the package's plan oracle
 (`ogbench.manipspace.oracles.plan`: keyframes interpolated into a plan, plus
 temporally smoothed noise, level 0.1, smoothing 0.5; for the puzzle the
-gripper stays closed); actions clipped to [-1, 1]; fixed-length episodes,
-the last row of each with terminals = 1. OGBench publishes 1000 episodes x
-1001 rows per dataset.
+gripper stays closed; the scene's tasks are the cube's, the buttons', the
+drawer's and the window's, each with its oracle); a cube-stacking
+probability per episode (cube-double: uniform in [0, 0.25]; the scene:
+0.5); a scene episode in which the cube leaves the table, other than into
+the drawer, drawn again; actions clipped to [-1, 1]; fixed-length
+episodes, the last row of each with terminals = 1. OGBench publishes 1000
+episodes x 1001 rows per dataset.
 
   python3 scripts/gen_ogbench_manipspace.py --env cube-single --out runs/cube-single-play.npz
   dpx data inspect runs/cube-single-play.npz
@@ -32,26 +37,59 @@ import numpy as np
 import ogbench.manipspace  # noqa: F401  (registers the environments)
 from ogbench.manipspace.oracles.plan.button_plan import ButtonPlanOracle
 from ogbench.manipspace.oracles.plan.cube_plan import CubePlanOracle
+from ogbench.manipspace.oracles.plan.drawer_plan import DrawerPlanOracle
+from ogbench.manipspace.oracles.plan.window_plan import WindowPlanOracle
 
 # Name here -> the package's environment id.
 ENVS = {
     "cube-single": "cube-single-v0",
+    "cube-double": "cube-double-v0",
+    "scene": "scene-v0",
     "puzzle-3x3": "puzzle-3x3-v0",
+    "puzzle-4x4": "puzzle-4x4-v0",
 }
 
 
 def oracles(name, env, noise, smoothing):
     """The plan oracle for each kind of task the environment draws."""
+    plan = dict(env=env, noise=noise, noise_smoothing=smoothing)
     if name.startswith("cube"):
-        return {"cube": CubePlanOracle(env=env, noise=noise, noise_smoothing=smoothing)}
-    return {
-        "button": ButtonPlanOracle(env=env, noise=noise, noise_smoothing=smoothing, gripper_always_closed=True)
-    }
+        return {"cube": CubePlanOracle(**plan)}
+    if name == "scene":
+        return {
+            "cube": CubePlanOracle(**plan),
+            "button": ButtonPlanOracle(**plan),
+            "drawer": DrawerPlanOracle(**plan),
+            "window": WindowPlanOracle(**plan),
+        }
+    return {"button": ButtonPlanOracle(**plan, gripper_always_closed=True)}
 
 
-def episode_seed(seed, ep):
-    """Episode ep's own seed: episodes need no state from the ones before."""
-    return int(np.random.SeedSequence([seed, ep]).generate_state(1)[0])
+def stacking_probability(name):
+    """How often a new cube task stacks, drawn once per episode from numpy's
+    seeded generator (the puzzle draws no cube tasks)."""
+    if name == "cube-double":
+        return np.random.uniform(0.0, 0.25)
+    if name == "scene":
+        return 0.5
+    return 0.0
+
+
+def healthy(name, qpos):
+    """Whether a scene episode kept the cube where its goal images show it:
+    never too far right, and too far left only inside the drawer."""
+    if name != "scene":
+        return True
+    cube = np.asarray(qpos)[:, 14:17]
+    in_drawer = (cube[:, 2] >= 0.06) & (cube[:, 2] <= 0.08)
+    return not ((cube[:, 1] >= 0.29).any() or ((cube[:, 1] <= -0.3) & ~in_drawer).any())
+
+
+def episode_seed(seed, ep, attempt=0):
+    """Episode ep's own seed (its attempt-th draw, for scene episodes drawn
+    again): episodes need no state from the ones before."""
+    entropy = [seed, ep] if attempt == 0 else [seed, ep, attempt]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
 
 
 # One environment and its oracles per worker process (see `start_worker`).
@@ -66,12 +104,22 @@ def start_worker(args):
 
 
 def play_episode(ep):
-    """Episode ep's columns."""
+    """Episode ep's columns: its first healthy draw."""
+    for attempt in range(100):
+        columns = play_attempt(ep, attempt)
+        if healthy(WORKER["args"].env, columns["qpos"]):
+            return columns
+    raise RuntimeError(f"episode {ep}: no healthy draw in 100 attempts")
+
+
+def play_attempt(ep, attempt):
+    """One draw of episode ep's columns."""
     args, env, agents = WORKER["args"], WORKER["env"], WORKER["agents"]
-    seed = episode_seed(args.seed, ep)
+    seed = episode_seed(args.seed, ep, attempt)
     # The oracles' noise and the task draws use numpy's global generator.
     np.random.seed(seed)
     ob, info = env.reset(seed=seed)
+    p_stack = stacking_probability(args.env)
     agent = agents[info["privileged/target_task"]]
     agent.reset(ob, info)
     columns = {k: [] for k in ("observations", "actions", "terminals", "qpos", "qvel")}
@@ -82,8 +130,7 @@ def play_episode(ep):
         next_ob, _, _, _, info = env.step(action)
         if agent.done:
             # The task is carried out: the environment draws the next one.
-            # One cube has nothing to stack on; the puzzle ignores p_stack.
-            agent_ob, agent_info = env.unwrapped.set_new_target(p_stack=0.0)
+            agent_ob, agent_info = env.unwrapped.set_new_target(p_stack=p_stack)
             agent = agents[agent_info["privileged/target_task"]]
             agent.reset(agent_ob, agent_info)
         columns["observations"].append(ob)

@@ -5,17 +5,21 @@
 //! of [`crate::kernel::quant`] and of the exported int8 ONNX graphs, so the integer
 //! tensors equal tract's.
 //!
-//! Weights are packed once ([`crate::kernel::quant::pack`]) into the layout the
-//! VPDPBUSD kernel reads; [`matmul_reference`] is the plain definition on the
-//! unpacked weights that every path is tested against.
+//! Weights are packed once ([`pack_into`], into caller-owned storage, or
+//! `PackedNet` with std) into the layout the VPDPBUSD kernel reads;
+//! [`matmul_reference`] is the plain definition on the unpacked weights
+//! that every path is tested against.
 
 use super::act::{gelu_stats, normalize};
 use super::Isa;
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 use super::IsaKind;
 use super::KernelError;
-use crate::kernel::quant::{packed_len, padded_input, padded_output, quantize_act, quantize_unit};
-use dpx_shared::manifest::{ACT_ZERO_POINT, MAX_LINEAR};
+use crate::kernel::quant::{
+    fold_into_affine, inv_scale, output_scale, pack, packed_len, padded_input, padded_output,
+    quantize_act, quantize_unit,
+};
+use dpx_shared::manifest::{LayerShape, NetSpec, ACT_ZERO_POINT, MAX_LINEAR};
 
 /// One packed int8 linear layer, borrowed.
 #[derive(Debug, Clone, Copy)]
@@ -292,40 +296,204 @@ pub fn matmul_reference(
     }
 }
 
+/// One layer's int8 weights, borrowed: `[in][out]` weights in -127..=127,
+/// a scale per output channel, and the smoothing divisors of its input
+/// (empty for the first layer, whose input is not a LayerNorm's).
+#[derive(Debug, Clone, Copy)]
+pub struct Int8LayerRef<'a> {
+    /// `[in][out]` row-major.
+    pub weight: &'a [i8],
+    /// Per output channel.
+    pub scale: &'a [f32],
+    /// Per input channel.
+    pub smooth: &'a [f32],
+}
+
+/// How much storage of each kind a packed network takes ([`packed_size`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PackedSize {
+    /// Packed int8 weights.
+    pub i8s: usize,
+    /// Zero-point corrections.
+    pub i32s: usize,
+    /// Output scales, biases, LayerNorm gammas and betas.
+    pub f32s: usize,
+}
+
+/// Where one layer's packed buffers lie in a network's storage.
+struct LayerSpan {
+    packed: core::ops::Range<usize>,
+    correction: core::ops::Range<usize>,
+    out_scale: core::ops::Range<usize>,
+    bias: core::ops::Range<usize>,
+    gamma: core::ops::Range<usize>,
+    beta: core::ops::Range<usize>,
+}
+
+/// Each layer of `spec` with its span, laid out one after another: the one
+/// layout that packing ([`pack_into`]) and viewing ([`view_of`]) share.
+fn spans(spec: &NetSpec) -> impl Iterator<Item = (LayerShape, LayerSpan)> + '_ {
+    let mut at = PackedSize::default();
+    spec.layers().map(move |s| {
+        let op = padded_output(s.output);
+        let affine = if s.hidden { s.output } else { 0 };
+        let take = |at: &mut usize, n: usize| {
+            *at += n;
+            *at - n..*at
+        };
+        let span = LayerSpan {
+            packed: take(&mut at.i8s, packed_len(s.input, s.output)),
+            correction: take(&mut at.i32s, op),
+            out_scale: take(&mut at.f32s, op),
+            bias: take(&mut at.f32s, op),
+            gamma: take(&mut at.f32s, affine),
+            beta: take(&mut at.f32s, affine),
+        };
+        (s, span)
+    })
+}
+
+/// The storage [`pack_into`] needs for `spec`.
+pub fn packed_size(spec: &NetSpec) -> PackedSize {
+    spans(spec).fold(PackedSize::default(), |_, (_, s)| PackedSize {
+        i8s: s.packed.end,
+        i32s: s.correction.end,
+        f32s: s.beta.end,
+    })
+}
+
+/// Packs one network for the int8 kernel into caller-owned storage (at
+/// least [`packed_size`] of each kind; no heap, so a bare-metal build can
+/// pack into static arrays): its spec, its f32 parameters (for biases and
+/// LayerNorm), its int8 layers and each layer's input activation scale.
+/// Returns the view the kernel runs on.
+pub fn pack_into<'s>(
+    spec: &NetSpec,
+    params: &[f32],
+    int8: &[Int8LayerRef<'_>],
+    act_scales: &[f32],
+    i8s: &'s mut [i8],
+    i32s: &'s mut [i32],
+    f32s: &'s mut [f32],
+) -> Result<QNet<'s>, KernelError> {
+    let layers = spec.layers().count();
+    let need = packed_size(spec);
+    if params.len() != spec.param_count() || int8.len() != layers || act_scales.len() != layers {
+        return Err(KernelError::Params);
+    }
+    if i8s.len() < need.i8s
+        || i32s.len() < need.i32s
+        || f32s.len() < need.f32s
+        || layers > MAX_LINEAR
+    {
+        return Err(KernelError::Capacity);
+    }
+    let mut inv_scales = [0f32; MAX_LINEAR];
+    let mut previous_affine: Option<(core::ops::Range<usize>, core::ops::Range<usize>)> = None;
+    for (k, ((s, span), (q, &sx))) in spans(spec).zip(int8.iter().zip(act_scales)).enumerate() {
+        let (i, o) = (s.input, s.output);
+        // Smoothing divides a LayerNorm's output: none before the first layer.
+        let smooth_ok = (q.smooth.is_empty() || (k > 0 && q.smooth.len() == i))
+            && q.smooth.iter().all(|f| f.is_finite() && *f > 0.0);
+        if q.weight.len() != i * o
+            || q.scale.len() != o
+            || !smooth_ok
+            || !(sx.is_finite() && sx > 0.0)
+        {
+            return Err(KernelError::Params);
+        }
+        if q.weight.contains(&i8::MIN) || !q.scale.iter().all(|w| w.is_finite() && *w > 0.0) {
+            return Err(KernelError::Int8Range);
+        }
+        pack(
+            q.weight,
+            i,
+            o,
+            &mut i8s[span.packed],
+            &mut i32s[span.correction],
+        );
+        let out_scale = &mut f32s[span.out_scale];
+        out_scale.fill(0.0);
+        for (d, &sw) in out_scale.iter_mut().zip(q.scale) {
+            *d = output_scale(sx, sw);
+        }
+        let bias = &mut f32s[span.bias.clone()];
+        bias.fill(0.0);
+        bias[..o].copy_from_slice(&params[s.bias()]);
+        f32s[span.gamma.clone()].copy_from_slice(&params[s.gamma()]);
+        f32s[span.beta.clone()].copy_from_slice(&params[s.beta()]);
+        inv_scales[k] = inv_scale(sx);
+        // This layer's input quantization goes into the LayerNorm before it.
+        if let Some((gamma, beta)) = previous_affine.take() {
+            // The previous layer's gamma lies just before its beta.
+            let (head, tail) = f32s.split_at_mut(beta.start);
+            let beta_len = beta.len();
+            fold_into_affine(
+                &mut head[gamma],
+                &mut tail[..beta_len],
+                q.smooth,
+                inv_scales[k],
+            );
+        }
+        previous_affine = Some((span.gamma, span.beta));
+    }
+    view_of(spec, &inv_scales[..layers], i8s, i32s, f32s)
+}
+
+/// The kernel's view of a network that [`pack_into`] packed into this
+/// storage; `inv_scales` are each layer's `1 / s_x`.
+pub fn view_of<'s>(
+    spec: &NetSpec,
+    inv_scales: &[f32],
+    i8s: &'s [i8],
+    i32s: &'s [i32],
+    f32s: &'s [f32],
+) -> Result<QNet<'s>, KernelError> {
+    let mut layers = [QLayer::EMPTY; MAX_LINEAR];
+    let mut count = 0;
+    for (k, (s, span)) in spans(spec).enumerate() {
+        let (slot, &inv_scale) = (
+            layers.get_mut(k).ok_or(KernelError::Capacity)?,
+            inv_scales.get(k).ok_or(KernelError::Params)?,
+        );
+        let get = |v: &'s [f32], r: core::ops::Range<usize>| v.get(r).ok_or(KernelError::Capacity);
+        *slot = QLayer {
+            input: s.input,
+            output: s.output,
+            hidden: s.hidden,
+            inv_scale,
+            packed: i8s.get(span.packed).ok_or(KernelError::Capacity)?,
+            correction: i32s.get(span.correction).ok_or(KernelError::Capacity)?,
+            out_scale: get(f32s, span.out_scale)?,
+            bias: get(f32s, span.bias)?,
+            gamma: get(f32s, span.gamma)?,
+            beta: get(f32s, span.beta)?,
+        };
+        count = k + 1;
+    }
+    QNet::new(&layers[..count], spec.layer_norm_eps)
+}
+
 #[cfg(feature = "std")]
-pub use packed::{PackedLayer, PackedNet};
+pub use packed::PackedNet;
 
 #[cfg(feature = "std")]
 mod packed {
     use super::super::KernelError;
-    use super::{QLayer, QNet};
-    use crate::kernel::quant::{
-        fold_into_affine, inv_scale, output_scale, pack, packed_len, padded_output,
-    };
+    use super::{pack_into, packed_size, view_of, Int8LayerRef, QNet};
     use dpx_shared::weights::Int8Layer;
     use dpx_shared::NetSpec;
     use std::vec::Vec;
 
-    /// The owned buffers behind one [`QLayer`].
-    #[derive(Debug, Clone)]
-    pub struct PackedLayer {
-        input: usize,
-        output: usize,
-        hidden: bool,
-        inv_scale: f32,
-        packed: Vec<i8>,
-        correction: Vec<i32>,
-        out_scale: Vec<f32>,
-        bias: Vec<f32>,
-        gamma: Vec<f32>,
-        beta: Vec<f32>,
-    }
-
-    /// A network packed for the int8 kernel, built once at bundle load.
+    /// A network packed for the int8 kernel into storage of its own, built
+    /// once at bundle load ([`pack_into`] on allocated storage).
     #[derive(Debug, Clone)]
     pub struct PackedNet {
-        layers: Vec<PackedLayer>,
-        eps: f32,
+        spec: NetSpec,
+        inv_scales: Vec<f32>,
+        i8s: Vec<i8>,
+        i32s: Vec<i32>,
+        f32s: Vec<f32>,
     }
 
     impl PackedNet {
@@ -337,86 +505,45 @@ mod packed {
             int8: &[Int8Layer],
             act_scales: &[f32],
         ) -> Result<Self, KernelError> {
-            let shapes: Vec<_> = spec.layers().collect();
-            if params.len() != spec.param_count()
-                || int8.len() != shapes.len()
-                || act_scales.len() != shapes.len()
-            {
-                return Err(KernelError::Params);
-            }
-            let mut layers = Vec::with_capacity(shapes.len());
-            for (k, ((s, q), &sx)) in shapes.iter().zip(int8).zip(act_scales).enumerate() {
-                let (i, o) = (s.input, s.output);
-                // Smoothing divides a LayerNorm's output: none before the first layer.
-                let smooth_ok = (q.smooth.is_empty() || (k > 0 && q.smooth.len() == i))
-                    && q.smooth.iter().all(|f| f.is_finite() && *f > 0.0);
-                if q.weight.len() != i * o
-                    || q.scale.len() != o
-                    || !smooth_ok
-                    || !(sx.is_finite() && sx > 0.0)
-                {
-                    return Err(KernelError::Params);
-                }
-                if q.weight.contains(&i8::MIN) || !q.scale.iter().all(|w| w.is_finite() && *w > 0.0)
-                {
-                    return Err(KernelError::Int8Range);
-                }
-                let op = padded_output(o);
-                let mut packed = std::vec![0i8; packed_len(i, o)];
-                let mut correction = std::vec![0i32; op];
-                pack(&q.weight, i, o, &mut packed, &mut correction);
-                let mut out_scale = std::vec![0f32; op];
-                for (d, &sw) in out_scale.iter_mut().zip(&q.scale) {
-                    *d = output_scale(sx, sw);
-                }
-                let mut bias = std::vec![0f32; op];
-                bias[..o].copy_from_slice(&params[s.bias()]);
-                let (gamma, beta) = (params[s.gamma()].to_vec(), params[s.beta()].to_vec());
-                layers.push(PackedLayer {
-                    input: i,
-                    output: o,
-                    hidden: s.hidden,
-                    inv_scale: inv_scale(sx),
-                    packed,
-                    correction,
-                    out_scale,
-                    bias,
-                    gamma,
-                    beta,
-                });
-            }
-            for (k, q) in int8.iter().enumerate().skip(1) {
-                let prev = &mut layers[k - 1];
-                let inv = inv_scale(act_scales[k]);
-                fold_into_affine(&mut prev.gamma, &mut prev.beta, &q.smooth, inv);
-            }
-            let net = Self {
-                layers,
-                eps: spec.layer_norm_eps,
-            };
-            net.view()?;
-            Ok(net)
+            let size = packed_size(spec);
+            let (mut i8s, mut i32s, mut f32s) = (
+                std::vec![0; size.i8s],
+                std::vec![0; size.i32s],
+                std::vec![0.0; size.f32s],
+            );
+            let refs: Vec<Int8LayerRef> = int8
+                .iter()
+                .map(|l| Int8LayerRef {
+                    weight: &l.weight,
+                    scale: &l.scale,
+                    smooth: &l.smooth,
+                })
+                .collect();
+            let inv_scales = pack_into(
+                spec, params, &refs, act_scales, &mut i8s, &mut i32s, &mut f32s,
+            )?
+            .layers()
+            .iter()
+            .map(|l| l.inv_scale)
+            .collect();
+            Ok(Self {
+                spec: spec.clone(),
+                inv_scales,
+                i8s,
+                i32s,
+                f32s,
+            })
         }
 
         /// The borrowed view the kernel runs on.
         pub fn view(&self) -> Result<QNet<'_>, KernelError> {
-            let views: Vec<QLayer<'_>> = self
-                .layers
-                .iter()
-                .map(|l| QLayer {
-                    input: l.input,
-                    output: l.output,
-                    hidden: l.hidden,
-                    inv_scale: l.inv_scale,
-                    packed: &l.packed,
-                    correction: &l.correction,
-                    out_scale: &l.out_scale,
-                    bias: &l.bias,
-                    gamma: &l.gamma,
-                    beta: &l.beta,
-                })
-                .collect();
-            QNet::new(&views, self.eps)
+            view_of(
+                &self.spec,
+                &self.inv_scales,
+                &self.i8s,
+                &self.i32s,
+                &self.f32s,
+            )
         }
     }
 }

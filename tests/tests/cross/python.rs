@@ -254,6 +254,46 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
     }
 }
 
+/// The paper's manipulation environments' play data, at a tiny size: each
+/// file has its environment's widths, fixed-length episodes and no
+/// warnings, and its episodes do not depend on the workers.
+#[test]
+fn the_papers_manipulation_datasets_have_their_widths() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = tempfile::tempdir().unwrap();
+    for (env, obs_dim) in [("cube-double", 37), ("scene", 40), ("puzzle-4x4", 83)] {
+        let load = |workers: &str| {
+            let file = dir.path().join(format!("{env}-{workers}.npz"));
+            let size = [
+                "--episodes",
+                "2",
+                "--episode-len",
+                "30",
+                "--workers",
+                workers,
+            ];
+            let out = ["--env", env, "--out", file.to_str().unwrap()];
+            python(
+                &root.join("scripts/gen_ogbench_manipspace.py"),
+                &[&out[..], &size].concat(),
+            );
+            (Dataset::load(&file).unwrap(), file)
+        };
+        let ((data, file), (other, _)) = (load("1"), load("2"));
+        let s = data.summary(&file);
+        assert_eq!(
+            (s.rows, s.episodes, s.episode_len, s.obs_dim, s.action_dim),
+            (60, 2, [30, 30], obs_dim, 5),
+            "{env}"
+        );
+        assert!(s.warnings.is_empty(), "{env}: {:?}", s.warnings);
+        assert!(
+            other.observations == data.observations && other.actions == data.actions,
+            "{env}"
+        );
+    }
+}
+
 /// `scripts/critic_field.py` asks the service about every free cell of the
 /// maze, and only those: a value and a direction there, none on walls.
 fn critic_field_covers_the_maze(root: &Path, service: &str) {
