@@ -518,6 +518,38 @@ def training_readme():
                       source_readme(paths, "docs/results/training.md")])
 
 
+# ------------------------------------------------------------- Cortex-M
+
+FIRMWARE = "results/targets/cortex-m*-footprint.json"
+
+
+def kib(b):
+    return f"{b / 1024:,.1f} KiB"
+
+
+def targets_page():
+    out = [GENERATED, "", "# Cortex-M footprint (`firmware/`)", "",
+           "The firmware embeds a bundle, verifies it, packs its int8 networks into static buffers and",
+           "decides; every decision it prints is checked against the host's, bit for bit. Flash is code,",
+           "constants, the embedded bundle files and the initial values of data; static RAM is every",
+           "static (the packed networks, the backend's and reranker's buffers); the stacks are high-water",
+           "marks of a painted stack, at start (the backend and reranker are built on the stack before",
+           "they move into their statics) and over the decisions alone. There is no heap: the firmware",
+           "does not link `alloc`.", ""]
+    for p in files(FIRMWARE):
+        d = load(p)
+        rows = [["flash", kib(d["flash_bytes"])],
+                ["of which the bundle's files", kib(d["bundle_bytes"])],
+                ["static RAM", kib(d["static_ram_bytes"])],
+                ["of which the packed networks", kib(d["packed_network_bytes"])],
+                ["stack at start", kib(d["start_stack_bytes"])],
+                ["stack of a decision", kib(d["decision_stack_bytes"])]]
+        out += [f"## {d['bundle']}, N = {d['candidates']}", "",
+                f"{d['decisions_checked']} decisions, each equal to the host's native int8 decision.", "",
+                table(["", "size"], rows), "", source([d["command"]], [d["cpu"]], [p]), ""]
+    return "\n".join(out)
+
+
 # ------------------------------------------------------------------ main
 
 PAGES = {
@@ -528,6 +560,7 @@ PAGES = {
     "docs/results/ipc.md": ipc_page,
     "docs/results/parity.md": parity_page,
     "docs/results/training.md": training_page,
+    "docs/results/targets.md": targets_page,
 }
 README_BLOCKS = {
     "quickstart-output": quickstart_output_readme,

@@ -4,9 +4,9 @@
 //! decoders behind them, and running a loaded bundle's decisions.
 
 use dpx_edge::bundle::{Bundle, MANIFEST_BIN};
-use dpx_shared::manifest::Sha256;
 use dpx_edge::kernel::Isa;
 use dpx_edge::{DecideError, Decision, Reranker};
+use dpx_shared::manifest::Sha256;
 use dpx_shared::wire::MAX_N;
 use dpx_shared::{Manifest, Selection};
 use std::path::{Path, PathBuf};

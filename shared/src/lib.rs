@@ -3,8 +3,9 @@
 //! [`wire`] types, the seeded candidate [`noise`] generator, and the exact
 //! [`gelu`] that training, export and the edge's kernels all compute.
 //!
-//! `#![no_std]` and allocation-free by default; the `std` feature adds the
-//! allocating [`weights`] container, the `ipc` feature the iceoryx2
+//! `#![no_std]` and allocation-free by default (the weights files decode
+//! into borrowed [`weights::view`]s); the `std` feature adds the owning
+//! [`weights`] containers, the `ipc` feature the iceoryx2
 //! `ZeroCopySend` derives on the wire types.
 #![no_std]
 #![deny(missing_docs)]
@@ -15,7 +16,6 @@ extern crate std;
 pub mod gelu;
 pub mod manifest;
 pub mod noise;
-#[cfg(feature = "std")]
 pub mod weights;
 pub mod wire;
 

@@ -20,6 +20,7 @@ use crate::kernel::quant::{
     quantize_act, quantize_unit,
 };
 use dpx_shared::manifest::{LayerShape, NetSpec, ACT_ZERO_POINT, MAX_LINEAR};
+use dpx_shared::weights::view::{F32s, Int8LayerView};
 
 /// One packed int8 linear layer, borrowed.
 #[derive(Debug, Clone, Copy)]
@@ -296,19 +297,6 @@ pub fn matmul_reference(
     }
 }
 
-/// One layer's int8 weights, borrowed: `[in][out]` weights in -127..=127,
-/// a scale per output channel, and the smoothing divisors of its input
-/// (empty for the first layer, whose input is not a LayerNorm's).
-#[derive(Debug, Clone, Copy)]
-pub struct Int8LayerRef<'a> {
-    /// `[in][out]` row-major.
-    pub weight: &'a [i8],
-    /// Per output channel.
-    pub scale: &'a [f32],
-    /// Per input channel.
-    pub smooth: &'a [f32],
-}
-
 /// How much storage of each kind a packed network takes ([`packed_size`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PackedSize {
@@ -366,11 +354,12 @@ pub fn packed_size(spec: &NetSpec) -> PackedSize {
 /// least [`packed_size`] of each kind; no heap, so a bare-metal build can
 /// pack into static arrays): its spec, its f32 parameters (for biases and
 /// LayerNorm), its int8 layers and each layer's input activation scale.
-/// Returns the view the kernel runs on.
+/// The weights may be read in place from a bundle's files
+/// ([`dpx_shared::weights::view`]). Returns the view the kernel runs on.
 pub fn pack_into<'s>(
     spec: &NetSpec,
-    params: &[f32],
-    int8: &[Int8LayerRef<'_>],
+    params: F32s<'_>,
+    int8: &[Int8LayerView<'_>],
     act_scales: &[f32],
     i8s: &'s mut [i8],
     i32s: &'s mut [i32],
@@ -394,7 +383,7 @@ pub fn pack_into<'s>(
         let (i, o) = (s.input, s.output);
         // Smoothing divides a LayerNorm's output: none before the first layer.
         let smooth_ok = (q.smooth.is_empty() || (k > 0 && q.smooth.len() == i))
-            && q.smooth.iter().all(|f| f.is_finite() && *f > 0.0);
+            && q.smooth.iter().all(|f| f.is_finite() && f > 0.0);
         if q.weight.len() != i * o
             || q.scale.len() != o
             || !smooth_ok
@@ -402,7 +391,7 @@ pub fn pack_into<'s>(
         {
             return Err(KernelError::Params);
         }
-        if q.weight.contains(&i8::MIN) || !q.scale.iter().all(|w| w.is_finite() && *w > 0.0) {
+        if q.weight.contains(&i8::MIN) || !q.scale.iter().all(|w| w.is_finite() && w > 0.0) {
             return Err(KernelError::Int8Range);
         }
         pack(
@@ -414,14 +403,18 @@ pub fn pack_into<'s>(
         );
         let out_scale = &mut f32s[span.out_scale];
         out_scale.fill(0.0);
-        for (d, &sw) in out_scale.iter_mut().zip(q.scale) {
+        for (d, sw) in out_scale.iter_mut().zip(q.scale.iter()) {
             *d = output_scale(sx, sw);
         }
+        let copy = |from: core::ops::Range<usize>, to: &mut [f32]| {
+            let values = params.slice(from).ok_or(KernelError::Params)?;
+            values.copy_to(to).map_err(|_| KernelError::Params)
+        };
         let bias = &mut f32s[span.bias.clone()];
         bias.fill(0.0);
-        bias[..o].copy_from_slice(&params[s.bias()]);
-        f32s[span.gamma.clone()].copy_from_slice(&params[s.gamma()]);
-        f32s[span.beta.clone()].copy_from_slice(&params[s.beta()]);
+        copy(s.bias(), &mut bias[..o])?;
+        copy(s.gamma(), &mut f32s[span.gamma.clone()])?;
+        copy(s.beta(), &mut f32s[span.beta.clone()])?;
         inv_scales[k] = inv_scale(sx);
         // This layer's input quantization goes into the LayerNorm before it.
         if let Some((gamma, beta)) = previous_affine.take() {
@@ -480,7 +473,8 @@ pub use packed::PackedNet;
 #[cfg(feature = "std")]
 mod packed {
     use super::super::KernelError;
-    use super::{pack_into, packed_size, view_of, Int8LayerRef, QNet};
+    use super::{pack_into, packed_size, view_of, QNet};
+    use dpx_shared::weights::view::{F32s, Int8LayerView};
     use dpx_shared::weights::Int8Layer;
     use dpx_shared::NetSpec;
     use std::vec::Vec;
@@ -511,16 +505,22 @@ mod packed {
                 std::vec![0; size.i32s],
                 std::vec![0.0; size.f32s],
             );
-            let refs: Vec<Int8LayerRef> = int8
+            let views: Vec<Int8LayerView> = int8
                 .iter()
-                .map(|l| Int8LayerRef {
+                .map(|l| Int8LayerView {
                     weight: &l.weight,
-                    scale: &l.scale,
-                    smooth: &l.smooth,
+                    scale: F32s::Values(&l.scale),
+                    smooth: F32s::Values(&l.smooth),
                 })
                 .collect();
             let inv_scales = pack_into(
-                spec, params, &refs, act_scales, &mut i8s, &mut i32s, &mut f32s,
+                spec,
+                F32s::Values(params),
+                &views,
+                act_scales,
+                &mut i8s,
+                &mut i32s,
+                &mut f32s,
             )?
             .layers()
             .iter()

@@ -5,6 +5,7 @@
 //! same integers.
 
 use dpx_shared::manifest::ACT_ZERO_POINT;
+use dpx_shared::weights::view::F32s;
 
 /// Largest magnitude of a quantized weight (symmetric: -127..=127).
 pub const WEIGHT_MAX: f32 = 127.0;
@@ -79,9 +80,9 @@ pub fn smooth_factor(max_c: f32, max_all: f32) -> f32 {
 /// int8 input in quantization units, which [`quantize_unit`] rounds. No
 /// multiply is left between the LayerNorm and the rounding for a graph
 /// optimizer to fold into the affine constants in another order.
-pub fn fold_into_affine(gamma: &mut [f32], beta: &mut [f32], smooth: &[f32], inv_scale: f32) {
+pub fn fold_into_affine(gamma: &mut [f32], beta: &mut [f32], smooth: F32s<'_>, inv_scale: f32) {
     for (c, (g, b)) in gamma.iter_mut().zip(beta.iter_mut()).enumerate() {
-        let f = smooth.get(c).copied().unwrap_or(1.0);
+        let f = smooth.get(c).unwrap_or(1.0);
         *g = *g / f * inv_scale;
         *b = *b / f * inv_scale;
     }

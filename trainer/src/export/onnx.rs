@@ -21,6 +21,7 @@
 use dpx_edge::kernel::quant::{fold_into_affine, inv_scale, output_scale};
 use dpx_shared::gelu::consts::*;
 use dpx_shared::manifest::ACT_ZERO_POINT;
+use dpx_shared::weights::view::F32s;
 use dpx_shared::weights::Int8Layer;
 use dpx_shared::NetSpec;
 use prost::Message;
@@ -174,7 +175,8 @@ impl Builder {
                 let mut beta = params[l.beta()].to_vec();
                 if let Some(q) = int8 {
                     let inv = inv_scale(q.act_scales[k + 1]);
-                    fold_into_affine(&mut gamma, &mut beta, &q.layers[k + 1].smooth, inv);
+                    let smooth = F32s::Values(&q.layers[k + 1].smooth);
+                    fold_into_affine(&mut gamma, &mut beta, smooth, inv);
                 }
                 let g = self.constant(&format!("{name}_ln_scale"), &[1, o], &gamma);
                 let bt = self.constant(&format!("{name}_ln_bias"), &[1, o], &beta);

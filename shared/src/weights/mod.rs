@@ -1,12 +1,18 @@
 //! The native weights files: flat f32 parameters per network in the layout
 //! [`crate::NetSpec`] documents, and for int8 bundles the quantized weights,
-//! postcard-encoded. Decoding allocates, so it happens once at bundle load,
-//! never per decision.
+//! postcard-encoded. The containers here (`std`) own what they decode, once
+//! at bundle load, never per decision; [`view`] reads the same files
+//! without an allocator, borrowing from their bytes.
 
+#[cfg(feature = "std")]
 use serde::{Deserialize, Serialize};
+#[cfg(feature = "std")]
 use std::vec::Vec;
 
+pub mod view;
+
 /// Parameters of the proposer and each critic member.
+#[cfg(feature = "std")]
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct NativeWeights {
     /// Proposer parameters (`manifest.proposer.param_count()` values).
@@ -17,6 +23,7 @@ pub struct NativeWeights {
 
 /// One linear layer's int8 weights: symmetric, one scale per output channel,
 /// so that `w[i][o] * smooth[i] ~ weight[i * out + o] * scale[o]`.
+#[cfg(feature = "std")]
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct Int8Layer {
     /// `[in][out]` row-major, values in `-127..=127`.
@@ -32,6 +39,7 @@ pub struct Int8Layer {
 
 /// The int8 weights of the proposer and each critic member, layer by layer
 /// (biases and LayerNorm parameters stay in [`NativeWeights`]).
+#[cfg(feature = "std")]
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct Int8Weights {
     /// Proposer layers, first to last.
