@@ -1,8 +1,9 @@
 //! Short training runs that must have learned something specific: toward a
-//! goal 25 steps ahead on its trajectory, the proposer heads where the maze's
-//! oracle heads, and the transitive and Q-learning critics (the latter backed
-//! up through that proposer's candidates) rank the oracle's direction above
-//! the opposite one.
+//! goal 25 steps ahead on its trajectory, the proposer and FM-IQL's actor
+//! (trained beside its IQL critic) head where the maze's oracle heads, and
+//! the transitive and Q-learning critics (the latter backed up through that
+//! proposer's candidates) rank the oracle's direction above the opposite
+//! one.
 
 use dpx_shared::{CriticKind, Selection};
 use dpx_trainer::data::Dataset;
@@ -12,7 +13,7 @@ use dpx_trainer::export::{manifest_for, ExportOptions};
 use dpx_trainer::policy::CandleBackend;
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
-use dpx_trainer::train::{self, DataSource, RunConfig};
+use dpx_trainer::train::{self, Checkpoint, DataSource, RunConfig};
 use rand::{RngExt, SeedableRng};
 
 /// Unit vector from `s` toward the oracle's next cell for goal `g`.
@@ -58,44 +59,54 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     )
     .unwrap();
 
-    let m = manifest_for(
-        &proposer,
-        &critic,
-        &ExportOptions {
-            env: "pointmaze-medium".into(),
-            default_n: 16,
-            flow_steps: 10,
-            noise_seed: 0,
-        },
-    )
-    .unwrap();
-    let mut policy =
-        LocalDecider::new(&m, CandleBackend::new(&proposer, &critic).unwrap()).unwrap();
+    let fm_iql = CriticConfig {
+        fm_iql_alpha: Some(2.5),
+        ..CriticConfig::default_for(CriticKind::Iql)
+    };
+    let iql_dir = dir.path().join("iql");
+    let iql = train::critic::train(&data, &src, &cfg, &fm_iql, None, &iql_dir, None).unwrap();
+    let actor = Checkpoint::load(&iql_dir.join("actor/checkpoint.postcard")).unwrap();
+
+    let options = ExportOptions {
+        env: "pointmaze-medium".into(),
+        default_n: 16,
+        flow_steps: 10,
+        noise_seed: 0,
+    };
+    let m = manifest_for(&proposer, &critic, &options).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(4);
     let trials = 300;
-    let (mut cos_sum, mut data_cos) = (0f32, 0f32);
+    let mut data_cos = 0f32;
     let mut contexts = Vec::new();
-    for k in 0..trials {
+    for _ in 0..trials {
         let i = data.valid[rng.random_range(0..data.valid.len())];
         let j = (i + 25).min(data.final_index[i]);
         let (s, g) = (data.obs(i).to_vec(), data.obs(j).to_vec());
         let dir = oracle_dir(&maze, &s, &g);
-        let da = data.action(i);
-        data_cos +=
-            (da[0] * dir[0] + da[1] * dir[1]) / (da[0] * da[0] + da[1] * da[1]).sqrt().max(1e-6);
-        let a = policy.decision(&s, &g, 1, Selection::Critic, k).unwrap();
-        let a = a.action();
-        let norm = (a[0] * a[0] + a[1] * a[1]).sqrt().max(1e-6);
-        cos_sum += (a[0] * dir[0] + a[1] * dir[1]) / norm;
+        data_cos += cosine(data.action(i), &dir);
         contexts.push((s, g, dir));
     }
-    let cos = cos_sum / trials as f32;
     // The noisy dataset itself reaches about 0.6; an untrained proposer about 0.
     let data_cos = data_cos / trials as f32;
-    eprintln!("mean cosine to the oracle {cos:.3} (dataset {data_cos:.3})");
+    let actor_m = manifest_for(&actor, &iql, &options).unwrap();
+    let runs = [
+        ("proposer", &proposer, &critic, &m),
+        ("FM-IQL actor", &actor, &iql, &actor_m),
+    ];
+    let mut cosines = Vec::new();
+    for (name, p, c, m) in runs {
+        let cos = follows_the_oracle(m, CandleBackend::new(p, c).unwrap(), &contexts);
+        eprintln!("the {name}'s mean cosine to the oracle {cos:.3} (dataset {data_cos:.3})");
+        assert!(
+            cos > 0.2 && cos > 0.4 * data_cos,
+            "the {name} does not follow the oracle: mean cosine {cos} (data {data_cos})"
+        );
+        cosines.push(cos);
+    }
+    // The advantage weights pick the dataset's better actions to clone.
     assert!(
-        cos > 0.2 && cos > 0.4 * data_cos,
-        "the proposer does not follow the oracle: mean cosine {cos} (data {data_cos})"
+        cosines[1] > cosines[0] + 0.1,
+        "FM-IQL's actor follows the oracle no better than BC: {cosines:?}"
     );
     for (name, c) in [("transitive", &critic), ("Q-learning", &q_critic)] {
         let pref = prefers_the_oracle(&m, CandleBackend::new(&proposer, c).unwrap(), &contexts);
@@ -108,6 +119,31 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
             "the {name} critic does not rank the oracle's direction first: {pref}"
         );
     }
+}
+
+fn cosine(a: &[f32], dir: &[f32; 2]) -> f32 {
+    (a[0] * dir[0] + a[1] * dir[1]) / (a[0] * a[0] + a[1] * a[1]).sqrt().max(1e-6)
+}
+
+/// The mean cosine between a policy's action (one candidate, N = 1) and the
+/// oracle's direction, over `(observation, goal, oracle direction)` contexts.
+fn follows_the_oracle(
+    m: &dpx_shared::Manifest,
+    backend: CandleBackend,
+    contexts: &[(Vec<f32>, Vec<f32>, [f32; 2])],
+) -> f32 {
+    let mut policy = LocalDecider::new(m, backend).unwrap();
+    let total: f32 = contexts
+        .iter()
+        .enumerate()
+        .map(|(k, (s, g, dir))| {
+            let d = policy
+                .decision(s, g, 1, Selection::Critic, k as u64)
+                .unwrap();
+            cosine(d.action(), dir)
+        })
+        .sum();
+    total / contexts.len() as f32
 }
 
 /// How often the critic scores the oracle's direction above its opposite,

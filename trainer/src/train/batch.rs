@@ -34,12 +34,26 @@ impl FlowBatch {
         rows: usize,
         rng: &mut impl rand::Rng,
     ) {
+        self.sample_with(s, norm, rows, rng, |_, _| {});
+    }
+
+    /// [`Self::sample`], calling `also(start, goal)` with each row's dataset
+    /// indices.
+    pub fn sample_with(
+        &mut self,
+        s: &Sampler,
+        norm: &Normalizer,
+        rows: usize,
+        rng: &mut impl rand::Rng,
+        mut also: impl FnMut(usize, usize),
+    ) {
         let d = s.data;
         self.x.clear();
         self.target.clear();
         for _ in 0..rows {
             let i = s.start(rng);
             let g = s.goal(i, GoalMix::ACTOR, rng);
+            also(i, g);
             norm.push(d.obs(i), &mut self.x);
             norm.push(d.obs(g), &mut self.x);
             let t: f32 = rng.random::<f32>();
@@ -50,6 +64,39 @@ impl FlowBatch {
             }
             self.x.push(t);
         }
+    }
+}
+
+/// A flow batch with the critic's rows of the same samples, for an actor
+/// whose flow loss the critic weights (FM-IQL): `[s, g, a]` for Q and
+/// `[s, g]` for V, the dataset action `a` itself.
+#[derive(Default)]
+pub struct WeightedFlowBatch {
+    /// The flow-matching rows.
+    pub flow: FlowBatch,
+    /// `[rows][2 obs + act]`.
+    pub qa: Vec<f32>,
+    /// `[rows][2 obs]`.
+    pub v_in: Vec<f32>,
+}
+
+impl WeightedFlowBatch {
+    /// `rows` samples as [`FlowBatch::sample`] draws them.
+    pub fn sample(
+        &mut self,
+        s: &Sampler,
+        norm: &Normalizer,
+        rows: usize,
+        rng: &mut impl rand::Rng,
+    ) {
+        let d = s.data;
+        let (qa, v_in) = (&mut self.qa, &mut self.v_in);
+        qa.clear();
+        v_in.clear();
+        self.flow.sample_with(s, norm, rows, rng, |i, g| {
+            push_row(norm, qa, d.obs(i), d.obs(g), d.action(i));
+            push_row(norm, v_in, d.obs(i), d.obs(g), &[]);
+        });
     }
 }
 

@@ -18,6 +18,7 @@
 
 use super::backup::{CandidateBank, QBatch, BANK_BATCHES, REUSE};
 use super::batch::{IqlBatch, TransitiveBatch};
+use super::coupled::AdvantageActor;
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
 use super::loss::{self, TransitiveLoss, TransitiveWeights};
 use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
@@ -30,6 +31,9 @@ use dpx_shared::{CriticKind, NetSpec};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// The folder of an IQL run where FM-IQL's actor keeps its checkpoints.
+pub const ACTOR_DIR: &str = "actor";
 
 /// Critic-specific settings.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -70,6 +74,11 @@ pub struct CriticConfig {
     /// Q-learning: Euler steps K of those candidates (the bundle's K).
     #[serde(default = "CriticConfig::flow_steps")]
     pub flow_steps: usize,
+    /// IQL: also train FM-IQL's actor alongside, its flow loss weighted by
+    /// `exp(alpha * advantage)` ([`super::coupled`]); its checkpoints go to
+    /// the run's `actor/` folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fm_iql_alpha: Option<f64>,
 }
 
 impl CriticConfig {
@@ -141,6 +150,16 @@ impl CriticConfig {
             self.random_goal_candidates
         );
         anyhow::ensure!(
+            self.fm_iql_alpha.is_none() || self.kind == CriticKind::Iql,
+            "FM-IQL's actor trains against an IQL critic, not a {:?} one",
+            self.kind
+        );
+        anyhow::ensure!(
+            self.fm_iql_alpha.is_none_or(|a| a.is_finite() && a >= 0.0),
+            "FM-IQL's alpha must be a number of at least 0, got {:?}",
+            self.fm_iql_alpha
+        );
+        anyhow::ensure!(
             self.first_layer_scale.is_finite() && self.first_layer_scale > 0.0,
             "the first-layer scale must be a positive number, got {}",
             self.first_layer_scale
@@ -164,6 +183,7 @@ impl CriticConfig {
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
+                fm_iql_alpha: None,
             },
             _ => Self {
                 kind,
@@ -177,6 +197,7 @@ impl CriticConfig {
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
+                fm_iql_alpha: None,
             },
         }
     }
@@ -208,7 +229,7 @@ struct ProposerOrigin<'a> {
 }
 
 /// Named values of one step, for the metrics log.
-pub type Metrics = heapless::Vec<(&'static str, f32), 4>;
+pub type Metrics = heapless::Vec<(&'static str, f32), 6>;
 
 /// What each critic kind keeps besides the twin and its targets.
 enum Extra<E> {
@@ -223,6 +244,8 @@ enum Extra<E> {
         qmin: Vec<f32>,
         y: Vec<f32>,
         dv: Vec<f32>,
+        /// FM-IQL's actor, when it trains alongside.
+        actor: Option<AdvantageActor<E>>,
     },
     QLearning {
         bank: CandidateBank,
@@ -304,6 +327,10 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                     qmin: Vec::new(),
                     y: Vec::new(),
                     dv: Vec::new(),
+                    actor: ccfg
+                        .fm_iql_alpha
+                        .map(|alpha| AdvantageActor::new(data, cfg, alpha))
+                        .transpose()?,
                 }
             }
             CriticKind::Transitive => Extra::Transitive {
@@ -367,6 +394,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                 qmin,
                 y,
                 dv,
+                ..
             } => {
                 batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
                 let tq = self.targets.forward(&batch.qa, b)?;
@@ -432,12 +460,33 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             }
         }
         self.targets.polyak_from(&self.online, self.cfg.tau)?;
+        if let Extra::Iql {
+            value,
+            actor: Some(actor),
+            ..
+        } = &mut self.extra
+        {
+            let (sampler, norm) = (&self.sampler, &self.norm);
+            let (l, w) = actor.step(sampler, norm, b, lr, &mut self.targets, value)?;
+            let _ = m.push(("actor_loss", l));
+            let _ = m.push(("actor_weight", w));
+        }
         Ok(m)
     }
 
     /// The critic members as checkpoint entries.
     pub fn nets(&self) -> Result<Vec<NetParams>> {
         self.online.params()
+    }
+
+    /// FM-IQL's actor as a proposer checkpoint's network, if one trains.
+    pub fn actor_nets(&self) -> Result<Option<Vec<NetParams>>> {
+        match &self.extra {
+            Extra::Iql {
+                actor: Some(actor), ..
+            } => actor.nets().map(Some),
+            _ => Ok(None),
+        }
     }
 
     /// The observation standardization it trains with.
@@ -534,6 +583,11 @@ fn run<E: Ensemble>(
     };
     let bar = progress(multi, cfg.steps, label);
     let role = Role::Critic(ccfg.kind);
+    // FM-IQL's actor: a proposer's run folder of its own.
+    let mut actor_run = match ccfg.fm_iql_alpha {
+        Some(_) => Some(RunDir::create(&dir.join(ACTOR_DIR), full)?),
+        None => None,
+    };
     for step in 1..=cfg.steps {
         let metrics = t.step()?;
         bar.inc(1);
@@ -544,10 +598,21 @@ fn run<E: Ensemble>(
                 line[*k] = serde_json::json!(v);
             }
             run.log(line)?;
+            if let Some(actor_run) = &mut actor_run {
+                let mut line = serde_json::json!({ "step": step });
+                for (k, v) in metrics.iter().filter(|(k, _)| k.starts_with("actor_")) {
+                    line[&k["actor_".len()..]] = serde_json::json!(v);
+                }
+                actor_run.log(line)?;
+            }
         }
         if step % cfg.checkpoint_every == 0 || step == cfg.steps {
             let ckpt = Checkpoint::new(role, step, t.nets()?, t.normalizer(), source, cfg);
             run.checkpoint(&ckpt, step == cfg.steps)?;
+            if let (Some(actor_run), Some(nets)) = (&mut actor_run, t.actor_nets()?) {
+                let ckpt = Checkpoint::new(Role::Proposer, step, nets, t.normalizer(), source, cfg);
+                actor_run.checkpoint(&ckpt, step == cfg.steps)?;
+            }
         }
     }
     bar.finish();
@@ -699,6 +764,62 @@ mod tests {
             &source,
             cfg,
         )
+    }
+
+    /// The IQL critic trains to the bit as it does without FM-IQL's actor
+    /// beside it (the actor only reads it, from a random stream of its own),
+    /// while the actor trains: its weighted loss falls.
+    #[test]
+    fn the_iql_critic_does_not_depend_on_the_actor_beside_it() {
+        let data = synthetic_dataset(Dims::Pointmaze);
+        let cfg = config(Precision::F32);
+        let alone = CriticConfig::default_for(CriticKind::Iql);
+        let coupled = CriticConfig {
+            fm_iql_alpha: Some(2.5),
+            ..alone.clone()
+        };
+        let mut a = CriticTrainer::<Fused>::new(&data, &cfg, &alone, None).unwrap();
+        let mut b = CriticTrainer::<Fused>::new(&data, &cfg, &coupled, None).unwrap();
+        let mut actor_loss = Vec::new();
+        for _ in 0..200 {
+            let (ma, mb) = (a.step().unwrap(), b.step().unwrap());
+            assert_eq!(&mb[..ma.len()], &ma[..], "the critic's metrics");
+            let (name, l) = mb[ma.len()];
+            assert_eq!(name, "actor_loss");
+            actor_loss.push(l);
+        }
+        let params = |t: &CriticTrainer<Fused>| -> Vec<Vec<f32>> {
+            t.nets().unwrap().into_iter().map(|n| n.params).collect()
+        };
+        assert_eq!(params(&a), params(&b));
+        assert!(a.actor_nets().unwrap().is_none());
+        assert_eq!(b.actor_nets().unwrap().map(|n| n.len()), Some(1));
+        let mean = |xs: &[f32]| xs.iter().sum::<f32>() / xs.len() as f32;
+        let (first, last) = (mean(&actor_loss[..20]), mean(&actor_loss[180..]));
+        assert!(
+            last < 0.8 * first,
+            "the actor's loss went {first} -> {last}"
+        );
+    }
+
+    #[test]
+    fn an_fm_iql_actor_needs_an_iql_critic_and_a_real_alpha() {
+        let data = synthetic_dataset(Dims::Pointmaze);
+        let cfg = config(Precision::F32);
+        let refusal = |kind, alpha| {
+            let ccfg = CriticConfig {
+                fm_iql_alpha: Some(alpha),
+                ..CriticConfig::default_for(kind)
+            };
+            CriticTrainer::<Fused>::new(&data, &cfg, &ccfg, None)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
+        };
+        assert!(refusal(CriticKind::Transitive, 2.5).contains("IQL critic"));
+        assert!(refusal(CriticKind::Iql, f64::NAN).contains("alpha"));
+        assert!(refusal(CriticKind::Iql, -1.0).contains("alpha"));
+        assert_eq!(refusal(CriticKind::Iql, 0.0), "");
     }
 
     /// Q-learning without a proposer, with one for other data, with a critic

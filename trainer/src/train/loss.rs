@@ -20,6 +20,37 @@ pub fn flow_matching(v: &[f32], target: &[f32], d: &mut [f32]) -> f32 {
     loss * scale
 }
 
+/// Advantage-weighted flow matching (FM-IQL's actor loss):
+/// `mean(w[r] * (v - target)^2)` over every row `r` and action entry, `w`
+/// one weight per row. With every weight 1 it is [`flow_matching`].
+pub fn weighted_flow_matching(v: &[f32], target: &[f32], w: &[f32], d: &mut [f32]) -> f32 {
+    let per_row = v.len() / w.len().max(1);
+    let scale = 1.0 / v.len() as f32;
+    let mut loss = 0.0;
+    for (k, ((d, &v), &t)) in d.iter_mut().zip(v).zip(target).enumerate() {
+        let (e, w) = (v - t, w[k / per_row]);
+        loss += w * e * e;
+        *d = 2.0 * w * e * scale;
+    }
+    loss * scale
+}
+
+/// FM-IQL's weight of a row of advantage `a`: `exp(alpha * a)`, capped at
+/// [`MAX_ADVANTAGE_WEIGHT`] so that one overrated action cannot take the
+/// whole batch (IQL's cap).
+pub fn advantage_weight(alpha: f32, a: f32) -> f32 {
+    let w = (alpha * a).exp();
+    // NaN (a diverged critic) weighs nothing rather than everything.
+    if w.is_nan() {
+        0.0
+    } else {
+        w.min(MAX_ADVANTAGE_WEIGHT)
+    }
+}
+
+/// The cap of [`advantage_weight`].
+pub const MAX_ADVANTAGE_WEIGHT: f32 = 100.0;
+
 /// The transitive target for one row: the product of the halves, each the
 /// exact `gamma^steps` when it is at most one step and the target network's
 /// value otherwise, clamped to `[1e-6, 1]`.
@@ -174,6 +205,54 @@ pub fn regression(q: &[f32], y: &[f32], d: &mut [f32]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Unit weights give plain flow matching; a row's weight scales its
+    /// share of the loss and its gradient, and the gradient is the loss's
+    /// derivative (checked by finite differences).
+    #[test]
+    fn weighted_flow_matching_weighs_each_row() {
+        let (v, t) = ([0.5f32, -1.0, 2.0, 0.25], [0.0f32, 1.0, 1.5, -0.5]);
+        let (mut d, mut d_plain) = ([0f32; 4], [0f32; 4]);
+        let plain = flow_matching(&v, &t, &mut d_plain);
+        assert_eq!(weighted_flow_matching(&v, &t, &[1.0, 1.0], &mut d), plain);
+        assert_eq!(d, d_plain);
+
+        let w = [3.0f32, 0.5];
+        let l = weighted_flow_matching(&v, &t, &w, &mut d);
+        let row = |r: usize| {
+            (0..2)
+                .map(|j| (v[2 * r + j] - t[2 * r + j]).powi(2))
+                .sum::<f32>()
+        };
+        assert!(
+            (l - (3.0 * row(0) + 0.5 * row(1)) / 4.0).abs() < 1e-6,
+            "{l}"
+        );
+        for k in 0..4 {
+            let h = 1e-3f32;
+            let mut vp = v;
+            vp[k] += h;
+            let lp = weighted_flow_matching(&vp, &t, &w, &mut [0f32; 4]);
+            assert!(
+                ((lp - l) / h - d[k]).abs() < 1e-2,
+                "entry {k}: {} against {}",
+                (lp - l) / h,
+                d[k]
+            );
+        }
+    }
+
+    #[test]
+    fn advantage_weights_grow_with_the_advantage_up_to_the_cap() {
+        assert_eq!(advantage_weight(2.5, 0.0), 1.0);
+        assert!(advantage_weight(2.5, 0.5) > advantage_weight(2.5, 0.1));
+        assert!(advantage_weight(2.5, -1.0) < 1.0 && advantage_weight(2.5, -1.0) > 0.0);
+        assert_eq!(advantage_weight(2.5, 10.0), MAX_ADVANTAGE_WEIGHT);
+        assert_eq!(advantage_weight(2.5, f32::INFINITY), MAX_ADVANTAGE_WEIGHT);
+        assert_eq!(advantage_weight(2.5, f32::NAN), 0.0);
+        // alpha = 0 is behavior cloning: every row weighs 1.
+        assert_eq!(advantage_weight(0.0, 7.0), 1.0);
+    }
 
     #[test]
     fn one_step_halves_are_exact_and_longer_ones_come_from_the_target() {

@@ -6,6 +6,7 @@
 
 pub mod backup;
 pub mod batch;
+pub mod coupled;
 pub mod critic;
 pub mod engine;
 pub mod loss;
