@@ -21,6 +21,7 @@ use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS
 use crate::plot::{self, Level, Line};
 use crate::recipe::{CriticRecipe, Recipe};
 use crate::served::{self, ServeOptions};
+use crate::train::critic::ACTOR_DIR;
 use crate::train::loss::TransitiveLoss;
 use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
 use anyhow::{ensure, Context, Result};
@@ -99,6 +100,9 @@ pub struct LearnBudget {
     /// The transitive critic's loss (none without a transitive critic).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub transitive_loss: Option<TransitiveLoss>,
+    /// FM-IQL's alpha, where its actor trained beside the IQL critic.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fm_iql_alpha: Option<f64>,
     /// The training engine.
     pub engine: String,
     /// The command of this invocation.
@@ -116,7 +120,9 @@ pub struct LearnBudget {
 /// One row: a method at one N, mean and spread over seeds.
 #[derive(Debug, Clone, Serialize)]
 pub struct ResultRow {
-    /// `bc`, `random` or `rerank`.
+    /// `bc`, `random`, `rerank` (the frozen proposer's candidates ranked
+    /// by `critic`), `fm-iql` (FM-IQL's coupled actor alone, N = 1) or
+    /// `fm-iql-rerank` (its candidates ranked by its own IQL critic).
     pub method: String,
     /// The critic that ranks (rerank rows).
     pub critic: Option<String>,
@@ -152,10 +158,12 @@ struct Evaluation {
     score_per_task: Vec<Option<f64>>,
 }
 
-/// One evaluation to run (or to read back): seed `seed`'s proposer with
-/// `critic` at fraction `at` of its training.
+/// One evaluation to run (or to read back): seed `seed`'s proposer (or,
+/// with `actor`, FM-IQL's actor trained beside the critic) with `critic` at
+/// fraction `at` of its training.
 struct Job<'a> {
     critic: &'a CriticRecipe,
+    actor: bool,
     at: f64,
     n: usize,
     select: &'static str,
@@ -284,8 +292,29 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
             sweeps.push((c.config.kind, n, jobs));
         }
     }
+    // FM-IQL's actor, where it trained beside the IQL critic: alone (N = 1)
+    // and reranked by that critic, over the same Ns.
+    let coupled = critics.iter().find(|c| c.config.fm_iql_alpha.is_some());
+    let coupled_sweep: Vec<(usize, Vec<Job>)> = coupled
+        .into_iter()
+        .flat_map(|c| {
+            cfg.ns.iter().map(move |&n| {
+                let name = format!("sweep-fm-iql-n{n}.json");
+                let jobs = cfg
+                    .seeds
+                    .iter()
+                    .map(|&seed| Job {
+                        actor: true,
+                        ..job(cfg, seed, c, 1.0, n, "critic", cfg.sweep_episodes, &name)
+                    })
+                    .collect();
+                (n, jobs)
+            })
+        })
+        .collect();
     let mut first_stage: Vec<&Job> = bc.iter().chain(&random).collect();
     first_stage.extend(sweeps.iter().flat_map(|(_, _, j)| j));
+    first_stage.extend(coupled_sweep.iter().flat_map(|(_, j)| j));
     let done = run_jobs(cfg, &data, &source, &first_stage, &bar)?;
     let result = |j: &Job| done.get(&j.file).cloned().expect("every job ran");
 
@@ -326,42 +355,55 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         }
         rows.push(r);
     }
-    // The table: each critic at its best N, at 80, 90 and 100% of training.
+    let mut coupled_best: Option<(usize, f64)> = None;
+    for (n, jobs) in &coupled_sweep {
+        let method = if *n == 1 { "fm-iql" } else { "fm-iql-rerank" };
+        let r = row(
+            method,
+            Some(CriticKind::Iql),
+            *n,
+            &per_seed(jobs),
+            cfg.sweep_episodes,
+            &[1.0],
+            true,
+        );
+        if *n > 1 && coupled_best.is_none_or(|(_, s)| r.success_mean > s) {
+            coupled_best = Some((*n, r.success_mean));
+        }
+        rows.push(r);
+    }
+    // The table: each critic at its best N, FM-IQL's actor alone and at its
+    // best N, each at 80, 90 and 100% of training.
     let mut table = Vec::new();
     for &(kind, n, _) in &best {
         let c = critics
             .iter()
             .find(|c| c.config.kind == kind)
             .expect("a swept critic");
-        let per_seed: Vec<Vec<Job>> = cfg
-            .seeds
-            .iter()
-            .map(|&seed| {
-                TABLE_CHECKPOINTS
-                    .iter()
-                    .map(|&f| {
-                        let name =
-                            format!("table-{}-n{n}-{:.0}.json", critic_name(kind), 100.0 * f);
-                        job(cfg, seed, c, f, n, "critic", cfg.episodes, &name)
-                    })
-                    .collect()
-            })
-            .collect();
-        table.push((kind, n, per_seed));
+        let jobs = at_checkpoints(cfg, c, critic_name(kind), n, false);
+        table.push(("rerank", kind, n, jobs));
+    }
+    if let Some(c) = coupled {
+        let kind = c.config.kind;
+        table.push(("fm-iql", kind, 1, at_checkpoints(cfg, c, "fm-iql", 1, true)));
+        if let Some((n, _)) = coupled_best {
+            let jobs = at_checkpoints(cfg, c, "fm-iql-rerank", n, true);
+            table.push(("fm-iql-rerank", kind, n, jobs));
+        }
     }
     let second_stage: Vec<&Job> = table
         .iter()
-        .flat_map(|(_, _, s)| s.iter().flatten())
+        .flat_map(|(_, _, _, s)| s.iter().flatten())
         .collect();
     let done = run_jobs(cfg, &data, &source, &second_stage, &bar)?;
     bar.finish_and_clear();
-    for (kind, n, per_seed) in &table {
+    for (method, kind, n, per_seed) in &table {
         let evals: Vec<Vec<Evaluation>> = per_seed
             .iter()
             .map(|jobs| jobs.iter().map(|j| done[&j.file].clone()).collect())
             .collect();
         rows.push(row(
-            "rerank",
+            method,
             Some(*kind),
             *n,
             &evals,
@@ -392,6 +434,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
                 .iter()
                 .find(|c| c.config.kind == CriticKind::Transitive)
                 .map(|c| c.config.transitive_loss),
+            fm_iql_alpha: coupled.and_then(|c| c.config.fm_iql_alpha),
             engine: first.run.engine.describe(),
             command: dpx_host::machine::command(),
             cpu: dpx_host::machine::cpu(),
@@ -428,14 +471,26 @@ fn plot_sweep(cfg: &LearnConfig, r: &Results) -> Result<()> {
             points.extend(
                 r.rows
                     .iter()
-                    .filter(|x| x.sweep && x.critic.as_deref() == Some(name))
+                    .filter(|x| {
+                        x.sweep && x.method == "rerank" && x.critic.as_deref() == Some(name)
+                    })
                     .map(|x| (x.n as f64, 100.0 * x.success_mean)),
             );
             Line {
-                label: format!("rerank, {name} critic"),
+                label: format!("BC + rerank, {name} critic"),
                 points,
             }
         })
+        .chain(Some(Line {
+            label: "FM-IQL + rerank, its IQL critic (N = 1: FM-IQL)".into(),
+            points: r
+                .rows
+                .iter()
+                .filter(|x| x.sweep && x.method.starts_with("fm-iql"))
+                .map(|x| (x.n as f64, 100.0 * x.success_mean))
+                .collect(),
+        }))
+        .filter(|l| !l.points.is_empty())
         .collect();
     let levels: Vec<Level> = [
         (bc, "BC (N = 1)".to_string()),
@@ -473,6 +528,13 @@ fn plot_training(cfg: &LearnConfig) -> Result<()> {
             PathBuf::from(format!("critic-{name}")),
             "loss",
         ));
+        if c.config.fm_iql_alpha.is_some() {
+            runs.push((
+                "FM-IQL actor (weighted flow loss)".to_string(),
+                PathBuf::from(format!("critic-{name}")).join(ACTOR_DIR),
+                "loss",
+            ));
+        }
     }
     let mut panels = Vec::new();
     for (title, dir, key) in runs {
@@ -592,23 +654,32 @@ fn train_seed(cfg: &LearnConfig, data: &Dataset, source: &DataSource, seed: u64)
     Ok(())
 }
 
-/// The int8 bundle of seed `seed`'s proposer with critic `c` at fraction
-/// `f` of its training, exported unless it exists.
-fn bundle(
-    cfg: &LearnConfig,
-    data: &Dataset,
-    source: &DataSource,
-    seed: u64,
-    c: &CriticRecipe,
-    f: f64,
-) -> Result<PathBuf> {
-    let step = (f * c.run.steps as f64).round() as u64;
-    let dir = seed_dir(cfg, seed).join(format!("bundle-{}-{step}", critic_name(c.config.kind)));
+/// The int8 bundle of seed `seed`'s proposer (or, with `actor`, FM-IQL's
+/// actor of the same step) with critic `c` at fraction `f` of its
+/// training, exported unless it exists.
+fn bundle(cfg: &LearnConfig, data: &Dataset, source: &DataSource, j: &Job) -> Result<PathBuf> {
+    let (seed, c) = (j.seed, j.critic);
+    let step = (j.at * c.run.steps as f64).round() as u64;
+    let name = if j.actor {
+        "fm-iql"
+    } else {
+        critic_name(c.config.kind)
+    };
+    let dir = seed_dir(cfg, seed).join(format!("bundle-{name}-{step}"));
     if dir.join("manifest.json").exists() {
         return Ok(dir);
     }
-    let proposer = Checkpoint::load(&seed_dir(cfg, seed).join("proposer"))?;
-    let ckpt = critic_dir(cfg, seed, c.config.kind).join(format!("checkpoint-{step}.postcard"));
+    let cdir = critic_dir(cfg, seed, c.config.kind);
+    let proposer = if j.actor {
+        Checkpoint::load(
+            &cdir
+                .join(ACTOR_DIR)
+                .join(format!("checkpoint-{step}.postcard")),
+        )?
+    } else {
+        Checkpoint::load(&seed_dir(cfg, seed).join("proposer"))?
+    };
+    let ckpt = cdir.join(format!("checkpoint-{step}.postcard"));
     let critic = Checkpoint::load(&ckpt)?;
     let opts = ExportOptions {
         env: cfg.env.clone(),
@@ -620,6 +691,32 @@ fn bundle(
         Int8Calibration::from_dataset(data, source, &proposer, CALIBRATION_CONTEXTS, seed)?;
     export(&proposer, &critic, &opts, Some(&calibration), &dir)?;
     Ok(dir)
+}
+
+/// Seed by seed, the jobs of critic `c` at N = `n` at each of the table's
+/// checkpoints, in files named by `prefix`.
+fn at_checkpoints<'a>(
+    cfg: &LearnConfig,
+    c: &'a CriticRecipe,
+    prefix: &str,
+    n: usize,
+    actor: bool,
+) -> Vec<Vec<Job<'a>>> {
+    cfg.seeds
+        .iter()
+        .map(|&seed| {
+            TABLE_CHECKPOINTS
+                .iter()
+                .map(|&f| {
+                    let name = format!("table-{prefix}-n{n}-{:.0}.json", 100.0 * f);
+                    Job {
+                        actor,
+                        ..job(cfg, seed, c, f, n, "critic", cfg.episodes, &name)
+                    }
+                })
+                .collect()
+        })
+        .collect()
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -635,6 +732,7 @@ fn job<'a>(
 ) -> Job<'a> {
     Job {
         critic,
+        actor: false,
         at,
         n,
         select,
@@ -669,7 +767,7 @@ fn run_jobs(
     }
     let todo = todo
         .into_iter()
-        .map(|j| Ok((*j, bundle(cfg, data, source, j.seed, j.critic, j.at)?)))
+        .map(|j| Ok((*j, bundle(cfg, data, source, j)?)))
         .collect::<Result<Vec<_>>>()?;
     bar.inc_length(todo.iter().map(|(j, _)| (5 * j.episodes) as u64).sum());
     let next = Mutex::new(todo.into_iter());
@@ -804,10 +902,15 @@ pub fn table(r: &Results) -> String {
     let mut rows: Vec<&ResultRow> = r.rows.iter().filter(|x| !x.sweep).collect();
     rows.extend(r.rows.iter().filter(|x| x.sweep));
     for x in rows {
-        let name = match &x.critic {
-            Some(c) if x.sweep => format!("rerank {c} (sweep)"),
-            Some(c) => format!("rerank {c}"),
-            None => x.method.clone(),
+        let name = match (x.method.as_str(), &x.critic) {
+            ("rerank", Some(c)) => format!("rerank {c}"),
+            ("fm-iql-rerank", Some(c)) => format!("fm-iql + rerank {c}"),
+            (method, _) => method.to_string(),
+        };
+        let name = if x.sweep {
+            format!("{name} (sweep)")
+        } else {
+            name
         };
         let tasks: Vec<String> = x
             .per_task

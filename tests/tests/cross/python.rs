@@ -432,9 +432,10 @@ fn tiny_policy(data: &Dataset, file: &Path, bundle: &Path, env: &str) {
 }
 
 /// `dpx bench learn` on a tiny budget: a cube dataset from the data script,
-/// every critic, an N sweep, every evaluation through `dpx-edge serve` and
-/// `python/ogbench_eval.py`; `results.json` holds every row with its fields,
-/// both plots are drawn, and a second run trains and evaluates nothing again.
+/// every critic and FM-IQL's actor, an N sweep, every evaluation through
+/// `dpx-edge serve` and `python/ogbench_eval.py`; `results.json` holds
+/// every row with its fields, both plots are drawn, and a second run trains
+/// and evaluates nothing again.
 #[test]
 fn bench_learn_writes_its_results_and_resumes() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -475,6 +476,9 @@ fn bench_learn_writes_its_results_and_resumes() {
                     if transitive {
                         config.transitive_loss = TransitiveLoss::LogDistance;
                     }
+                    if k == CriticKind::Iql {
+                        config.fm_iql_alpha = Some(2.5);
+                    }
                     let run = tiny_run(if transitive { 30 } else { 20 });
                     CriticRecipe { run, config }
                 })
@@ -498,6 +502,7 @@ fn bench_learn_writes_its_results_and_resumes() {
         serde_json::json!({"transitive": 30, "iql": 20, "q-learning": 20})
     );
     assert_eq!(r["budget"]["transitive_loss"], "log-distance");
+    assert_eq!(r["budget"]["fm_iql_alpha"], 2.5);
     for (k, steps) in [
         ("proposer", 20.0),
         ("transitive", 30.0),
@@ -529,11 +534,23 @@ fn bench_learn_writes_its_results_and_resumes() {
         }
         let table = rows
             .iter()
-            .find(|x| x["critic"] == k && x["sweep"] == false)
+            .find(|x| x["method"] == "rerank" && x["critic"] == k && x["sweep"] == false)
             .unwrap_or_else(|| panic!("no table row for {k}"));
         assert_eq!(table["checkpoints"], serde_json::json!([0.8, 0.9, 1.0]));
         expected.push(table);
     }
+    // FM-IQL's actor alone and reranked by its IQL critic: swept, then in
+    // the table at N = 1 and at its best N.
+    expected.push(find("fm-iql", Some("iql"), 1, true));
+    expected.push(find("fm-iql-rerank", Some("iql"), 2, true));
+    expected.push(find("fm-iql-rerank", Some("iql"), 4, true));
+    expected.push(find("fm-iql", Some("iql"), 1, false));
+    let coupled = rows
+        .iter()
+        .find(|x| x["method"] == "fm-iql-rerank" && x["sweep"] == false)
+        .unwrap_or_else(|| panic!("no table row for FM-IQL + rerank: {text}"));
+    assert_eq!(coupled["checkpoints"], serde_json::json!([0.8, 0.9, 1.0]));
+    expected.push(coupled);
     assert_eq!(rows.len(), expected.len(), "{text}");
     for x in expected {
         let s = x["success_mean"].as_f64().unwrap();
@@ -545,7 +562,7 @@ fn bench_learn_writes_its_results_and_resumes() {
         assert_eq!(x["episodes_per_task"], 1);
         // The critic's value of the executed pick, per task, where it was asked.
         let scores = x["score_per_task"].as_array().unwrap();
-        let asked = x["method"] == "rerank";
+        let asked = x["method"] == "rerank" || x["method"] == "fm-iql-rerank";
         let expected = |v: &serde_json::Value| if asked { v.is_f64() } else { v.is_null() };
         assert!(scores.len() == 5 && scores.iter().all(expected), "{x}");
     }
@@ -566,6 +583,8 @@ fn bench_learn_writes_its_results_and_resumes() {
         seed.join("critic-q-learning/checkpoint.postcard"),
         seed.join("eval/bc-n1.json"),
         seed.join("eval/sweep-iql-n4.json"),
+        seed.join("critic-iql/actor/checkpoint.postcard"),
+        seed.join("eval/table-fm-iql-n1-80.json"),
     ];
     let before: Vec<_> = kept.iter().map(|p| stamp(p)).collect();
     learn::run(&cfg).unwrap();
@@ -579,20 +598,21 @@ fn bench_learn_writes_its_results_and_resumes() {
     // Without its checkpoints and bundles (what results/ keeps in git), the
     // seed's recorded evaluations and timings still make the same results,
     // and nothing is trained again.
-    for entry in std::fs::read_dir(&seed).unwrap() {
-        let path = entry.unwrap().path();
-        let name = path.file_name().unwrap().to_str().unwrap().to_owned();
-        if name.starts_with("bundle-") {
-            std::fs::remove_dir_all(&path).unwrap();
-        } else if path.is_dir() {
-            for file in std::fs::read_dir(&path).unwrap() {
-                let file = file.unwrap().path();
-                if file.extension().is_some_and(|e| e == "postcard") {
-                    std::fs::remove_file(file).unwrap();
-                }
+    fn remove_checkpoints(dir: &Path) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_str().unwrap().to_owned();
+            if name.starts_with("bundle-") {
+                std::fs::remove_dir_all(&path).unwrap();
+            } else if path.is_dir() {
+                remove_checkpoints(&path);
+            } else if name.ends_with(".postcard") {
+                std::fs::remove_file(path).unwrap();
             }
         }
     }
+    remove_checkpoints(&seed);
+    assert!(!seed.join("critic-iql/actor/checkpoint.postcard").exists());
     learn::run(&cfg).unwrap();
     assert_eq!(
         std::fs::read_to_string(cfg.out.join("results.json")).unwrap(),

@@ -131,6 +131,12 @@ pub struct LearnArgs {
     /// The transitive critic's loss (see `dpx train critic --help`).
     #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
     transitive_loss: TransitiveLossArg,
+    /// Also train FM-IQL's coupled actor beside the IQL critic, its flow
+    /// loss weighted by exp(ALPHA * (Q - V)) (the paper's 2.5 on the
+    /// manipulation environments), and evaluate it alone (N = 1) and
+    /// reranked by that critic over the same Ns. Needs iql in --critics.
+    #[arg(long, value_parser = numbers::non_negative)]
+    fm_iql_alpha: Option<f64>,
     /// Episodes per task of BC, random and the table's rows.
     #[arg(long, default_value_t = 20, value_parser = numbers::count)]
     episodes: usize,
@@ -278,7 +284,14 @@ fn learn_command(a: LearnArgs) -> Result<()> {
         if c.config.kind == CriticKind::Transitive {
             c.config.transitive_loss = a.transitive_loss.into();
         }
+        if c.config.kind == CriticKind::Iql {
+            c.config.fm_iql_alpha = a.fm_iql_alpha;
+        }
     }
+    anyhow::ensure!(
+        a.fm_iql_alpha.is_none() || kinds.contains(&CriticKind::Iql),
+        "FM-IQL's actor trains beside the IQL critic: add iql to --critics"
+    );
     let cfg = learn::LearnConfig {
         env: a.env,
         data: a.data,

@@ -136,6 +136,12 @@ pub struct CriticArgs {
     /// target-critic row per training row; K' = 1 evaluates BC itself.
     #[arg(long, default_value_t = CriticConfig::BACKUP_CANDIDATES, value_parser = numbers::count)]
     backup_candidates: usize,
+    /// IQL: also train FM-IQL's coupled actor beside the critic, its flow
+    /// loss weighted by exp(ALPHA * (Q - V)), capped at 100; its
+    /// checkpoints go to OUT/actor/, proposer checkpoints that
+    /// `dpx export` takes.
+    #[arg(long, value_parser = numbers::non_negative)]
+    fm_iql_alpha: Option<f64>,
 }
 
 impl CriticArgs {
@@ -152,6 +158,7 @@ impl CriticArgs {
         c.ensemble = self.ensemble;
         c.first_layer_scale = self.first_layer_scale;
         c.backup_candidates = self.backup_candidates;
+        c.fm_iql_alpha = self.fm_iql_alpha;
         c.check()?;
         Ok(c)
     }
