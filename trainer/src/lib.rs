@@ -17,6 +17,7 @@ pub mod policy;
 pub mod quickstart;
 pub mod recipe;
 pub mod served;
+pub mod support;
 #[cfg(test)]
 mod testing;
 pub mod train;

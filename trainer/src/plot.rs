@@ -175,3 +175,139 @@ pub fn curves(path: &Path, title: &str, panels: &[(String, Vec<Line>)]) -> Resul
     }
     root.present().map_err(|e| anyhow!("{e}"))
 }
+
+/// One panel of [`support`]: an anchor's region and each policy's actions
+/// projected on its plane, each with its legend entry.
+pub struct SupportPanel<'a> {
+    /// Panel caption.
+    pub title: String,
+    /// The anchor's BC95 region.
+    pub region: &'a crate::support::region::Region,
+    /// Legend entry and projected actions, per policy.
+    pub clouds: Vec<(String, Vec<[f64; 2]>)>,
+}
+
+/// Grid cells per side on which the BC95 boundary is traced.
+const CONTOUR_GRID: usize = 120;
+
+/// The support diagnostic's figure: a panel per anchor, its BC reference
+/// actions in grey, the BC95 boundary in black (the grid cells inside it
+/// with a neighbour outside), and each policy's actions in its colour.
+pub fn support(path: &Path, title: &str, panels: &[SupportPanel]) -> Result<()> {
+    register_font()?;
+    let cols = panels.len().clamp(1, 4);
+    let rows = panels.len().div_ceil(cols).max(1);
+    let root =
+        BitMapBackend::new(path, (340 * cols as u32, 340 * rows as u32 + 30)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let root = root
+        .titled(title, (FONT, TITLE))
+        .map_err(|e| anyhow!("{e}"))?;
+    for (area, p) in root.split_evenly((rows, cols)).iter().zip(panels) {
+        let all = p
+            .region
+            .points()
+            .iter()
+            .chain(p.clouds.iter().flat_map(|(_, c)| c.iter()));
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for q in all {
+            for d in 0..2 {
+                lo[d] = lo[d].min(q[d]);
+                hi[d] = hi[d].max(q[d]);
+            }
+        }
+        for d in 0..2 {
+            let pad = 0.05 * (hi[d] - lo[d]).max(1e-3);
+            (lo[d], hi[d]) = (lo[d] - pad, hi[d] + pad);
+        }
+        let mut chart = ChartBuilder::on(area)
+            .caption(&p.title, (FONT, 15))
+            .margin(8)
+            .x_label_area_size(24)
+            .y_label_area_size(36)
+            .build_cartesian_2d(lo[0]..hi[0], lo[1]..hi[1])
+            .map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_labels(4)
+            .y_labels(4)
+            .label_style((FONT, 11))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        let grey = RGBColor(190, 190, 190);
+        chart
+            .draw_series(
+                p.region
+                    .points()
+                    .iter()
+                    .map(|q| Circle::new((q[0], q[1]), 1, grey.filled())),
+            )
+            .map_err(|e| anyhow!("{e}"))?;
+        let step = [
+            (hi[0] - lo[0]) / CONTOUR_GRID as f64,
+            (hi[1] - lo[1]) / CONTOUR_GRID as f64,
+        ];
+        let inside: Vec<Vec<bool>> = (0..CONTOUR_GRID)
+            .map(|i| {
+                (0..CONTOUR_GRID)
+                    .map(|j| {
+                        let x = [
+                            lo[0] + (i as f64 + 0.5) * step[0],
+                            lo[1] + (j as f64 + 0.5) * step[1],
+                        ];
+                        p.region.score_at(x) <= p.region.threshold
+                    })
+                    .collect()
+            })
+            .collect();
+        let edge = |i: usize, j: usize| {
+            inside[i][j]
+                && [(0, 1), (2, 1), (1, 0), (1, 2)].iter().any(|&(di, dj)| {
+                    let (a, b) = ((i + di).checked_sub(1), (j + dj).checked_sub(1));
+                    match (a, b) {
+                        (Some(a), Some(b)) if a < CONTOUR_GRID && b < CONTOUR_GRID => !inside[a][b],
+                        _ => true,
+                    }
+                })
+        };
+        let boundary: Vec<(f64, f64)> = (0..CONTOUR_GRID)
+            .flat_map(|i| (0..CONTOUR_GRID).map(move |j| (i, j)))
+            .filter(|&(i, j)| edge(i, j))
+            .map(|(i, j)| {
+                (
+                    lo[0] + (i as f64 + 0.5) * step[0],
+                    lo[1] + (j as f64 + 0.5) * step[1],
+                )
+            })
+            .collect();
+        chart
+            .draw_series(
+                boundary
+                    .into_iter()
+                    .map(|q| Circle::new(q, 1, BLACK.filled())),
+            )
+            .map_err(|e| anyhow!("{e}"))?
+            .label("BC95")
+            .legend(|(x, y)| Circle::new((x + 8, y), 3, BLACK.filled()));
+        for (k, (label, cloud)) in p.clouds.iter().enumerate() {
+            let c = color(k);
+            chart
+                .draw_series(
+                    cloud
+                        .iter()
+                        .map(|q| Circle::new((q[0], q[1]), 2, c.filled())),
+                )
+                .map_err(|e| anyhow!("{e}"))?
+                .label(label)
+                .legend(move |(x, y)| Circle::new((x + 8, y), 3, c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.6))
+            .label_font((FONT, 11))
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+    }
+    root.present().map_err(|e| anyhow!("{e}"))
+}

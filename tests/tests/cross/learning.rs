@@ -3,14 +3,16 @@
 //! (trained beside its IQL critic) head where the maze's oracle heads, and
 //! the transitive and Q-learning critics (the latter backed up through that
 //! proposer's candidates) rank the oracle's direction above the opposite
-//! one.
+//! one; the support diagnostic finds BC's own actions inside its BC95
+//! region about 95% of the time.
 
 use dpx_shared::{CriticKind, Selection};
 use dpx_trainer::data::Dataset;
 use dpx_trainer::env::PointMaze;
 use dpx_trainer::eval::LocalDecider;
-use dpx_trainer::export::{manifest_for, ExportOptions};
+use dpx_trainer::export::{export, manifest_for, ExportOptions};
 use dpx_trainer::policy::CandleBackend;
+use dpx_trainer::support::{self, SupportConfig};
 use dpx_trainer::train::critic::CriticConfig;
 use dpx_trainer::train::engine::Engine;
 use dpx_trainer::train::{self, Checkpoint, DataSource, RunConfig};
@@ -108,6 +110,34 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         cosines[1] > cosines[0] + 0.1,
         "FM-IQL's actor follows the oracle no better than BC: {cosines:?}"
     );
+
+    // The support diagnostic: BC on fresh noise leaves its own BC95 region
+    // about 5% of the time (by construction). (FM-IQL's actor here clones
+    // BC's densest actions, toward the oracle, so it stays inside as often.)
+    let (bc_bundle, actor_bundle) = (dir.path().join("bc"), dir.path().join("fm-iql"));
+    export(&proposer, &critic, &options, None, &bc_bundle).unwrap();
+    export(&actor, &iql, &options, None, &actor_bundle).unwrap();
+    let out = dir.path().join("support");
+    let r = support::run(&SupportConfig {
+        data: data_path.clone(),
+        bc: bc_bundle,
+        policies: vec![actor_bundle],
+        anchors: 4,
+        samples: 250,
+        seed: 0,
+        out: out.clone(),
+    })
+    .unwrap();
+    let (control, coupled) = (r.rows[0].outside, r.rows[1].outside);
+    eprintln!("outside BC95: BC {control:.3}, FM-IQL {coupled:.3}");
+    assert!(
+        (0.01..0.12).contains(&control),
+        "BC's own actions: {control}"
+    );
+    assert!((0.0..=1.0).contains(&coupled) && r.rows[1].per_anchor.len() == 4);
+    let png = std::fs::read(out.join("support.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
+    assert!(out.join("support.json").exists());
     for (name, c) in [("transitive", &critic), ("Q-learning", &q_critic)] {
         let pref = prefers_the_oracle(&m, CandleBackend::new(&proposer, c).unwrap(), &contexts);
         eprintln!(

@@ -4,6 +4,7 @@
 mod args;
 mod bench;
 mod data;
+mod diagnose;
 mod eval;
 mod export;
 mod parity;
@@ -55,6 +56,9 @@ enum Command {
     /// Measure dpx against reference implementations.
     #[command(subcommand)]
     Bench(bench::Command),
+    /// Diagnose trained policies: where their actions fall against BC's.
+    #[command(subcommand)]
+    Diagnose(diagnose::Command),
     /// Dataset -> proposer + critic -> bundle -> dpx-edge over iceoryx2 -> evaluation table.
     Quickstart(Box<quickstart::Args>),
 }
@@ -68,6 +72,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Parity(a) => parity::run(a),
         Command::Bench(c) => bench::run(c),
+        Command::Diagnose(c) => diagnose::run(c),
         Command::Quickstart(a) => quickstart::run(*a),
     };
     dpx_host::exit::report(result, "dpx")
