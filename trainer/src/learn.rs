@@ -21,6 +21,7 @@ use crate::export::{export, ExportOptions, Int8Calibration, CALIBRATION_CONTEXTS
 use crate::plot::{self, Level, Line};
 use crate::recipe::{CriticRecipe, Recipe};
 use crate::served::{self, ServeOptions};
+use crate::support::{self, SupportConfig};
 use crate::train::critic::ACTOR_DIR;
 use crate::train::loss::TransitiveLoss;
 use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
@@ -79,6 +80,24 @@ pub struct Results {
     pub budget: LearnBudget,
     /// BC, random, the table's rerank rows at each critic's best N, and the sweep.
     pub rows: Vec<ResultRow>,
+    /// Where FM-IQL's actor trained: the share of actions outside BC95
+    /// ([`crate::support`]) of the frozen proposer (the control) and of the
+    /// actor at each of the table's checkpoints.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub support: Vec<SupportSummary>,
+}
+
+/// One policy's outside-BC95 share, over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct SupportSummary {
+    /// `bc` (the frozen proposer on fresh noise) or `fm-iql`.
+    pub policy: String,
+    /// Fraction of the critic's training of the actor's checkpoint (1 for BC).
+    pub checkpoint: f64,
+    /// Mean over seeds of the share outside.
+    pub outside_mean: f64,
+    /// Standard deviation over seeds.
+    pub outside_std: f64,
 }
 
 /// The training budget of every seed.
@@ -413,6 +432,11 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         ));
     }
 
+    let support = match coupled {
+        Some(c) => support_of(cfg, &data, &source, c)?,
+        None => Vec::new(),
+    };
+
     let (steps_per_s, train_seconds) = timings(cfg)?;
     let results = Results {
         env: cfg.env.clone(),
@@ -442,6 +466,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
             train_seconds,
         },
         rows,
+        support,
     };
     std::fs::write(
         cfg.out.join("results.json"),
@@ -450,6 +475,80 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
     plot_sweep(cfg, &results)?;
     plot_training(cfg)?;
     Ok(results)
+}
+
+/// Anchors and actions per anchor of the support diagnostic.
+const SUPPORT_ANCHORS: usize = 8;
+const SUPPORT_SAMPLES: usize = 200;
+
+/// The support diagnostic of each seed (`seed-S/support/`, run unless its
+/// `support.json` is there): the frozen proposer against its own BC95
+/// regions, and FM-IQL's actor (trained beside critic `c`) at each of the
+/// table's checkpoints; then each policy's share over the seeds.
+fn support_of(
+    cfg: &LearnConfig,
+    data: &Dataset,
+    source: &DataSource,
+    c: &CriticRecipe,
+) -> Result<Vec<SupportSummary>> {
+    let mut per_seed = Vec::new();
+    for &seed in &cfg.seeds {
+        let out = seed_dir(cfg, seed).join("support");
+        let file = out.join("support.json");
+        if !file.exists() {
+            if finished(&critic_dir(cfg, seed, c.config.kind), c.run.steps).is_none() {
+                train_seed(cfg, data, source, seed)?;
+            }
+            let at = |f: f64, actor: bool| Job {
+                actor,
+                ..job(cfg, seed, c, f, 1, "critic", 0, "")
+            };
+            let bc = bundle(cfg, data, source, &at(1.0, false))?;
+            let policies = TABLE_CHECKPOINTS
+                .iter()
+                .map(|&f| bundle(cfg, data, source, &at(f, true)))
+                .collect::<Result<_>>()?;
+            support::run(&SupportConfig {
+                data: cfg.data.clone(),
+                bc,
+                policies,
+                anchors: SUPPORT_ANCHORS,
+                samples: SUPPORT_SAMPLES,
+                seed,
+                out,
+            })?;
+        }
+        let text = std::fs::read_to_string(&file)
+            .with_context(|| format!("reading {}", file.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text)?;
+        let shares: Vec<f64> = v["rows"]
+            .as_array()
+            .map(|rows| rows.iter().filter_map(|r| r["outside"].as_f64()).collect())
+            .unwrap_or_default();
+        ensure!(
+            shares.len() == 1 + TABLE_CHECKPOINTS.len(),
+            "{} does not hold BC and the actor's {} checkpoints",
+            file.display(),
+            TABLE_CHECKPOINTS.len()
+        );
+        per_seed.push(shares);
+    }
+    let policies =
+        std::iter::once(("bc", 1.0)).chain(TABLE_CHECKPOINTS.iter().map(|&f| ("fm-iql", f)));
+    Ok(policies
+        .enumerate()
+        .map(|(k, (policy, checkpoint))| {
+            let xs: Vec<f64> = per_seed.iter().map(|s| s[k]).collect();
+            let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+            let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
+            SupportSummary {
+                policy: policy.into(),
+                checkpoint,
+                outside_mean: mean,
+                outside_std: var.sqrt(),
+            }
+        })
+        .collect())
 }
 
 /// `n-sweep.png`: each critic's success against N (N = 1 is BC), BC and

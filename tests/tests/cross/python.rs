@@ -567,6 +567,36 @@ fn bench_learn_writes_its_results_and_resumes() {
         assert!(scores.len() == 5 && scores.iter().all(expected), "{x}");
     }
 
+    // The support diagnostic of BC and of FM-IQL's actor at each of the
+    // table's checkpoints.
+    let support = r["support"].as_array().unwrap();
+    let policies: Vec<(&str, f64)> = support
+        .iter()
+        .map(|x| {
+            (
+                x["policy"].as_str().unwrap(),
+                x["checkpoint"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        policies,
+        [
+            ("bc", 1.0),
+            ("fm-iql", 0.8),
+            ("fm-iql", 0.9),
+            ("fm-iql", 1.0)
+        ]
+    );
+    for x in support {
+        let share = x["outside_mean"].as_f64().unwrap();
+        assert!(
+            (0.0..=1.0).contains(&share) && x["outside_std"] == 0.0,
+            "{x}"
+        );
+    }
+    assert!(cfg.out.join("seed-3/support/support.png").exists());
+
     for png in ["n-sweep.png", "training.png"] {
         let bytes = std::fs::read(cfg.out.join(png)).unwrap();
         assert!(
@@ -585,6 +615,7 @@ fn bench_learn_writes_its_results_and_resumes() {
         seed.join("eval/sweep-iql-n4.json"),
         seed.join("critic-iql/actor/checkpoint.postcard"),
         seed.join("eval/table-fm-iql-n1-80.json"),
+        seed.join("support/support.json"),
     ];
     let before: Vec<_> = kept.iter().map(|p| stamp(p)).collect();
     learn::run(&cfg).unwrap();
