@@ -15,8 +15,8 @@ import time
 
 import iceoryx2 as iox2
 
-WIRE_VERSION = 2
-MAX_DIM = 64
+WIRE_VERSION = 3
+MAX_DIM = 128
 MAX_ACTION = 16
 # DecisionRequest.flags: the most candidates, up to n, that fit the deadline.
 FIT_DEADLINE = 1
@@ -80,7 +80,7 @@ class DecisionResponse(ctypes.Structure):
 
 
 # The layout is a contract with the Rust side (docs/wire.md).
-assert (ctypes.sizeof(DecisionRequest), ctypes.alignment(DecisionRequest)) == (560, 8)
+assert (ctypes.sizeof(DecisionRequest), ctypes.alignment(DecisionRequest)) == (1072, 8)
 assert (ctypes.sizeof(DecisionResponse), ctypes.alignment(DecisionResponse)) == (104, 8)
 assert DecisionRequest.deadline_ns.offset == 40 and DecisionRequest.obs.offset == 48
 assert DecisionResponse.action.offset == 40

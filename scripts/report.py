@@ -24,6 +24,9 @@ PUBLISHED = {
     "pointmaze-medium-navigate-v0": "GCBC 9, GCIQL 53, QRL 82, HIQL 79",
     "puzzle-3x3-play-v0": "GCIQL 95",
     "cube-single-play-v0": "GCIQL 68",
+    "cube-double-play-v0": "GCIQL 40",
+    "scene-play-v0": "GCIQL 51",
+    "puzzle-4x4-play-v0": "GCIQL 26",
 }
 CRITICS = {"iql": "IQL", "transitive": "transitive", "q-learning": "Q-learning"}
 
@@ -215,11 +218,14 @@ def ogbench_cells(r):
     for c in CRITICS:
         x = find("rerank", c)
         cells.append(f"{cell(x)} (N = {x['n']})" if x else "-")
+    coupled = find("fm-iql-rerank", "iql")
+    cells += [cell(find("fm-iql", "iql")), f"{cell(coupled)} (N = {coupled['n']})" if coupled else "-"]
     return cells
 
 
 OG_HEADER = ["environment", "seeds", "FM-BC (N = 1)", "random among 16"] + \
-    [f"BC + {n} (best N)" for n in CRITICS.values()] + ["published (OGBench)"]
+    [f"BC + {n} (best N)" for n in CRITICS.values()] + \
+    ["FM-IQL (coupled)", "FM-IQL + rerank (best N)", "published (OGBench)"]
 
 
 def ogbench_page():
@@ -231,7 +237,9 @@ def ogbench_page():
            "(int8 bundle, native int8 kernels) by `python/ogbench_eval.py`; mean ± standard deviation",
            "over seeds. A rerank cell is that critic at its best N in the sweep, averaged over its",
            "checkpoints at 80, 90 and 100% of training, 20 episodes per task; BC and random are the",
-           "final proposer at 20 episodes per task. The last column is OGBench's published success",
+           "final proposer at 20 episodes per task. The FM-IQL cells are the coupled rival: its actor",
+           "alone and its candidates reranked by its own IQL critic (at that pair's best N), averaged",
+           "over the same checkpoints (\"-\": not run). The last column is OGBench's published success",
            "for the same environment (8 seeds, 1M steps, batch 1024, 3 x 512).", ""]
     for title, group in [("Two or three seeds", main), ("One seed (screening variants)", screening)]:
         runs = [load(p) for p in group]
@@ -239,6 +247,16 @@ def ogbench_page():
                 for r, p in zip(runs, group)]
         out += [f"## {title}", "", table(OG_HEADER, rows), "",
                 source([r["budget"]["command"] for r in runs], [r["budget"]["cpu"] for r in runs], group), ""]
+    supported = [(p, load(p)) for p in main if load(p).get("support")]
+    if supported:
+        out += ["## Outside BC95 (the support diagnostic)", "",
+                "The share of each policy's actions outside the frozen proposer's BC95 region, 8 anchors",
+                "x 200 actions per seed, mean ± standard deviation over seeds: the proposer itself on fresh",
+                "noise (the control, about 5% by construction) and FM-IQL's actor at each checkpoint.", ""]
+        rows = [[r["env"], "FM-BC (control)" if x["policy"] == "bc" else f"FM-IQL at {100 * x['checkpoint']:.0f}%",
+                 f"{100 * x['outside_mean']:.1f} ± {100 * x['outside_std']:.1f}"]
+                for p, r in supported for x in r["support"]]
+        out += [table(["environment", "policy", "outside BC95 (%)"], rows), ""]
     out += ["## What each network cost, per seed", "",
             "Two trainings at a time on 2 cores, so steps/s is that of a shared machine.", ""]
     rows = []
@@ -266,7 +284,8 @@ def ogbench_readme():
     rows = []
     for p in paths:
         r = load(p)
-        rows.append([ogbench_label(r, p)] + ogbench_cells(r)[:1] + ogbench_cells(r)[2:] + [PUBLISHED.get(r["env"], "-")])
+        cells = ogbench_cells(r)
+        rows.append([ogbench_label(r, p)] + cells[:1] + cells[2:2 + len(CRITICS)] + [PUBLISHED.get(r["env"], "-")])
     header = ["environment", "FM-BC"] + [f"BC + {n}" for n in CRITICS.values()] + ["OGBench"]
     return "\n".join([table(header, rows), "", source_readme(paths, "docs/results/ogbench.md")])
 

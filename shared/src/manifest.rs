@@ -12,8 +12,9 @@ use serde::{Deserialize, Serialize};
 
 /// Bumped whenever a field changes meaning; the edge refuses other versions.
 pub const SCHEMA_VERSION: u32 = 3;
-/// Largest observation or goal dimension a bundle may have.
-pub const MAX_DIM: usize = 64;
+/// Largest observation or goal dimension a bundle may have: OGBench's
+/// widest state-based environments (puzzle-4x6, 115) fit.
+pub const MAX_DIM: usize = 128;
 /// Largest action dimension a bundle may have.
 pub const MAX_ACTION: usize = 16;
 /// Largest number of hidden layers in one network.

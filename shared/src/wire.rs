@@ -11,7 +11,7 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use crate::manifest::{MAX_ACTION, MAX_DIM};
 
 /// Version of the wire layout; a request with another version is refused.
-pub const WIRE_VERSION: u32 = 2;
+pub const WIRE_VERSION: u32 = 3;
 /// Largest number of candidates a request may ask for.
 pub const MAX_N: usize = 64;
 

@@ -30,7 +30,7 @@ fn clients_learn_the_served_bundle_and_another_bundle_is_refused_under_them() {
     let (mut first, _err) = serve(dir.path(), &service);
     let client = Client::connect(&service, Duration::from_secs(10)).unwrap();
     let want = dpx_edge::ipc::ServiceInfo {
-        wire_version: 2,
+        wire_version: 3,
         obs_dim: 2,
         goal_dim: 2,
         action_dim: 2,

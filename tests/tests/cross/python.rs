@@ -123,7 +123,7 @@ fn a_client_started_before_the_server_gets_its_answer_in_both_wait_modes() {
                 serde_json::from_str(&line).unwrap_or_else(|e| panic!("{wait}: {e}: {line:?}"));
             let want = serde_json::json!({
                 "status": 0, "n": 8, "action_len": 2,
-                "info": {"wire_version": 2, "obs_dim": 2, "goal_dim": 2, "action_dim": 2,
+                "info": {"wire_version": 3, "obs_dim": 2, "goal_dim": 2, "action_dim": 2,
                          "default_n": 16, "max_n": 64, "env": "pointmaze-medium"},
             });
             assert_eq!(r, want, "{wait}");
@@ -154,7 +154,7 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
     let dir = tempfile::tempdir().unwrap();
     let (episodes, len) = (2, 60);
     // script, its flags, OGBench environment, observation and action widths
-    let cases: [(&str, &[&str], &str, usize, usize); 3] = [
+    let cases: [(&str, &[&str], &str, usize, usize); 6] = [
         (
             "gen_ogbench_pointmaze.py",
             &[],
@@ -174,6 +174,28 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
             &["--env", "puzzle-3x3"],
             "puzzle-3x3-play-v0",
             55,
+            5,
+        ),
+        // The paper's manipulation environments.
+        (
+            "gen_ogbench_manipspace.py",
+            &["--env", "cube-double"],
+            "cube-double-play-v0",
+            37,
+            5,
+        ),
+        (
+            "gen_ogbench_manipspace.py",
+            &["--env", "scene"],
+            "scene-play-v0",
+            40,
+            5,
+        ),
+        (
+            "gen_ogbench_manipspace.py",
+            &["--env", "puzzle-4x4"],
+            "puzzle-4x4-play-v0",
+            83,
             5,
         ),
     ];
@@ -251,46 +273,6 @@ fn ogbench_data_scripts_and_evaluation_run_on_every_environment() {
             critic_field_covers_the_maze(&root, &service);
             data_field_counts_each_episodes_steps(&root, &file, &data);
         }
-    }
-}
-
-/// The paper's manipulation environments' play data, at a tiny size: each
-/// file has its environment's widths, fixed-length episodes and no
-/// warnings, and its episodes do not depend on the workers.
-#[test]
-fn the_papers_manipulation_datasets_have_their_widths() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let dir = tempfile::tempdir().unwrap();
-    for (env, obs_dim) in [("cube-double", 37), ("scene", 40), ("puzzle-4x4", 83)] {
-        let load = |workers: &str| {
-            let file = dir.path().join(format!("{env}-{workers}.npz"));
-            let size = [
-                "--episodes",
-                "2",
-                "--episode-len",
-                "30",
-                "--workers",
-                workers,
-            ];
-            let out = ["--env", env, "--out", file.to_str().unwrap()];
-            python(
-                &root.join("scripts/gen_ogbench_manipspace.py"),
-                &[&out[..], &size].concat(),
-            );
-            (Dataset::load(&file).unwrap(), file)
-        };
-        let ((data, file), (other, _)) = (load("1"), load("2"));
-        let s = data.summary(&file);
-        assert_eq!(
-            (s.rows, s.episodes, s.episode_len, s.obs_dim, s.action_dim),
-            (60, 2, [30, 30], obs_dim, 5),
-            "{env}"
-        );
-        assert!(s.warnings.is_empty(), "{env}: {:?}", s.warnings);
-        assert!(
-            other.observations == data.observations && other.actions == data.actions,
-            "{env}"
-        );
     }
 }
 
