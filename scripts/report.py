@@ -29,6 +29,15 @@ PUBLISHED = {
     "puzzle-4x4-play-v0": "GCIQL 26",
 }
 CRITICS = {"iql": "IQL", "transitive": "transitive", "q-learning": "Q-learning"}
+# The paper's main table (overall success %, 5 seeds, 1M steps per network,
+# batch 1024, 3 x 512): FM-BC, FM-IQL, TRL-RPG, BC + IQL, BC + transitive,
+# BC + Q-learning reranking.
+PAPER = {
+    "cube-double-play-v0": [6, 67, 21, 79, 26, 61],
+    "scene-play-v0": [31, 64, 78, 71, 78, 58],
+    "puzzle-4x4-play-v0": [1, 28, 35, 84, 54, 87],
+}
+PAPER_BUDGET = "5 seeds, 1M steps per network, batch 1024, 3 x 512"
 
 
 # ---------------------------------------------------------------- helpers
@@ -247,7 +256,29 @@ def ogbench_page():
                 for r, p in zip(runs, group)]
         out += [f"## {title}", "", table(OG_HEADER, rows), "",
                 source([r["budget"]["command"] for r in runs], [r["budget"]["cpu"] for r in runs], group), ""]
-    supported = [(p, load(p)) for p in main if load(p).get("support")]
+    beside = [(p, load(p)) for p in paths if load(p)["env"] in PAPER]
+    if beside:
+        out += ["## Beside the paper", "",
+                "The paper's environments in the paper's layout: its figures, then dpx's at its own budget",
+                "(FM-IQL here is its coupled actor alone, N = 1; the rerank columns are at their best N).", ""]
+        rows = []
+        for env in PAPER:
+            runs = [(p, r) for p, r in beside if r["env"] == env]
+            if not runs:
+                continue
+            rows.append([env, f"paper ({PAPER_BUDGET})"] + [str(v) for v in PAPER[env]])
+            for p, r in runs:
+                b = r["budget"]
+                steps = b["critic_steps"]
+                steps = ", ".join(f"{k} {v:,}" for k, v in steps.items()) if isinstance(steps, dict) else f"{steps:,}"
+                width = " x ".join(map(str, b["critic_hidden"]))
+                budget = (f"dpx, {os.path.basename(os.path.dirname(p))}: {len(r['seeds'])} seed(s), proposer "
+                          f"{b['proposer_steps']:,} steps, critics {steps}, batch {b['batch']}, {width}")
+                c = ogbench_cells(r)
+                rows.append([env, budget, c[0], c[2 + len(CRITICS)], "-"] + c[2:2 + len(CRITICS)])
+        out += [table(["environment", "run", "FM-BC", "FM-IQL", "TRL-RPG", "BC + IQL", "BC + transitive",
+                       "BC + Q-learning"], rows), ""]
+    supported = [(p, load(p)) for p in main + screening if load(p).get("support")]
     if supported:
         out += ["## Outside BC95 (the support diagnostic)", "",
                 "The share of each policy's actions outside the frozen proposer's BC95 region, 8 anchors",

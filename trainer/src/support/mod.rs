@@ -87,10 +87,21 @@ pub struct SupportRow {
     pub per_anchor: Vec<f64>,
 }
 
-/// A bundle's proposer, deciding one candidate at a time on the host.
-fn sampler(dir: &Path) -> Result<LocalDecider<CandleBackend>> {
+/// A bundle's proposer, deciding one candidate at a time on the host, if
+/// its widths are `data`'s.
+fn sampler(dir: &Path, data: &Dataset) -> Result<LocalDecider<CandleBackend>> {
     let b = Bundle::load(dir).with_context(|| format!("loading {}", dir.display()))?;
-    LocalDecider::new(&b.manifest, CandleBackend::from_bundle(&b)?)
+    let m = &b.manifest;
+    anyhow::ensure!(
+        (m.obs_dim as usize, m.action_dim as usize) == (data.obs_dim, data.action_dim),
+        "{} decides on observations of {} and actions of {}, the dataset has {} and {}",
+        dir.display(),
+        m.obs_dim,
+        m.action_dim,
+        data.obs_dim,
+        data.action_dim
+    );
+    LocalDecider::new(m, CandleBackend::from_bundle(&b)?)
 }
 
 /// The actions of `policy` at an anchor for noise keys `keys`, row-major.
@@ -127,7 +138,7 @@ pub fn run(cfg: &SupportConfig) -> Result<SupportResults> {
             }
         })
         .collect();
-    let mut bc = sampler(&cfg.bc)?;
+    let mut bc = sampler(&cfg.bc, &data)?;
     let dim = data.action_dim;
     let bar = crate::train::progress(
         None,
@@ -150,7 +161,7 @@ pub fn run(cfg: &SupportConfig) -> Result<SupportResults> {
     for (name, dir) in std::iter::once((format!("{} (control)", label(&cfg.bc)), &cfg.bc))
         .chain(cfg.policies.iter().map(|p| (label(p), p)))
     {
-        let mut policy = sampler(dir)?;
+        let mut policy = sampler(dir, &data)?;
         let mut per_anchor = Vec::new();
         let mut cloud = Vec::new();
         for (a, r) in anchors.iter().zip(&regions) {
