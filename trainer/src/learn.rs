@@ -499,6 +499,7 @@ fn support_of(
             if finished(&critic_dir(cfg, seed, c.config.kind), c.run.steps).is_none() {
                 train_seed(cfg, data, source, seed)?;
             }
+            // Jobs that name bundles only: nothing is evaluated.
             let at = |f: f64, actor: bool| Job {
                 actor,
                 ..job(cfg, seed, c, f, 1, "critic", 0, "")
