@@ -24,7 +24,8 @@ log="$PWD/target/cortex-m.log"
 mkdir -p target
 timeout 600 qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -nographic \
     -semihosting-config enable=on,target=native -kernel "$elf" > "$log"
-DPX_CORTEX_M_LOG="$log" cargo test --locked --release -p dpx-edge --test cortex_m -- --ignored
+# --workspace: the features of the README's test run, whose build this reuses.
+DPX_CORTEX_M_LOG="$log" cargo test --locked --release --workspace --test cortex_m -- --ignored
 grep '^footprint ' "$log"
 if $record; then
     mkdir -p results/targets
