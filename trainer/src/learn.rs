@@ -496,9 +496,8 @@ fn support_of(
         let out = seed_dir(cfg, seed).join("support");
         let file = out.join("support.json");
         if !file.exists() {
-            if finished(&critic_dir(cfg, seed, c.config.kind), c.run.steps).is_none() {
-                train_seed(cfg, data, source, seed)?;
-            }
+            // Trains only what the seed lacks (nothing when its runs are done).
+            train_seed(cfg, data, source, seed)?;
             // Jobs that name bundles only: nothing is evaluated.
             let at = |f: f64, actor: bool| Job {
                 actor,

@@ -138,7 +138,17 @@ pub fn run(cfg: &SupportConfig) -> Result<SupportResults> {
             }
         })
         .collect();
+    let label = |p: &Path| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| p.display().to_string())
+    };
+    // Every bundle is loaded (and its widths checked) before the long work.
     let mut bc = sampler(&cfg.bc, &data)?;
+    let mut policies = Vec::new();
+    for p in &cfg.policies {
+        policies.push((label(p), sampler(p, &data)?));
+    }
     let dim = data.action_dim;
     let bar = crate::train::progress(
         None,
@@ -150,18 +160,11 @@ pub fn run(cfg: &SupportConfig) -> Result<SupportResults> {
         let reference = actions(&mut bc, a, 0..REFERENCES as u64)?;
         regions.push(Region::fit(&reference, dim)?);
     }
-    let label = |p: &Path| {
-        p.file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| p.display().to_string())
-    };
     let mut rows = Vec::new();
     let mut clouds = Vec::new();
     let fresh = || FRESH_KEYS..FRESH_KEYS + cfg.samples as u64;
-    for (name, dir) in std::iter::once((format!("{} (control)", label(&cfg.bc)), &cfg.bc))
-        .chain(cfg.policies.iter().map(|p| (label(p), p)))
-    {
-        let mut policy = sampler(dir, &data)?;
+    let control = (format!("{} (control)", label(&cfg.bc)), bc);
+    for (name, mut policy) in std::iter::once(control).chain(policies) {
         let mut per_anchor = Vec::new();
         let mut cloud = Vec::new();
         for (a, r) in anchors.iter().zip(&regions) {

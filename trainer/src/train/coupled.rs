@@ -35,12 +35,9 @@ pub struct AdvantageActor<E> {
 
 impl<E: Ensemble> AdvantageActor<E> {
     /// A fresh actor for `data`, shaped as the proposer, weighting by
-    /// `exp(alpha * advantage)`.
-    pub fn new(data: &Dataset, cfg: &RunConfig, alpha: f64) -> Result<Self> {
-        anyhow::ensure!(
-            alpha.is_finite() && alpha >= 0.0,
-            "FM-IQL's alpha must be a number of at least 0, got {alpha}"
-        );
+    /// `exp(alpha * advantage)` (an alpha that
+    /// [`super::critic::CriticConfig::check`] has passed).
+    pub(super) fn new(data: &Dataset, cfg: &RunConfig, alpha: f64) -> Result<Self> {
         let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ ACTOR_STREAM);
         let (od, ad) = (data.obs_dim, data.action_dim);
         let spec =
