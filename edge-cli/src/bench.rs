@@ -2,14 +2,18 @@
 //! N candidates, one ensemble call, the argmax) per backend, on one core.
 //! Backends are timed in turns within each round, so that whatever else the
 //! machine does falls on all of them alike; the numbers are ratios first.
+//! The core's multiply-add floor ([`crate::floor`]) is timed in the same
+//! rounds, for the decision's count of multiply-adds, and every row says how
+//! many times that floor it took.
 
+use crate::floor::Floor;
 use anyhow::{bail, Context, Result};
 use dpx_edge::bundle::{Bundle, BundleError, EdgeBackend};
 use dpx_edge::kernel::{Isa, IsaKind};
 use dpx_edge::{DecideError, Reranker};
 use dpx_host::allocations::thread_allocations;
 use dpx_shared::wire::MAX_N;
-use dpx_shared::{CandidateNoise, ManifestError, Selection};
+use dpx_shared::{CandidateNoise, Manifest, ManifestError, NetSpec, Selection};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -94,9 +98,14 @@ pub fn command(a: &Args) -> Result<()> {
     bar.finish_and_clear();
     if a.with_onnxruntime {
         rows.extend(crate::onnxruntime::rows(
-            &a.python, &a.bundle, &a.n, a.rounds,
+            &a.python,
+            &a.bundle,
+            &b.manifest,
+            &a.n,
+            a.rounds,
         )?);
     }
+    set_floor_ratios(&mut rows);
     if a.json {
         let out = serde_json::json!({
             "command": dpx_host::machine::command(),
@@ -110,18 +119,22 @@ pub fn command(a: &Args) -> Result<()> {
         )?)?);
     }
     let mut t = format!("native int8 path: {}\n", isa.kind().name());
+    if Floor::available().is_empty() {
+        t += "multiply-add floor: not measured on this CPU (it needs x86_64 with AVX2)\n";
+    }
     t += &format!(
-        "{:<24} {:>4} {:>10} {:>10} {:>10} {:>12}\n",
-        "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec"
+        "{:<24} {:>4} {:>10} {:>10} {:>10} {:>12} {:>8}\n",
+        "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec", "x floor"
     );
     for r in &rows {
         let name = match r.kernel {
             Some(k) if kernels.len() > 1 => format!("{} ({k})", r.backend),
             _ => r.backend.clone(),
         };
+        let ratio = r.floor_ratio.map_or("-".into(), |x| format!("{x:.2}"));
         t += &format!(
-            "{:<24} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1}\n",
-            name, r.n, r.p50_us, r.p99_us, r.max_us, r.allocs_per_decision
+            "{:<24} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1} {:>8}\n",
+            name, r.n, r.p50_us, r.p99_us, r.max_us, r.allocs_per_decision, ratio
         );
     }
     Ok(dpx_host::exit::print(&t)?)
@@ -151,6 +164,46 @@ pub struct BenchRow {
     pub allocs_per_decision: f64,
     /// Decisions timed.
     pub decisions: usize,
+    /// Multiply-adds of one decision at this N (the networks' weights, not
+    /// counting any padding a kernel adds).
+    pub multiply_adds: u64,
+    /// Its p50 over the p50 of the multiply-add floor that stands for it
+    /// (f32 or int8) at the same N; none for the floors themselves and where
+    /// no floor was measured.
+    pub floor_ratio: Option<f64>,
+}
+
+/// Multiply-adds of one pass of `spec` on one row.
+fn net_macs(spec: &NetSpec) -> u64 {
+    spec.layers().map(|l| (l.input * l.output) as u64).sum()
+}
+
+/// Multiply-adds of one decision on `n` candidates: K proposer passes and
+/// one pass of each critic member, per candidate.
+pub fn decision_macs(m: &Manifest, n: usize) -> u64 {
+    let per_row = u64::from(m.flow_steps) * net_macs(&m.proposer)
+        + u64::from(m.critic.ensemble) * net_macs(&m.critic.net);
+    n as u64 * per_row
+}
+
+/// Each row's time over its floor's at the same N.
+fn set_floor_ratios(rows: &mut [BenchRow]) {
+    let floors: Vec<(Floor, usize, f64)> = rows
+        .iter()
+        .filter_map(|r| {
+            let f = Floor::available().into_iter().find(|f| f.name() == r.backend)?;
+            Some((f, r.n, r.p50_us))
+        })
+        .collect();
+    for r in rows.iter_mut() {
+        if floors.iter().any(|(f, _, _)| f.name() == r.backend) {
+            continue;
+        }
+        r.floor_ratio = floors
+            .iter()
+            .find(|(f, n, _)| f.covers(&r.backend) && *n == r.n)
+            .map(|(_, _, floor)| r.p50_us / floor);
+    }
 }
 
 /// Why a bench could not run.
@@ -215,6 +268,7 @@ fn run(
     let goals: Vec<Vec<f32>> = (0..16)
         .map(|k| raw(2 * k + 1, &norm.goal_mean, &norm.goal_std))
         .collect();
+    let floors = Floor::available();
     let mut rows = Vec::new();
     for &n in ns {
         if n == 0 || n > MAX_N {
@@ -222,8 +276,9 @@ fn run(
                 "N = {n} is outside 1..={MAX_N}"
             )));
         }
-        let mut times = vec![Vec::with_capacity(rounds); built.len()];
-        let mut allocs = vec![0u64; built.len()];
+        let macs = decision_macs(m, n);
+        let mut times = vec![Vec::with_capacity(rounds); built.len() + floors.len()];
+        let mut allocs = vec![0u64; built.len() + floors.len()];
         for round in 0..WARMUP + rounds {
             let c = round % obs.len();
             for (k, (_, _, backend)) in built.iter_mut().enumerate() {
@@ -244,21 +299,34 @@ fn run(
                     allocs[k] += da;
                 }
             }
+            for (k, floor) in floors.iter().enumerate() {
+                let t = Instant::now();
+                floor.run(macs);
+                if round >= WARMUP {
+                    times[built.len() + k].push(t.elapsed().as_secs_f64() * 1e6);
+                }
+            }
             progress();
         }
-        for (k, (b, kernel, _)) in built.iter().enumerate() {
+        let names = built
+            .iter()
+            .map(|(b, kernel, _)| (b.name(), *kernel))
+            .chain(floors.iter().map(|f| (f.name(), Some("avx2"))));
+        for (k, (backend, kernel)) in names.enumerate() {
             let t = &mut times[k];
             t.sort_by(f64::total_cmp);
             let pct = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
             rows.push(BenchRow {
-                backend: b.name().into(),
-                kernel: *kernel,
+                backend: backend.into(),
+                kernel,
                 n,
                 p50_us: pct(0.5),
                 p99_us: pct(0.99),
                 max_us: t[t.len() - 1],
                 allocs_per_decision: allocs[k] as f64 / rounds as f64,
                 decisions: rounds,
+                multiply_adds: macs,
+                floor_ratio: None,
             });
         }
     }

@@ -3,6 +3,7 @@
 
 mod bench;
 mod bench_ipc;
+mod floor;
 mod onnxruntime;
 mod serve;
 

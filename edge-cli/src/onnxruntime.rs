@@ -5,14 +5,21 @@
 
 use crate::bench::BenchRow;
 use anyhow::{bail, Context, Result};
+use dpx_shared::Manifest;
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
 const SCRIPT: &str = include_str!("../../scripts/ort_bench.py");
 
-/// onnxruntime's rows on the bundle in `dir`, run now.
-pub fn rows(python: &Path, dir: &Path, ns: &[usize], rounds: usize) -> Result<Vec<BenchRow>> {
+/// onnxruntime's rows on the bundle in `dir` (whose manifest is `manifest`), run now.
+pub fn rows(
+    python: &Path,
+    dir: &Path,
+    manifest: &Manifest,
+    ns: &[usize],
+    rounds: usize,
+) -> Result<Vec<BenchRow>> {
     let list: Vec<String> = ns.iter().map(|n| n.to_string()).collect();
     let mut child = Command::new(python)
         .arg("-")
@@ -59,6 +66,8 @@ pub fn rows(python: &Path, dir: &Path, ns: &[usize], rounds: usize) -> Result<Ve
             max_us: r.max_us,
             allocs_per_decision: f64::NAN,
             decisions: r.decisions,
+            multiply_adds: crate::bench::decision_macs(manifest, r.n),
+            floor_ratio: None,
         })
         .collect())
 }

@@ -13,6 +13,7 @@ use anyhow::Result;
 use dpx_edge::bundle::EdgeBackend;
 use dpx_edge::bundle::{Bundle, MAX_WIDTH};
 use dpx_edge::kernel::Isa;
+use dpx_edge::kernel::f32::PackedParamsBuf;
 use dpx_edge::{Backend, BackendError, NativeBackend};
 use dpx_shared::wire::MAX_N;
 use dpx_shared::Selection;
@@ -216,17 +217,25 @@ pub fn record_backends(
         progress(name);
         let cspec = &m.critic.net;
         let critics: Vec<Vec<f32>> = bundle
-            .weights
+            .weights()
             .critics
             .iter()
             .zip(&q.critics)
             .map(|(p, layers)| dequantize_net(cspec, p, layers))
             .collect();
-        let members: Vec<&[f32]> = critics.iter().map(|c| c.as_slice()).collect();
+        let packed = |spec, params: &[f32]| {
+            PackedParamsBuf::new(spec, params).map_err(|_| BackendError::Params)
+        };
+        let proposer = packed(&m.proposer, &bundle.weights().proposer)?;
+        let critics = critics
+            .iter()
+            .map(|c| packed(cspec, c))
+            .collect::<Result<Vec<_>, _>>()?;
+        let members: Vec<_> = critics.iter().map(|c| c.view()).collect();
         let backend = Box::new(NativeBackend::<MAX_N, MAX_WIDTH>::new(
             isa,
             &m.proposer,
-            &bundle.weights.proposer,
+            proposer.view(),
             cspec,
             &members,
         )?);

@@ -37,9 +37,9 @@ impl CandleBackend {
     pub fn from_bundle(bundle: &dpx_edge::bundle::Bundle) -> Result<Self> {
         let dev = Device::Cpu;
         let m = &bundle.manifest;
-        let proposer = Mlp::from_flat(m.proposer.clone(), &bundle.weights.proposer, &dev)?;
+        let proposer = Mlp::from_flat(m.proposer.clone(), &bundle.weights().proposer, &dev)?;
         let critics = bundle
-            .weights
+            .weights()
             .critics
             .iter()
             .map(|p| Mlp::from_flat(m.critic.net.clone(), p, &dev))

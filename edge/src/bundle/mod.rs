@@ -12,8 +12,9 @@ pub mod tract_backend;
 pub use edge_backend::{EdgeBackend, LoadedBackend};
 
 use crate::decision::backend::{BackendError, NativeBackend, NativeInt8Backend};
+use crate::kernel::f32::{PackedParams, PackedParamsBuf};
 use crate::kernel::int8::{PackedNet, QNet};
-use crate::kernel::Isa;
+use crate::kernel::{Isa, KernelError};
 use dpx_shared::manifest::{FileEntry, FileRole, Manifest, ManifestError, Sha256};
 use dpx_shared::weights::{Int8Weights, NativeWeights};
 use std::path::{Path, PathBuf};
@@ -111,11 +112,33 @@ pub struct Bundle {
     /// The manifest.
     pub manifest: Manifest,
     /// Native weights, lengths checked against the manifest.
-    pub weights: NativeWeights,
+    weights: NativeWeights,
+    /// The same weights packed for the native f32 kernels.
+    f32: PackedF32,
     /// The int8 networks packed for the kernel, when the bundle has them.
     int8: Option<PackedInt8>,
     /// The ONNX files' checked bytes, by role.
     onnx: Vec<(FileRole, Arc<[u8]>)>,
+}
+
+/// Packed f32 proposer and critic members.
+#[derive(Debug, Clone)]
+struct PackedF32 {
+    proposer: PackedParamsBuf,
+    critics: Vec<PackedParamsBuf>,
+}
+
+impl PackedF32 {
+    fn new(manifest: &Manifest, weights: &NativeWeights) -> Result<Self, KernelError> {
+        Ok(Self {
+            proposer: PackedParamsBuf::new(&manifest.proposer, &weights.proposer)?,
+            critics: weights
+                .critics
+                .iter()
+                .map(|c| PackedParamsBuf::new(&manifest.critic.net, c))
+                .collect::<Result<_, _>>()?,
+        })
+    }
 }
 
 /// Packed int8 proposer and critic members.
@@ -242,13 +265,32 @@ impl Bundle {
             .into_iter()
             .map(|(role, bytes)| (role, Arc::from(bytes)))
             .collect();
+        let f32 = PackedF32::new(&manifest, &weights)
+            .map_err(|e| BundleError::Backend(BackendError::from(e)))?;
         Ok(Self {
             dir,
             manifest,
             weights,
+            f32,
             int8,
             onnx,
         })
+    }
+
+    /// The native weights, as the weights file holds them.
+    pub fn weights(&self) -> &NativeWeights {
+        &self.weights
+    }
+
+    /// Replaces the native weights and packs them again for the native f32
+    /// backend (the int8 networks keep the biases they were packed with).
+    /// Values are not checked: this is how a test makes a network fail at
+    /// run time, which a weights file checked at load cannot.
+    pub fn replace_weights(&mut self, weights: NativeWeights) -> Result<(), BundleError> {
+        self.f32 = PackedF32::new(&self.manifest, &weights)
+            .map_err(|e| BundleError::Backend(BackendError::from(e)))?;
+        self.weights = weights;
+        Ok(())
     }
 
     /// The int8 weights as written (not packed), when the bundle has them,
@@ -289,12 +331,12 @@ impl Bundle {
         isa: Isa,
     ) -> Result<std::boxed::Box<NativeBackend<'_, N, W>>, BackendError> {
         let m = &self.manifest;
-        let critics: Vec<&[f32]> = self.weights.critics.iter().map(|c| c.as_slice()).collect();
+        let critics: Vec<PackedParams<'_>> = self.f32.critics.iter().map(|c| c.view()).collect();
         // Boxed: the static scratch is N * W * 8 bytes, too much for a thread's stack.
         Ok(std::boxed::Box::new(NativeBackend::new(
             isa,
             &m.proposer,
-            &self.weights.proposer,
+            self.f32.proposer.view(),
             &m.critic.net,
             &critics,
         )?))

@@ -3,6 +3,7 @@
 //! host f32 (candle, in the trainer), native f32 and int8 (here), tract f32
 //! and int8.
 
+use crate::kernel::f32::PackedParams;
 use crate::kernel::int8::{self, QNet};
 use crate::kernel::{mlp_forward, Isa, KernelError};
 use dpx_shared::manifest::{NetSpec, MAX_ENSEMBLE};
@@ -57,14 +58,15 @@ pub trait Backend {
     fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError>;
 }
 
-/// Native f32 backend: borrowed weights, static scratch for up to `N` rows of
+/// Native f32 backend: borrowed packed weights
+/// ([`crate::kernel::f32::pack_into`]), static scratch for up to `N` rows of
 /// width up to `W`. Allocates nothing.
 pub struct NativeBackend<'w, const N: usize, const W: usize> {
     isa: Isa,
     proposer: &'w NetSpec,
-    proposer_params: &'w [f32],
+    proposer_params: PackedParams<'w>,
     critic: &'w NetSpec,
-    critic_params: [&'w [f32]; MAX_ENSEMBLE],
+    critic_params: [Option<PackedParams<'w>>; MAX_ENSEMBLE],
     members: usize,
     a: [[f32; W]; N],
     b: [[f32; W]; N],
@@ -77,9 +79,9 @@ impl<'w, const N: usize, const W: usize> NativeBackend<'w, N, W> {
     pub fn new(
         isa: Isa,
         proposer: &'w NetSpec,
-        proposer_params: &'w [f32],
+        proposer_params: PackedParams<'w>,
         critic: &'w NetSpec,
-        critic_params: &[&'w [f32]],
+        critic_params: &[PackedParams<'w>],
     ) -> Result<Self, BackendError> {
         if proposer.max_width() > W || critic.max_width() > W {
             return Err(BackendError::Capacity);
@@ -87,15 +89,17 @@ impl<'w, const N: usize, const W: usize> NativeBackend<'w, N, W> {
         if critic_params.is_empty() || critic_params.len() > MAX_ENSEMBLE {
             return Err(BackendError::Capacity);
         }
-        if proposer_params.len() != proposer.param_count()
+        if proposer_params.as_slice().len() != proposer.param_count()
             || critic_params
                 .iter()
-                .any(|p| p.len() != critic.param_count())
+                .any(|p| p.as_slice().len() != critic.param_count())
         {
             return Err(BackendError::Params);
         }
-        let mut cp: [&[f32]; MAX_ENSEMBLE] = [&[]; MAX_ENSEMBLE];
-        cp[..critic_params.len()].copy_from_slice(critic_params);
+        let mut cp = [None; MAX_ENSEMBLE];
+        for (d, p) in cp.iter_mut().zip(critic_params) {
+            *d = Some(*p);
+        }
         Ok(Self {
             isa,
             proposer,
@@ -134,10 +138,10 @@ impl<const N: usize, const W: usize> Backend for NativeBackend<'_, N, W> {
             return Err(BackendError::Capacity);
         }
         let m = self.members;
-        for (j, params) in self.critic_params[..m].iter().enumerate() {
+        for (j, params) in self.critic_params[..m].iter().flatten().enumerate() {
             let (a, b) = (self.a.as_flattened_mut(), self.b.as_flattened_mut());
             let q = self.out.as_flattened_mut();
-            mlp_forward(self.isa, self.critic, params, inputs, n, q, a, b);
+            mlp_forward(self.isa, self.critic, *params, inputs, n, q, a, b);
             for r in 0..n {
                 out[r * m + j] = q[r];
             }

@@ -17,7 +17,7 @@
 //! with it as they are; SDOT and SMMLA are inline assembly, since their
 //! intrinsics are not stable Rust.
 
-use super::f32::forward_with as forward_f32;
+use super::f32::{forward_with as forward_f32, panel, PANEL};
 use super::int8::{forward_with as forward_int8, QLayer, QNet};
 use crate::kernel::quant::{padded_input, padded_output};
 use core::arch::aarch64::*;
@@ -27,8 +27,8 @@ use dpx_shared::manifest::{LayerShape, NetSpec};
 /// Rows of one f32 tile: 6 rows x 4 vectors = 24 accumulators of the 32
 /// registers, leaving the four weight vectors and the broadcast.
 const ROWS: usize = 6;
-/// Columns of one f32 tile, four 4-lane vectors.
-const COLS: usize = 16;
+/// Columns of one f32 tile, four 4-lane vectors: one weight panel.
+const COLS: usize = PANEL;
 
 /// [`super::f32::mlp_forward`] on the NEON matmul.
 pub fn forward_neon(
@@ -44,8 +44,8 @@ pub fn forward_neon(
 }
 
 /// `y[r] = x[r] @ W + b` for `n` rows, like [`super::f32::linear`]: for each
-/// 16-column strip, every tile of up to 6 rows; a ragged last strip is
-/// summed column by column in the same order.
+/// weight panel, every tile of up to 6 rows; a ragged last panel is summed
+/// column by column in the same order.
 pub fn linear_neon(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [f32]) {
     let (iw, ow) = (layer.input, layer.output);
     // Bounds checked once here; the tiles index inside these slices.
@@ -53,14 +53,16 @@ pub fn linear_neon(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &
     let x = &x[..n * iw];
     let y = &mut y[..n * ow];
     for c0 in (0..ow).step_by(COLS) {
-        if ow - c0 < COLS {
+        let (start, cols) = panel(iw, ow, c0);
+        let p = &w[start..start + iw * cols];
+        if cols < COLS {
             for r in 0..n {
-                for c in c0..ow {
+                for c in 0..cols {
                     let mut acc = 0f32;
                     for i in 0..iw {
-                        acc += x[r * iw + i] * w[i * ow + c];
+                        acc += x[r * iw + i] * p[i * cols + c];
                     }
-                    y[r * ow + c] = acc + b[c];
+                    y[r * ow + c0 + c] = acc + b[c0 + c];
                 }
             }
             continue;
@@ -68,16 +70,16 @@ pub fn linear_neon(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &
         let mut r0 = 0;
         while r0 < n {
             let rows = (n - r0).min(ROWS);
-            // SAFETY: rows r0..r0 + rows are inside x and y, columns
-            // c0..c0 + 16 inside w, b and y (the strip is whole).
+            // SAFETY: rows r0..r0 + rows are inside x and y, the panel's
+            // iw x 16 weights inside p, columns c0..c0 + 16 inside b and y.
             unsafe {
                 match rows {
-                    6 => tile_f32::<6>(w, b, x, y, iw, ow, r0, c0),
-                    5 => tile_f32::<5>(w, b, x, y, iw, ow, r0, c0),
-                    4 => tile_f32::<4>(w, b, x, y, iw, ow, r0, c0),
-                    3 => tile_f32::<3>(w, b, x, y, iw, ow, r0, c0),
-                    2 => tile_f32::<2>(w, b, x, y, iw, ow, r0, c0),
-                    _ => tile_f32::<1>(w, b, x, y, iw, ow, r0, c0),
+                    6 => tile_f32::<6>(p, b, x, y, iw, ow, r0, c0),
+                    5 => tile_f32::<5>(p, b, x, y, iw, ow, r0, c0),
+                    4 => tile_f32::<4>(p, b, x, y, iw, ow, r0, c0),
+                    3 => tile_f32::<3>(p, b, x, y, iw, ow, r0, c0),
+                    2 => tile_f32::<2>(p, b, x, y, iw, ow, r0, c0),
+                    _ => tile_f32::<1>(p, b, x, y, iw, ow, r0, c0),
                 }
             }
             r0 += rows;
@@ -85,15 +87,15 @@ pub fn linear_neon(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &
     }
 }
 
-/// One `R x 16` tile of [`linear_neon`].
+/// One `R x 16` tile of [`linear_neon`], on the whole panel `p`.
 ///
 /// # Safety
-/// Rows `r0..r0 + R` of `x` and `y` and columns `c0..c0 + 16` of `w`, `b`
-/// and `y` must exist.
+/// Rows `r0..r0 + R` of `x` and `y`, `iw x 16` weights in `p` and columns
+/// `c0..c0 + 16` of `b` and `y` must exist.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn tile_f32<const R: usize>(
-    w: &[f32],
+    p: &[f32],
     b: &[f32],
     x: &[f32],
     y: &mut [f32],
@@ -104,9 +106,9 @@ unsafe fn tile_f32<const R: usize>(
 ) {
     unsafe {
         let mut acc = [[vdupq_n_f32(0.0); 4]; R];
-        let (wp, xp) = (w.as_ptr(), x.as_ptr());
+        let (wp, xp) = (p.as_ptr(), x.as_ptr());
         for i in 0..iw {
-            let row = wp.add(i * ow + c0);
+            let row = wp.add(i * COLS);
             let wv = [0, 1, 2, 3].map(|v| vld1q_f32(row.add(4 * v)));
             for (r, acc) in acc.iter_mut().enumerate() {
                 let a = *xp.add((r0 + r) * iw + i);

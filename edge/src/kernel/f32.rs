@@ -1,52 +1,52 @@
 //! The native f32 MLP: Linear -> exact GELU -> LayerNorm per hidden layer,
-//! plain Linear last, in the flat parameter layout that
-//! [`dpx_shared::NetSpec`] documents (weights `[in][out]`). [`linear`] is
-//! portable Rust that the compiler vectorizes, `x86_f32` overrides it with
-//! AVX2 or AVX-512 FMA and `aarch64` with NEON FMA, and [`linear_reference`]
-//! is the plain definition all are tested against.
+//! plain Linear last, on parameters [`pack_into`] put in the kernels' panel
+//! layout once at load. [`linear`] is portable Rust that the compiler
+//! vectorizes, `x86_f32` overrides it with AVX2 or AVX-512 FMA and `aarch64`
+//! with NEON FMA, and [`linear_reference`] is the plain definition, on the
+//! flat layout that [`dpx_shared::NetSpec`] documents, that all are tested
+//! against.
 
 use super::act::gelu_layer_norm;
-use super::Isa;
+use super::{Isa, KernelError};
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 use super::IsaKind;
 use dpx_shared::manifest::{LayerShape, NetSpec};
 
-/// Rows and columns of one register tile of [`linear`].
+/// Rows of one register tile of [`linear`]; its columns are one panel.
 const TILE_ROWS: usize = 4;
-const TILE_COLS: usize = 16;
 
-/// `y[r] = x[r] @ W + b` for `n` rows.
+/// `y[r] = x[r] @ W + b` for `n` rows, `params` in the panel layout.
 ///
-/// Works on 4 x 16 output tiles whose accumulators stay in registers while
-/// the inner loop walks the input dimension, so each weight row is loaded
-/// once per 4 rows instead of once per row.
+/// Works on 4 x 16 output tiles, one weight panel wide, whose accumulators
+/// stay in registers while the inner loop walks the input dimension, so each
+/// weight row is loaded once per 4 rows instead of once per row.
 pub fn linear(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [f32]) {
     let (iw, ow) = (layer.input, layer.output);
     let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
     let x = &x[..n * iw];
     let y = &mut y[..n * ow];
-    let mut r = 0;
-    while r < n {
-        let rows = (n - r).min(TILE_ROWS);
-        let mut o = 0;
-        while o < ow {
-            let cols = (ow - o).min(TILE_COLS);
-            if rows == TILE_ROWS && cols == TILE_COLS {
-                tile::<TILE_ROWS, TILE_COLS>(w, b, x, y, iw, ow, r, o);
+    for o in (0..ow).step_by(PANEL) {
+        let (start, cols) = panel(iw, ow, o);
+        let p = &w[start..start + iw * cols];
+        let mut r = 0;
+        while r < n {
+            let rows = (n - r).min(TILE_ROWS);
+            if rows == TILE_ROWS && cols == PANEL {
+                tile::<TILE_ROWS>(p, b, x, y, iw, ow, r, o);
             } else {
-                edge_tile(w, b, x, y, iw, ow, r, o, rows, cols);
+                edge_tile(p, b, x, y, iw, ow, r, o, rows, cols);
             }
-            o += TILE_COLS;
+            r += TILE_ROWS;
         }
-        r += TILE_ROWS;
     }
 }
 
-/// A full tile with compile-time bounds, so the accumulators live in registers.
+/// A full tile of panel `p` with compile-time bounds, so the accumulators
+/// live in registers.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn tile<const R: usize, const C: usize>(
-    w: &[f32],
+fn tile<const R: usize>(
+    p: &[f32],
     b: &[f32],
     x: &[f32],
     y: &mut [f32],
@@ -55,30 +55,29 @@ fn tile<const R: usize, const C: usize>(
     r: usize,
     o: usize,
 ) {
-    let mut acc = [[0f32; C]; R];
-    for i in 0..iw {
-        let wr: &[f32; C] = w[i * ow + o..i * ow + o + C]
-            .try_into()
-            .expect("tile inside the weight");
+    let mut acc = [[0f32; PANEL]; R];
+    for (i, wr) in p.chunks_exact(PANEL).enumerate() {
+        let wr: &[f32; PANEL] = wr.try_into().expect("a panel row is PANEL wide");
         for (rr, acc_row) in acc.iter_mut().enumerate() {
             let a = x[(r + rr) * iw + i];
-            for c in 0..C {
+            for c in 0..PANEL {
                 acc_row[c] += a * wr[c];
             }
         }
     }
     for (rr, acc_row) in acc.iter().enumerate() {
-        let yr = &mut y[(r + rr) * ow + o..(r + rr) * ow + o + C];
-        for c in 0..C {
+        let yr = &mut y[(r + rr) * ow + o..(r + rr) * ow + o + PANEL];
+        for c in 0..PANEL {
             yr[c] = acc_row[c] + b[o + c];
         }
     }
 }
 
-/// The ragged border of the output, with the same summation order as [`tile`].
+/// The ragged border of the output (`cols` columns of panel `p`), with the
+/// same summation order as [`tile`].
 #[allow(clippy::too_many_arguments)]
 fn edge_tile(
-    w: &[f32],
+    p: &[f32],
     b: &[f32],
     x: &[f32],
     y: &mut [f32],
@@ -90,12 +89,12 @@ fn edge_tile(
     cols: usize,
 ) {
     for rr in r..r + rows {
-        for c in o..o + cols {
+        for c in 0..cols {
             let mut acc = 0f32;
             for i in 0..iw {
-                acc += x[rr * iw + i] * w[i * ow + c];
+                acc += x[rr * iw + i] * p[i * cols + c];
             }
-            y[rr * ow + c] = acc + b[c];
+            y[rr * ow + o + c] = acc + b[o + c];
         }
     }
 }
@@ -115,21 +114,107 @@ pub fn linear_reference(layer: &LayerShape, params: &[f32], x: &[f32], n: usize,
     }
 }
 
-/// Runs the whole network on `n` rows of `input`, writing `n * output` values
-/// to `out`, on `isa`'s matmul (the AVX2 path: AVX2 + FMA; the AVX-512 VNNI
+/// Columns of one weight panel of the packed layout.
+pub const PANEL: usize = 16;
+
+/// Where the panel of columns `c0..` starts in a layer's packed weight, and
+/// how many columns it has (`PANEL`, fewer in a ragged last panel).
+///
+/// The packed layout is [`NetSpec`]'s flat one with each layer's `[input]
+/// [output]` weight cut into panels of [`PANEL`] columns, each stored `[input]
+/// [panel columns]`: a kernel's tile walks one panel front to back instead
+/// of reading 64 bytes per weight row at a stride of the whole row, which
+/// the hardware prefetchers follow far better (1.4 times the rate on the
+/// AVX2 path at width 512). Every other range (bias, LayerNorm) is where the
+/// flat layout has it, and the length is the same.
+#[inline(always)]
+pub(crate) fn panel(input: usize, output: usize, c0: usize) -> (usize, usize) {
+    (c0 * input, (output - c0).min(PANEL))
+}
+
+/// A network's parameters in the panel layout, borrowed; made only by
+/// [`pack_into`], so a flat vector cannot reach the kernels by mistake.
+#[derive(Debug, Clone, Copy)]
+pub struct PackedParams<'p>(&'p [f32]);
+
+impl<'p> PackedParams<'p> {
+    /// The packed values.
+    pub fn as_slice(&self) -> &'p [f32] {
+        self.0
+    }
+}
+
+/// Writes `params` (flat layout, `spec.param_count()` values) into `out` (as
+/// long) in the panel layout the kernels read.
+pub fn pack_into<'o>(
+    spec: &NetSpec,
+    params: &[f32],
+    out: &'o mut [f32],
+) -> Result<PackedParams<'o>, KernelError> {
+    if params.len() != spec.param_count() || out.len() != params.len() {
+        return Err(KernelError::Params);
+    }
+    out.copy_from_slice(params);
+    for l in spec.layers() {
+        let (src, dst) = (&params[l.weights()], &mut out[l.weights()]);
+        for c0 in (0..l.output).step_by(PANEL) {
+            let (start, cols) = panel(l.input, l.output, c0);
+            for (i, row) in dst[start..start + l.input * cols]
+                .chunks_exact_mut(cols)
+                .enumerate()
+            {
+                row.copy_from_slice(&src[i * l.output + c0..][..cols]);
+            }
+        }
+    }
+    Ok(PackedParams(out))
+}
+
+#[cfg(feature = "std")]
+pub use owned::PackedParamsBuf;
+
+#[cfg(feature = "std")]
+mod owned {
+    use super::{pack_into, KernelError, PackedParams};
+    use dpx_shared::NetSpec;
+    use std::vec::Vec;
+
+    /// A network's parameters packed into storage of their own, once at
+    /// bundle load ([`pack_into`] on allocated storage).
+    #[derive(Debug, Clone)]
+    pub struct PackedParamsBuf(Vec<f32>);
+
+    impl PackedParamsBuf {
+        /// Packs `params` (flat layout) for `spec`.
+        pub fn new(spec: &NetSpec, params: &[f32]) -> Result<Self, KernelError> {
+            let mut out = std::vec![0.0; params.len()];
+            pack_into(spec, params, &mut out)?;
+            Ok(Self(out))
+        }
+
+        /// The borrowed view the kernels run on.
+        pub fn view(&self) -> PackedParams<'_> {
+            PackedParams(&self.0)
+        }
+    }
+}
+
+/// Runs the whole network (its parameters packed) on `n` rows of `input`,
+/// writing `n * output` values to `out`, on `isa`'s matmul (the AVX2 path: AVX2 + FMA; the AVX-512 VNNI
 /// and AMX paths: AVX-512 F). `a` and `b` are scratch of at least
 /// `n * max hidden width` each; hidden activations ping-pong between them.
 #[allow(clippy::too_many_arguments)]
 pub fn mlp_forward(
     isa: Isa,
     spec: &NetSpec,
-    params: &[f32],
+    params: PackedParams,
     input: &[f32],
     n: usize,
     out: &mut [f32],
     a: &mut [f32],
     b: &mut [f32],
 ) {
+    let params = params.as_slice();
     match isa.kind() {
         // SAFETY: an `Isa` of these kinds exists only where the CPU has
         // their features (AVX2 and FMA on every one, see `Isa::if_supported`).
@@ -259,13 +344,14 @@ mod tests {
             let spec = NetSpec::new(i, &[], o).unwrap();
             let layer = spec.layers().next().unwrap();
             let params = values(spec.param_count(), 7919, 1000);
+            let packed = PackedParamsBuf::new(&spec, &params).unwrap();
             let x = values(n * i, 104_729, 997);
             let mut r = std::vec![0f32; n * o];
             linear_reference(&layer, &params, &x, n, &mut r);
             for (name, linear) in linears() {
                 // One guard value past the output, which no path may touch.
                 let mut y = std::vec![f32::NAN; n * o + 1];
-                linear(&layer, &params, &x, n, &mut y);
+                linear(&layer, packed.view().as_slice(), &x, n, &mut y);
                 assert!(
                     y[n * o].is_nan(),
                     "{name} {i}x{o} n={n} wrote past its output"
@@ -324,9 +410,10 @@ mod tests {
             let mut r = std::vec![0f32; n * o];
             linear_reference(&layer, &params, &x, n, &mut r);
             let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
+            let packed = PackedParamsBuf::new(&spec, &params).unwrap();
             for (name, linear) in linears() {
                 let mut y = std::vec![f32::NAN; n * o + 1];
-                linear(&layer, &params, &x, n, &mut y);
+                linear(&layer, packed.view().as_slice(), &x, n, &mut y);
                 proptest::prop_assert!(y[n * o].is_nan(), "{} wrote past its output", name);
                 for row in 0..n {
                     for c in 0..o {
@@ -354,18 +441,45 @@ mod tests {
     }
 
     #[test]
+    fn packing_moves_each_weight_to_its_panel_and_nothing_else() {
+        let spec = NetSpec::new(5, &[37], 3).unwrap();
+        let params: std::vec::Vec<f32> = (0..spec.param_count()).map(|k| k as f32).collect();
+        let mut out = std::vec![0.0; params.len()];
+        let packed = pack_into(&spec, &params, &mut out).unwrap().as_slice();
+        for l in spec.layers() {
+            for i in 0..l.input {
+                for c in 0..l.output {
+                    let (start, cols) = panel(l.input, l.output, c / PANEL * PANEL);
+                    let at = l.offset + start + i * cols + c % PANEL;
+                    assert_eq!(packed[at], params[l.offset + i * l.output + c], "{i},{c}");
+                }
+            }
+            for r in [l.bias(), l.gamma(), l.beta()] {
+                assert_eq!(packed[r.clone()], params[r]);
+            }
+        }
+        let mut sorted = packed.to_vec();
+        sorted.sort_by(f32::total_cmp);
+        assert_eq!(sorted, params, "a permutation");
+        let mut short = std::vec![0.0; params.len() - 1];
+        assert_eq!(pack_into(&spec, &params, &mut short).err(), Some(KernelError::Params));
+        assert_eq!(pack_into(&spec, &params[1..], &mut out).err(), Some(KernelError::Params));
+    }
+
+    #[test]
     fn every_path_runs_the_same_network() {
         let spec = NetSpec::new(29 + 29 + 8, &[512, 512, 512], 1).unwrap();
         let params = values(spec.param_count(), 7919, 1000)
             .iter()
             .map(|v| v * 0.1)
             .collect::<std::vec::Vec<f32>>();
+        let packed = PackedParamsBuf::new(&spec, &params).unwrap();
         let n: usize = 32;
         let x = values(n * spec.input as usize, 104_729, 997);
         let run = |isa: Isa| {
             let (mut a, mut b) = (std::vec![0f32; n * 512], std::vec![0f32; n * 512]);
             let mut out = std::vec![0f32; n];
-            mlp_forward(isa, &spec, &params, &x, n, &mut out, &mut a, &mut b);
+            mlp_forward(isa, &spec, packed.view(), &x, n, &mut out, &mut a, &mut b);
             out
         };
         let base = run(Isa::portable());

@@ -10,7 +10,7 @@
 //! LayerNorm are the same IEEE operations on both (no FMA contraction: Rust
 //! never fuses a separate multiply and add).
 
-use super::f32::forward_with;
+use super::f32::{forward_with, panel, PANEL};
 use core::arch::x86_64::*;
 use dpx_shared::manifest::{LayerShape, NetSpec};
 
@@ -18,12 +18,12 @@ use dpx_shared::manifest::{LayerShape, NetSpec};
 /// the other 4 of the 16 registers for the two weight vectors and the
 /// broadcast.
 const ROWS: usize = 6;
-/// Columns of one AVX2 tile, two 8-lane vectors.
-const COLS: usize = 16;
+/// Columns of one AVX2 tile, two 8-lane vectors: one weight panel.
+const COLS: usize = PANEL;
 /// Rows of one AVX-512 tile: 12 rows x 2 vectors = 24 zmm accumulators of 32.
 const ROWS_512: usize = 12;
-/// Columns of one AVX-512 tile, two 16-lane vectors.
-const COLS_512: usize = 32;
+/// Columns of one AVX-512 tile, two 16-lane vectors: two weight panels.
+const COLS_512: usize = 2 * PANEL;
 
 /// [`super::f32::mlp_forward`] on the AVX2 + FMA matmul.
 ///
@@ -53,9 +53,9 @@ pub unsafe fn forward_avx2(
 }
 
 /// `y[r] = x[r] @ W + b` for `n` rows, like [`super::f32::linear`]: for each
-/// 16-column strip (32 KB of weights at input width 512, which stays in L1
-/// or L2), every 6-row tile. A ragged last strip uses masked loads and
-/// stores, so no column is ever computed twice or outside the layer.
+/// weight panel (32 KB at input width 512, read front to back), every 6-row
+/// tile. A ragged last panel uses masked loads and stores, so no column is
+/// ever computed twice or outside the layer.
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
@@ -81,16 +81,17 @@ pub(crate) unsafe fn linear_avx2(
         ow,
     };
     for c0 in (0..ow).step_by(COLS) {
-        let cols = (ow - c0).min(COLS);
+        let (start, cols) = panel(iw, ow, c0);
+        let p = Panel { start, cols };
         for (r0, rows) in row_tiles(n, ROWS) {
-            // SAFETY: rows r0..r0 + rows are inside x and y; columns
-            // c0..c0 + cols inside w, b and y, and the masks keep every
-            // access there.
+            // SAFETY: rows r0..r0 + rows are inside x and y; the panel's
+            // iw x cols weights inside w, columns c0..c0 + cols inside b and
+            // y, and the masks keep every access there.
             unsafe {
                 if cols == COLS {
-                    t.rows::<false>(rows, r0, c0, [FULL; 2]);
+                    t.rows::<false>(rows, r0, c0, p, [FULL; 2]);
                 } else {
-                    t.rows::<true>(rows, r0, c0, column_masks(cols));
+                    t.rows::<true>(rows, r0, c0, p, column_masks(cols));
                 }
             }
         }
@@ -118,6 +119,14 @@ fn column_masks(cols: usize) -> [__m256i; 2] {
     m.map(|m| unsafe { core::mem::transmute::<[i32; 8], __m256i>(m) })
 }
 
+/// One weight panel of a layer: where it starts in the layer's weight and
+/// its width (the stride of its rows).
+#[derive(Clone, Copy)]
+struct Panel {
+    start: usize,
+    cols: usize,
+}
+
 /// The raw operands of one [`linear_avx2`] call.
 struct Tiles {
     w: *const f32,
@@ -131,32 +140,42 @@ struct Tiles {
 impl Tiles {
     /// One tile of `rows <= 6` rows, with the row count a constant.
     #[inline(always)]
-    unsafe fn rows<const MASKED: bool>(&self, rows: usize, r0: usize, c0: usize, m: [__m256i; 2]) {
+    unsafe fn rows<const MASKED: bool>(
+        &self,
+        rows: usize,
+        r0: usize,
+        c0: usize,
+        p: Panel,
+        m: [__m256i; 2],
+    ) {
         unsafe {
             match rows {
-                6 => self.tile::<6, MASKED>(r0, c0, m),
-                5 => self.tile::<5, MASKED>(r0, c0, m),
-                4 => self.tile::<4, MASKED>(r0, c0, m),
-                3 => self.tile::<3, MASKED>(r0, c0, m),
-                2 => self.tile::<2, MASKED>(r0, c0, m),
-                _ => self.tile::<1, MASKED>(r0, c0, m),
+                6 => self.tile::<6, MASKED>(r0, c0, p, m),
+                5 => self.tile::<5, MASKED>(r0, c0, p, m),
+                4 => self.tile::<4, MASKED>(r0, c0, p, m),
+                3 => self.tile::<3, MASKED>(r0, c0, p, m),
+                2 => self.tile::<2, MASKED>(r0, c0, p, m),
+                _ => self.tile::<1, MASKED>(r0, c0, p, m),
             }
         }
     }
 
-    /// The `R x 16` output tile at row `r0`, column `c0`: its accumulators
-    /// stay in registers while the loop walks the input dimension.
+    /// The `R x 16` output tile at row `r0`, column `c0` (panel `p`): its
+    /// accumulators stay in registers while the loop walks the input
+    /// dimension.
     #[inline(always)]
     unsafe fn tile<const R: usize, const MASKED: bool>(
         &self,
         r0: usize,
         c0: usize,
+        p: Panel,
         m: [__m256i; 2],
     ) {
         unsafe {
             let mut acc = [[_mm256_setzero_ps(); 2]; R];
+            let panel = self.w.add(p.start);
             for i in 0..self.iw {
-                let wp = self.w.add(i * self.ow + c0);
+                let wp = panel.add(i * p.cols);
                 let w0 = load::<MASKED>(wp, m[0]);
                 // wrapping_add: in a ragged strip of at most 8 columns this
                 // points past the weights, and the all-zero mask reads nothing.
@@ -249,29 +268,31 @@ pub(crate) unsafe fn linear_avx512(
         ow,
     };
     for c0 in (0..ow).step_by(COLS_512) {
-        let cols = (ow - c0).min(COLS_512);
-        let lanes = |v: usize| -> __mmask16 {
-            let k = cols.saturating_sub(16 * v).min(16);
-            ((1u32 << k) - 1) as __mmask16
-        };
-        let m = [lanes(0), lanes(1)];
+        // Its two panels; the second is empty (zero columns, never read)
+        // where the layer ends within the first.
+        let first = panel(iw, ow, c0);
+        let second = (c0 + PANEL < ow).then(|| panel(iw, ow, c0 + PANEL));
+        let p = [first, second.unwrap_or((first.0, 0))].map(|(start, cols)| Panel { start, cols });
+        let lanes = |cols: usize| ((1u32 << cols) - 1) as __mmask16;
+        let m = [lanes(p[0].cols), lanes(p[1].cols)];
         for (r0, rows) in row_tiles(n, ROWS_512) {
             // SAFETY: rows r0..r0 + rows are inside x and y; the masks keep
-            // every access inside columns c0..c0 + cols of w, b and y.
+            // every access inside the two panels of w and their columns of
+            // b and y.
             unsafe {
                 match rows {
-                    12 => t.tile_512::<12>(r0, c0, m),
-                    11 => t.tile_512::<11>(r0, c0, m),
-                    10 => t.tile_512::<10>(r0, c0, m),
-                    9 => t.tile_512::<9>(r0, c0, m),
-                    8 => t.tile_512::<8>(r0, c0, m),
-                    7 => t.tile_512::<7>(r0, c0, m),
-                    6 => t.tile_512::<6>(r0, c0, m),
-                    5 => t.tile_512::<5>(r0, c0, m),
-                    4 => t.tile_512::<4>(r0, c0, m),
-                    3 => t.tile_512::<3>(r0, c0, m),
-                    2 => t.tile_512::<2>(r0, c0, m),
-                    _ => t.tile_512::<1>(r0, c0, m),
+                    12 => t.tile_512::<12>(r0, c0, p, m),
+                    11 => t.tile_512::<11>(r0, c0, p, m),
+                    10 => t.tile_512::<10>(r0, c0, p, m),
+                    9 => t.tile_512::<9>(r0, c0, p, m),
+                    8 => t.tile_512::<8>(r0, c0, p, m),
+                    7 => t.tile_512::<7>(r0, c0, p, m),
+                    6 => t.tile_512::<6>(r0, c0, p, m),
+                    5 => t.tile_512::<5>(r0, c0, p, m),
+                    4 => t.tile_512::<4>(r0, c0, p, m),
+                    3 => t.tile_512::<3>(r0, c0, p, m),
+                    2 => t.tile_512::<2>(r0, c0, p, m),
+                    _ => t.tile_512::<1>(r0, c0, p, m),
                 }
             }
         }
@@ -279,17 +300,23 @@ pub(crate) unsafe fn linear_avx512(
 }
 
 impl Tiles {
-    /// The `R x 32` output tile at row `r0`, column `c0`, lanes `m`.
+    /// The `R x 32` output tile at row `r0`, column `c0`, panels `p`, lanes `m`.
     #[inline(always)]
-    unsafe fn tile_512<const R: usize>(&self, r0: usize, c0: usize, m: [__mmask16; 2]) {
+    unsafe fn tile_512<const R: usize>(
+        &self,
+        r0: usize,
+        c0: usize,
+        p: [Panel; 2],
+        m: [__mmask16; 2],
+    ) {
         unsafe {
             let mut acc = [[_mm512_setzero_ps(); 2]; R];
+            let panels = p.map(|p| self.w.wrapping_add(p.start));
             for i in 0..self.iw {
-                let wp = self.w.add(i * self.ow + c0);
-                let w0 = _mm512_maskz_loadu_ps(m[0], wp);
-                // wrapping_add: past the weights in a strip of at most 16
-                // columns, where the all-zero mask reads nothing.
-                let w1 = _mm512_maskz_loadu_ps(m[1], wp.wrapping_add(16));
+                let w0 = _mm512_maskz_loadu_ps(m[0], panels[0].add(i * p[0].cols));
+                // wrapping_add: an empty second panel points anywhere, and
+                // its all-zero mask reads nothing.
+                let w1 = _mm512_maskz_loadu_ps(m[1], panels[1].wrapping_add(i * p[1].cols));
                 for (r, acc) in acc.iter_mut().enumerate() {
                     let a = _mm512_set1_ps(*self.x.add((r0 + r) * self.iw + i));
                     acc[0] = _mm512_fmadd_ps(a, w0, acc[0]);

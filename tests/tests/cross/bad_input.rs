@@ -219,16 +219,19 @@ fn networks_that_give_nan_fail_the_decision() {
     };
     let mut bundle = Bundle::load(dir.path()).unwrap();
     assert!(decide(&bundle, 4, Selection::Critic).is_ok());
-    for critic in &mut bundle.weights.critics {
+    let mut weights = bundle.weights().clone();
+    for critic in &mut weights.critics {
         critic.fill(f32::NAN);
     }
+    bundle.replace_weights(weights.clone()).unwrap();
     assert_eq!(
         decide(&bundle, 4, Selection::Critic).err(),
         Some(DecideError::NonFiniteOutput)
     );
     // The proposer is sound: a random pick asks the critic nothing.
     assert!(decide(&bundle, 4, Selection::Random).is_ok());
-    bundle.weights.proposer.fill(f32::NAN);
+    weights.proposer.fill(f32::NAN);
+    bundle.replace_weights(weights).unwrap();
     assert_eq!(
         decide(&bundle, 1, Selection::Critic).err(),
         Some(DecideError::NonFiniteOutput)

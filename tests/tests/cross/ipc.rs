@@ -576,9 +576,11 @@ fn an_internal_answer_keeps_its_cause_on_the_server() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[16], 12).unwrap();
     let mut bundle = Bundle::load(dir.path()).unwrap();
-    for critic in &mut bundle.weights.critics {
+    let mut weights = bundle.weights().clone();
+    for critic in &mut weights.critics {
         critic.fill(f32::NAN);
     }
+    bundle.replace_weights(weights).unwrap();
     let backend = EdgeBackend::NativeF32
         .build(&bundle, Isa::detect())
         .unwrap();

@@ -10,7 +10,7 @@
 
 use super::ExportError;
 use dpx_edge::kernel::act::gelu_layer_norm;
-use dpx_edge::kernel::f32::linear;
+use dpx_edge::kernel::f32::{linear, PackedParams, PackedParamsBuf};
 use dpx_edge::kernel::quant::{act_scale, quantize_weight, smooth_factor, weight_scale};
 use dpx_edge::{Backend, BackendError, Reranker};
 use dpx_shared::manifest::{Calibration, Int8Spec, Manifest, MAX_LINEAR};
@@ -87,23 +87,25 @@ pub fn dequantize_net(spec: &NetSpec, params: &[f32], layers: &[Int8Layer]) -> V
     out
 }
 
-/// Runs the f32 networks while recording the largest magnitude of every
-/// input channel of every layer.
+/// Runs the f32 networks (packed for the kernel's [`linear`]) while
+/// recording the largest magnitude of every input channel of every layer.
 struct Recorder<'a> {
     manifest: &'a Manifest,
-    weights: &'a NativeWeights,
+    proposer: PackedParamsBuf,
+    critics: Vec<PackedParamsBuf>,
     proposer_max: Vec<Vec<f32>>,
     critic_max: Vec<Vec<Vec<f32>>>,
 }
 
 fn run_recording(
     spec: &NetSpec,
-    params: &[f32],
+    params: PackedParams,
     input: &[f32],
     n: usize,
     out: &mut [f32],
     max: &mut [Vec<f32>],
 ) {
+    let params = params.as_slice();
     let mut x = input[..n * spec.input as usize].to_vec();
     for (k, l) in spec.layers().enumerate() {
         for row in x.chunks_exact(l.input) {
@@ -131,7 +133,7 @@ impl Backend for Recorder<'_> {
     fn velocity(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
         run_recording(
             &self.manifest.proposer,
-            &self.weights.proposer,
+            self.proposer.view(),
             inputs,
             n,
             out,
@@ -141,12 +143,12 @@ impl Backend for Recorder<'_> {
     }
 
     fn critic(&mut self, inputs: &[f32], n: usize, out: &mut [f32]) -> Result<(), BackendError> {
-        let m = self.weights.critics.len();
+        let m = self.critics.len();
         let mut q = vec![0f32; n];
-        for (j, params) in self.weights.critics.iter().enumerate() {
+        for (j, params) in self.critics.iter().enumerate() {
             run_recording(
                 &self.manifest.critic.net,
-                params,
+                params.view(),
                 inputs,
                 n,
                 &mut q,
@@ -180,9 +182,18 @@ pub fn quantize(
         Box::new(Reranker::<MAX_N>::new(manifest).map_err(|e| invalid(format!("{e}")))?);
     let channels =
         |s: &NetSpec| -> Vec<Vec<f32>> { s.layers().map(|l| vec![0.0; l.input]).collect() };
+    let pack = |spec: &NetSpec, params: &[f32]| {
+        PackedParamsBuf::new(spec, params)
+            .map_err(|e| invalid(format!("weights do not fit the manifest: {e:?}")))
+    };
     let mut rec = Recorder {
         manifest,
-        weights,
+        proposer: pack(&manifest.proposer, &weights.proposer)?,
+        critics: weights
+            .critics
+            .iter()
+            .map(|c| pack(&manifest.critic.net, c))
+            .collect::<Result<_, _>>()?,
         proposer_max: channels(&manifest.proposer),
         critic_max: vec![channels(&manifest.critic.net); weights.critics.len()],
     };
