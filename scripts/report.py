@@ -326,6 +326,33 @@ def ogbench_readme():
 CRITIC_VARIANTS = "results/critics/log-distance-variants.jsonl"
 
 
+IQL_REFERENCE = "results/critics/iql-reference-*.json"
+
+
+def iql_reference_section():
+    """dpx's IQL critic beside an independent one (scripts/compare-iql.sh)."""
+    paths = files(IQL_REFERENCE)
+    if not paths:
+        return []
+    out = ["## dpx's IQL critic against an independent one", "",
+           "dpx's IQL critic (`dpx train critic --kind iql`, its defaults) and an IQL critic written apart",
+           "from dpx in JAX with the same loss, networks, goal sampling and optimizer",
+           "(`scripts/iql_reference.py`), trained on the same 95% of a dataset's episodes for the same",
+           "steps and scored on the other 5%: pairs (row i, goal row i + d), d uniform in 1..200 inside the",
+           "episode. Goal order: the rank correlation of min Q(s_i, a_i, s_{i+d}) with -d. Action AUC: how",
+           "often Q ranks the dataset's action above a uniform random one at the same state and goal, what",
+           "reranking asks of a critic. Agreement: the two critics' rank correlation on the same pairs.", ""]
+    for p in paths:
+        r = load(p)
+        rows = [[name, f"{c['steps']:,}", f"{c['distance_rank_correlation']:.3f}", f"{c['action_auc']:.3f}",
+                 f"{c['mean_q']:.1f}"] for name, c in r["critics"].items()]
+        out += [table(["critic", "steps", "goal order (rank corr. with -d)", "action AUC", "mean Q"], rows), "",
+                f"Agreement of the two: {r['dpx_vs_reference_rank_correlation']:.3f} over {r['pairs']:,} pairs; "
+                f"the discounted value of the pairs' distances averages {next(iter(r['critics'].values()))['mean_q_of_distance']:.1f}.", "",
+                source([r["command"]], [r["cpu"]], [p]), ""]
+    return out
+
+
 def critics_page():
     rows = load_lines(CRITIC_VARIANTS)
     groups = {}
@@ -345,7 +372,7 @@ def critics_page():
         "16 random rows to the start, checkpoint 64000\" (see [the method](../method.md#recipes)).", "",
         table(["critic", "seeds", "rerank among 16 (mean)", "per seed"], body), "",
         source(sorted({r["eval"].split(" --seed")[0] + " --seed S" for r in rows}), sorted({r["cpu"] for r in rows}),
-               [CRITIC_VARIANTS]), ""])
+               [CRITIC_VARIANTS]), ""] + iql_reference_section())
 
 
 # ---------------------------------------------------------------- latency
@@ -358,7 +385,13 @@ EDGE_QUICKSTART = "results/bench/edge-quickstart-*.json"
 ONNXRUNTIME = {"onnxruntime": "onnxruntime (int8 graphs)", "onnxruntime-f32": "onnxruntime (f32 graphs)"}
 
 
+# The multiply-add floors `dpx-edge bench` times beside the decisions.
+FLOORS = {"floor-f32-fma": "floor: f32 (AVX2 FMA)", "floor-int8-madd": "floor: int8 (AVX2 VPMADDUBSW + VPMADDWD)"}
+
+
 def bench_label(r):
+    if r["backend"] in FLOORS:
+        return FLOORS[r["backend"]]
     name = ONNXRUNTIME.get(r["backend"], r["backend"])
     if r.get("kernel"):
         name += f", {r['kernel']} path"
@@ -366,16 +399,37 @@ def bench_label(r):
 
 
 def edge_rows(d, ns):
+    """One row per backend: p50 per N, p99 at the largest N, its time over
+    the floor there (where the run timed one) and its allocations."""
     rows, seen = [], {}
+    floored = any(r.get("floor_ratio") is not None for r in d["results"])
     for r in d["results"]:
         seen.setdefault(bench_label(r), {})[r["n"]] = r
     for name, by_n in seen.items():
         last = by_n[max(ns)]
         allocs = last["allocs_per_decision"]
+        ratio = last.get("floor_ratio")
         rows.append([name] + [us(by_n[n]["p50_us"]) if n in by_n else "-" for n in ns]
-                    + [us(last["p99_us"]), "not counted" if allocs is None else f"{allocs:,.0f}"])
+                    + [us(last["p99_us"])]
+                    + ([f"{ratio:.2f}" if ratio is not None else "-"] if floored else [])
+                    + ["-" if name in FLOORS.values() else "not counted" if allocs is None else f"{allocs:,.0f}"])
     rows.sort(key=lambda row: float(row[len(ns)].replace(",", "").split()[0]) if row[len(ns)] != "-" else 1e18)
-    return rows
+    return rows, floored
+
+
+def edge_table(d, ns):
+    rows, floored = edge_rows(d, ns)
+    n = max(ns)
+    header = (["backend"] + [f"N = {k} p50" for k in ns] + [f"N = {n} p99"]
+              + ([f"N = {n} p50 / floor"] if floored else []) + ["allocations per decision"])
+    out = [table(header, rows), ""]
+    floors = [r for r in d["results"] if r["backend"] in FLOORS and r["n"] == n]
+    if floors:
+        macs = floors[0]["multiply_adds"]
+        rates = ", ".join(f"{FLOORS[r['backend']].split(': ')[1]} {macs / r['p50_us'] / 1e3:.1f} G multiply-adds/s"
+                          for r in floors)
+        out += [f"At N = {n} a decision makes {macs / 1e6:.1f} million multiply-adds; the floors ran them at {rates}.", ""]
+    return out
 
 
 def latency_page():
@@ -385,22 +439,28 @@ def latency_page():
            "from elsewhere falls on all of them alike: read the ratios. Each timed decision follows an",
            "untimed one on the same backend, so that its weights are in cache as in a control loop.",
            "onnxruntime runs the same ONNX files from Python, one thread; its allocations are not",
-           "counted.", "", "## Paper size", "",
+           "counted.", "",
+           "The floors are the core's multiply-add limit, timed in the same rounds: a loop of nothing",
+           "but the instructions a kernel path multiplies with, with its operands in registers, for as",
+           "many multiply-adds as the decision makes (the networks' weights times the candidates,",
+           "K = 10 proposer passes and one per critic member). f32 is VFMADD231PS on 12 independent",
+           "accumulators; int8 is VPMADDUBSW then VPMADDWD, 32 products a pair, the cheapest int8",
+           "multiply-add AVX2 has. A backend's time over its floor (f32 rows over the f32 floor, int8",
+           "rows over the int8 one) is how far it is from what the core can do. The int8 paths cannot",
+           "reach their floor: VPMADDUBSW saturates on u8 x i8 pairs, so the exact AVX2 path adds a",
+           "VPSIGNB per pair ([the int8 page](../int8.md)), which shares the multiplier's ports on",
+           "these cores. Runs without floor rows predate the floor.", "", "## Paper size", "",
            "An untrained bundle of the paper's size (`dpx export --synth paper`: 3 x 512 proposer and",
            "twin critic, observation 29 + goal 29, action 8).", ""]
     for p in files(EDGE_PAPER):
         d = load(p)
-        out += [f"### {d['cpu']}", "",
-                table(["backend", "N = 1 p50", "N = 8 p50", "N = 32 p50", "N = 32 p99", "allocations per decision"],
-                      edge_rows(d, [1, 8, 32])), "", source([d["command"]], [d["cpu"]], [p]), ""]
+        out += [f"### {d['cpu']}", ""] + edge_table(d, [1, 8, 32]) + [source([d["command"]], [d["cpu"]], [p]), ""]
     out += ["## The committed quickstart bundle", "",
             "`models/pointmaze-medium` (proposer 3 x 256, twin critic 3 x 128).", ""]
     for p in files(EDGE_QUICKSTART):
         d = load(p)
         ns = sorted({r["n"] for r in d["results"]})
-        out += [f"### {d['cpu']}", "",
-                table(["backend"] + [f"N = {n} p50" for n in ns] + [f"N = {max(ns)} p99", "allocations per decision"],
-                      edge_rows(d, ns)), "", source([d["command"]], [d["cpu"]], [p]), ""]
+        out += [f"### {d['cpu']}", ""] + edge_table(d, ns) + [source([d["command"]], [d["cpu"]], [p]), ""]
     return "\n".join(out)
 
 

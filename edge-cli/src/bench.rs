@@ -151,6 +151,8 @@ pub struct BenchRow {
     /// The kernel path of a `native-f32` or `native-int8` row (`amx`,
     /// `avx512vnni`, `avx2`, `portable`).
     pub kernel: Option<&'static str>,
+    /// Whether it runs the int8 models (or, for a floor, stands for those).
+    pub int8: bool,
     /// Candidates per decision.
     pub n: usize,
     /// Median decision time.
@@ -188,21 +190,18 @@ pub fn decision_macs(m: &Manifest, n: usize) -> u64 {
 
 /// Each row's time over its floor's at the same N.
 fn set_floor_ratios(rows: &mut [BenchRow]) {
-    let floors: Vec<(Floor, usize, f64)> = rows
+    let is_floor = |r: &BenchRow| Floor::available().iter().any(|f| f.name() == r.backend);
+    let floors: Vec<(&str, usize, f64)> = rows
         .iter()
-        .filter_map(|r| {
-            let f = Floor::available().into_iter().find(|f| f.name() == r.backend)?;
-            Some((f, r.n, r.p50_us))
-        })
+        .filter(|r| is_floor(r))
+        .map(|r| (Floor::of(r.int8).name(), r.n, r.p50_us))
         .collect();
-    for r in rows.iter_mut() {
-        if floors.iter().any(|(f, _, _)| f.name() == r.backend) {
-            continue;
-        }
+    for r in rows.iter_mut().filter(|r| !is_floor(r)) {
+        let name = Floor::of(r.int8).name();
         r.floor_ratio = floors
             .iter()
-            .find(|(f, n, _)| f.covers(&r.backend) && *n == r.n)
-            .map(|(_, _, floor)| r.p50_us / floor);
+            .find(|&&(f, n, _)| f == name && n == r.n)
+            .map(|&(_, _, floor)| r.p50_us / floor);
     }
 }
 
@@ -310,15 +309,20 @@ fn run(
         }
         let names = built
             .iter()
-            .map(|(b, kernel, _)| (b.name(), *kernel))
-            .chain(floors.iter().map(|f| (f.name(), Some("avx2"))));
-        for (k, (backend, kernel)) in names.enumerate() {
+            .map(|(b, kernel, _)| (b.name(), *kernel, b.is_int8()))
+            .chain(
+                floors
+                    .iter()
+                    .map(|&f| (f.name(), Some("avx2"), f == Floor::Int8Madd)),
+            );
+        for (k, (backend, kernel, int8)) in names.enumerate() {
             let t = &mut times[k];
             t.sort_by(f64::total_cmp);
             let pct = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
             rows.push(BenchRow {
                 backend: backend.into(),
                 kernel,
+                int8,
                 n,
                 p50_us: pct(0.5),
                 p99_us: pct(0.99),

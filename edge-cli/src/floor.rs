@@ -32,10 +32,14 @@ impl Floor {
         }
     }
 
-    /// Whether it stands for a backend of this name (`native-int8`,
-    /// `onnxruntime-f32`, ...).
-    pub fn covers(self, backend: &str) -> bool {
-        backend.contains("int8") == (self == Self::Int8Madd)
+    /// The floor that stands for a backend running the int8 models or the
+    /// f32 ones.
+    pub const fn of(int8: bool) -> Self {
+        if int8 {
+            Self::Int8Madd
+        } else {
+            Self::F32Fma
+        }
     }
 
     /// The floors this CPU can run (AVX2 and FMA on x86_64; none elsewhere).

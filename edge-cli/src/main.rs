@@ -45,7 +45,10 @@ enum Command {
     /// warm-up rounds), so load from elsewhere falls on all of them; read the
     /// ratios. Each timed decision follows an untimed one on the same
     /// backend, so that its weights are in cache as in a control loop.
-    /// Reports p50, p99, max and heap allocations per decision.
+    /// Reports p50, p99, max and heap allocations per decision. On x86_64
+    /// with AVX2 the rounds also time the core's multiply-add floor (a loop
+    /// of AVX2 FMAs, and of VPMADDUBSW + VPMADDWD, for the decision's count
+    /// of multiply-adds), and each row says how many times its floor it took.
     /// DPX_KERNEL=portable|avx2|avx512vnni|amx|neon|dotprod|i8mm forces the
     /// native kernels' path.
     Bench(bench::Args),

@@ -58,6 +58,8 @@ pub fn rows(
     Ok(parsed
         .into_iter()
         .map(|r| BenchRow {
+            // scripts/ort_bench.py names the int8 graphs' row `onnxruntime`.
+            int8: r.backend == "onnxruntime",
             backend: r.backend,
             kernel: None,
             n: r.n,

@@ -7,9 +7,9 @@
 //! against.
 
 use super::act::gelu_layer_norm;
-use super::{Isa, KernelError};
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 use super::IsaKind;
+use super::{Isa, KernelError};
 use dpx_shared::manifest::{LayerShape, NetSpec};
 
 /// Rows of one register tile of [`linear`]; its columns are one panel.
@@ -462,8 +462,14 @@ mod tests {
         sorted.sort_by(f32::total_cmp);
         assert_eq!(sorted, params, "a permutation");
         let mut short = std::vec![0.0; params.len() - 1];
-        assert_eq!(pack_into(&spec, &params, &mut short).err(), Some(KernelError::Params));
-        assert_eq!(pack_into(&spec, &params[1..], &mut out).err(), Some(KernelError::Params));
+        assert_eq!(
+            pack_into(&spec, &params, &mut short).err(),
+            Some(KernelError::Params)
+        );
+        assert_eq!(
+            pack_into(&spec, &params[1..], &mut out).err(),
+            Some(KernelError::Params)
+        );
     }
 
     #[test]
