@@ -266,7 +266,7 @@ def compare(args):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="action", required=True)
     s = sub.add_parser("split", help="hold out the last 5%% of episodes")
     s.add_argument("--data", required=True)
     s.add_argument("--out", required=True, help="folder for train.npz and eval.npz")
@@ -287,7 +287,7 @@ def main():
     c.add_argument("--command", help="the command to record (scripts/compare-iql.sh's)")
     c.add_argument("--out", help="write the results JSON here too")
     args = p.parse_args()
-    {"split": split, "train": train, "compare": compare}[args.command](args)
+    {"split": split, "train": train, "compare": compare}[args.action](args)
 
 
 if __name__ == "__main__":

@@ -341,7 +341,9 @@ def iql_reference_section():
            "steps and scored on the other 5%: pairs (row i, goal row i + d), d uniform in 1..200 inside the",
            "episode. Goal order: the rank correlation of min Q(s_i, a_i, s_{i+d}) with -d. Action AUC: how",
            "often Q ranks the dataset's action above a uniform random one at the same state and goal, what",
-           "reranking asks of a critic. Agreement: the two critics' rank correlation on the same pairs.", ""]
+           "reranking asks of a critic. Agreement: the two critics' rank correlation on the same pairs.",
+           "The dataset is the one the command names, made by `scripts/gen_ogbench_pointmaze.py` with its",
+           "defaults (pointmaze-medium-navigate, OGBench's protocol, generator seed 0).", ""]
     for p in paths:
         r = load(p)
         rows = [[name, f"{c['steps']:,}", f"{c['distance_rank_correlation']:.3f}", f"{c['action_auc']:.3f}",
@@ -449,7 +451,8 @@ def latency_page():
            "rows over the int8 one) is how far it is from what the core can do. The int8 paths cannot",
            "reach their floor: VPMADDUBSW saturates on u8 x i8 pairs, so the exact AVX2 path adds a",
            "VPSIGNB per pair ([the int8 page](../int8.md)), which shares the multiplier's ports on",
-           "these cores. Runs without floor rows predate the floor.", "", "## Paper size", "",
+           "these cores. Runs without floor rows predate the floor and the f32 paths' panel layout.", "",
+           "## Paper size", "",
            "An untrained bundle of the paper's size (`dpx export --synth paper`: 3 x 512 proposer and",
            "twin critic, observation 29 + goal 29, action 8).", ""]
     for p in files(EDGE_PAPER):
@@ -506,8 +509,10 @@ def ipc_rows(paths):
         backend = re.search(r"--backend (\S+)", r["command"])
         bundle = re.search(r"--bundle (\S+)", r["command"]).group(1)
         n = f"up to {r['n']}" if r.get("fit") else str(r["n"])
+        by = r.get("refused_by_status")
+        refused = f"{r['refused']:,}" + (f" ({', '.join(f'{k} {v}' for k, v in by.items())})" if by else "")
         rows.append([f"`{bundle}`", r["wait"], f"{backend.group(1) if backend else 'native-int8'}, {n}", n_used(r),
-                     f"{r['sent']:,}", f"{r['lost']:,}", f"{r['late']:,}", f"{r['refused']:,}", f"{o['p50']:.1f} / {o['p99']:.1f} / {o['max']:,.0f} us",
+                     f"{r['sent']:,}", f"{r['lost']:,}", f"{r['late']:,}", refused, f"{o['p50']:.1f} / {o['p99']:.1f} / {o['max']:,.0f} us",
                      f"{u['p50']:.1f} / {u['p99']:.1f} us", f"{c['p50']:,.0f} us"])
     return runs, rows
 
@@ -524,8 +529,9 @@ def ipc_page():
         "and one Unix-socket round trip of the same sizes to another process as the baseline. The",
         "overhead is the round trip minus the server's compute time. Lost: no answer within 1 s;",
         "late: answered after the period; refused: answered `WouldMiss` (the decision at this N does",
-        "not fit the period), `DeadlinePassed` or another status without an action, which the loop",
-        "holds its last action for. \"Up to N\" asks for the most candidates that fit the period",
+        "not fit the period), `DeadlinePassed` (the request reached the server after its deadline)",
+        "or another status without an action, which the loop holds its last action for; the newer",
+        "files count them by status. \"Up to N\" asks for the most candidates that fit the period",
         "(`--fit`); \"N used\" gives the largest shares of the Ns the answers used. These 2-core",
         "virtual machines stall their CPUs for milliseconds at a time, so every run has late",
         "answers the loop's own wake-ups explain (its `wake_late_us` and `stalls` in the files).", "",

@@ -137,6 +137,14 @@ pub fn command(a: &Args) -> Result<()> {
         r.very_late,
         r.refused
     );
+    if r.refused > 0 {
+        let by: Vec<String> = r
+            .refused_by_status
+            .iter()
+            .map(|(s, k)| format!("{s}: {k}"))
+            .collect();
+        t += &format!("refused by status: {}\n", by.join(", "));
+    }
     let used: Vec<String> = r.n_used.iter().map(|(n, k)| format!("{n}: {k}")).collect();
     t += &format!("N used (N: answers): {}\n", used.join(", "));
     t += &format!(
@@ -231,6 +239,9 @@ struct IpcBenchReport {
     /// Requests answered with a status other than Ok or Late (such as
     /// WouldMiss: the decision does not fit the period at this N).
     pub refused: u64,
+    /// The refused ones by status (`WouldMiss`, `DeadlinePassed`: the
+    /// request reached the server after its deadline, ...).
+    pub refused_by_status: std::collections::BTreeMap<String, u64>,
     /// Candidates per decision asked for (the bundle's default when the
     /// loop asked for 0: the largest N answered), or with `fit` the most.
     pub n: u32,
@@ -334,6 +345,7 @@ fn run(
     let ticks = (seconds * rate_hz).round() as u64;
     let (req_bytes, mut resp_bytes) = ([1u8; REQUEST], [0u8; RESPONSE]);
     let mut n_used = std::collections::BTreeMap::new();
+    let mut refused_by = std::collections::BTreeMap::new();
     let start = Instant::now();
     for k in 0..ticks {
         let tick = start + period.mul_f64(k as f64);
@@ -364,6 +376,9 @@ fn run(
                     *n_used.entry(resp.n).or_insert(0) += 1;
                 } else {
                     refused += 1;
+                    *refused_by
+                        .entry(format!("{:?}", resp.status()))
+                        .or_insert(0) += 1;
                 }
                 overhead.saturating_record(rtt.saturating_sub(resp.compute_ns).max(1));
                 compute.saturating_record(resp.compute_ns.max(1));
@@ -388,6 +403,7 @@ fn run(
         late,
         very_late,
         refused,
+        refused_by_status: refused_by,
         n: if n == 0 {
             n_used.keys().copied().max().unwrap_or(0)
         } else {
