@@ -89,6 +89,9 @@ struct Back {
     /// bf16 forms of one member's `d`: rows (A of dX) and pairs (B of dW).
     d_rows: Vec<u32>,
     d_pairs: Vec<u32>,
+    /// dL/d(input) of the network, `[E][rows][input]`, when asked for
+    /// ([`Mlp::input_gradient`]).
+    d_input: Vec<f32>,
 }
 
 /// bf16 packs of one layer's weights for every member, tagged with the
@@ -336,6 +339,19 @@ impl Mlp {
     /// Gradients of `sum(d_out * output)` for the last [`Mlp::forward_train`]
     /// (`d_out` is dL/d(output), `[E][rows][output]`), into [`Mlp::grads`].
     pub fn backward(&mut self, d_out: &[f32]) -> Result<(), MlpError> {
+        self.backward_through(d_out, false)
+    }
+
+    /// [`Mlp::backward`], and the gradient with respect to the network's
+    /// input of the last [`Mlp::forward_train`], `[E][rows][input]` (each
+    /// member's own): what an actor trained through a critic needs. The
+    /// first layer's input gradient always runs in f32.
+    pub fn input_gradient(&mut self, d_out: &[f32]) -> Result<&[f32], MlpError> {
+        self.backward_through(d_out, true)?;
+        Ok(&self.back.d_input)
+    }
+
+    fn backward_through(&mut self, d_out: &[f32], want_input: bool) -> Result<(), MlpError> {
         let rows = self.train.rows;
         if self.train.layers.is_empty() || rows == 0 {
             return Err(MlpError::NoForward);
@@ -458,6 +474,18 @@ impl Mlp {
                             below,
                         );
                     }
+                }
+                if l == 0 && want_input {
+                    back.d_input.resize(e_count * rows * inp, 0.0);
+                    let below = &mut back.d_input[e * rows * inp..(e + 1) * rows * inp];
+                    matmul::f32(
+                        rows,
+                        inp,
+                        out,
+                        View::rows(d, out),
+                        View::transposed(w, out),
+                        below,
+                    );
                 }
             }
             std::mem::swap(&mut back.d, &mut back.d_below);
@@ -666,6 +694,50 @@ mod tests {
                     (got - fd).abs() < 1e-3 * (1.0 + fd.abs()),
                     "member {e} parameter {k}: {got} vs {fd}"
                 );
+            }
+        }
+    }
+
+    /// Each member's input gradient of `sum(d_out * output)` against central
+    /// differences in the input, in both precisions (bf16 within its own
+    /// precision), with the parameter gradients those of `backward`.
+    #[test]
+    fn input_gradients_match_finite_differences() {
+        let spec = NetSpec::new(4, &[8, 6], 2).unwrap();
+        let rows = 5;
+        let x = values(rows * 4, 6);
+        let d_out = values(2 * rows * 2, 7);
+        for (precision, tol) in [(Precision::F32, 1e-3), (Precision::Bf16, 5e-2)] {
+            let (mut mlp, params) = net(&spec, 2, precision);
+            mlp.forward_train(&x, rows).unwrap();
+            let dx = mlp.input_gradient(&d_out).unwrap().to_vec();
+            let grads = [mlp.grads(0).to_vec(), mlp.grads(1).to_vec()];
+            mlp.forward_train(&x, rows).unwrap();
+            mlp.backward(&d_out).unwrap();
+            assert_eq!(grads, [mlp.grads(0).to_vec(), mlp.grads(1).to_vec()]);
+            for (e, p) in params.iter().enumerate() {
+                let p: Vec<f64> = p.iter().map(|&v| v as f64).collect();
+                for r in 0..rows {
+                    let xr: Vec<f64> = x[r * 4..(r + 1) * 4].iter().map(|&v| v as f64).collect();
+                    let loss = |xr: &[f64]| -> f64 {
+                        let o = forward_f64(&spec, &p, xr);
+                        (0..2)
+                            .map(|c| o[c] * d_out[(e * rows + r) * 2 + c] as f64)
+                            .sum()
+                    };
+                    for k in 0..4 {
+                        let h = 1e-6;
+                        let (mut a, mut b) = (xr.clone(), xr.clone());
+                        a[k] += h;
+                        b[k] -= h;
+                        let fd = (loss(&a) - loss(&b)) / (2.0 * h);
+                        let got = dx[(e * rows + r) * 4 + k] as f64;
+                        assert!(
+                            (got - fd).abs() < tol * (1.0 + fd.abs()),
+                            "{precision:?} member {e} row {r} input {k}: {got} vs {fd}"
+                        );
+                    }
+                }
             }
         }
     }

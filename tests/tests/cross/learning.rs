@@ -1,6 +1,7 @@
 //! Short training runs that must have learned something specific: toward a
-//! goal 25 steps ahead on its trajectory, the proposer and FM-IQL's actor
-//! (trained beside its IQL critic) head where the maze's oracle heads, and
+//! goal 25 steps ahead on its trajectory, the proposer, FM-IQL's actor
+//! (trained beside its IQL critic) and TRL-RPG's one-step actor (beside the
+//! transitive critic) head where the maze's oracle heads, and
 //! the transitive and Q-learning critics (the latter backed up through that
 //! proposer's candidates) rank the oracle's direction above the opposite
 //! one; the support diagnostic finds BC's own actions inside its BC95
@@ -42,9 +43,14 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
         ..RunConfig::new(4000, vec![64, 64], 0, Engine::DEFAULT)
     };
     let proposer = train::proposer::train(&data, &src, &cfg, &dir.path().join("p"), None).unwrap();
-    let trl = CriticConfig::default_for(CriticKind::Transitive);
+    // With TRL-RPG's actor beside it, which leaves the critic as it is alone.
+    let trl = CriticConfig {
+        trl_rpg_lambda: Some(1.0),
+        ..CriticConfig::default_for(CriticKind::Transitive)
+    };
     let critic =
         train::critic::train(&data, &src, &cfg, &trl, None, &dir.path().join("c"), None).unwrap();
+    let rpg = Checkpoint::load(&dir.path().join("c/actor/checkpoint.postcard")).unwrap();
     assert!(
         dir.path().join("c/checkpoint.postcard").exists()
             && dir.path().join("p/metrics.jsonl").exists()
@@ -91,9 +97,19 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     // The noisy dataset itself reaches about 0.6; an untrained proposer about 0.
     let data_cos = data_cos / trials as f32;
     let actor_m = manifest_for(&actor, &iql, &options).unwrap();
+    let one_step = ExportOptions {
+        flow_steps: 1,
+        ..options.clone()
+    };
+    assert!(
+        manifest_for(&rpg, &critic, &options).is_err(),
+        "a one-step actor run as a 10-step flow"
+    );
+    let rpg_m = manifest_for(&rpg, &critic, &one_step).unwrap();
     let runs = [
         ("proposer", &proposer, &critic, &m),
         ("FM-IQL actor", &actor, &iql, &actor_m),
+        ("TRL-RPG actor", &rpg, &critic, &rpg_m),
     ];
     let mut cosines = Vec::new();
     for (name, p, c, m) in runs {
@@ -109,6 +125,11 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     assert!(
         cosines[1] > cosines[0] + 0.1,
         "FM-IQL's actor follows the oracle no better than BC: {cosines:?}"
+    );
+    // The critic's gradient at the actor's own action leads it past BC.
+    assert!(
+        cosines[2] > cosines[0] + 0.1,
+        "TRL-RPG's actor follows the oracle no better than BC: {cosines:?}"
     );
 
     // The support diagnostic: BC on fresh noise leaves its own BC95 region

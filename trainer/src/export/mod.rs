@@ -136,8 +136,14 @@ pub fn manifest_for(
     let Role::Critic(kind) = critic.role else {
         bail!("the critic checkpoint holds a {:?}", critic.role)
     };
-    if proposer.role != Role::Proposer {
-        bail!("the proposer checkpoint holds a {:?}", proposer.role);
+    match proposer.role {
+        Role::Proposer => {}
+        Role::OneStepActor if opts.flow_steps == 1 => {}
+        Role::OneStepActor => bail!(
+            "a one-step actor (TRL-RPG's) takes exactly one Euler step: export it with --flow-steps 1, not {}",
+            opts.flow_steps
+        ),
+        Role::Critic(_) => bail!("the proposer checkpoint holds a {:?}", proposer.role),
     }
     if proposer.dataset_sha256 != critic.dataset_sha256 || proposer.normalizer != critic.normalizer
     {

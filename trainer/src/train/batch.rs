@@ -100,6 +100,52 @@ impl WeightedFlowBatch {
     }
 }
 
+/// A one-step actor's batch (TRL-RPG): the actor's inputs `[s, g, x0, 0]`
+/// with Gaussian noise x0 (its action is `x0 + output`, one Euler step of
+/// the proposer's layout), and the same rows' `[s, g]`, noise and dataset
+/// actions, trajectory goals as the proposer draws them.
+#[derive(Default)]
+pub struct OneStepBatch {
+    /// `[rows][2 obs + act + 1]`.
+    pub x: Vec<f32>,
+    /// `[rows][2 obs]`.
+    pub sg: Vec<f32>,
+    /// `[rows][act]`.
+    pub noise: Vec<f32>,
+    /// `[rows][act]`.
+    pub action: Vec<f32>,
+}
+
+impl OneStepBatch {
+    /// `rows` start rows with trajectory goals and fresh noise.
+    pub fn sample(
+        &mut self,
+        s: &Sampler,
+        norm: &Normalizer,
+        rows: usize,
+        rng: &mut impl rand::Rng,
+    ) {
+        let d = s.data;
+        for v in [&mut self.x, &mut self.sg, &mut self.noise, &mut self.action] {
+            v.clear();
+        }
+        for _ in 0..rows {
+            let i = s.start(rng);
+            let g = s.goal(i, GoalMix::ACTOR, rng);
+            let at = self.sg.len();
+            push_row(norm, &mut self.sg, d.obs(i), d.obs(g), &[]);
+            self.x.extend_from_slice(&self.sg[at..]);
+            for _ in 0..d.action_dim {
+                let x0: f32 = StandardNormal.sample(rng);
+                self.x.push(x0);
+                self.noise.push(x0);
+            }
+            self.x.push(0.0);
+            self.action.extend_from_slice(d.action(i));
+        }
+    }
+}
+
 /// How a transitive row splits at its midpoint: `first` steps from the
 /// start to the midpoint, `second` from the midpoint to the goal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,16 +1,21 @@
-//! FM-IQL's actor, the coupled rival: a flow-matching actor like the
-//! proposer, trained alongside an IQL critic with each row's flow loss
-//! weighted by `exp(alpha * (min Qbar(s, a, g) - V(s, g)))` on its dataset
-//! action, so that it clones the actions the critic rates above their
-//! state's value.
+//! The coupled rivals' actors, each trained alongside the critic it is
+//! coupled to:
 //!
-//! The critic's losses never query the actor (IQL learns in-sample), so
-//! the actor only reads the critic after each of its steps, and draws its
-//! batches from a random stream of its own: the critic trains to the bit as
-//! it does without an actor, and the coupled and decoupled methods share
-//! one critic.
+//! - FM-IQL ([`AdvantageActor`]): a flow-matching actor like the proposer,
+//!   beside an IQL critic, each row's flow loss weighted by
+//!   `exp(alpha * (min Qbar(s, a, g) - V(s, g)))` on its dataset action, so
+//!   that it clones the actions the critic rates above their state's value;
+//! - TRL-RPG ([`RpgActor`]): a one-step actor `a = x0 + f(s, g, x0, 0)`
+//!   beside a transitive critic, trained by the reparameterized gradient of
+//!   the critic at its own action plus behavior cloning.
+//!
+//! The critics' losses never query an actor (IQL and the transitive critic
+//! learn in-sample), so an actor only reads its critic's target networks
+//! after each critic step, and draws its batches from a random stream of
+//! its own: the critic trains to the bit as it does without an actor, and
+//! the coupled and decoupled methods share one critic.
 
-use super::batch::WeightedFlowBatch;
+use super::batch::{OneStepBatch, WeightedFlowBatch};
 use super::engine::Ensemble;
 use super::{loss, NetParams, Normalizer, RunConfig};
 use crate::data::sampler::Sampler;
@@ -39,9 +44,7 @@ impl<E: Ensemble> AdvantageActor<E> {
     /// [`super::critic::CriticConfig::check`] has passed).
     pub(super) fn new(data: &Dataset, cfg: &RunConfig, alpha: f64) -> Result<Self> {
         let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ ACTOR_STREAM);
-        let (od, ad) = (data.obs_dim, data.action_dim);
-        let spec =
-            NetSpec::new(2 * od + ad + 1, &cfg.hidden, ad).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let spec = actor_spec(data, cfg)?;
         let init = glorot(&spec, &mut rng);
         Ok(Self {
             net: E::build(&cfg.engine, &spec, &[init], Some(cfg.lr))?,
@@ -89,6 +92,96 @@ impl<E: Ensemble> AdvantageActor<E> {
     }
 
     /// The actor's network, as a proposer checkpoint holds it.
+    pub fn nets(&self) -> Result<Vec<NetParams>> {
+        self.net.params()
+    }
+}
+
+/// The proposer's network shape for `data`: `[s, g, x_t, t]` to a velocity.
+fn actor_spec(data: &Dataset, cfg: &RunConfig) -> Result<NetSpec> {
+    let (od, ad) = (data.obs_dim, data.action_dim);
+    NetSpec::new(2 * od + ad + 1, &cfg.hidden, ad).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// TRL-RPG's actor: the proposer's network run as one Euler step from noise
+/// (`a = x0 + f(s, g, x0, 0)`, a bundle's proposer at K = 1), trained on
+/// `-min Qbar(s, a, g) / mean |min Qbar|` through the critic's target
+/// members (DDPG+BC's normalization) plus `lambda * 0.5 ||a - a_data||^2`.
+pub struct RpgActor<E> {
+    net: E,
+    lambda: f32,
+    batch: OneStepBatch,
+    /// The critic's rows `[s, g, a]` of the actor's actions.
+    qa: Vec<f32>,
+    /// The actor's actions, `[rows][act]`.
+    actions: Vec<f32>,
+    /// dL/d(critic output) and dL/d(action).
+    dq: Vec<f32>,
+    da: Vec<f32>,
+    rng: rand::rngs::StdRng,
+}
+
+impl<E: Ensemble> RpgActor<E> {
+    /// A fresh actor for `data` with behavior-cloning weight `lambda` (one
+    /// that [`super::critic::CriticConfig::check`] has passed).
+    pub(super) fn new(data: &Dataset, cfg: &RunConfig, lambda: f64) -> Result<Self> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ ACTOR_STREAM);
+        let spec = actor_spec(data, cfg)?;
+        let init = glorot(&spec, &mut rng);
+        Ok(Self {
+            net: E::build(&cfg.engine, &spec, &[init], Some(cfg.lr))?,
+            lambda: lambda as f32,
+            batch: OneStepBatch::default(),
+            qa: Vec::new(),
+            actions: Vec::new(),
+            dq: Vec::new(),
+            da: Vec::new(),
+            rng,
+        })
+    }
+
+    /// One gradient step through the critic's target members `q` at
+    /// learning rate `lr`; returns the critic term and the BC term.
+    pub fn step(
+        &mut self,
+        sampler: &Sampler,
+        norm: &Normalizer,
+        rows: usize,
+        lr: f64,
+        q: &mut E,
+    ) -> Result<(f32, f32)> {
+        self.net.set_lr(lr)?;
+        let b = &mut self.batch;
+        b.sample(sampler, norm, rows, &mut self.rng);
+        let out = self.net.forward_train(&b.x, rows)?;
+        let ad = out.len() / rows;
+        self.actions.clear();
+        self.actions
+            .extend(out.iter().zip(&b.noise).map(|(f, x0)| x0 + f));
+        let sg_width = b.sg.len() / rows;
+        self.qa.clear();
+        for (sg, a) in
+            b.sg.chunks_exact(sg_width)
+                .zip(self.actions.chunks_exact(ad))
+        {
+            self.qa.extend_from_slice(sg);
+            self.qa.extend_from_slice(a);
+        }
+        let qs = q.forward_train(&self.qa, rows)?;
+        self.dq.resize(qs.len(), 0.0);
+        let critic_loss = loss::rpg_critic_term(qs, rows, &mut self.dq);
+        let dx = q.input_gradient(&self.dq)?;
+        self.da.clear();
+        for row in dx.chunks_exact(sg_width + ad) {
+            self.da.extend_from_slice(&row[sg_width..]);
+        }
+        let bc = loss::rpg_bc_term(&self.actions, &b.action, self.lambda, rows, &mut self.da);
+        // a = x0 + f: dL/df = dL/da.
+        self.net.backward_step(&self.da)?;
+        Ok((critic_loss, bc))
+    }
+
+    /// The actor's network, as a one-step actor's checkpoint holds it.
     pub fn nets(&self) -> Result<Vec<NetParams>> {
         self.net.params()
     }

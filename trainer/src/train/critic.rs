@@ -18,7 +18,7 @@
 
 use super::backup::{CandidateBank, QBatch, BANK_BATCHES, REUSE};
 use super::batch::{IqlBatch, TransitiveBatch};
-use super::coupled::AdvantageActor;
+use super::coupled::{AdvantageActor, RpgActor};
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
 use super::loss::{self, TransitiveLoss, TransitiveWeights};
 use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
@@ -32,7 +32,8 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// The folder of an IQL run where FM-IQL's actor keeps its checkpoints.
+/// The folder of a critic run where its coupled actor (FM-IQL's, TRL-RPG's)
+/// keeps its checkpoints.
 pub const ACTOR_DIR: &str = "actor";
 
 /// Critic-specific settings.
@@ -79,6 +80,11 @@ pub struct CriticConfig {
     /// the run's `actor/` folder.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fm_iql_alpha: Option<f64>,
+    /// Transitive: also train TRL-RPG's one-step actor alongside, its
+    /// behavior-cloning term weighted by `lambda` ([`super::coupled`]); its
+    /// checkpoints go to the run's `actor/` folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trl_rpg_lambda: Option<f64>,
 }
 
 impl CriticConfig {
@@ -160,6 +166,17 @@ impl CriticConfig {
             self.fm_iql_alpha
         );
         anyhow::ensure!(
+            self.trl_rpg_lambda.is_none() || self.kind == CriticKind::Transitive,
+            "TRL-RPG's actor trains against a transitive critic, not a {:?} one",
+            self.kind
+        );
+        anyhow::ensure!(
+            self.trl_rpg_lambda
+                .is_none_or(|l| l.is_finite() && l >= 0.0),
+            "TRL-RPG's lambda must be a number of at least 0, got {:?}",
+            self.trl_rpg_lambda
+        );
+        anyhow::ensure!(
             self.first_layer_scale.is_finite() && self.first_layer_scale > 0.0,
             "the first-layer scale must be a positive number, got {}",
             self.first_layer_scale
@@ -184,6 +201,7 @@ impl CriticConfig {
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
                 fm_iql_alpha: None,
+                trl_rpg_lambda: None,
             },
             _ => Self {
                 kind,
@@ -198,6 +216,7 @@ impl CriticConfig {
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
                 fm_iql_alpha: None,
+                trl_rpg_lambda: None,
             },
         }
     }
@@ -237,6 +256,8 @@ enum Extra<E> {
         batch: TransitiveBatch,
         /// Sigmoid of the targets' values of the halves, `[E][2 rows]`.
         halves_q: Vec<f32>,
+        /// TRL-RPG's actor, when it trains alongside.
+        actor: Option<RpgActor<E>>,
     },
     Iql {
         batch: IqlBatch,
@@ -336,6 +357,10 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             CriticKind::Transitive => Extra::Transitive {
                 batch: TransitiveBatch::default(),
                 halves_q: Vec::new(),
+                actor: ccfg
+                    .trl_rpg_lambda
+                    .map(|lambda| RpgActor::new(data, cfg, lambda))
+                    .transpose()?,
             },
         };
         Ok(Self {
@@ -368,7 +393,9 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             let _ = m.push((k, v));
         };
         match &mut self.extra {
-            Extra::Transitive { batch, halves_q } => {
+            Extra::Transitive {
+                batch, halves_q, ..
+            } => {
                 let (mix, stitch) = (self.ccfg.mix(), self.ccfg.stitch);
                 batch.sample(&self.sampler, &self.norm, mix, stitch, b, &mut self.rng);
                 let tq = self.targets.forward(&batch.halves, 2 * b)?;
@@ -460,16 +487,25 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             }
         }
         self.targets.polyak_from(&self.online, self.cfg.tau)?;
-        if let Extra::Iql {
-            value,
-            actor: Some(actor),
-            ..
-        } = &mut self.extra
-        {
-            let (sampler, norm) = (&self.sampler, &self.norm);
-            let (l, w) = actor.step(sampler, norm, b, lr, &mut self.targets, value)?;
-            let _ = m.push(("actor_loss", l));
-            let _ = m.push(("actor_weight", w));
+        let (sampler, norm) = (&self.sampler, &self.norm);
+        match &mut self.extra {
+            Extra::Iql {
+                value,
+                actor: Some(actor),
+                ..
+            } => {
+                let (l, w) = actor.step(sampler, norm, b, lr, &mut self.targets, value)?;
+                let _ = m.push(("actor_loss", l));
+                let _ = m.push(("actor_weight", w));
+            }
+            Extra::Transitive {
+                actor: Some(actor), ..
+            } => {
+                let (critic_term, bc) = actor.step(sampler, norm, b, lr, &mut self.targets)?;
+                let _ = m.push(("actor_loss", critic_term + bc));
+                let _ = m.push(("actor_bc", bc));
+            }
+            _ => {}
         }
         Ok(m)
     }
@@ -479,12 +515,16 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
         self.online.params()
     }
 
-    /// FM-IQL's actor as a proposer checkpoint's network, if one trains.
-    pub fn actor_nets(&self) -> Result<Option<Vec<NetParams>>> {
+    /// The coupled actor's checkpoint role and network, if one trains:
+    /// FM-IQL's (a proposer) or TRL-RPG's (a one-step actor).
+    pub fn actor_nets(&self) -> Result<Option<(Role, Vec<NetParams>)>> {
         match &self.extra {
             Extra::Iql {
                 actor: Some(actor), ..
-            } => actor.nets().map(Some),
+            } => Ok(Some((Role::Proposer, actor.nets()?))),
+            Extra::Transitive {
+                actor: Some(actor), ..
+            } => Ok(Some((Role::OneStepActor, actor.nets()?))),
             _ => Ok(None),
         }
     }
@@ -583,8 +623,8 @@ fn run<E: Ensemble>(
     };
     let bar = progress(multi, cfg.steps, label);
     let role = Role::Critic(ccfg.kind);
-    // FM-IQL's actor: a proposer's run folder of its own.
-    let mut actor_run = match ccfg.fm_iql_alpha {
+    // A coupled actor: a run folder of its own.
+    let mut actor_run = match ccfg.fm_iql_alpha.or(ccfg.trl_rpg_lambda) {
         Some(_) => Some(RunDir::create(&dir.join(ACTOR_DIR), full)?),
         None => None,
     };
@@ -609,8 +649,8 @@ fn run<E: Ensemble>(
         if step % cfg.checkpoint_every == 0 || step == cfg.steps {
             let ckpt = Checkpoint::new(role, step, t.nets()?, t.normalizer(), source, cfg);
             run.checkpoint(&ckpt, step == cfg.steps)?;
-            if let (Some(actor_run), Some(nets)) = (&mut actor_run, t.actor_nets()?) {
-                let ckpt = Checkpoint::new(Role::Proposer, step, nets, t.normalizer(), source, cfg);
+            if let (Some(actor_run), Some((role, nets))) = (&mut actor_run, t.actor_nets()?) {
+                let ckpt = Checkpoint::new(role, step, nets, t.normalizer(), source, cfg);
                 actor_run.checkpoint(&ckpt, step == cfg.steps)?;
             }
         }
@@ -793,13 +833,81 @@ mod tests {
         };
         assert_eq!(params(&a), params(&b));
         assert!(a.actor_nets().unwrap().is_none());
-        assert_eq!(b.actor_nets().unwrap().map(|n| n.len()), Some(1));
+        assert!(matches!(
+            b.actor_nets().unwrap(),
+            Some((Role::Proposer, nets)) if nets.len() == 1
+        ));
         let mean = |xs: &[f32]| xs.iter().sum::<f32>() / xs.len() as f32;
         let (first, last) = (mean(&actor_loss[..20]), mean(&actor_loss[180..]));
         assert!(
             last < 0.8 * first,
             "the actor's loss went {first} -> {last}"
         );
+    }
+
+    /// TRL-RPG's actor beside a transitive critic: the critic trains to the
+    /// bit as alone, in both backends, while the actor's actions climb the
+    /// critic (its critic term falls) and its checkpoint is a one-step
+    /// actor's.
+    #[test]
+    fn the_transitive_critic_does_not_depend_on_the_actor_beside_it() {
+        fn check<E: Ensemble>(engine: Engine) {
+            let data = synthetic_dataset(Dims::Pointmaze);
+            let cfg = RunConfig {
+                engine,
+                ..config(Precision::F32)
+            };
+            let alone = CriticConfig::default_for(CriticKind::Transitive);
+            let coupled = CriticConfig {
+                trl_rpg_lambda: Some(1.0),
+                ..alone.clone()
+            };
+            let mut a = CriticTrainer::<E>::new(&data, &cfg, &alone, None).unwrap();
+            let mut b = CriticTrainer::<E>::new(&data, &cfg, &coupled, None).unwrap();
+            let mut bc = Vec::new();
+            for _ in 0..200 {
+                let (ma, mb) = (a.step().unwrap(), b.step().unwrap());
+                assert_eq!(&mb[..ma.len()], &ma[..], "the critic's metrics");
+                assert_eq!(mb[ma.len()].0, "actor_loss");
+                assert_eq!(mb[ma.len() + 1].0, "actor_bc");
+                bc.push(mb[ma.len() + 1].1);
+            }
+            let params = |t: &CriticTrainer<E>| -> Vec<Vec<f32>> {
+                t.nets().unwrap().into_iter().map(|n| n.params).collect()
+            };
+            assert_eq!(params(&a), params(&b));
+            assert!(a.actor_nets().unwrap().is_none());
+            assert!(matches!(
+                b.actor_nets().unwrap(),
+                Some((Role::OneStepActor, nets)) if nets.len() == 1
+            ));
+            // From noise actions toward the data's: the BC term falls.
+            let mean = |xs: &[f32]| xs.iter().sum::<f32>() / xs.len() as f32;
+            let (first, last) = (mean(&bc[..20]), mean(&bc[180..]));
+            assert!(last < 0.5 * first, "the BC term went {first} -> {last}");
+        }
+        check::<Fused>(Engine::DEFAULT);
+        check::<CandleNets>(Engine::CANDLE);
+    }
+
+    #[test]
+    fn a_trl_rpg_actor_needs_a_transitive_critic_and_a_real_lambda() {
+        let data = synthetic_dataset(Dims::Pointmaze);
+        let cfg = config(Precision::F32);
+        let refusal = |kind, lambda| {
+            let ccfg = CriticConfig {
+                trl_rpg_lambda: Some(lambda),
+                ..CriticConfig::default_for(kind)
+            };
+            CriticTrainer::<Fused>::new(&data, &cfg, &ccfg, None)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
+        };
+        assert!(refusal(CriticKind::Iql, 1.0).contains("transitive critic"));
+        assert!(refusal(CriticKind::Transitive, f64::INFINITY).contains("lambda"));
+        assert!(refusal(CriticKind::Transitive, -1.0).contains("lambda"));
+        assert_eq!(refusal(CriticKind::Transitive, 0.0), "");
     }
 
     #[test]

@@ -114,6 +114,10 @@ pub trait Ensemble: Sized {
     /// Backpropagates dL/d(output) (`[E][rows][output]`) of the last training
     /// forward pass and takes one Adam step.
     fn backward_step(&mut self, d_out: &[f32]) -> Result<()>;
+    /// dL/d(input) of the last training forward pass for dL/d(output)
+    /// `d_out`, summed over the members (`[rows][input]`), with no step: what
+    /// an actor trained through a critic backpropagates.
+    fn input_gradient(&mut self, d_out: &[f32]) -> Result<&[f32]>;
     /// The learning rate of the optimizer's next steps.
     fn set_lr(&mut self, lr: f64) -> Result<()>;
     /// `self <- (1 - tau) self + tau online`, in place.
@@ -126,6 +130,8 @@ pub trait Ensemble: Sized {
 pub struct Fused {
     net: dpx_mlp::Mlp,
     adam: Option<dpx_mlp::Adam>,
+    /// The members' summed input gradient.
+    d_input: Vec<f32>,
 }
 
 impl Ensemble for Fused {
@@ -139,7 +145,11 @@ impl Ensemble for Fused {
         let refs: Vec<&[f32]> = members.iter().map(|m| &m[..]).collect();
         let net = dpx_mlp::Mlp::new(spec.clone(), &refs, precision, dpx_mlp::Kernels::detect())?;
         let adam = lr.map(|lr| dpx_mlp::Adam::new(&net, dpx_mlp::AdamConfig::with_lr(lr as f32)));
-        Ok(Self { net, adam })
+        Ok(Self {
+            net,
+            adam,
+            d_input: Vec::new(),
+        })
     }
 
     fn forward(&mut self, x: &[f32], rows: usize) -> Result<&[f32]> {
@@ -158,6 +168,20 @@ impl Ensemble for Fused {
             .context("a target network is not trained")?;
         adam.step(&mut self.net);
         Ok(())
+    }
+
+    fn input_gradient(&mut self, d_out: &[f32]) -> Result<&[f32]> {
+        let members = self.net.members();
+        let per_member = self.net.input_gradient(d_out)?;
+        let n = per_member.len() / members;
+        self.d_input.clear();
+        self.d_input.extend_from_slice(&per_member[..n]);
+        for member in per_member.chunks_exact(n).skip(1) {
+            for (d, &g) in self.d_input.iter_mut().zip(member) {
+                *d += g;
+            }
+        }
+        Ok(&self.d_input)
     }
 
     fn set_lr(&mut self, lr: f64) -> Result<()> {
@@ -188,14 +212,35 @@ impl Ensemble for Fused {
 pub struct CandleNets {
     members: Vec<CandleMlp>,
     opt: Option<AdamW>,
+    /// The training forward pass's input, a variable so that its gradient
+    /// can be asked for.
+    input: Option<candle_core::Var>,
     /// The training forward pass's outputs, one `[rows, output]` per member.
     outputs: Vec<Tensor>,
+    /// The last input gradient as values.
+    d_input: Vec<f32>,
     /// The last outputs as values.
     values: Vec<f32>,
     dev: Device,
 }
 
 impl CandleNets {
+    /// `sum(d_out * output)` over the training pass's members, whose
+    /// gradient is the loss's.
+    fn surrogate(&self, d_out: &[f32]) -> Result<Tensor> {
+        anyhow::ensure!(
+            !self.outputs.is_empty(),
+            "backward needs a forward_train first"
+        );
+        let per = d_out.len() / self.outputs.len();
+        let mut surrogate = Tensor::zeros((), candle_core::DType::F32, &self.dev)?;
+        for (y, d) in self.outputs.iter().zip(d_out.chunks_exact(per)) {
+            let d = Tensor::from_slice(d, y.shape(), &self.dev)?;
+            surrogate = (surrogate + (y * d)?.sum_all()?)?;
+        }
+        Ok(surrogate)
+    }
+
     fn run(&mut self, x: &[f32], rows: usize, keep: bool) -> Result<&[f32]> {
         let input = self.members[0].spec().input as usize;
         anyhow::ensure!(
@@ -204,16 +249,17 @@ impl CandleNets {
             x.len(),
             rows * input
         );
-        let x = nets::matrix(x.to_vec(), input, &self.dev)?;
+        let x = candle_core::Var::from_tensor(&nets::matrix(x.to_vec(), input, &self.dev)?)?;
         self.outputs.clear();
         self.values.clear();
         for m in &self.members {
-            let y = m.forward(&x)?;
+            let y = m.forward(x.as_tensor())?;
             self.values.extend(nets::column(&y)?);
             if keep {
                 self.outputs.push(y);
             }
         }
+        self.input = keep.then_some(x);
         Ok(&self.values)
     }
 }
@@ -244,7 +290,9 @@ impl Ensemble for CandleNets {
         Ok(Self {
             members,
             opt,
+            input: None,
             outputs: Vec::new(),
+            d_input: Vec::new(),
             values: Vec::new(),
             dev,
         })
@@ -259,22 +307,24 @@ impl Ensemble for CandleNets {
     }
 
     fn backward_step(&mut self, d_out: &[f32]) -> Result<()> {
-        anyhow::ensure!(
-            !self.outputs.is_empty(),
-            "backward needs a forward_train first"
-        );
-        let per = d_out.len() / self.outputs.len();
-        let mut surrogate = Tensor::zeros((), candle_core::DType::F32, &self.dev)?;
-        for (y, d) in self.outputs.iter().zip(d_out.chunks_exact(per)) {
-            let d = Tensor::from_slice(d, y.shape(), &self.dev)?;
-            surrogate = (surrogate + (y * d)?.sum_all()?)?;
-        }
+        let surrogate = self.surrogate(d_out)?;
         self.opt
             .as_mut()
             .context("a target network is not trained")?
             .backward_step(&surrogate)?;
         self.outputs.clear();
         Ok(())
+    }
+
+    fn input_gradient(&mut self, d_out: &[f32]) -> Result<&[f32]> {
+        let grads = self.surrogate(d_out)?.backward()?;
+        let x = self
+            .input
+            .as_ref()
+            .context("backward needs a forward_train first")?;
+        let g = grads.get(x).context("the input has no gradient")?;
+        self.d_input = g.flatten_all()?.to_vec1()?;
+        Ok(&self.d_input)
     }
 
     fn set_lr(&mut self, lr: f64) -> Result<()> {
@@ -308,6 +358,47 @@ impl Ensemble for CandleNets {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Both backends give the same input gradient of a two-member ensemble,
+    /// summed over the members, and taking it trains nothing.
+    #[test]
+    fn every_backend_gives_the_same_input_gradient() {
+        let spec = NetSpec::new(3, &[8, 8], 1).unwrap();
+        let members: Vec<Vec<f32>> = (0..2)
+            .map(|e| {
+                (0..spec.param_count())
+                    .map(|i| ((i * 7919 + e * 31) % 23) as f32 / 23.0 - 0.5)
+                    .collect()
+            })
+            .collect();
+        let x = [0.3, -1.2, 0.8, 1.0, 0.1, -0.4];
+        let d_out = [0.5, -0.25, 1.0, 0.75];
+        fn gradient<E: Ensemble>(
+            spec: &NetSpec,
+            members: &[Vec<f32>],
+            x: &[f32],
+            d: &[f32],
+        ) -> Vec<f32> {
+            let mut net = E::build(&Engine::DEFAULT, spec, members, None).unwrap();
+            net.forward_train(x, 2).unwrap();
+            let g = net.input_gradient(d).unwrap().to_vec();
+            let params: Vec<Vec<f32>> = net
+                .params()
+                .unwrap()
+                .into_iter()
+                .map(|p| p.params)
+                .collect();
+            assert_eq!(params, members, "an input gradient trains nothing");
+            g
+        }
+        let fused = gradient::<Fused>(&spec, &members, &x, &d_out);
+        let candle = gradient::<CandleNets>(&spec, &members, &x, &d_out);
+        assert_eq!(fused.len(), 6);
+        assert!(fused.iter().any(|g| g.abs() > 1e-3));
+        for (a, b) in fused.iter().zip(&candle) {
+            assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+    }
 
     /// One Adam step of every backend from the same weights and gradient:
     /// a rate set by `set_lr` is the rate the step takes (a zero rate leaves

@@ -202,9 +202,90 @@ pub fn regression(q: &[f32], y: &[f32], d: &mut [f32]) -> f32 {
     loss
 }
 
+/// TRL-RPG's critic term, `-mean_r(min_e q[e][r]) / mean_r |min_e q[e][r]|`
+/// with the denominator held constant (DDPG+BC's normalization: the term's
+/// scale does not depend on the critic's): `q` is `[E][rows]`, `d` gets
+/// dL/dq, nonzero only at each row's minimum member. Returns the loss.
+pub fn rpg_critic_term(q: &[f32], rows: usize, d: &mut [f32]) -> f32 {
+    d.fill(0.0);
+    let argmin = |r: usize| {
+        (0..q.len() / rows)
+            .min_by(|&a, &b| q[a * rows + r].total_cmp(&q[b * rows + r]))
+            .unwrap_or(0)
+    };
+    let mins: Vec<(usize, f32)> = (0..rows)
+        .map(|r| {
+            let e = argmin(r);
+            (e, q[e * rows + r])
+        })
+        .collect();
+    let magnitude = mins.iter().map(|(_, q)| q.abs()).sum::<f32>() / rows as f32;
+    let scale = 1.0 / (rows as f32 * magnitude.max(1e-6));
+    for (r, &(e, _)) in mins.iter().enumerate() {
+        d[e * rows + r] = -scale;
+    }
+    -mins.iter().map(|(_, q)| q).sum::<f32>() * scale
+}
+
+/// TRL-RPG's behavior-cloning term, `lambda * mean_r 0.5 ||a_r - data_r||^2`
+/// (the negative log-likelihood of the dataset action under a unit
+/// Gaussian at the actor's action, as TRL's actor has it): adds dL/da to
+/// `d` (`[rows][act]` like `a`). Returns the loss.
+pub fn rpg_bc_term(a: &[f32], data: &[f32], lambda: f32, rows: usize, d: &mut [f32]) -> f32 {
+    let scale = lambda / rows as f32;
+    let mut loss = 0.0;
+    for ((d, &a), &x) in d.iter_mut().zip(a).zip(data) {
+        loss += 0.5 * scale * (a - x) * (a - x);
+        *d += scale * (a - x);
+    }
+    loss
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The critic term's gradient reaches each row's minimum member only, is
+    /// the derivative with the normalization held, and its loss is -1 when
+    /// every minimum is positive.
+    #[test]
+    fn rpg_critic_term_pushes_the_minimum_member_up() {
+        // Two members, three rows: [E][rows].
+        let q = [1.0f32, 4.0, -2.0, 3.0, 2.0, -1.0];
+        let mut d = [0f32; 6];
+        let l = rpg_critic_term(&q, 3, &mut d);
+        let magnitude = (1.0 + 2.0 + 2.0) / 3.0;
+        assert!(
+            (l - (-(1.0 + 2.0 - 2.0) / 3.0 / magnitude)).abs() < 1e-6,
+            "{l}"
+        );
+        let g = -1.0 / (3.0 * magnitude);
+        assert_eq!(d, [g, 0.0, g, 0.0, g, 0.0]);
+        let mut d = [0f32; 4];
+        assert!((rpg_critic_term(&[2.0, 3.0, 5.0, 7.0], 2, &mut d) + 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn rpg_bc_term_is_lambda_times_half_the_squared_distance() {
+        let (a, x) = ([0.5f32, -1.0, 2.0, 0.0], [0.0f32, 0.0, 1.0, 1.0]);
+        let mut d = [1f32; 4];
+        let l = rpg_bc_term(&a, &x, 2.0, 2, &mut d);
+        assert!(
+            (l - 2.0 * 0.5 * (0.25 + 1.0 + 1.0 + 1.0) / 2.0).abs() < 1e-6,
+            "{l}"
+        );
+        for k in 0..4 {
+            let h = 1e-3f32;
+            let mut ap = a;
+            ap[k] += h;
+            let fd = (rpg_bc_term(&ap, &x, 2.0, 2, &mut [0f32; 4]) - l) / h;
+            assert!(
+                (1.0 + fd - d[k]).abs() < 1e-2,
+                "{k}: {fd} vs {}",
+                d[k] - 1.0
+            );
+        }
+    }
 
     /// Unit weights give plain flow matching; a row's weight scales its
     /// share of the loss and its gradient, and the gradient is the loss's

@@ -169,6 +169,9 @@ pub enum Role {
     Proposer,
     /// Critic ensemble of this kind.
     Critic(CriticKind),
+    /// A one-step actor in the proposer's layout: its action is
+    /// `x0 + f(s, g, x0, 0)`, a proposer of one Euler step (TRL-RPG's).
+    OneStepActor,
 }
 
 /// One network's shape and flat parameters.

@@ -30,7 +30,7 @@ pub struct Args {
     /// Default number of candidates N (1 to 64).
     #[arg(long, default_value_t = 16, value_parser = crate::args::candidates)]
     n: usize,
-    /// Euler steps K of the flow.
+    /// Euler steps K of the flow (1 for a one-step actor: TRL-RPG's).
     #[arg(long, default_value_t = dpx_shared::DEFAULT_FLOW_STEPS as usize, value_parser = dpx_host::numbers::count)]
     flow_steps: usize,
     /// Seed of the candidate noise.

@@ -142,6 +142,13 @@ pub struct CriticArgs {
     /// `dpx export` takes.
     #[arg(long, value_parser = numbers::non_negative)]
     fm_iql_alpha: Option<f64>,
+    /// Transitive: also train TRL-RPG's coupled actor beside the critic, a
+    /// one-step actor on the critic's gradient at its own action plus
+    /// LAMBDA x 0.5 ||a - a_data||^2 (the paper's 1.0 on cube-double and
+    /// scene, 2.0 on puzzle-4x4); its checkpoints go to OUT/actor/, which
+    /// `dpx export --flow-steps 1` takes as the proposer.
+    #[arg(long, value_parser = numbers::non_negative)]
+    trl_rpg_lambda: Option<f64>,
 }
 
 impl CriticArgs {
@@ -159,6 +166,7 @@ impl CriticArgs {
         c.first_layer_scale = self.first_layer_scale;
         c.backup_candidates = self.backup_candidates;
         c.fm_iql_alpha = self.fm_iql_alpha;
+        c.trl_rpg_lambda = self.trl_rpg_lambda;
         c.check()?;
         Ok(c)
     }
