@@ -227,14 +227,21 @@ def ogbench_cells(r):
     for c in CRITICS:
         x = find("rerank", c)
         cells.append(f"{cell(x)} (N = {x['n']})" if x else "-")
-    coupled = find("fm-iql-rerank", "iql")
-    cells += [cell(find("fm-iql", "iql")), f"{cell(coupled)} (N = {coupled['n']})" if coupled else "-"]
+    for rival, critic in COUPLED:
+        coupled = find(f"{rival}-rerank", critic)
+        cells += [cell(find(rival, critic)), f"{cell(coupled)} (N = {coupled['n']})" if coupled else "-"]
     return cells
+
+
+# The coupled rivals and the critic each trains beside.
+COUPLED = [("fm-iql", "iql"), ("trl-rpg", "transitive")]
+RIVAL_NAMES = {"fm-iql": "FM-IQL", "trl-rpg": "TRL-RPG"}
 
 
 OG_HEADER = ["environment", "seeds", "FM-BC (N = 1)", "random among 16"] + \
     [f"BC + {n} (best N)" for n in CRITICS.values()] + \
-    ["FM-IQL (coupled)", "FM-IQL + rerank (best N)", "published (OGBench)"]
+    ["FM-IQL (coupled)", "FM-IQL + rerank (best N)", "TRL-RPG (coupled)", "TRL-RPG + rerank (best N)",
+     "published (OGBench)"]
 
 
 def ogbench_page():
@@ -246,9 +253,9 @@ def ogbench_page():
            "(int8 bundle, native int8 kernels) by `python/ogbench_eval.py`; mean ± standard deviation",
            "over seeds. A rerank cell is that critic at its best N in the sweep, averaged over its",
            "checkpoints at 80, 90 and 100% of training, 20 episodes per task; BC and random are the",
-           "final proposer at 20 episodes per task. The FM-IQL cells are the coupled rival: its actor",
-           "alone and its candidates reranked by its own IQL critic (at that pair's best N), averaged",
-           "over the same checkpoints (\"-\": not run). The last column is OGBench's published success",
+           "final proposer at 20 episodes per task. The FM-IQL and TRL-RPG cells are the coupled rivals:",
+           "each actor alone and its candidates reranked by its own critic (IQL, transitive; at that",
+           "pair's best N), averaged over the same checkpoints (\"-\": not run). The last column is OGBench's published success",
            "for the same environment (8 seeds, 1M steps, batch 1024, 3 x 512).", ""]
     for title, group in [("Two or three seeds", main), ("One seed (screening variants)", screening)]:
         runs = [load(p) for p in group]
@@ -260,7 +267,8 @@ def ogbench_page():
     if beside:
         out += ["## Beside the paper", "",
                 "The paper's environments in the paper's layout: its figures, then dpx's at its own budget",
-                "(FM-IQL here is its coupled actor alone, N = 1; the rerank columns are at their best N).", ""]
+                "(FM-IQL and TRL-RPG here are their coupled actors alone, N = 1; the rerank columns are at",
+                "their best N).", ""]
         rows = []
         for env in PAPER:
             runs = [(p, r) for p, r in beside if r["env"] == env]
@@ -275,7 +283,7 @@ def ogbench_page():
                 budget = (f"dpx, {os.path.basename(os.path.dirname(p))}: {len(r['seeds'])} seed(s), proposer "
                           f"{b['proposer_steps']:,} steps, critics {steps}, batch {b['batch']}, {width}")
                 c = ogbench_cells(r)
-                rows.append([env, budget, c[0], c[2 + len(CRITICS)], "-"] + c[2:2 + len(CRITICS)])
+                rows.append([env, budget, c[0], c[2 + len(CRITICS)], c[4 + len(CRITICS)]] + c[2:2 + len(CRITICS)])
         out += [table(["environment", "run", "FM-BC", "FM-IQL", "TRL-RPG", "BC + IQL", "BC + transitive",
                        "BC + Q-learning"], rows), ""]
     supported = [(p, load(p)) for p in main + screening if load(p).get("support")]
@@ -283,8 +291,9 @@ def ogbench_page():
         out += ["## Outside BC95 (the support diagnostic)", "",
                 "The share of each policy's actions outside the frozen proposer's BC95 region, 8 anchors",
                 "x 200 actions per seed, mean ± standard deviation over seeds: the proposer itself on fresh",
-                "noise (the control, about 5% by construction) and FM-IQL's actor at each checkpoint.", ""]
-        rows = [[r["env"], "FM-BC (control)" if x["policy"] == "bc" else f"FM-IQL at {100 * x['checkpoint']:.0f}%",
+                "noise (the control, about 5% by construction) and each coupled actor at each checkpoint.", ""]
+        rows = [[r["env"], "FM-BC (control)" if x["policy"] == "bc"
+                 else f"{RIVAL_NAMES[x['policy']]} at {100 * x['checkpoint']:.0f}%",
                  f"{100 * x['outside_mean']:.1f} ± {100 * x['outside_std']:.1f}"]
                 for p, r in supported for x in r["support"]]
         out += [table(["environment", "policy", "outside BC95 (%)"], rows), ""]

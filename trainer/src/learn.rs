@@ -80,9 +80,9 @@ pub struct Results {
     pub budget: LearnBudget,
     /// BC, random, the table's rerank rows at each critic's best N, and the sweep.
     pub rows: Vec<ResultRow>,
-    /// Where FM-IQL's actor trained: the share of actions outside BC95
-    /// ([`crate::support`]) of the frozen proposer (the control) and of the
-    /// actor at each of the table's checkpoints.
+    /// Where a coupled actor trained: the share of actions outside BC95
+    /// ([`crate::support`]) of the frozen proposer (the control) and of
+    /// each actor at each of the table's checkpoints.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub support: Vec<SupportSummary>,
 }
@@ -90,7 +90,7 @@ pub struct Results {
 /// One policy's outside-BC95 share, over seeds.
 #[derive(Debug, Clone, Serialize)]
 pub struct SupportSummary {
-    /// `bc` (the frozen proposer on fresh noise) or `fm-iql`.
+    /// `bc` (the frozen proposer on fresh noise), `fm-iql` or `trl-rpg`.
     pub policy: String,
     /// Fraction of the critic's training of the actor's checkpoint (1 for BC).
     pub checkpoint: f64,
@@ -122,6 +122,9 @@ pub struct LearnBudget {
     /// FM-IQL's alpha, where its actor trained beside the IQL critic.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fm_iql_alpha: Option<f64>,
+    /// TRL-RPG's lambda, where its actor trained beside the transitive critic.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trl_rpg_lambda: Option<f64>,
     /// The training engine.
     pub engine: String,
     /// The command of this invocation.
@@ -140,8 +143,9 @@ pub struct LearnBudget {
 #[derive(Debug, Clone, Serialize)]
 pub struct ResultRow {
     /// `bc`, `random`, `rerank` (the frozen proposer's candidates ranked
-    /// by `critic`), `fm-iql` (FM-IQL's coupled actor alone, N = 1) or
-    /// `fm-iql-rerank` (its candidates ranked by its own IQL critic).
+    /// by `critic`), a coupled actor alone at N = 1 (`fm-iql`, `trl-rpg`)
+    /// or its candidates ranked by its own critic (`fm-iql-rerank`,
+    /// `trl-rpg-rerank`).
     pub method: String,
     /// The critic that ranks (rerank rows).
     pub critic: Option<String>,
@@ -178,8 +182,8 @@ struct Evaluation {
 }
 
 /// One evaluation to run (or to read back): seed `seed`'s proposer (or,
-/// with `actor`, FM-IQL's actor trained beside the critic) with `critic` at
-/// fraction `at` of its training.
+/// with `actor`, the coupled actor trained beside the critic) with `critic`
+/// at fraction `at` of its training.
 struct Job<'a> {
     critic: &'a CriticRecipe,
     actor: bool,
@@ -189,6 +193,16 @@ struct Job<'a> {
     episodes: usize,
     seed: u64,
     file: PathBuf,
+}
+
+/// The coupled rival whose actor trains beside critic `c`, if one does:
+/// FM-IQL's beside IQL, TRL-RPG's beside the transitive critic.
+fn rival(c: &CriticRecipe) -> Option<&'static str> {
+    match c.config.kind {
+        CriticKind::Iql => c.config.fm_iql_alpha.map(|_| "fm-iql"),
+        CriticKind::Transitive => c.config.trl_rpg_lambda.map(|_| "trl-rpg"),
+        CriticKind::QLearning => None,
+    }
 }
 
 fn critic_name(kind: CriticKind) -> &'static str {
@@ -311,29 +325,32 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
             sweeps.push((c.config.kind, n, jobs));
         }
     }
-    // FM-IQL's actor, where it trained beside the IQL critic: alone (N = 1)
-    // and reranked by that critic, over the same Ns.
-    let coupled = critics.iter().find(|c| c.config.fm_iql_alpha.is_some());
-    let coupled_sweep: Vec<(usize, Vec<Job>)> = coupled
-        .into_iter()
-        .flat_map(|c| {
+    // The coupled actors, each where it trained beside its critic: alone
+    // (N = 1) and reranked by that critic, over the same Ns.
+    let coupled: Vec<(&str, &CriticRecipe)> = critics
+        .iter()
+        .filter_map(|c| Some((rival(c)?, c)))
+        .collect();
+    let coupled_sweep: Vec<(&str, &CriticRecipe, usize, Vec<Job>)> = coupled
+        .iter()
+        .flat_map(|&(name, c)| {
             cfg.ns.iter().map(move |&n| {
-                let name = format!("sweep-fm-iql-n{n}.json");
+                let file = format!("sweep-{name}-n{n}.json");
                 let jobs = cfg
                     .seeds
                     .iter()
                     .map(|&seed| Job {
                         actor: true,
-                        ..job(cfg, seed, c, 1.0, n, "critic", cfg.sweep_episodes, &name)
+                        ..job(cfg, seed, c, 1.0, n, "critic", cfg.sweep_episodes, &file)
                     })
                     .collect();
-                (n, jobs)
+                (name, c, n, jobs)
             })
         })
         .collect();
     let mut first_stage: Vec<&Job> = bc.iter().chain(&random).collect();
     first_stage.extend(sweeps.iter().flat_map(|(_, _, j)| j));
-    first_stage.extend(coupled_sweep.iter().flat_map(|(_, j)| j));
+    first_stage.extend(coupled_sweep.iter().flat_map(|(_, _, _, j)| j));
     let done = run_jobs(cfg, &data, &source, &first_stage, &bar)?;
     let result = |j: &Job| done.get(&j.file).cloned().expect("every job ran");
 
@@ -374,25 +391,34 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         }
         rows.push(r);
     }
-    let mut coupled_best: Option<(usize, f64)> = None;
-    for (n, jobs) in &coupled_sweep {
-        let method = if *n == 1 { "fm-iql" } else { "fm-iql-rerank" };
+    // Per coupled rival, its best N above 1 and that N's success.
+    let mut coupled_best: Vec<(&str, usize, f64)> = Vec::new();
+    for (name, c, n, jobs) in &coupled_sweep {
+        let method = if *n == 1 {
+            name.to_string()
+        } else {
+            format!("{name}-rerank")
+        };
         let r = row(
-            method,
-            Some(CriticKind::Iql),
+            &method,
+            Some(c.config.kind),
             *n,
             &per_seed(jobs),
             cfg.sweep_episodes,
             &[1.0],
             true,
         );
-        if *n > 1 && coupled_best.is_none_or(|(_, s)| r.success_mean > s) {
-            coupled_best = Some((*n, r.success_mean));
+        if *n > 1 {
+            match coupled_best.iter_mut().find(|(k, _, _)| k == name) {
+                Some(b) if r.success_mean > b.2 => *b = (name, *n, r.success_mean),
+                Some(_) => {}
+                None => coupled_best.push((name, *n, r.success_mean)),
+            }
         }
         rows.push(r);
     }
-    // The table: each critic at its best N, FM-IQL's actor alone and at its
-    // best N, each at 80, 90 and 100% of training.
+    // The table: each critic at its best N, each coupled actor alone and at
+    // its best N, each at 80, 90 and 100% of training.
     let mut table = Vec::new();
     for &(kind, n, _) in &best {
         let c = critics
@@ -400,14 +426,20 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
             .find(|c| c.config.kind == kind)
             .expect("a swept critic");
         let jobs = at_checkpoints(cfg, c, critic_name(kind), n, false);
-        table.push(("rerank", kind, n, jobs));
+        table.push(("rerank".to_string(), kind, n, jobs));
     }
-    if let Some(c) = coupled {
+    for &(name, c) in &coupled {
         let kind = c.config.kind;
-        table.push(("fm-iql", kind, 1, at_checkpoints(cfg, c, "fm-iql", 1, true)));
-        if let Some((n, _)) = coupled_best {
-            let jobs = at_checkpoints(cfg, c, "fm-iql-rerank", n, true);
-            table.push(("fm-iql-rerank", kind, n, jobs));
+        table.push((
+            name.to_string(),
+            kind,
+            1,
+            at_checkpoints(cfg, c, name, 1, true),
+        ));
+        if let Some(&(_, n, _)) = coupled_best.iter().find(|(k, _, _)| *k == name) {
+            let method = format!("{name}-rerank");
+            let jobs = at_checkpoints(cfg, c, &method, n, true);
+            table.push((method, kind, n, jobs));
         }
     }
     let second_stage: Vec<&Job> = table
@@ -432,9 +464,10 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
         ));
     }
 
-    let support = match coupled {
-        Some(c) => support_of(cfg, &data, &source, c)?,
-        None => Vec::new(),
+    let support = if coupled.is_empty() {
+        Vec::new()
+    } else {
+        support_of(cfg, &data, &source, &coupled)?
     };
 
     let (steps_per_s, train_seconds) = timings(cfg)?;
@@ -458,7 +491,8 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
                 .iter()
                 .find(|c| c.config.kind == CriticKind::Transitive)
                 .map(|c| c.config.transitive_loss),
-            fm_iql_alpha: coupled.and_then(|c| c.config.fm_iql_alpha),
+            fm_iql_alpha: critics.iter().find_map(|c| c.config.fm_iql_alpha),
+            trl_rpg_lambda: critics.iter().find_map(|c| c.config.trl_rpg_lambda),
             engine: first.run.engine.describe(),
             command: dpx_host::machine::command(),
             cpu: dpx_host::machine::cpu(),
@@ -483,14 +517,22 @@ const SUPPORT_SAMPLES: usize = 200;
 
 /// The support diagnostic of each seed (`seed-S/support/`, run unless its
 /// `support.json` is there): the frozen proposer against its own BC95
-/// regions, and FM-IQL's actor (trained beside critic `c`) at each of the
-/// table's checkpoints; then each policy's share over the seeds.
+/// regions, and each coupled actor (named, with the critic it trained
+/// beside) at each of the table's checkpoints; then each policy's share
+/// over the seeds.
 fn support_of(
     cfg: &LearnConfig,
     data: &Dataset,
     source: &DataSource,
-    c: &CriticRecipe,
+    coupled: &[(&str, &CriticRecipe)],
 ) -> Result<Vec<SupportSummary>> {
+    let policies: Vec<(&str, f64)> = std::iter::once(("bc", 1.0))
+        .chain(
+            coupled
+                .iter()
+                .flat_map(|&(name, _)| TABLE_CHECKPOINTS.iter().map(move |&f| (name, f))),
+        )
+        .collect();
     let mut per_seed = Vec::new();
     for &seed in &cfg.seeds {
         let out = seed_dir(cfg, seed).join("support");
@@ -499,14 +541,15 @@ fn support_of(
             // Trains only what the seed lacks (nothing when its runs are done).
             train_seed(cfg, data, source, seed)?;
             // Jobs that name bundles only: nothing is evaluated.
-            let at = |f: f64, actor: bool| Job {
+            let at = |c, f: f64, actor: bool| Job {
                 actor,
                 ..job(cfg, seed, c, f, 1, "critic", 0, "")
             };
-            let bc = bundle(cfg, data, source, &at(1.0, false))?;
-            let policies = TABLE_CHECKPOINTS
+            let bc = bundle(cfg, data, source, &at(coupled[0].1, 1.0, false))?;
+            let policies = coupled
                 .iter()
-                .map(|&f| bundle(cfg, data, source, &at(f, true)))
+                .flat_map(|&(_, c)| TABLE_CHECKPOINTS.iter().map(move |&f| (c, f)))
+                .map(|(c, f)| bundle(cfg, data, source, &at(c, f, true)))
                 .collect::<Result<_>>()?;
             support::run(&SupportConfig {
                 data: cfg.data.clone(),
@@ -526,16 +569,15 @@ fn support_of(
             .map(|rows| rows.iter().filter_map(|r| r["outside"].as_f64()).collect())
             .unwrap_or_default();
         ensure!(
-            shares.len() == 1 + TABLE_CHECKPOINTS.len(),
-            "{} does not hold BC and the actor's {} checkpoints",
+            shares.len() == policies.len(),
+            "{} does not hold BC and each coupled actor's {} checkpoints",
             file.display(),
             TABLE_CHECKPOINTS.len()
         );
         per_seed.push(shares);
     }
-    let policies =
-        std::iter::once(("bc", 1.0)).chain(TABLE_CHECKPOINTS.iter().map(|&f| ("fm-iql", f)));
     Ok(policies
+        .into_iter()
         .enumerate()
         .map(|(k, (policy, checkpoint))| {
             let xs: Vec<f64> = per_seed.iter().map(|s| s[k]).collect();
@@ -580,15 +622,25 @@ fn plot_sweep(cfg: &LearnConfig, r: &Results) -> Result<()> {
                 points,
             }
         })
-        .chain(Some(Line {
-            label: "FM-IQL + rerank, its IQL critic (N = 1: FM-IQL)".into(),
-            points: r
-                .rows
-                .iter()
-                .filter(|x| x.sweep && x.method.starts_with("fm-iql"))
-                .map(|x| (x.n as f64, 100.0 * x.success_mean))
-                .collect(),
-        }))
+        .chain(
+            [
+                ("fm-iql", "FM-IQL + rerank, its IQL critic (N = 1: FM-IQL)"),
+                (
+                    "trl-rpg",
+                    "TRL-RPG + rerank, its transitive critic (N = 1: TRL-RPG)",
+                ),
+            ]
+            .into_iter()
+            .map(|(name, label)| Line {
+                label: label.into(),
+                points: r
+                    .rows
+                    .iter()
+                    .filter(|x| x.sweep && x.method.starts_with(name))
+                    .map(|x| (x.n as f64, 100.0 * x.success_mean))
+                    .collect(),
+            }),
+        )
         .filter(|l| !l.points.is_empty())
         .collect();
     let levels: Vec<Level> = [
@@ -627,9 +679,14 @@ fn plot_training(cfg: &LearnConfig) -> Result<()> {
             PathBuf::from(format!("critic-{name}")),
             "loss",
         ));
-        if c.config.fm_iql_alpha.is_some() {
+        let actor = match rival(c) {
+            Some("fm-iql") => Some("FM-IQL actor (weighted flow loss)"),
+            Some(_) => Some("TRL-RPG actor (critic term + BC)"),
+            None => None,
+        };
+        if let Some(title) = actor {
             runs.push((
-                "FM-IQL actor (weighted flow loss)".to_string(),
+                title.to_string(),
                 PathBuf::from(format!("critic-{name}")).join(ACTOR_DIR),
                 "loss",
             ));
@@ -753,17 +810,18 @@ fn train_seed(cfg: &LearnConfig, data: &Dataset, source: &DataSource, seed: u64)
     Ok(())
 }
 
-/// The int8 bundle of seed `seed`'s proposer (or, with `actor`, FM-IQL's
-/// actor of the same step) with critic `c` at fraction `f` of its
-/// training, exported unless it exists.
+/// The int8 bundle of seed `seed`'s proposer (or, with `actor`, the coupled
+/// actor of the same step, TRL-RPG's at one Euler step) with critic `c` at
+/// fraction `f` of its training, exported unless it exists.
 fn bundle(cfg: &LearnConfig, data: &Dataset, source: &DataSource, j: &Job) -> Result<PathBuf> {
     let (seed, c) = (j.seed, j.critic);
     let step = (j.at * c.run.steps as f64).round() as u64;
-    let name = if j.actor {
-        "fm-iql"
+    let actor = if j.actor {
+        Some(rival(c).context("this critic trained no coupled actor")?)
     } else {
-        critic_name(c.config.kind)
+        None
     };
+    let name = actor.unwrap_or(critic_name(c.config.kind));
     let dir = seed_dir(cfg, seed).join(format!("bundle-{name}-{step}"));
     if dir.join("manifest.json").exists() {
         return Ok(dir);
@@ -783,7 +841,11 @@ fn bundle(cfg: &LearnConfig, data: &Dataset, source: &DataSource, j: &Job) -> Re
     let opts = ExportOptions {
         env: cfg.env.clone(),
         default_n: cfg.random_n as u32,
-        flow_steps: c.config.flow_steps as u32,
+        flow_steps: if actor == Some("trl-rpg") {
+            1
+        } else {
+            c.config.flow_steps as u32
+        },
         noise_seed: seed,
     };
     let calibration =
@@ -1004,6 +1066,7 @@ pub fn table(r: &Results) -> String {
         let name = match (x.method.as_str(), &x.critic) {
             ("rerank", Some(c)) => format!("rerank {c}"),
             ("fm-iql-rerank", Some(c)) => format!("fm-iql + rerank {c}"),
+            ("trl-rpg-rerank", Some(c)) => format!("trl-rpg + rerank {c}"),
             (method, _) => method.to_string(),
         };
         let name = if x.sweep {

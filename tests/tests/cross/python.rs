@@ -457,6 +457,7 @@ fn bench_learn_writes_its_results_and_resumes() {
                     let transitive = k == CriticKind::Transitive;
                     if transitive {
                         config.transitive_loss = TransitiveLoss::LogDistance;
+                        config.trl_rpg_lambda = Some(2.0);
                     }
                     if k == CriticKind::Iql {
                         config.fm_iql_alpha = Some(2.5);
@@ -485,6 +486,7 @@ fn bench_learn_writes_its_results_and_resumes() {
     );
     assert_eq!(r["budget"]["transitive_loss"], "log-distance");
     assert_eq!(r["budget"]["fm_iql_alpha"], 2.5);
+    assert_eq!(r["budget"]["trl_rpg_lambda"], 2.0);
     for (k, steps) in [
         ("proposer", 20.0),
         ("transitive", 30.0),
@@ -521,18 +523,21 @@ fn bench_learn_writes_its_results_and_resumes() {
         assert_eq!(table["checkpoints"], serde_json::json!([0.8, 0.9, 1.0]));
         expected.push(table);
     }
-    // FM-IQL's actor alone and reranked by its IQL critic: swept, then in
-    // the table at N = 1 and at its best N.
-    expected.push(find("fm-iql", Some("iql"), 1, true));
-    expected.push(find("fm-iql-rerank", Some("iql"), 2, true));
-    expected.push(find("fm-iql-rerank", Some("iql"), 4, true));
-    expected.push(find("fm-iql", Some("iql"), 1, false));
-    let coupled = rows
-        .iter()
-        .find(|x| x["method"] == "fm-iql-rerank" && x["sweep"] == false)
-        .unwrap_or_else(|| panic!("no table row for FM-IQL + rerank: {text}"));
-    assert_eq!(coupled["checkpoints"], serde_json::json!([0.8, 0.9, 1.0]));
-    expected.push(coupled);
+    // Each coupled actor alone and reranked by its own critic: swept, then
+    // in the table at N = 1 and at its best N.
+    for (rival, critic) in [("fm-iql", "iql"), ("trl-rpg", "transitive")] {
+        let reranked = format!("{rival}-rerank");
+        expected.push(find(rival, Some(critic), 1, true));
+        expected.push(find(&reranked, Some(critic), 2, true));
+        expected.push(find(&reranked, Some(critic), 4, true));
+        expected.push(find(rival, Some(critic), 1, false));
+        let coupled = rows
+            .iter()
+            .find(|x| x["method"] == reranked.as_str() && x["sweep"] == false)
+            .unwrap_or_else(|| panic!("no table row for {reranked}: {text}"));
+        assert_eq!(coupled["checkpoints"], serde_json::json!([0.8, 0.9, 1.0]));
+        expected.push(coupled);
+    }
     assert_eq!(rows.len(), expected.len(), "{text}");
     for x in expected {
         let s = x["success_mean"].as_f64().unwrap();
@@ -544,12 +549,14 @@ fn bench_learn_writes_its_results_and_resumes() {
         assert_eq!(x["episodes_per_task"], 1);
         // The critic's value of the executed pick, per task, where it was asked.
         let scores = x["score_per_task"].as_array().unwrap();
-        let asked = x["method"] == "rerank" || x["method"] == "fm-iql-rerank";
+        let asked = x["method"] == "rerank"
+            || x["method"] == "fm-iql-rerank"
+            || x["method"] == "trl-rpg-rerank";
         let expected = |v: &serde_json::Value| if asked { v.is_f64() } else { v.is_null() };
         assert!(scores.len() == 5 && scores.iter().all(expected), "{x}");
     }
 
-    // The support diagnostic of BC and of FM-IQL's actor at each of the
+    // The support diagnostic of BC and of each coupled actor at each of the
     // table's checkpoints.
     let support = r["support"].as_array().unwrap();
     let policies: Vec<(&str, f64)> = support
@@ -565,6 +572,9 @@ fn bench_learn_writes_its_results_and_resumes() {
         policies,
         [
             ("bc", 1.0),
+            ("trl-rpg", 0.8),
+            ("trl-rpg", 0.9),
+            ("trl-rpg", 1.0),
             ("fm-iql", 0.8),
             ("fm-iql", 0.9),
             ("fm-iql", 1.0)
@@ -597,6 +607,8 @@ fn bench_learn_writes_its_results_and_resumes() {
         seed.join("eval/sweep-iql-n4.json"),
         seed.join("critic-iql/actor/checkpoint.postcard"),
         seed.join("eval/table-fm-iql-n1-80.json"),
+        seed.join("critic-transitive/actor/checkpoint.postcard"),
+        seed.join("eval/table-trl-rpg-n1-80.json"),
         seed.join("support/support.json"),
     ];
     let before: Vec<_> = kept.iter().map(|p| stamp(p)).collect();

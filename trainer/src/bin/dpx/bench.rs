@@ -137,6 +137,13 @@ pub struct LearnArgs {
     /// reranked by that critic over the same Ns. Needs iql in --critics.
     #[arg(long, value_parser = numbers::non_negative)]
     fm_iql_alpha: Option<f64>,
+    /// Also train TRL-RPG's coupled one-step actor beside the transitive
+    /// critic, its behavior-cloning term weighted by LAMBDA (the paper's
+    /// 1.0 on cube-double and scene, 2.0 on puzzle-4x4), and evaluate it
+    /// alone (N = 1) and reranked by that critic over the same Ns. Needs
+    /// transitive in --critics.
+    #[arg(long, value_parser = numbers::non_negative)]
+    trl_rpg_lambda: Option<f64>,
     /// Episodes per task of BC, random and the table's rows.
     #[arg(long, default_value_t = 20, value_parser = numbers::count)]
     episodes: usize,
@@ -283,6 +290,7 @@ fn learn_command(a: LearnArgs) -> Result<()> {
         c.config.backup_candidates = a.backup_candidates;
         if c.config.kind == CriticKind::Transitive {
             c.config.transitive_loss = a.transitive_loss.into();
+            c.config.trl_rpg_lambda = a.trl_rpg_lambda;
         }
         if c.config.kind == CriticKind::Iql {
             c.config.fm_iql_alpha = a.fm_iql_alpha;
@@ -291,6 +299,10 @@ fn learn_command(a: LearnArgs) -> Result<()> {
     anyhow::ensure!(
         a.fm_iql_alpha.is_none() || kinds.contains(&CriticKind::Iql),
         "FM-IQL's actor trains beside the IQL critic: add iql to --critics"
+    );
+    anyhow::ensure!(
+        a.trl_rpg_lambda.is_none() || kinds.contains(&CriticKind::Transitive),
+        "TRL-RPG's actor trains beside the transitive critic: add transitive to --critics"
     );
     let cfg = learn::LearnConfig {
         env: a.env,
