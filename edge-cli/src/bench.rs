@@ -310,11 +310,7 @@ fn run(
         let names = built
             .iter()
             .map(|(b, kernel, _)| (b.name(), *kernel, b.is_int8()))
-            .chain(
-                floors
-                    .iter()
-                    .map(|&f| (f.name(), Some("avx2"), f == Floor::Int8Madd)),
-            );
+            .chain(floors.iter().map(|f| (f.name(), Some("avx2"), f.int8())));
         for (k, (backend, kernel, int8)) in names.enumerate() {
             let t = &mut times[k];
             t.sort_by(f64::total_cmp);

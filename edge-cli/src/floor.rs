@@ -32,6 +32,11 @@ impl Floor {
         }
     }
 
+    /// Whether it stands for the backends running the int8 models.
+    pub const fn int8(self) -> bool {
+        matches!(self, Self::Int8Madd)
+    }
+
     /// The floor that stands for a backend running the int8 models or the
     /// f32 ones.
     pub const fn of(int8: bool) -> Self {

@@ -207,24 +207,24 @@ pub fn regression(q: &[f32], y: &[f32], d: &mut [f32]) -> f32 {
 /// scale does not depend on the critic's): `q` is `[E][rows]`, `d` gets
 /// dL/dq, nonzero only at each row's minimum member. Returns the loss.
 pub fn rpg_critic_term(q: &[f32], rows: usize, d: &mut [f32]) -> f32 {
-    d.fill(0.0);
-    let argmin = |r: usize| {
-        (0..q.len() / rows)
-            .min_by(|&a, &b| q[a * rows + r].total_cmp(&q[b * rows + r]))
-            .unwrap_or(0)
+    let members = q.len() / rows;
+    // Row r's minimum member and its value.
+    let min = |r: usize| {
+        (0..members)
+            .map(|e| (e, q[e * rows + r]))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((0, 0.0))
     };
-    let mins: Vec<(usize, f32)> = (0..rows)
-        .map(|r| {
-            let e = argmin(r);
-            (e, q[e * rows + r])
-        })
-        .collect();
-    let magnitude = mins.iter().map(|(_, q)| q.abs()).sum::<f32>() / rows as f32;
+    let magnitude = (0..rows).map(|r| min(r).1.abs()).sum::<f32>() / rows as f32;
     let scale = 1.0 / (rows as f32 * magnitude.max(1e-6));
-    for (r, &(e, _)) in mins.iter().enumerate() {
+    d.fill(0.0);
+    let mut loss = 0.0;
+    for r in 0..rows {
+        let (e, v) = min(r);
         d[e * rows + r] = -scale;
+        loss -= v * scale;
     }
-    -mins.iter().map(|(_, q)| q).sum::<f32>() * scale
+    loss
 }
 
 /// TRL-RPG's behavior-cloning term, `lambda * mean_r 0.5 ||a_r - data_r||^2`
