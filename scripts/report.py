@@ -458,9 +458,10 @@ def latency_page():
            "accumulators; int8 is VPMADDUBSW then VPMADDWD, 32 products a pair, the cheapest int8",
            "multiply-add AVX2 has. A backend's time over its floor (f32 rows over the f32 floor, int8",
            "rows over the int8 one) is how far it is from what the core can do. The int8 paths cannot",
-           "reach their floor: VPMADDUBSW saturates on u8 x i8 pairs, so the exact AVX2 path adds a",
-           "VPSIGNB per pair ([the int8 page](../int8.md)), which shares the multiplier's ports on",
-           "these cores. Runs without floor rows predate the floor and the f32 paths' panel layout.", "",
+           "reach their floor: VPMADDUBSW saturates on u8 x i8 pairs, so the exact AVX2 path spends a",
+           "VPSIGNB on every 32 products besides the floor's two instructions ([the int8",
+           "page](../int8.md)). Runs without floor rows predate the floor and the f32 paths' panel",
+           "layout.", "",
            "## Paper size", "",
            "An untrained bundle of the paper's size (`dpx export --synth paper`: 3 x 512 proposer and",
            "twin critic, observation 29 + goal 29, action 8).", ""]
