@@ -846,8 +846,9 @@ mod tests {
     }
 
     /// TRL-RPG's actor beside a transitive critic: the critic trains to the
-    /// bit as alone, in both backends, while the actor's actions climb the
-    /// critic (its critic term falls) and its checkpoint is a one-step
+    /// bit as alone, in both backends, while the actor learns (its BC term
+    /// falls as its actions leave the noise for the data's; the learning
+    /// test shows them climb the critic) and its checkpoint is a one-step
     /// actor's.
     #[test]
     fn the_transitive_critic_does_not_depend_on_the_actor_beside_it() {
