@@ -124,9 +124,9 @@ pub const PANEL: usize = 16;
 /// [output]` weight cut into panels of [`PANEL`] columns, each stored `[input]
 /// [panel columns]`: a kernel's tile walks one panel front to back instead
 /// of reading 64 bytes per weight row at a stride of the whole row, which
-/// the hardware prefetchers follow far better (1.4 times the rate on the
-/// AVX2 path at width 512). Every other range (bias, LayerNorm) is where the
-/// flat layout has it, and the length is the same.
+/// the hardware prefetchers follow far better (the latency page has the
+/// AVX2 path's time against the core's floor). Every other range (bias,
+/// LayerNorm) is where the flat layout has it, and the length is the same.
 #[inline(always)]
 pub(crate) fn panel(input: usize, output: usize, c0: usize) -> (usize, usize) {
     (c0 * input, (output - c0).min(PANEL))
