@@ -72,7 +72,10 @@ pub enum Command {
     /// through that proposer), two at a time; then evaluates BC (N = 1),
     /// random among --random-n, every critic's N sweep at its last
     /// checkpoint (--sweep-episodes per task), and each critic at its best N
-    /// at 80, 90 and 100% of its training (--episodes per task), every
+    /// at 80, 90 and 100% of its training (--episodes per task), and the
+    /// same for each coupled rival asked for (--fm-iql-alpha,
+    /// --trl-rpg-lambda: its actor alone and reranked by its own critic,
+    /// then the support diagnostic of its actor), every
     /// decision asked of a `dpx-edge serve` process by
     /// python/ogbench_eval.py, two evaluations at a time. Finished trainings
     /// and evaluations are kept in --out and not run again, so an
