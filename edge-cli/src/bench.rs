@@ -190,7 +190,8 @@ pub fn decision_macs(m: &Manifest, n: usize) -> u64 {
 
 /// Each row's time over its floor's at the same N.
 fn set_floor_ratios(rows: &mut [BenchRow]) {
-    let is_floor = |r: &BenchRow| Floor::available().iter().any(|f| f.name() == r.backend);
+    let available = Floor::available();
+    let is_floor = |r: &BenchRow| available.iter().any(|f| f.name() == r.backend);
     let floors: Vec<(&str, usize, f64)> = rows
         .iter()
         .filter(|r| is_floor(r))

@@ -465,27 +465,13 @@ impl Mlp {
                     );
                     if l > 0 {
                         let below = &mut back.d_below[e * rows * inp..(e + 1) * rows * inp];
-                        matmul::f32(
-                            rows,
-                            inp,
-                            out,
-                            View::rows(d, out),
-                            View::transposed(w, out),
-                            below,
-                        );
+                        input_gradient_f32(rows, inp, out, d, w, below);
                     }
                 }
                 if l == 0 && want_input {
                     back.d_input.resize(e_count * rows * inp, 0.0);
                     let below = &mut back.d_input[e * rows * inp..(e + 1) * rows * inp];
-                    matmul::f32(
-                        rows,
-                        inp,
-                        out,
-                        View::rows(d, out),
-                        View::transposed(w, out),
-                        below,
-                    );
+                    input_gradient_f32(rows, inp, out, d, w, below);
                 }
             }
             std::mem::swap(&mut back.d, &mut back.d_below);
@@ -542,6 +528,26 @@ impl Mlp {
             pw.bwd_version = Some(self.version);
         }
     }
+}
+
+/// dX = d W^T of one member's layer in f32: `d` is `[rows][out]`, `w`
+/// `[inp][out]`, `below` `[rows][inp]`.
+fn input_gradient_f32(
+    rows: usize,
+    inp: usize,
+    out: usize,
+    d: &[f32],
+    w: &[f32],
+    below: &mut [f32],
+) {
+    matmul::f32(
+        rows,
+        inp,
+        out,
+        View::rows(d, out),
+        View::transposed(w, out),
+        below,
+    );
 }
 
 impl Acts {

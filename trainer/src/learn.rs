@@ -841,7 +841,8 @@ fn bundle(cfg: &LearnConfig, data: &Dataset, source: &DataSource, j: &Job) -> Re
     let opts = ExportOptions {
         env: cfg.env.clone(),
         default_n: cfg.random_n as u32,
-        flow_steps: if actor == Some("trl-rpg") {
+        // A one-step actor (TRL-RPG's) is a proposer of one Euler step.
+        flow_steps: if proposer.role == train::Role::OneStepActor {
             1
         } else {
             c.config.flow_steps as u32

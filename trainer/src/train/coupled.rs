@@ -28,6 +28,18 @@ use rand::SeedableRng;
 /// Salt of the actor's random stream, apart from the critic's.
 const ACTOR_STREAM: u64 = 0xac70_4f1e;
 
+/// A fresh actor network for `data`, shaped as the proposer (`[s, g, x_t, t]`
+/// to a velocity), Glorot-initialized from the actor's own random stream,
+/// which it hands back for the actor's batches.
+fn fresh_actor<E: Ensemble>(data: &Dataset, cfg: &RunConfig) -> Result<(E, rand::rngs::StdRng)> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ ACTOR_STREAM);
+    let (od, ad) = (data.obs_dim, data.action_dim);
+    let spec =
+        NetSpec::new(2 * od + ad + 1, &cfg.hidden, ad).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let init = glorot(&spec, &mut rng);
+    Ok((E::build(&cfg.engine, &spec, &[init], Some(cfg.lr))?, rng))
+}
+
 /// The actor's network, batch and buffers.
 pub struct AdvantageActor<E> {
     net: E,
@@ -43,11 +55,9 @@ impl<E: Ensemble> AdvantageActor<E> {
     /// `exp(alpha * advantage)` (an alpha that
     /// [`super::critic::CriticConfig::check`] has passed).
     pub(super) fn new(data: &Dataset, cfg: &RunConfig, alpha: f64) -> Result<Self> {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ ACTOR_STREAM);
-        let spec = actor_spec(data, cfg)?;
-        let init = glorot(&spec, &mut rng);
+        let (net, rng) = fresh_actor(data, cfg)?;
         Ok(Self {
-            net: E::build(&cfg.engine, &spec, &[init], Some(cfg.lr))?,
+            net,
             alpha: alpha as f32,
             batch: WeightedFlowBatch::default(),
             weights: Vec::new(),
@@ -97,12 +107,6 @@ impl<E: Ensemble> AdvantageActor<E> {
     }
 }
 
-/// The proposer's network shape for `data`: `[s, g, x_t, t]` to a velocity.
-fn actor_spec(data: &Dataset, cfg: &RunConfig) -> Result<NetSpec> {
-    let (od, ad) = (data.obs_dim, data.action_dim);
-    NetSpec::new(2 * od + ad + 1, &cfg.hidden, ad).map_err(|e| anyhow::anyhow!("{e}"))
-}
-
 /// TRL-RPG's actor: the proposer's network run as one Euler step from noise
 /// (`a = x0 + f(s, g, x0, 0)`, a bundle's proposer at K = 1), trained on
 /// `-min Qbar(s, a, g) / mean |min Qbar|` through the critic's target
@@ -125,11 +129,9 @@ impl<E: Ensemble> RpgActor<E> {
     /// A fresh actor for `data` with behavior-cloning weight `lambda` (one
     /// that [`super::critic::CriticConfig::check`] has passed).
     pub(super) fn new(data: &Dataset, cfg: &RunConfig, lambda: f64) -> Result<Self> {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ ACTOR_STREAM);
-        let spec = actor_spec(data, cfg)?;
-        let init = glorot(&spec, &mut rng);
+        let (net, rng) = fresh_actor(data, cfg)?;
         Ok(Self {
-            net: E::build(&cfg.engine, &spec, &[init], Some(cfg.lr))?,
+            net,
             lambda: lambda as f32,
             batch: OneStepBatch::default(),
             qa: Vec::new(),

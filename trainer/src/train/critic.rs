@@ -891,44 +891,34 @@ mod tests {
         check::<CandleNets>(Engine::CANDLE);
     }
 
+    /// Each coupled actor with the wrong critic kind or a weight that is not a
+    /// number of at least 0: refused, saying why; at 0 it trains.
     #[test]
-    fn a_trl_rpg_actor_needs_a_transitive_critic_and_a_real_lambda() {
+    fn a_coupled_actor_needs_its_critic_and_a_real_weight() {
         let data = synthetic_dataset(Dims::Pointmaze);
         let cfg = config(Precision::F32);
-        let refusal = |kind, lambda| {
-            let ccfg = CriticConfig {
-                trl_rpg_lambda: Some(lambda),
-                ..CriticConfig::default_for(kind)
-            };
+        let refusal = |ccfg: CriticConfig| {
             CriticTrainer::<Fused>::new(&data, &cfg, &ccfg, None)
                 .err()
                 .map(|e| e.to_string())
                 .unwrap_or_default()
         };
-        assert!(refusal(CriticKind::Iql, 1.0).contains("transitive critic"));
-        assert!(refusal(CriticKind::Transitive, f64::INFINITY).contains("lambda"));
-        assert!(refusal(CriticKind::Transitive, -1.0).contains("lambda"));
-        assert_eq!(refusal(CriticKind::Transitive, 0.0), "");
-    }
-
-    #[test]
-    fn an_fm_iql_actor_needs_an_iql_critic_and_a_real_alpha() {
-        let data = synthetic_dataset(Dims::Pointmaze);
-        let cfg = config(Precision::F32);
-        let refusal = |kind, alpha| {
-            let ccfg = CriticConfig {
-                fm_iql_alpha: Some(alpha),
-                ..CriticConfig::default_for(kind)
-            };
-            CriticTrainer::<Fused>::new(&data, &cfg, &ccfg, None)
-                .err()
-                .map(|e| e.to_string())
-                .unwrap_or_default()
+        let fm_iql = |kind, alpha| CriticConfig {
+            fm_iql_alpha: Some(alpha),
+            ..CriticConfig::default_for(kind)
         };
-        assert!(refusal(CriticKind::Transitive, 2.5).contains("IQL critic"));
-        assert!(refusal(CriticKind::Iql, f64::NAN).contains("alpha"));
-        assert!(refusal(CriticKind::Iql, -1.0).contains("alpha"));
-        assert_eq!(refusal(CriticKind::Iql, 0.0), "");
+        assert!(refusal(fm_iql(CriticKind::Transitive, 2.5)).contains("IQL critic"));
+        assert!(refusal(fm_iql(CriticKind::Iql, f64::NAN)).contains("alpha"));
+        assert!(refusal(fm_iql(CriticKind::Iql, -1.0)).contains("alpha"));
+        assert_eq!(refusal(fm_iql(CriticKind::Iql, 0.0)), "");
+        let trl_rpg = |kind, lambda| CriticConfig {
+            trl_rpg_lambda: Some(lambda),
+            ..CriticConfig::default_for(kind)
+        };
+        assert!(refusal(trl_rpg(CriticKind::Iql, 1.0)).contains("transitive critic"));
+        assert!(refusal(trl_rpg(CriticKind::Transitive, f64::INFINITY)).contains("lambda"));
+        assert!(refusal(trl_rpg(CriticKind::Transitive, -1.0)).contains("lambda"));
+        assert_eq!(refusal(trl_rpg(CriticKind::Transitive, 0.0)), "");
     }
 
     /// Q-learning without a proposer, with one for other data, with a critic
