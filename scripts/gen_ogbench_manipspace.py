@@ -21,13 +21,19 @@ episodes x 1001 rows per dataset.
   dpx data inspect runs/cube-single-play.npz
 
 Each episode is drawn from its own seed (derived from --seed and its index),
-so the file is the same whatever --workers is. MuJoCo dominates the time:
+so the file is the same whatever --workers is, and an interrupted run
+resumes: each finished episode is kept in OUT.parts/ until the file is
+written, and a run started again with the same arguments plays only the
+episodes missing there. MuJoCo dominates the time:
 190 to 360 rows/s per worker on the 2-core machines it was measured on, so
 the full 1000 x 1001 rows take 47 to 90 minutes on one worker, about half
 that on two. The rate is printed as it goes.
 """
 import argparse
+import json
 import multiprocessing
+import os
+import shutil
 import sys
 import time
 
@@ -159,21 +165,54 @@ def main():
     if args.workers < 1:
         p.error("--workers must be at least 1")
 
+    parts = args.out + ".parts"
+    os.makedirs(parts, exist_ok=True)
+    check_parts(parts, args)
+    missing = [ep for ep in range(args.episodes) if not os.path.exists(part_path(parts, ep))]
     t0 = time.time()
-    episodes = []
+    done = args.episodes - len(missing)
+    if done:
+        print(f"resuming: {done} episodes kept in {parts}", file=sys.stderr)
     with multiprocessing.Pool(args.workers, initializer=start_worker, initargs=(args,)) as pool:
-        for columns in pool.imap(play_episode, range(args.episodes)):
-            episodes.append(columns)
-            done = len(episodes)
-            if done % 10 == 0 or done == args.episodes:
-                rate = done * args.episode_len / (time.time() - t0)
-                print(f"\r{done}/{args.episodes} episodes, {rate:.0f} rows/s", end="", file=sys.stderr, flush=True)
+        for played, (ep, columns) in enumerate(pool.imap_unordered(play_numbered, missing), 1):
+            tmp = part_path(parts, ep) + ".tmp.npz"
+            np.savez(tmp, **columns)
+            os.replace(tmp, part_path(parts, ep))
+            if played % 10 == 0 or played == len(missing):
+                rate = played * args.episode_len / (time.time() - t0)
+                print(f"\r{done + played}/{args.episodes} episodes, {rate:.0f} rows/s", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
+    episodes = []
+    for ep in range(args.episodes):
+        with np.load(part_path(parts, ep)) as f:
+            episodes.append({k: f[k] for k in f.files})
     arrays = {k: np.concatenate([e[k] for e in episodes]) for k in episodes[0]}
     np.savez_compressed(args.out, **arrays)
+    shutil.rmtree(parts)
     rows = len(arrays["terminals"])
     print(f"wrote {args.out}: {rows} rows in {time.time() - t0:.0f} s", file=sys.stderr)
 
+
+def play_numbered(ep):
+    return ep, play_episode(ep)
+
+
+def part_path(parts, ep):
+    return os.path.join(parts, f"episode-{ep:05d}.npz")
+
+
+def check_parts(parts, args):
+    """Refuses to resume from episodes played with other arguments."""
+    made_with = {k: v for k, v in vars(args).items() if k not in ("workers", "episodes")}
+    stamp = os.path.join(parts, "arguments.json")
+    if os.path.exists(stamp):
+        with open(stamp) as f:
+            kept = json.load(f)
+        if kept != made_with:
+            sys.exit(f"{parts} holds episodes made with {kept}, not {made_with}: remove it or change --out")
+    else:
+        with open(stamp, "w") as f:
+            json.dump(made_with, f)
 
 if __name__ == "__main__":
     main()
