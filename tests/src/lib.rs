@@ -63,6 +63,7 @@ pub fn random_bundle(
         contexts,
         source: "synthetic".into(),
         seed,
+        weight_max: dpx_edge::kernel::quant::WEIGHT_MAX,
     };
     let manifest = export(&proposer, &critic, &opts, Some(&calibration), dir)?;
     Ok((proposer, critic, manifest))

@@ -341,7 +341,15 @@ mod tests {
     #[test]
     fn a_policy_for_other_actions_is_refused_by_the_maze() {
         let dir = tempfile::tempdir().unwrap();
-        crate::export::synth::synth(dir.path(), 0, 2, 3, &[8]).unwrap();
+        crate::export::synth::synth(
+            dir.path(),
+            0,
+            2,
+            3,
+            &[8],
+            dpx_edge::kernel::quant::WEIGHT_MAX,
+        )
+        .unwrap();
         let bundle = Bundle::load(dir.path()).unwrap();
         let backend = EdgeBackend::NativeF32
             .build(&bundle, Isa::detect())

@@ -19,7 +19,7 @@
 
 use super::f32::{forward_with as forward_f32, panel, PANEL};
 use super::int8::{forward_with as forward_int8, QLayer, QNet};
-use crate::kernel::quant::{padded_input, padded_output};
+use crate::kernel::quant::{packed_index, padded_input, padded_output, GROUP_STRIDE};
 use core::arch::aarch64::*;
 use core::arch::asm;
 use dpx_shared::manifest::{LayerShape, NetSpec};
@@ -235,7 +235,7 @@ unsafe fn dequantize_4(l: &QLayer, acc: int32x4_t, c: usize, dst: *mut f32) {
 }
 
 /// The int8 matmul of one layer on `n` packed u8 rows with SDOT: for each
-/// 16-column strip, every 4-row tile. The packed `[in/4][out][4]` layout is
+/// 16-column half of a packed strip, every 4-row tile. The packed layout is
 /// SDOT's: four consecutive columns' four inputs are one 16-byte vector,
 /// dotted lane by lane with the row's four activations broadcast.
 ///
@@ -281,7 +281,7 @@ unsafe fn tile_sdot<const R: usize>(
         let mut acc = [[vdupq_n_s32(0); 4]; R];
         let (w, x) = (l.packed.as_ptr(), act.as_ptr().add(r0 * ip));
         for g in 0..ip / 4 {
-            let wp = w.add((g * op + c0) * 4);
+            let wp = w.add(packed_index(ip, g, c0));
             let wv = [0, 1, 2, 3].map(|v| vld1q_s8(wp.add(16 * v)));
             for (r, acc) in acc.iter_mut().enumerate() {
                 let quad = (x.add(r * ip + 4 * g) as *const u32).read_unaligned();
@@ -366,11 +366,11 @@ unsafe fn tile_smmla(
                 vcreate_u64(first),
                 vcreate_u64(second),
             )));
-            let lo = w.add((g * op + c0) * 4);
+            let lo = w.add(packed_index(ip, g, c0));
             for v in 0..4 {
                 let here = vreinterpretq_s32_s8(vld1q_s8(lo.add(16 * v)));
                 let next = if g + 1 < groups {
-                    vreinterpretq_s32_s8(vld1q_s8(lo.add(op * 4 + 16 * v)))
+                    vreinterpretq_s32_s8(vld1q_s8(lo.add(GROUP_STRIDE + 16 * v)))
                 } else {
                     vdupq_n_s32(0)
                 };

@@ -1,9 +1,10 @@
 //! The AMX override of the int8 matmul (Intel Sapphire Rapids and later):
 //! TDPBUSD multiplies a 16 x 64 u8 tile by a 64 x 16 i8 tile into 16 x 16
 //! i32 sums, exact like VPDPBUSD and sixteen times its work per
-//! instruction. The packed `[in/4][out][4]` layout of [`crate::kernel::quant::pack`]
-//! is already the layout TDPBUSD wants for the weights: a weight tile is 16
-//! consecutive groups of four inputs, 16 columns wide, one row per group.
+//! instruction. The packed layout of [`crate::kernel::quant::pack`] is
+//! already the one TDPBUSD wants for the weights: a weight tile is 16
+//! consecutive groups of four inputs, 16 columns wide, one row per group,
+//! [`GROUP_STRIDE`] bytes apart.
 //!
 //! Stable Rust has no AMX intrinsics, so the tile instructions are inline
 //! assembly with the tile registers named in the text; nothing else in the
@@ -13,7 +14,8 @@
 
 use super::int8::{forward_with, QLayer, QNet};
 use super::x86::{dequantize_16, matmul_vnni};
-use crate::kernel::quant::{padded_input, padded_output};
+// A packed strip's 32 columns are two 16-column accumulator tiles.
+use crate::kernel::quant::{packed_index, padded_input, padded_output, GROUP_STRIDE, STRIP};
 use core::arch::asm;
 
 /// Rows of a tile, and groups of four inputs in one K step (64 bytes).
@@ -27,9 +29,6 @@ const BLOCK_ROWS: usize = 2 * TILE_ROWS;
 /// at 12 (`dpx-edge bench --n 8,12,16 --backends native-int8 --kernels
 /// amx,avx512vnni` on the paper-size bundle, before this threshold).
 const AMX_MIN_ROWS: usize = 12;
-
-/// Columns of one output strip: two 16-column accumulator tiles.
-const STRIP: usize = 32;
 
 /// The 64-byte operand of LDTILECFG (palette 1).
 #[repr(C, align(64))]
@@ -115,7 +114,7 @@ pub(crate) unsafe fn matmul_amx(l: &QLayer, act: &[u8], n: usize, y: &mut [f32])
     assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
     let groups = ip / 4;
     let steps = groups / TILE_ROWS;
-    let w_stride = op * 4;
+    let w_stride = GROUP_STRIDE;
     // The sums of one block and strip, as TILESTORED writes them.
     let mut acc = [[0i32; STRIP]; BLOCK_ROWS];
     let mut r0 = 0;
@@ -133,7 +132,7 @@ pub(crate) unsafe fn matmul_amx(l: &QLayer, act: &[u8], n: usize, y: &mut [f32])
         unsafe {
             asm!("ldtilecfg [{}]", in(reg) &cfg, options(nostack, readonly));
             for c0 in (0..op).step_by(STRIP) {
-                let w = l.packed.as_ptr().add(c0 * 4);
+                let w = l.packed.as_ptr().add(packed_index(ip, 0, c0));
                 asm!("tilezero tmm0", "tilezero tmm1", options(nostack, nomem));
                 if m1 > 0 {
                     asm!("tilezero tmm2", "tilezero tmm3", options(nostack, nomem));

@@ -16,8 +16,8 @@ use super::Isa;
 use super::IsaKind;
 use super::KernelError;
 use crate::kernel::quant::{
-    fold_into_affine, inv_scale, output_scale, pack, packed_len, padded_input, padded_output,
-    quantize_act, quantize_unit,
+    fold_into_affine, inv_scale, output_scale, pack, packed_index, packed_len, padded_input,
+    padded_output, quantize_act, quantize_unit, NARROW_WEIGHT_MAX,
 };
 use dpx_shared::manifest::{LayerShape, NetSpec, ACT_ZERO_POINT, MAX_LINEAR};
 use dpx_shared::weights::view::{F32s, Int8LayerView};
@@ -39,6 +39,10 @@ pub struct QLayer<'a> {
     pub packed: &'a [i8],
     /// `128 * column sum`, [`padded_output`] entries.
     pub correction: &'a [i32],
+    /// Whether every weight lies within [`NARROW_WEIGHT_MAX`], so that two
+    /// u8 x i8 products always sum within i16 (see
+    /// [`crate::kernel::quant::NARROW_WEIGHT_MAX`]).
+    pub narrow: bool,
     /// `s_x * s_w[o]`, [`padded_output`] entries (zero past `output`).
     pub out_scale: &'a [f32],
     /// Bias, [`padded_output`] entries (zero past `output`).
@@ -58,6 +62,7 @@ impl QLayer<'_> {
         inv_scale: 1.0,
         packed: &[],
         correction: &[],
+        narrow: false,
         out_scale: &[],
         bias: &[],
         gamma: &[],
@@ -248,7 +253,8 @@ pub fn matmul_portable(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
         for c0 in (0..op).step_by(TILE) {
             let mut acc = [0i32; TILE];
             for (g, xs) in x.chunks_exact(4).enumerate() {
-                let w = &l.packed[(g * op + c0) * 4..(g * op + c0 + TILE) * 4];
+                let at = packed_index(ip, g, c0);
+                let w = &l.packed[at..at + TILE * 4];
                 for (a, wc) in acc.iter_mut().zip(w.chunks_exact(4)) {
                     for j in 0..4 {
                         *a += xs[j] as i32 * wc[j] as i32;
@@ -295,6 +301,13 @@ pub fn matmul_reference(
                 .sum();
         }
     }
+}
+
+/// Whether every weight is within [`NARROW_WEIGHT_MAX`] in magnitude.
+pub fn is_narrow(weights: &[i8]) -> bool {
+    weights
+        .iter()
+        .all(|w| w.unsigned_abs() <= NARROW_WEIGHT_MAX as u8)
 }
 
 /// How much storage of each kind a packed network takes ([`packed_size`]).
@@ -450,13 +463,15 @@ pub fn view_of<'s>(
             inv_scales.get(k).ok_or(KernelError::Params)?,
         );
         let get = |v: &'s [f32], r: core::ops::Range<usize>| v.get(r).ok_or(KernelError::Capacity);
+        let packed = i8s.get(span.packed).ok_or(KernelError::Capacity)?;
         *slot = QLayer {
             input: s.input,
             output: s.output,
             hidden: s.hidden,
             inv_scale,
-            packed: i8s.get(span.packed).ok_or(KernelError::Capacity)?,
+            packed,
             correction: i32s.get(span.correction).ok_or(KernelError::Capacity)?,
+            narrow: is_narrow(packed),
             out_scale: get(f32s, span.out_scale)?,
             bias: get(f32s, span.bias)?,
             gamma: get(f32s, span.gamma)?,
@@ -551,7 +566,7 @@ mod packed {
 #[cfg(all(test, feature = "std"))]
 mod tests {
     use super::*;
-    use crate::kernel::quant::{pack, quantize_weight, weight_scale};
+    use crate::kernel::quant::{pack, quantize_weight, weight_scale, WEIGHT_MAX};
     use crate::kernel::IsaKind;
     use dpx_shared::weights::Int8Layer;
     use dpx_shared::NetSpec;
@@ -563,8 +578,9 @@ mod tests {
         ((k.wrapping_mul(2_654_435_761).wrapping_add(salt * 97) >> 7) % 2001) as f32 / 1000.0 - 1.0
     }
 
-    /// Symmetric int8 layers, with smoothing factors on every hidden input.
-    fn int8_layers(spec: &NetSpec, params: &[f32]) -> Vec<Int8Layer> {
+    /// Symmetric int8 layers within `weight_max`, with smoothing factors on
+    /// every hidden input.
+    fn int8_layers(spec: &NetSpec, params: &[f32], weight_max: f32) -> Vec<Int8Layer> {
         spec.layers()
             .enumerate()
             .map(|(k, s)| {
@@ -575,11 +591,12 @@ mod tests {
                             (0..s.input)
                                 .map(|i| w[i * s.output + o].abs())
                                 .fold(0.0, f32::max),
+                            weight_max,
                         )
                     })
                     .collect();
                 let weight = (0..s.input * s.output)
-                    .map(|k| quantize_weight(w[k], scale[k % s.output]))
+                    .map(|k| quantize_weight(w[k], scale[k % s.output], weight_max))
                     .collect();
                 let smooth = if k == 0 {
                     Vec::new()
@@ -639,6 +656,7 @@ mod tests {
             inv_scale: 1.0,
             packed: &packed,
             correction: &correction,
+            narrow: is_narrow(&packed),
             out_scale: &ones,
             bias: &zeros,
             gamma: &[],
@@ -687,26 +705,32 @@ mod tests {
             (67, 64, 20),
             (260, 40, 45),
         ] {
-            let weight: Vec<i8> = (0..i * o).map(|k| (val(k, 1) * 127.0) as i8).collect();
             let act: Vec<u8> = (0..n * i)
                 .map(|k| ((val(k, 2) + 1.0) * 127.5) as u8)
                 .collect();
-            check_matmul(&kinds, &weight, i, o, &act, n);
+            for weight_max in [127.0, 64.0] {
+                let weight: Vec<i8> = (0..i * o).map(|k| (val(k, 1) * weight_max) as i8).collect();
+                check_matmul(&kinds, &weight, i, o, &act, n);
+            }
         }
         // Extremes, where a u8 x i8 pair sum in i16 would saturate: pairs of
         // inputs of one sign, (127, 127) and (-127, -127), against (255, 255)
-        // and (0, 0): 2 x 255 x 127 > i16::MAX.
+        // and (0, 0): 2 x 255 x 127 > i16::MAX. Narrow layers' extremes,
+        // +-64 against 255, are the largest pair sums that fit.
         let (i, o, n) = (64, 32, 4);
-        let weight: Vec<i8> = (0..i * o).map(|k| [127, -127][(k / o / 2) % 2]).collect();
         let act: Vec<u8> = (0..n * i).map(|k| [255, 255, 0, 0][k % i % 4]).collect();
-        check_matmul(&kinds, &weight, i, o, &act, n);
+        for end in [127, 64] {
+            let weight: Vec<i8> = (0..i * o).map(|k| [end, -end][(k / o / 2) % 2]).collect();
+            check_matmul(&kinds, &weight, i, o, &act, n);
+        }
     }
 
-    /// An int8 weight or activation: anywhere on the grid, or at its ends
-    /// (where the AVX2 path's pair sums would saturate if it took them naively).
-    fn grid_i8() -> impl proptest::strategy::Strategy<Value = i8> {
+    /// An int8 weight or activation: anywhere on the grid up to `end`, or
+    /// at its ends (where the AVX2 path's pair sums would saturate if it
+    /// took them naively).
+    fn grid_i8(end: i8) -> impl proptest::strategy::Strategy<Value = i8> {
         use proptest::prelude::*;
-        prop_oneof![3 => -127i8..=127, 1 => prop_oneof![Just(-127i8), Just(127), Just(0)]]
+        prop_oneof![3 => -end..=end, 1 => prop_oneof![Just(-end), Just(end), Just(0)]]
     }
 
     fn grid_u8() -> impl proptest::strategy::Strategy<Value = u8> {
@@ -718,13 +742,13 @@ mod tests {
         #![proptest_config(proptest::test_runner::Config::with_cases(64))]
         #[test]
         fn every_path_matches_the_reference_matmul_on_random_shapes(
-            (i, o, n, weight, act) in (1usize..=300, 1usize..=300, 0usize..=40).prop_flat_map(|(i, o, n)| {
+            (i, o, n, weight, act) in (1usize..=300, 1usize..=300, 0usize..=40, proptest::bool::ANY).prop_flat_map(|(i, o, n, narrow)| {
                 use proptest::prelude::*;
                 (
                     Just(i),
                     Just(o),
                     Just(n),
-                    proptest::collection::vec(grid_i8(), i * o),
+                    proptest::collection::vec(grid_i8(if narrow { 64 } else { 127 }), i * o),
                     proptest::collection::vec(grid_u8(), n * i),
                 )
             })
@@ -737,31 +761,35 @@ mod tests {
     fn every_supported_path_computes_the_same_bits() {
         let spec = NetSpec::new(67, &[512, 512, 512], 8).unwrap();
         let params: Vec<f32> = (0..spec.param_count()).map(|k| val(k, 3) * 0.08).collect();
-        let int8 = int8_layers(&spec, &params);
-        let scales = [0.02f32, 0.03, 0.035, 0.04];
-        let packed = PackedNet::new(&spec, &params, &int8, &scales).unwrap();
-        let net = packed.view().unwrap();
-        let n = 32;
-        let input: Vec<f32> = (0..n * 67).map(|k| val(k, 4) * 2.0).collect();
-        let sw = net.scratch_width();
-        let run = |isa: Isa| {
-            let (mut out, mut act, mut y) = (
-                std::vec![0f32; n * 8],
-                std::vec![0u8; n * sw],
-                std::vec![0f32; n * sw],
-            );
-            forward(isa, &net, &input, n, &mut out, &mut act, &mut y).unwrap();
-            out
-        };
-        let base = run(Isa::portable());
-        assert!(base.iter().all(|v| v.is_finite()) && base.iter().any(|v| *v != 0.0));
-        for kind in IsaKind::ALL {
-            match Isa::if_supported(kind) {
-                Some(isa) => {
-                    assert_eq!(run(isa), base, "{kind:?}");
-                    dpx_host::paths::ran("edge int8 network", kind.name());
+        for weight_max in [WEIGHT_MAX, NARROW_WEIGHT_MAX] {
+            let int8 = int8_layers(&spec, &params, weight_max);
+            let scales = [0.02f32, 0.03, 0.035, 0.04];
+            let packed = PackedNet::new(&spec, &params, &int8, &scales).unwrap();
+            let net = packed.view().unwrap();
+            let narrow = weight_max == NARROW_WEIGHT_MAX;
+            assert!(net.layers().iter().all(|l| l.narrow == narrow));
+            let n = 32;
+            let input: Vec<f32> = (0..n * 67).map(|k| val(k, 4) * 2.0).collect();
+            let sw = net.scratch_width();
+            let run = |isa: Isa| {
+                let (mut out, mut act, mut y) = (
+                    std::vec![0f32; n * 8],
+                    std::vec![0u8; n * sw],
+                    std::vec![0f32; n * sw],
+                );
+                forward(isa, &net, &input, n, &mut out, &mut act, &mut y).unwrap();
+                out
+            };
+            let base = run(Isa::portable());
+            assert!(base.iter().all(|v| v.is_finite()) && base.iter().any(|v| *v != 0.0));
+            for kind in IsaKind::ALL {
+                match Isa::if_supported(kind) {
+                    Some(isa) => {
+                        assert_eq!(run(isa), base, "{kind:?} weights within {weight_max}");
+                        dpx_host::paths::ran("edge int8 network", kind.name());
+                    }
+                    None => dpx_host::paths::skipped("edge int8 network", kind.name()),
                 }
-                None => dpx_host::paths::skipped("edge int8 network", kind.name()),
             }
         }
     }
@@ -770,7 +798,7 @@ mod tests {
     fn a_network_that_does_not_chain_is_refused() {
         let spec = NetSpec::new(6, &[16], 1).unwrap();
         let params = std::vec![0.1f32; spec.param_count()];
-        let int8 = int8_layers(&spec, &params);
+        let int8 = int8_layers(&spec, &params, WEIGHT_MAX);
         assert!(PackedNet::new(&spec, &params, &int8[..1], &[1.0]).is_err());
         assert!(PackedNet::new(&spec, &params, &int8, &[1.0, f32::NAN]).is_err());
         assert!(PackedNet::new(&spec, &params[1..], &int8, &[1.0, 1.0]).is_err());
@@ -787,7 +815,7 @@ mod tests {
     fn a_weight_off_the_symmetric_grid_is_refused() {
         let spec = NetSpec::new(6, &[16], 1).unwrap();
         let params = std::vec![0.1f32; spec.param_count()];
-        let int8 = int8_layers(&spec, &params);
+        let int8 = int8_layers(&spec, &params, WEIGHT_MAX);
         let mut min = int8.clone();
         min[1].weight[5] = i8::MIN;
         let mut bad_scale = int8.clone();

@@ -9,6 +9,12 @@ use dpx_shared::weights::view::F32s;
 
 /// Largest magnitude of a quantized weight (symmetric: -127..=127).
 pub const WEIGHT_MAX: f32 = 127.0;
+/// Largest weight magnitude for which two u8 x i8 products always sum
+/// within i16 (2 x 255 x 64 = 32,640 <= 32,767). The AVX2 path multiplies
+/// such layers with VPMADDUBSW on the u8 activations directly, which
+/// saturates on wider weights; the exporter quantizes onto this grid when
+/// asked (half the weight resolution, the same int8 format).
+pub const NARROW_WEIGHT_MAX: f32 = 64.0;
 /// Largest magnitude of a quantized activation around its zero point.
 pub const ACT_MAX: f32 = 127.0;
 
@@ -23,10 +29,12 @@ pub fn round_ties_even(x: f32) -> f32 {
     (x + ROUNDER) - ROUNDER
 }
 
-/// Scale of one weight output channel from its largest magnitude.
-pub fn weight_scale(max_abs: f32) -> f32 {
+/// Scale of one weight output channel from its largest magnitude, for
+/// weights quantized to at most `weight_max` in magnitude ([`WEIGHT_MAX`]
+/// or [`NARROW_WEIGHT_MAX`]).
+pub fn weight_scale(max_abs: f32, weight_max: f32) -> f32 {
     if max_abs > 0.0 {
-        max_abs / WEIGHT_MAX
+        max_abs / weight_max
     } else {
         1.0
     }
@@ -88,9 +96,11 @@ pub fn fold_into_affine(gamma: &mut [f32], beta: &mut [f32], smooth: F32s<'_>, i
     }
 }
 
-/// Symmetric int8 of one weight.
-pub fn quantize_weight(w: f32, scale: f32) -> i8 {
-    round_ties_even((w / scale).clamp(-WEIGHT_MAX, WEIGHT_MAX)) as i8
+/// Symmetric int8 of one weight, at most `weight_max` (at most
+/// [`WEIGHT_MAX`]) in magnitude.
+pub fn quantize_weight(w: f32, scale: f32, weight_max: f32) -> i8 {
+    let m = weight_max.min(WEIGHT_MAX);
+    round_ties_even((w / scale).clamp(-m, m)) as i8
 }
 
 /// uint8 of one activation, given `inv_scale = 1 / s_x` computed in f32.
@@ -116,9 +126,22 @@ pub const fn padded_input(input: usize) -> usize {
     input.div_ceil(4) * 4
 }
 
-/// Outputs padded to a multiple of 32: one kernel tile is two 16-lane registers.
+/// Outputs padded to a multiple of [`STRIP`].
 pub const fn padded_output(output: usize) -> usize {
-    output.div_ceil(32) * 32
+    output.div_ceil(STRIP) * STRIP
+}
+
+/// Columns of one packed strip: one kernel tile is two 16-lane registers.
+pub const STRIP: usize = 32;
+
+/// Bytes from one input group of a packed column to the next.
+pub const GROUP_STRIDE: usize = 4 * STRIP;
+
+/// Where inputs `4g..4g + 4` of column `c` start in a layer's packed
+/// weights, for a padded input width `ip`: strip `c / 32` holds its
+/// columns' groups one after another, 32 columns x 4 inputs each.
+pub const fn packed_index(ip: usize, g: usize, c: usize) -> usize {
+    (c / STRIP) * ip * STRIP + g * GROUP_STRIDE + (c % STRIP) * 4
 }
 
 /// Length of a packed weight matrix.
@@ -126,20 +149,24 @@ pub const fn packed_len(input: usize, output: usize) -> usize {
     padded_input(input) * padded_output(output)
 }
 
-/// Packs `[in][out]` int8 weights as `[in / 4][out][4]` (four consecutive
-/// inputs of one output column side by side, what VPDPBUSD multiplies),
-/// zero-padded to [`padded_input`] x [`padded_output`], and writes
+/// Packs `[in][out]` int8 weights as `[out / 32][in / 4][32][4]`
+/// ([`packed_index`]): four consecutive inputs of one output column side
+/// by side, what VPDPBUSD multiplies, and each 32-column strip in one
+/// piece, so that a strip (16 KB at width 512) stays in L1 while every row
+/// passes; with whole padded rows between groups (2 KB at width 512), a
+/// strip's cache lines fell into 4 of L1's 64 sets and came from L2 on
+/// every pass. Zero-padded to [`padded_input`] x [`padded_output`]; writes
 /// `correction[o] = 128 * sum_i w[i][o]`, which removes the activation zero
 /// point from the u8 x i8 products. `packed` and `correction` must have
 /// [`packed_len`] and [`padded_output`] entries.
 pub fn pack(weight: &[i8], input: usize, output: usize, packed: &mut [i8], correction: &mut [i32]) {
-    let op = padded_output(output);
+    let ip = padded_input(input);
     packed.fill(0);
     correction.fill(0);
     for i in 0..input {
         for o in 0..output {
             let w = weight[i * output + o];
-            packed[((i / 4) * op + o) * 4 + i % 4] = w;
+            packed[packed_index(ip, i / 4, o) + i % 4] = w;
             correction[o] += ACT_ZERO_POINT as i32 * w as i32;
         }
     }
@@ -174,12 +201,18 @@ mod tests {
         let mut p = std::vec![0i8; packed_len(i, o)];
         let mut c = std::vec![0i32; padded_output(o)];
         pack(&w, i, o, &mut p, &mut c);
-        let op = padded_output(o);
+        let ip = padded_input(i);
         for ii in 0..i {
             for oo in 0..o {
-                assert_eq!(p[((ii / 4) * op + oo) * 4 + ii % 4], w[ii * o + oo]);
+                let at = (oo / 32) * ip * 32 + (ii / 4) * 128 + (oo % 32) * 4 + ii % 4;
+                assert_eq!(p[at], w[ii * o + oo]);
             }
         }
+        // Every other entry is padding.
+        assert_eq!(
+            p.iter().filter(|&&v| v != 0).count(),
+            w.iter().filter(|&&v| v != 0).count()
+        );
         let col0: i32 = (0..i).map(|ii| w[ii * o] as i32).sum();
         assert_eq!(c[0], 128 * col0);
         assert_eq!(c[o], 0);

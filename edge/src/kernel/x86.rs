@@ -10,7 +10,7 @@
 //! parts keep their operation order whatever the vector width.
 
 use super::int8::{forward_with, QLayer, QNet};
-use crate::kernel::quant::{padded_input, padded_output};
+use crate::kernel::quant::{packed_index, padded_input, padded_output};
 use core::arch::x86_64::*;
 
 /// Rows of one register tile: 8 rows x 32 columns = 16 zmm accumulators,
@@ -70,14 +70,17 @@ const AVX2_ROWS: usize = 2;
 
 /// The int8 matmul of one layer on `n` packed u8 rows, with AVX2 only.
 ///
-/// VPMADDUBSW (u8 x i8, pairs summed into i16) saturates on u8 activations
-/// times int8 weights (2 x 255 x 127 > 32767), so it multiplies the
-/// activation's signed distance from the zero point instead: `a = x - 128`
-/// in -128..=127, as `|a|` (u8) times `w` carrying `a`'s sign (VPSIGNB),
-/// which is `a * w` exactly and whose pair sums stay within 2 x 128 x 127.
-/// VPMADDWD then sums the pairs into i32. The sums are `sum (x - 128) * w`,
-/// the other paths' `acc - correction`, so the same integers dequantize to
-/// the same bits.
+/// VPMADDUBSW multiplies u8 by i8 and sums pairs into i16, saturating.
+/// On a narrow layer ([`QLayer::narrow`]: every weight within 64) no pair
+/// sum can leave i16, so it multiplies the u8 activations directly and the
+/// zero point comes out with the correction, as on the VNNI path. On a
+/// full-range layer (2 x 255 x 127 > 32767) it multiplies the activation's
+/// signed distance from the zero point instead: `a = x - 128` in
+/// -128..=127, as `|a|` (u8) times `w` carrying `a`'s sign (VPSIGNB), which
+/// is `a * w` exactly and whose pair sums stay within 2 x 128 x 127: one
+/// instruction more per 32 products. VPMADDWD then sums the pairs into i32.
+/// Either way the sums are the other paths' `acc - correction`, so the same
+/// integers dequantize to the same bits.
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn matmul_avx2(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
     let (ip, op) = (padded_input(l.input), padded_output(l.output));
@@ -86,9 +89,11 @@ pub(crate) unsafe fn matmul_avx2(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]
         // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside act,
         // y and the packed weights (asserted above).
         unsafe {
-            match rows {
-                2 => tile_avx2::<2>(l, act, y, ip, op, r0, c0),
-                _ => tile_avx2::<1>(l, act, y, ip, op, r0, c0),
+            match (l.narrow, rows) {
+                (true, 2) => tile_avx2_narrow::<2>(l, act, y, ip, op, r0, c0),
+                (true, _) => tile_avx2_narrow::<1>(l, act, y, ip, op, r0, c0),
+                (false, 2) => tile_avx2::<2>(l, act, y, ip, op, r0, c0),
+                (false, _) => tile_avx2::<1>(l, act, y, ip, op, r0, c0),
             }
         }
     });
@@ -128,7 +133,7 @@ unsafe fn tile_avx2<const R: usize>(
         let w = l.packed.as_ptr();
         let x = act.as_ptr().add(r0 * ip);
         for g in 0..ip / 4 {
-            let wp = w.add((g * op + c0) * 4);
+            let wp = w.add(packed_index(ip, g, c0));
             for (r, acc) in acc.iter_mut().enumerate() {
                 let quad = (x.add(r * ip + 4 * g) as *const i32).read_unaligned();
                 // x ^ 0x80 is x - 128 as an i8.
@@ -144,15 +149,72 @@ unsafe fn tile_avx2<const R: usize>(
         for (r, acc) in acc.iter().enumerate() {
             for (v, &a) in acc.iter().enumerate() {
                 let c = c0 + 8 * v;
-                // `int8::dequantize` with the correction already out.
-                let f = _mm256_mul_ps(
-                    _mm256_cvtepi32_ps(a),
-                    _mm256_loadu_ps(l.out_scale.as_ptr().add(c)),
-                );
-                let f = _mm256_add_ps(f, _mm256_loadu_ps(l.bias.as_ptr().add(c)));
-                _mm256_storeu_ps(y.as_mut_ptr().add((r0 + r) * op + c), f);
+                store_dequantized_8(l, a, c, y.as_mut_ptr().add((r0 + r) * op + c));
             }
         }
+    }
+}
+
+/// One `R x 32` output tile of [`matmul_avx2`] on a narrow layer.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_avx2_narrow<const R: usize>(
+    l: &QLayer,
+    act: &[u8],
+    y: &mut [f32],
+    ip: usize,
+    op: usize,
+    r0: usize,
+    c0: usize,
+) {
+    unsafe {
+        let mut acc = [[_mm256_setzero_si256(); 4]; R];
+        let ones = _mm256_set1_epi16(1);
+        let w = l.packed.as_ptr();
+        let x = act.as_ptr().add(r0 * ip);
+        for g in 0..ip / 4 {
+            let wp = w.add(packed_index(ip, g, c0));
+            let wv: [__m256i; 4] =
+                core::array::from_fn(|v| _mm256_loadu_si256(wp.add(32 * v) as *const __m256i));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let quad = (x.add(r * ip + 4 * g) as *const i32).read_unaligned();
+                let a = _mm256_set1_epi32(quad);
+                for (acc, &wv) in acc.iter_mut().zip(&wv) {
+                    let pairs = _mm256_maddubs_epi16(a, wv);
+                    *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(pairs, ones));
+                }
+            }
+        }
+        for (r, acc) in acc.iter().enumerate() {
+            for (v, &a) in acc.iter().enumerate() {
+                let c = c0 + 8 * v;
+                let corr = _mm256_loadu_si256(l.correction.as_ptr().add(c) as *const __m256i);
+                store_dequantized_8(
+                    l,
+                    _mm256_sub_epi32(a, corr),
+                    c,
+                    y.as_mut_ptr().add((r0 + r) * op + c),
+                );
+            }
+        }
+    }
+}
+
+/// `int8::dequantize` of 8 accumulators of columns `c..c + 8`, the
+/// correction already out, into `dst`.
+///
+/// # Safety
+/// AVX; columns `c..c + 8` inside the layer's padded output, 8 writable
+/// floats at `dst`.
+#[inline(always)]
+unsafe fn store_dequantized_8(l: &QLayer, acc: __m256i, c: usize, dst: *mut f32) {
+    unsafe {
+        let f = _mm256_mul_ps(
+            _mm256_cvtepi32_ps(acc),
+            _mm256_loadu_ps(l.out_scale.as_ptr().add(c)),
+        );
+        let f = _mm256_add_ps(f, _mm256_loadu_ps(l.bias.as_ptr().add(c)));
+        _mm256_storeu_ps(dst, f);
     }
 }
 
@@ -197,7 +259,7 @@ unsafe fn tile_vnni<const R: usize>(
         let w = l.packed.as_ptr();
         let x = act.as_ptr().add(r0 * ip);
         for g in 0..ip / 4 {
-            let wp = w.add((g * op + c0) * 4);
+            let wp = w.add(packed_index(ip, g, c0));
             let w0 = _mm512_loadu_si512(wp as *const __m512i);
             let w1 = _mm512_loadu_si512(wp.add(64) as *const __m512i);
             for (r, acc) in acc.iter_mut().enumerate() {

@@ -25,7 +25,8 @@ fn clients_learn_the_served_bundle_and_another_bundle_is_refused_under_them() {
     let dir = tempfile::tempdir().unwrap();
     random_bundle(dir.path(), &[32, 32], 13).unwrap();
     let other = tempfile::tempdir().unwrap();
-    dpx_trainer::export::synth::synth_tiny(other.path(), 1).unwrap();
+    dpx_trainer::export::synth::synth_tiny(other.path(), 1, dpx_edge::kernel::quant::WEIGHT_MAX)
+        .unwrap();
     let service = unique_service("info");
     let (mut first, _err) = serve(dir.path(), &service);
     let client = Client::connect(&service, Duration::from_secs(10)).unwrap();

@@ -16,6 +16,7 @@ use crate::parity::sample_contexts;
 use crate::train::{Checkpoint, DataSource, Role};
 use anyhow::{bail, Result};
 use dpx_edge::bundle::BundleError;
+use dpx_edge::kernel::quant::WEIGHT_MAX;
 use dpx_shared::manifest::{
     CriticSpec, Manifest, Normalization, Provenance, Sha256, SCHEMA_VERSION,
 };
@@ -76,6 +77,10 @@ pub struct Int8Calibration {
     pub source: String,
     /// Seed of the context draw and the candidate noise.
     pub seed: u64,
+    /// Largest weight magnitude: [`WEIGHT_MAX`], or
+    /// [`dpx_edge::kernel::quant::NARROW_WEIGHT_MAX`] for bundles whose
+    /// every layer the AVX2 path multiplies without VPSIGNB.
+    pub weight_max: f32,
 }
 
 impl Int8Calibration {
@@ -99,7 +104,13 @@ impl Int8Calibration {
             contexts: sample_contexts(data, count, seed),
             source: source.name.clone(),
             seed,
+            weight_max: WEIGHT_MAX,
         })
+    }
+
+    /// The same calibration, quantizing weights to at most `weight_max`.
+    pub fn with_weight_max(self, weight_max: f32) -> Self {
+        Self { weight_max, ..self }
     }
 }
 
@@ -218,6 +229,7 @@ pub fn export(
             &weights,
             &c.contexts,
             m.default_n as usize,
+            c.weight_max,
             &c.source,
             c.seed,
         )?),

@@ -12,6 +12,8 @@ use super::ExportError;
 use dpx_edge::kernel::act::gelu_layer_norm;
 use dpx_edge::kernel::f32::{linear, PackedParams, PackedParamsBuf};
 use dpx_edge::kernel::quant::{act_scale, quantize_weight, smooth_factor, weight_scale};
+#[cfg(test)]
+use dpx_edge::kernel::quant::{NARROW_WEIGHT_MAX, WEIGHT_MAX};
 use dpx_edge::{Backend, BackendError, Reranker};
 use dpx_shared::manifest::{Calibration, Int8Spec, Manifest, MAX_LINEAR};
 use dpx_shared::weights::{Int8Layer, Int8Weights, NativeWeights};
@@ -27,14 +29,16 @@ pub struct Contexts {
     pub goals: Vec<Vec<f32>>,
 }
 
-/// Symmetric per-channel int8 of every layer of one network, with the
-/// smoothing factors of every hidden-input layer from its calibrated
-/// largest magnitude per input channel (`max[k][c]`); returns the layers
-/// and the activation scale of each layer's (smoothed) input.
+/// Symmetric per-channel int8 of every layer of one network, at most
+/// `weight_max` in magnitude, with the smoothing factors of every
+/// hidden-input layer from its calibrated largest magnitude per input
+/// channel (`max[k][c]`); returns the layers and the activation scale of
+/// each layer's (smoothed) input.
 pub fn quantize_net(
     spec: &NetSpec,
     params: &[f32],
     max: &[Vec<f32>],
+    weight_max: f32,
 ) -> (Vec<Int8Layer>, Vec<f32>) {
     spec.layers()
         .zip(max)
@@ -53,11 +57,11 @@ pub fn quantize_net(
                     let max = (0..s.input)
                         .map(|i| (w[i * s.output + o] * f(i)).abs())
                         .fold(0.0, f32::max);
-                    weight_scale(max)
+                    weight_scale(max, weight_max)
                 })
                 .collect();
             let weight = (0..w.len())
-                .map(|k| quantize_weight(w[k] * f(k / s.output), scale[k % s.output]))
+                .map(|k| quantize_weight(w[k] * f(k / s.output), scale[k % s.output], weight_max))
                 .collect();
             let input_max = (0..s.input).map(|i| max[i] / f(i)).fold(0.0, f32::max);
             (
@@ -162,13 +166,17 @@ impl Backend for Recorder<'_> {
     }
 }
 
-/// Quantizes a bundle's networks and calibrates the activation scales on
-/// `contexts`, each decided among `candidates` (at least 2) with noise from `seed`.
+/// Quantizes a bundle's networks, weights at most `weight_max` in
+/// magnitude ([`dpx_edge::kernel::quant::WEIGHT_MAX`] or
+/// [`dpx_edge::kernel::quant::NARROW_WEIGHT_MAX`]), and calibrates the
+/// activation scales on `contexts`, each decided among `candidates` (at
+/// least 2) with noise from `seed`.
 pub fn quantize(
     manifest: &Manifest,
     weights: &NativeWeights,
     contexts: &Contexts,
     candidates: usize,
+    weight_max: f32,
     source: &str,
     seed: u64,
 ) -> Result<(Int8Spec, Int8Weights), ExportError> {
@@ -208,12 +216,16 @@ pub fn quantize(
     let scales = |s: Vec<f32>| -> Result<heapless::Vec<f32, MAX_LINEAR>, ExportError> {
         heapless::Vec::from_slice(&s).map_err(|_| invalid("more layers than MAX_LINEAR".into()))
     };
-    let (proposer, proposer_scales) =
-        quantize_net(&manifest.proposer, &weights.proposer, &rec.proposer_max);
+    let (proposer, proposer_scales) = quantize_net(
+        &manifest.proposer,
+        &weights.proposer,
+        &rec.proposer_max,
+        weight_max,
+    );
     let mut critics = Vec::new();
     let mut critic_scales = heapless::Vec::new();
     for (p, max) in weights.critics.iter().zip(&rec.critic_max) {
-        let (layers, s) = quantize_net(&manifest.critic.net, p, max);
+        let (layers, s) = quantize_net(&manifest.critic.net, p, max, weight_max);
         critics.push(layers);
         critic_scales
             .push(scales(s)?)
@@ -249,10 +261,28 @@ mod tests {
             .layers()
             .map(|l| (0..l.input).map(|i| 0.1 + i as f32).collect())
             .collect();
-        let (layers, _) = quantize_net(&spec, &params, &max);
-        let back = dequantize_net(&spec, &params, &layers);
-        for (l, q) in spec.layers().zip(&layers) {
+        for weight_max in [WEIGHT_MAX, NARROW_WEIGHT_MAX] {
+            let (layers, _) = quantize_net(&spec, &params, &max, weight_max);
+            check_within_half_a_step(&spec, &params, &layers, weight_max);
+        }
+    }
+
+    fn check_within_half_a_step(
+        spec: &NetSpec,
+        params: &[f32],
+        layers: &[Int8Layer],
+        weight_max: f32,
+    ) {
+        let back = dequantize_net(spec, params, layers);
+        for (l, q) in spec.layers().zip(layers) {
             assert_eq!(q.smooth.is_empty(), l.offset == 0);
+            // Each column reaches the grid's end and goes no further.
+            for o in 0..l.output {
+                let top = (0..l.input)
+                    .map(|i| q.weight[i * l.output + o].unsigned_abs())
+                    .max();
+                assert_eq!(top, Some(weight_max as u8), "column {o}");
+            }
             for k in 0..l.input * l.output {
                 let f = q.smooth.get(k / l.output).copied().unwrap_or(1.0);
                 let step = q.scale[k % l.output] / f;

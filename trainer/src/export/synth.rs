@@ -14,16 +14,17 @@ use std::path::Path;
 
 /// An untrained bundle of the paper's size: 3 x 512 proposer and twin critic,
 /// observation and goal 29, action 8, K = 10; Glorot-normal weights, zero
-/// biases, unit LayerNorm, int8 calibrated on 64 standard-normal contexts.
-pub fn synth_paper(dir: &Path, seed: u64) -> Result<Manifest, ExportError> {
-    synth(dir, seed, 29, 8, &[512, 512, 512])
+/// biases, unit LayerNorm, int8 (weights at most `weight_max`) calibrated
+/// on 64 standard-normal contexts.
+pub fn synth_paper(dir: &Path, seed: u64, weight_max: f32) -> Result<Manifest, ExportError> {
+    synth(dir, seed, 29, 8, &[512, 512, 512], weight_max)
 }
 
 /// An untrained bundle with files of a few kB (observation and goal 2,
 /// action 2, one hidden layer of 8), made as [`synth_paper`] makes its own:
 /// the fuzz targets' seed.
-pub fn synth_tiny(dir: &Path, seed: u64) -> Result<Manifest, ExportError> {
-    synth(dir, seed, 2, 2, &[8])
+pub fn synth_tiny(dir: &Path, seed: u64, weight_max: f32) -> Result<Manifest, ExportError> {
+    synth(dir, seed, 2, 2, &[8], weight_max)
 }
 
 /// An untrained bundle of any size (observation = goal dimension `obs`,
@@ -35,6 +36,7 @@ pub fn synth(
     obs: usize,
     act: usize,
     hidden: &[usize],
+    weight_max: f32,
 ) -> Result<Manifest, ExportError> {
     let invalid = |e: dpx_shared::ManifestError| ExportError::Invalid {
         reason: format!("{e}"),
@@ -94,7 +96,15 @@ pub fn synth(
         },
     };
     let contexts = random_contexts(obs, obs, 64, seed);
-    let q = quantize(&manifest, &weights, &contexts, 32, "synthetic", seed)?;
+    let q = quantize(
+        &manifest,
+        &weights,
+        &contexts,
+        32,
+        weight_max,
+        "synthetic",
+        seed,
+    )?;
     write(dir, manifest, &weights, Some(q))
 }
 

@@ -47,6 +47,13 @@ pub struct Args {
     /// Calibration contexts drawn from --data.
     #[arg(long, default_value_t = CALIBRATION_CONTEXTS, value_parser = dpx_host::numbers::count)]
     calibration_contexts: usize,
+    /// Largest int8 weight magnitude, 1 to 127. At 64 or less no two
+    /// products of a u8 activation and a weight sum past 16 bits, so the
+    /// AVX2 path multiplies with one instruction fewer per 32 products, at
+    /// half the weight resolution (the int8 format is the same; every path
+    /// computes the same bits).
+    #[arg(long, default_value_t = 127, value_parser = clap::value_parser!(u8).range(1..=127))]
+    int8_weight_max: u8,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -65,11 +72,15 @@ enum QuantArg {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    let weight_max = f32::from(a.int8_weight_max);
+    if a.int8_weight_max != 127 && a.quant.is_none() && a.synth.is_none() {
+        anyhow::bail!("--int8-weight-max applies to int8 models: give --quant int8 (or --synth)");
+    }
     let (proposer, critic) = match (a.synth, &a.proposer, &a.critic) {
         (Some(size), _, _) => {
             let m = match size {
-                SynthArg::Paper => synth::synth_paper(&a.out, a.noise_seed)?,
-                SynthArg::Tiny => synth::synth_tiny(&a.out, a.noise_seed)?,
+                SynthArg::Paper => synth::synth_paper(&a.out, a.noise_seed, weight_max)?,
+                SynthArg::Tiny => synth::synth_tiny(&a.out, a.noise_seed, weight_max)?,
             };
             let hidden: Vec<_> = m
                 .proposer
@@ -90,13 +101,16 @@ pub fn run(a: Args) -> Result<()> {
         _ => anyhow::bail!("give --proposer and --critic, or --synth paper"),
     };
     let calibration = match (a.quant, &a.data) {
-        (Some(QuantArg::Int8), Some(path)) => Some(Int8Calibration::from_dataset(
-            &Dataset::load(path)?,
-            &DataSource::of(path)?,
-            &proposer,
-            a.calibration_contexts,
-            a.noise_seed,
-        )?),
+        (Some(QuantArg::Int8), Some(path)) => Some(
+            Int8Calibration::from_dataset(
+                &Dataset::load(path)?,
+                &DataSource::of(path)?,
+                &proposer,
+                a.calibration_contexts,
+                a.noise_seed,
+            )?
+            .with_weight_max(weight_max),
+        ),
         _ => None,
     };
     let options = ExportOptions {
