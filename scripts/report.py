@@ -388,7 +388,8 @@ def critics_page():
 
 # ---------------------------------------------------------------- latency
 
-EDGE_PAPER = "results/bench/edge-paper-*.json"
+EDGE_PAPER = "results/bench/edge-paper-amd-*.json"
+EDGE_PAPER_NARROW = "results/bench/edge-paper-w64-*.json"
 EDGE_QUICKSTART = "results/bench/edge-quickstart-*.json"
 
 
@@ -457,15 +458,22 @@ def latency_page():
            "K = 10 proposer passes and one per critic member). f32 is VFMADD231PS on 12 independent",
            "accumulators; int8 is VPMADDUBSW then VPMADDWD, 32 products a pair, the cheapest int8",
            "multiply-add AVX2 has. A backend's time over its floor (f32 rows over the f32 floor, int8",
-           "rows over the int8 one) is how far it is from what the core can do. The int8 paths cannot",
-           "reach their floor: VPMADDUBSW saturates on u8 x i8 pairs, so the exact AVX2 path spends a",
-           "VPSIGNB on every 32 products besides the floor's two instructions ([the int8",
-           "page](../int8.md)). Runs without floor rows predate the floor and the f32 paths' panel",
-           "layout.", "",
+           "rows over the int8 one) is how far it is from what the core can do. On full-range int8",
+           "weights the AVX2 path cannot reach its floor: VPMADDUBSW saturates on u8 x i8 pairs, so",
+           "the exact path spends a VPSIGNB on every 32 products besides the floor's two",
+           "instructions; on weights within 64 it needs none ([the int8 page](../int8.md)). Runs",
+           "without floor rows predate the floor and the packed layouts.", "",
            "## Paper size", "",
            "An untrained bundle of the paper's size (`dpx export --synth paper`: 3 x 512 proposer and",
            "twin critic, observation 29 + goal 29, action 8).", ""]
     for p in files(EDGE_PAPER):
+        d = load(p)
+        out += [f"### {d['cpu']}", ""] + edge_table(d, [1, 8, 32]) + [source([d["command"]], [d["cpu"]], [p]), ""]
+    out += ["## Paper size, int8 weights within 64", "",
+            "The same untrained bundle, its int8 weights quantized on [-64, 64] (`dpx export --synth",
+            "paper --int8-weight-max 64`), which the AVX2 path multiplies without VPSIGNB; the f32",
+            "networks are the same.", ""]
+    for p in files(EDGE_PAPER_NARROW):
         d = load(p)
         out += [f"### {d['cpu']}", ""] + edge_table(d, [1, 8, 32]) + [source([d["command"]], [d["cpu"]], [p]), ""]
     out += ["## The committed quickstart bundle", "",

@@ -178,6 +178,34 @@ fn export_refuses_impossible_bundles() {
         ],
         "checkpoint",
     );
+    for w in ["0", "128"] {
+        refused(
+            &[
+                "export",
+                "--synth",
+                "tiny",
+                "--out",
+                out,
+                "--int8-weight-max",
+                w,
+            ],
+            "--int8-weight-max",
+        );
+    }
+    refused(
+        &[
+            "export",
+            "--proposer",
+            "/nonexistent",
+            "--critic",
+            "/nonexistent",
+            "--out",
+            out,
+            "--int8-weight-max",
+            "64",
+        ],
+        "--quant int8",
+    );
 }
 
 #[test]

@@ -1,7 +1,8 @@
 //! x86_64 overrides of the int8 kernel. [`forward_avx512vnni`] multiplies
 //! with VPDPBUSD (u8 x i8, four products per i32 lane, exact);
-//! [`forward_avx2`] with VPMADDUBSW on the activations' distance from the
-//! zero point (exact, see [`matmul_avx2`]). Both entry points (and
+//! [`forward_avx2`] with VPMADDUBSW, on the u8 activations where a layer's
+//! weights are within 64 and on their distance from the zero point
+//! elsewhere (exact either way, see [`matmul_avx2`]). Both entry points (and
 //! [`super::amx`]'s) compile the shared layer loop, GELU and LayerNorm for
 //! their target features, which is where the vectorized GELU gets its width.
 //!
