@@ -77,6 +77,8 @@ impl QLayer<'_> {
             && self.inv_scale.is_finite()
             && self.inv_scale > 0.0
             && self.packed.len() == packed_len(self.input, self.output)
+            // A narrow flag on wider weights would saturate on AVX2.
+            && (!self.narrow || is_narrow(self.packed))
             && self.correction.len() == op
             && self.out_scale.len() == op
             && self.bias.len() == op
@@ -827,5 +829,24 @@ mod tests {
         let mut edge = int8.clone();
         edge[1].weight[5] = -127;
         assert!(PackedNet::new(&spec, &params, &edge, &[1.0, 1.0]).is_ok());
+    }
+
+    #[test]
+    fn a_layer_is_narrow_only_if_every_weight_is_within_64() {
+        let spec = NetSpec::new(6, &[16], 1).unwrap();
+        let params = std::vec![0.1f32; spec.param_count()];
+        let mut int8 = int8_layers(&spec, &params, NARROW_WEIGHT_MAX);
+        int8[1].weight[3] = -64;
+        int8[0].weight[7] = 65;
+        let packed = PackedNet::new(&spec, &params, &int8, &[1.0, 1.0]).unwrap();
+        let net = packed.view().unwrap();
+        assert_eq!(
+            net.layers().iter().map(|l| l.narrow).collect::<Vec<_>>(),
+            [false, true]
+        );
+        // A layer that claims to be narrow and is not is refused.
+        let mut layers = net.layers().to_vec();
+        layers[0].narrow = true;
+        assert_eq!(QNet::new(&layers, 1e-5).err(), Some(KernelError::Params));
     }
 }
