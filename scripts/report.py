@@ -495,6 +495,14 @@ def latency_readme():
                 names.append(bench_label(r))
     cell = lambda d, name: next((us(r["p50_us"]) for r in d["results"] if bench_label(r) == name and r["n"] == 32), "-")
     rows = [[name] + [cell(d, name) for d in runs] for name in names]
+    # The AVX2 int8 row of the same CPUs' runs on weights within 64.
+    narrow_paths = files(EDGE_PAPER_NARROW)
+    narrow = {load(p)["cpu"]: load(p) for p in narrow_paths}
+    for name in [n for n in names if n.startswith("native-int8, avx2")]:
+        cells = [cell(narrow[d["cpu"]], name) if d["cpu"] in narrow else "-" for d in runs]
+        if any(c != "-" for c in cells):
+            rows.append([name + ", weights within 64"] + cells)
+    paths = paths + narrow_paths
     rows.sort(key=lambda row: min(float(c.replace(",", "").split()[0]) for c in row[1:] if c != "-"))
     return "\n".join([table(["paper size, N = 32, p50"] + [short_cpu(d["cpu"]) for d in runs], rows), "",
                       source_readme(paths, "docs/results/latency.md")])
