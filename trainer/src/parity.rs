@@ -232,13 +232,13 @@ pub fn record_backends(
             .map(|c| packed(cspec, c))
             .collect::<Result<Vec<_>, _>>()?;
         let members: Vec<_> = critics.iter().map(|c| c.view()).collect();
-        let backend = Box::new(NativeBackend::<MAX_N, MAX_WIDTH>::new(
+        let backend = NativeBackend::<MAX_N, MAX_WIDTH>::new_boxed(
             isa,
             &m.proposer,
             proposer.view(),
             cspec,
             &members,
-        )?);
+        )?;
         let mut d = LocalDecider::new(m, backend)?;
         split.push(Picks::record(name, &mut d, &mut host, ctx, n)?);
     }

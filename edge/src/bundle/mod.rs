@@ -332,14 +332,13 @@ impl Bundle {
     ) -> Result<std::boxed::Box<NativeBackend<'_, N, W>>, BackendError> {
         let m = &self.manifest;
         let critics: Vec<PackedParams<'_>> = self.f32.critics.iter().map(|c| c.view()).collect();
-        // Boxed: the static scratch is N * W * 8 bytes, too much for a thread's stack.
-        Ok(std::boxed::Box::new(NativeBackend::new(
+        NativeBackend::new_boxed(
             isa,
             &m.proposer,
             self.f32.proposer.view(),
             &m.critic.net,
             &critics,
-        )?))
+        )
     }
 }
 
@@ -360,11 +359,8 @@ impl Bundle {
             .map(|c| c.view())
             .collect::<Result<_, _>>()
             .map_err(invalid)?;
-        // Boxed: the static scratch is N * W * 5 bytes, too much for a thread's stack.
-        Ok(std::boxed::Box::new(
-            NativeInt8Backend::new(isa, q.proposer.view().map_err(invalid)?, &critics)
-                .map_err(BundleError::Backend)?,
-        ))
+        NativeInt8Backend::new_boxed(isa, q.proposer.view().map_err(invalid)?, &critics)
+            .map_err(BundleError::Backend)
     }
 }
 

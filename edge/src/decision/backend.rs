@@ -83,6 +83,60 @@ impl<'w, const N: usize, const W: usize> NativeBackend<'w, N, W> {
         critic: &'w NetSpec,
         critic_params: &[PackedParams<'w>],
     ) -> Result<Self, BackendError> {
+        let (critic_params, members) =
+            Self::checked(proposer, proposer_params, critic, critic_params)?;
+        Ok(Self {
+            isa,
+            proposer,
+            proposer_params,
+            critic,
+            critic_params,
+            members,
+            a: [[0.0; W]; N],
+            b: [[0.0; W]; N],
+            out: [[0.0; 1]; N],
+        })
+    }
+
+    /// [`Self::new`], built in place on the heap: the scratch (`N * W * 8`
+    /// bytes) never passes through the stack, which a thread's may not hold.
+    #[cfg(feature = "std")]
+    pub fn new_boxed(
+        isa: Isa,
+        proposer: &'w NetSpec,
+        proposer_params: PackedParams<'w>,
+        critic: &'w NetSpec,
+        critic_params: &[PackedParams<'w>],
+    ) -> Result<std::boxed::Box<Self>, BackendError> {
+        use core::ptr::addr_of_mut;
+        let (critic_params, members) =
+            Self::checked(proposer, proposer_params, critic, critic_params)?;
+        let mut b = std::boxed::Box::<Self>::new_uninit();
+        let p = b.as_mut_ptr();
+        // SAFETY: every field is written before `assume_init`; the scratch
+        // arrays are f32, for which all-zero bytes are 0.0.
+        unsafe {
+            addr_of_mut!((*p).isa).write(isa);
+            addr_of_mut!((*p).proposer).write(proposer);
+            addr_of_mut!((*p).proposer_params).write(proposer_params);
+            addr_of_mut!((*p).critic).write(critic);
+            addr_of_mut!((*p).critic_params).write(critic_params);
+            addr_of_mut!((*p).members).write(members);
+            addr_of_mut!((*p).a).write_bytes(0, 1);
+            addr_of_mut!((*p).b).write_bytes(0, 1);
+            addr_of_mut!((*p).out).write_bytes(0, 1);
+            Ok(b.assume_init())
+        }
+    }
+
+    /// Checks lengths and capacity; returns the critic members as stored.
+    #[allow(clippy::type_complexity)]
+    fn checked(
+        proposer: &'w NetSpec,
+        proposer_params: PackedParams<'w>,
+        critic: &'w NetSpec,
+        critic_params: &[PackedParams<'w>],
+    ) -> Result<([Option<PackedParams<'w>>; MAX_ENSEMBLE], usize), BackendError> {
         if proposer.max_width() > W || critic.max_width() > W {
             return Err(BackendError::Capacity);
         }
@@ -100,17 +154,7 @@ impl<'w, const N: usize, const W: usize> NativeBackend<'w, N, W> {
         for (d, p) in cp.iter_mut().zip(critic_params) {
             *d = Some(*p);
         }
-        Ok(Self {
-            isa,
-            proposer,
-            proposer_params,
-            critic,
-            critic_params: cp,
-            members: critic_params.len(),
-            a: [[0.0; W]; N],
-            b: [[0.0; W]; N],
-            out: [[0.0; 1]; N],
-        })
+        Ok((cp, critic_params.len()))
     }
 }
 
@@ -165,10 +209,54 @@ pub struct NativeInt8Backend<'w, const N: usize, const W: usize> {
 impl<'w, const N: usize, const W: usize> NativeInt8Backend<'w, N, W> {
     /// Wraps packed networks; checks widths against the capacity once.
     pub fn new(isa: Isa, proposer: QNet<'w>, critics: &[QNet<'w>]) -> Result<Self, BackendError> {
+        let (critics, members) = Self::checked(&proposer, critics)?;
+        Ok(Self {
+            isa,
+            proposer,
+            critics,
+            members,
+            act: [[0; W]; N],
+            y: [[0.0; W]; N],
+            out: [0.0; N],
+        })
+    }
+
+    /// [`Self::new`], built in place on the heap: the scratch (`N * W * 5`
+    /// bytes) never passes through the stack, which a thread's may not hold.
+    #[cfg(feature = "std")]
+    pub fn new_boxed(
+        isa: Isa,
+        proposer: QNet<'w>,
+        critics: &[QNet<'w>],
+    ) -> Result<std::boxed::Box<Self>, BackendError> {
+        use core::ptr::addr_of_mut;
+        let (critics, members) = Self::checked(&proposer, critics)?;
+        let mut b = std::boxed::Box::<Self>::new_uninit();
+        let p = b.as_mut_ptr();
+        // SAFETY: every field is written before `assume_init`; the scratch
+        // arrays are u8 and f32, for which all-zero bytes are 0 and 0.0.
+        unsafe {
+            addr_of_mut!((*p).isa).write(isa);
+            addr_of_mut!((*p).proposer).write(proposer);
+            addr_of_mut!((*p).critics).write(critics);
+            addr_of_mut!((*p).members).write(members);
+            addr_of_mut!((*p).act).write_bytes(0, 1);
+            addr_of_mut!((*p).y).write_bytes(0, 1);
+            addr_of_mut!((*p).out).write_bytes(0, 1);
+            Ok(b.assume_init())
+        }
+    }
+
+    /// Checks widths and shapes; returns the critics as stored.
+    #[allow(clippy::type_complexity)]
+    fn checked(
+        proposer: &QNet<'w>,
+        critics: &[QNet<'w>],
+    ) -> Result<([Option<QNet<'w>>; MAX_ENSEMBLE], usize), BackendError> {
         if critics.is_empty() || critics.len() > MAX_ENSEMBLE {
             return Err(BackendError::Capacity);
         }
-        if core::iter::once(&proposer)
+        if core::iter::once(proposer)
             .chain(critics)
             .any(|net| net.scratch_width() > W)
         {
@@ -184,15 +272,7 @@ impl<'w, const N: usize, const W: usize> NativeInt8Backend<'w, N, W> {
         for (d, c) in cs.iter_mut().zip(critics) {
             *d = Some(*c);
         }
-        Ok(Self {
-            isa,
-            proposer,
-            critics: cs,
-            members: critics.len(),
-            act: [[0; W]; N],
-            y: [[0.0; W]; N],
-            out: [0.0; N],
-        })
+        Ok((cs, critics.len()))
     }
 
     /// The instruction set path the kernels run on.
