@@ -600,7 +600,10 @@ def parity_page():
            "split rows compare the host with a uniform pick (`random-pick`, the regret of no critic), an",
            "int8 proposer with an f32 critic (`int8-proposer`), the other way round (`int8-critic`), and",
            "f32 everywhere with the critic's weights rounded to their int8 values",
-           "(`int8-critic-weights`).", ""]
+           "(`int8-critic-weights`). `runs/qs-w127` and `runs/qs-w64` are the quickstart's seed-0",
+           "checkpoints (proposer and critic 3 x 256) exported with `--int8-weight-max 127` (the",
+           "default: the quickstart's own bundle, byte for byte) and `64` (the grid the AVX2 path",
+           "multiplies without VPSIGNB, [int8](../int8.md)): what the narrower grid costs the picks.", ""]
     for p in files(PARITY):
         d = load(p)
         out += [f"## `{d['bundle']}`, {d['contexts']:,} contexts", "", table(PARITY_HEADER, parity_rows(d)), ""]
