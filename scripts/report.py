@@ -623,7 +623,7 @@ def parity_readme():
             ("host-f32", "native-int8"), ("host-f32", "random-pick")}
     rows = [r for r in parity_rows(d) if (r[0], r[1]) in keep]
     return "\n".join([table(["a", "b", "same pick", "largest action difference", "largest Q difference", "regret"], rows),
-                      "", source_readme(paths, "docs/results/parity.md")])
+                      "", source_readme(paths[:1], "docs/results/parity.md")])
 
 
 # --------------------------------------------------------- training speed
