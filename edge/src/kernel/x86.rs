@@ -91,10 +91,10 @@ pub(crate) unsafe fn matmul_avx2(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]
         // y and the packed weights (asserted above).
         unsafe {
             match (l.narrow, rows) {
-                (true, 2) => tile_avx2_narrow::<2>(l, act, y, ip, op, r0, c0),
-                (true, _) => tile_avx2_narrow::<1>(l, act, y, ip, op, r0, c0),
-                (false, 2) => tile_avx2::<2>(l, act, y, ip, op, r0, c0),
-                (false, _) => tile_avx2::<1>(l, act, y, ip, op, r0, c0),
+                (true, 2) => tile_avx2::<2, true>(l, act, y, ip, op, r0, c0),
+                (true, _) => tile_avx2::<1, true>(l, act, y, ip, op, r0, c0),
+                (false, 2) => tile_avx2::<2, false>(l, act, y, ip, op, r0, c0),
+                (false, _) => tile_avx2::<1, false>(l, act, y, ip, op, r0, c0),
             }
         }
     });
@@ -115,10 +115,11 @@ fn for_each_tile(n: usize, op: usize, max_rows: usize, mut tile: impl FnMut(usiz
     }
 }
 
-/// One `R x 32` output tile of [`matmul_avx2`].
+/// One `R x 32` output tile of [`matmul_avx2`]; `NARROW`: the layer's
+/// weights are within 64, so the u8 activations are multiplied directly.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile_avx2<const R: usize>(
+unsafe fn tile_avx2<const R: usize, const NARROW: bool>(
     l: &QLayer,
     act: &[u8],
     y: &mut [f32],
@@ -137,12 +138,17 @@ unsafe fn tile_avx2<const R: usize>(
             let wp = w.add(packed_index(ip, g, c0));
             for (r, acc) in acc.iter_mut().enumerate() {
                 let quad = (x.add(r * ip + 4 * g) as *const i32).read_unaligned();
-                // x ^ 0x80 is x - 128 as an i8.
-                let a = _mm256_xor_si256(_mm256_set1_epi32(quad), zero_point);
+                let u = _mm256_set1_epi32(quad);
+                // u ^ 0x80 is u - 128 as an i8.
+                let a = _mm256_xor_si256(u, zero_point);
                 let magnitude = _mm256_abs_epi8(a);
                 for (v, acc) in acc.iter_mut().enumerate() {
                     let wv = _mm256_loadu_si256(wp.add(32 * v) as *const __m256i);
-                    let pairs = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(wv, a));
+                    let pairs = if NARROW {
+                        _mm256_maddubs_epi16(u, wv)
+                    } else {
+                        _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(wv, a))
+                    };
                     *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(pairs, ones));
                 }
             }
@@ -150,52 +156,14 @@ unsafe fn tile_avx2<const R: usize>(
         for (r, acc) in acc.iter().enumerate() {
             for (v, &a) in acc.iter().enumerate() {
                 let c = c0 + 8 * v;
+                // The narrow sums still hold the zero point's share.
+                let a = if NARROW {
+                    let corr = _mm256_loadu_si256(l.correction.as_ptr().add(c) as *const __m256i);
+                    _mm256_sub_epi32(a, corr)
+                } else {
+                    a
+                };
                 store_dequantized_8(l, a, c, y.as_mut_ptr().add((r0 + r) * op + c));
-            }
-        }
-    }
-}
-
-/// One `R x 32` output tile of [`matmul_avx2`] on a narrow layer.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn tile_avx2_narrow<const R: usize>(
-    l: &QLayer,
-    act: &[u8],
-    y: &mut [f32],
-    ip: usize,
-    op: usize,
-    r0: usize,
-    c0: usize,
-) {
-    unsafe {
-        let mut acc = [[_mm256_setzero_si256(); 4]; R];
-        let ones = _mm256_set1_epi16(1);
-        let w = l.packed.as_ptr();
-        let x = act.as_ptr().add(r0 * ip);
-        for g in 0..ip / 4 {
-            let wp = w.add(packed_index(ip, g, c0));
-            let wv: [__m256i; 4] =
-                core::array::from_fn(|v| _mm256_loadu_si256(wp.add(32 * v) as *const __m256i));
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let quad = (x.add(r * ip + 4 * g) as *const i32).read_unaligned();
-                let a = _mm256_set1_epi32(quad);
-                for (acc, &wv) in acc.iter_mut().zip(&wv) {
-                    let pairs = _mm256_maddubs_epi16(a, wv);
-                    *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(pairs, ones));
-                }
-            }
-        }
-        for (r, acc) in acc.iter().enumerate() {
-            for (v, &a) in acc.iter().enumerate() {
-                let c = c0 + 8 * v;
-                let corr = _mm256_loadu_si256(l.correction.as_ptr().add(c) as *const __m256i);
-                store_dequantized_8(
-                    l,
-                    _mm256_sub_epi32(a, corr),
-                    c,
-                    y.as_mut_ptr().add((r0 + r) * op + c),
-                );
             }
         }
     }
