@@ -214,5 +214,6 @@ def check_parts(parts, args):
         with open(stamp, "w") as f:
             json.dump(made_with, f)
 
+
 if __name__ == "__main__":
     main()

@@ -52,9 +52,12 @@ pub struct Args {
     /// AVX2 path multiplies with one instruction fewer per 32 products, at
     /// half the weight resolution (the int8 format is the same; every path
     /// computes the same bits).
-    #[arg(long, default_value_t = 127, value_parser = clap::value_parser!(u8).range(1..=127))]
+    #[arg(long, default_value_t = FULL_RANGE, value_parser = clap::value_parser!(u8).range(1..=FULL_RANGE as i64))]
     int8_weight_max: u8,
 }
+
+/// `--int8-weight-max`'s default and bound: the whole symmetric int8 grid.
+const FULL_RANGE: u8 = dpx_edge::kernel::quant::WEIGHT_MAX as u8;
 
 #[derive(Clone, Copy, ValueEnum)]
 enum SynthArg {
@@ -73,7 +76,7 @@ enum QuantArg {
 
 pub fn run(a: Args) -> Result<()> {
     let weight_max = f32::from(a.int8_weight_max);
-    if a.int8_weight_max != 127 && a.quant.is_none() && a.synth.is_none() {
+    if a.int8_weight_max != FULL_RANGE && a.quant.is_none() && a.synth.is_none() {
         anyhow::bail!("--int8-weight-max applies to int8 models: give --quant int8 (or --synth)");
     }
     let (proposer, critic) = match (a.synth, &a.proposer, &a.critic) {
