@@ -471,8 +471,8 @@ def latency_page():
         out += [f"### {d['cpu']}", ""] + edge_table(d, [1, 8, 32]) + [source([d["command"]], [d["cpu"]], [p]), ""]
     out += ["## Paper size, int8 weights within 64", "",
             "The same untrained bundle, its int8 weights quantized on [-64, 64] (`dpx export --synth",
-            "paper --int8-weight-max 64`), which the AVX2 path multiplies without VPSIGNB; the f32",
-            "networks are the same.", ""]
+            "paper --int8-weight-max 64 --out runs/paper-narrow`), which the AVX2 path multiplies",
+            "without VPSIGNB; the f32 networks are the same.", ""]
     for p in files(EDGE_PAPER_NARROW):
         d = load(p)
         out += [f"### {d['cpu']}", ""] + edge_table(d, [1, 8, 32]) + [source([d["command"]], [d["cpu"]], [p]), ""]
@@ -551,7 +551,7 @@ def ipc_page():
         "A loop at 1 kHz against `dpx-edge serve` for 60 s, on the committed bundle",
         "(`models/pointmaze-medium`: critic 3 x 128) or on today's quickstart bundle (`runs/quickstart/bundle`,",
         "proposer and critic 3 x 256, from the seed-0 run of [the quickstart](quickstart.md); `runs/qs-w64`",
-        "is the same checkpoints exported with `--int8-weight-max 64`, [int8](../int8.md)): each",
+        "is the same checkpoints exported with `--int8-weight-max 64`, as [parity](parity.md) spells out): each",
         "period one decision over iceoryx2 with the period as its deadline,",
         "and one Unix-socket round trip of the same sizes to another process as the baseline. The",
         "overhead is the round trip minus the server's compute time. Lost: no answer within 1 s;",
@@ -600,10 +600,12 @@ def parity_page():
            "split rows compare the host with a uniform pick (`random-pick`, the regret of no critic), an",
            "int8 proposer with an f32 critic (`int8-proposer`), the other way round (`int8-critic`), and",
            "f32 everywhere with the critic's weights rounded to their int8 values",
-           "(`int8-critic-weights`). `runs/qs-w127` and `runs/qs-w64` are the quickstart's seed-0",
-           "checkpoints (proposer and critic 3 x 256) exported with `--int8-weight-max 127` (the",
-           "default: the quickstart's own bundle, byte for byte) and `64` (the grid the AVX2 path",
-           "multiplies without VPSIGNB, [int8](../int8.md)): what the narrower grid costs the picks.", ""]
+           "(`int8-critic-weights`). `runs/qs-wW` (W = 127, 64) are the quickstart's seed-0",
+           "checkpoints (proposer and critic 3 x 256) exported by `dpx export --proposer",
+           "runs/quickstart/runs/proposer --critic runs/quickstart/runs/critic --quant int8 --data",
+           "runs/quickstart/data.npz --int8-weight-max W --out runs/qs-wW`: 127 is the default (the",
+           "quickstart's own bundle, byte for byte), 64 the grid the AVX2 path multiplies without",
+           "VPSIGNB ([int8](../int8.md)); so the two show what the narrower grid costs the picks.", ""]
     for p in files(PARITY):
         d = load(p)
         out += [f"## `{d['bundle']}`, {d['contexts']:,} contexts", "", table(PARITY_HEADER, parity_rows(d)), ""]

@@ -166,18 +166,16 @@ fn export_refuses_impossible_bundles() {
         ],
         "at least 1",
     );
-    refused(
-        &[
-            "export",
-            "--proposer",
-            "/nonexistent",
-            "--critic",
-            "/nonexistent",
-            "--out",
-            out,
-        ],
-        "checkpoint",
-    );
+    let missing = [
+        "export",
+        "--proposer",
+        "/nonexistent",
+        "--critic",
+        "/nonexistent",
+        "--out",
+        out,
+    ];
+    refused(&missing, "checkpoint");
     for w in ["0", "128"] {
         refused(
             &[
@@ -193,17 +191,7 @@ fn export_refuses_impossible_bundles() {
         );
     }
     refused(
-        &[
-            "export",
-            "--proposer",
-            "/nonexistent",
-            "--critic",
-            "/nonexistent",
-            "--out",
-            out,
-            "--int8-weight-max",
-            "64",
-        ],
+        &[&missing[..], &["--int8-weight-max", "64"]].concat(),
         "--quant int8",
     );
 }
