@@ -214,6 +214,8 @@ def ogbench_label(r, path):
     if loss and loss != "bce":
         steps = steps["transitive"] if isinstance(steps, dict) else steps
         extra.append(f"transitive: {loss}, {steps:,} steps")
+    if b.get("n_step"):
+        extra.append(f"IQL and Q-learning: {b['n_step']}-step targets")
     if "screening" in path:
         extra.append(os.path.basename(os.path.dirname(path)))
     return env + (f" ({'; '.join(extra)})" if extra else "")
@@ -314,6 +316,8 @@ def ogbench_page():
                 label += f" (K' = {b['backup_candidates']})"
             if name == "transitive" and b.get("transitive_loss", "bce") != "bce":
                 label += f" ({b['transitive_loss']})"
+            if name in ("iql", "q-learning") and b.get("n_step"):
+                label += f" ({b['n_step']}-step)"
             rows.append([r["env"], label, f"{steps:,}", width, f"{sps:.0f}", f"{b['train_seconds'][name] / 60:.1f}", b["cpu"]])
     out += [table(["environment", "network", "steps", "width", "steps/s", "minutes", "CPU"], rows), ""]
     return "\n".join(out)

@@ -119,6 +119,9 @@ pub struct LearnBudget {
     /// The transitive critic's loss (none without a transitive critic).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub transitive_loss: Option<TransitiveLoss>,
+    /// IQL's and Q-learning's n-step targets, where n > 1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub n_step: Option<usize>,
     /// FM-IQL's alpha, where its actor trained beside the IQL critic.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fm_iql_alpha: Option<f64>,
@@ -491,6 +494,7 @@ pub fn run(cfg: &LearnConfig) -> Result<Results> {
                 .iter()
                 .find(|c| c.config.kind == CriticKind::Transitive)
                 .map(|c| c.config.transitive_loss),
+            n_step: critics.iter().map(|c| c.config.n_step).find(|&n| n > 1),
             fm_iql_alpha: critics.iter().find_map(|c| c.config.fm_iql_alpha),
             trl_rpg_lambda: critics.iter().find_map(|c| c.config.trl_rpg_lambda),
             engine: first.run.engine.describe(),

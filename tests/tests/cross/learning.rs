@@ -67,6 +67,23 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     )
     .unwrap();
 
+    // IQL over 4-step targets, which the rank check below asks to learn
+    // the oracle's direction as the one-step critics do.
+    let iql_4 = CriticConfig {
+        n_step: 4,
+        ..CriticConfig::default_for(CriticKind::Iql)
+    };
+    let iql_4 = train::critic::train(
+        &data,
+        &src,
+        &cfg,
+        &iql_4,
+        None,
+        &dir.path().join("iql-4"),
+        None,
+    )
+    .unwrap();
+
     let fm_iql = CriticConfig {
         fm_iql_alpha: Some(2.5),
         ..CriticConfig::default_for(CriticKind::Iql)
@@ -159,7 +176,11 @@ fn proposer_follows_the_oracle_and_critic_prefers_it() {
     let png = std::fs::read(out.join("support.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
     assert!(out.join("support.json").exists());
-    for (name, c) in [("transitive", &critic), ("Q-learning", &q_critic)] {
+    for (name, c) in [
+        ("transitive", &critic),
+        ("Q-learning", &q_critic),
+        ("4-step IQL", &iql_4),
+    ] {
         let pref = prefers_the_oracle(&m, CandleBackend::new(&proposer, c).unwrap(), &contexts);
         eprintln!(
             "the {name} critic prefers the oracle's direction in {:.1}%",

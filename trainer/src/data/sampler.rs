@@ -1,7 +1,9 @@
 //! Goal sampling for goal-conditioned training, as OGBench does it: for a
 //! start row i, the goal is the current state, a geometric future offset of
 //! the same episode, a uniform future row of the same episode, or any valid
-//! row. Rewards come from indices: success = (goal index == i).
+//! row. Rewards come from indices: success = (goal index == i), and a
+//! transition's n-step backup ([`Sampler::backup`]) reads them along the
+//! start's episode.
 
 use crate::data::Dataset;
 use rand::RngExt;
@@ -34,6 +36,19 @@ impl GoalMix {
         traj: 0.0,
         rand: 0.3,
     };
+}
+
+/// How a target backs up the transition from row `i` toward goal `g` over
+/// up to n dataset steps: `target = reward + discount * value(next, g)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backup {
+    /// The row whose value the target bootstraps from (`i + steps`; its
+    /// value counts for nothing when the discount is 0).
+    pub next: usize,
+    /// The discounted rewards on the way: -1 for each row before the goal.
+    pub reward: f32,
+    /// `gamma^(next - i)`, or 0 when the goal is reached on the way.
+    pub discount: f32,
 }
 
 /// Draws start rows and goals from a dataset.
@@ -105,6 +120,35 @@ impl<'d> Sampler<'d> {
         let u: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
         let k = 1 + (u.ln() / self.gamma.ln()).floor() as usize;
         (i + k).min(self.data.final_index[i].max(i))
+    }
+
+    /// The backup of start row `i` toward goal row `g` over `n` steps of
+    /// `i`'s episode, fewer where it ends first. The goal counts as reached
+    /// at row `i + k` when it is that row (success = goal index == row), so
+    /// a goal reached at `k < steps` ends the sum there with nothing to
+    /// bootstrap; otherwise `next = i + steps`. With `n = 1` this is the
+    /// one-step target `r + gamma * (1 - success) * value(i + 1)`, to the bit.
+    ///
+    /// Summing the dataset's own rewards over n steps trades a bias toward
+    /// the behavior's value (its actions, not the best ones, for n - 1
+    /// steps) for n times fewer bootstraps between the goal and the start,
+    /// which a critic trained for few steps needs most.
+    pub fn backup(&self, i: usize, g: usize, n: usize) -> Backup {
+        let steps = n.min(self.data.final_index[i].saturating_sub(i)).max(1);
+        let reached = (i..i + steps).contains(&g).then(|| g - i);
+        let rewarded = reached.unwrap_or(steps);
+        // Folded from +0 so that a goal reached at once gives +0, as
+        // `success - 1` did.
+        let reward = (0..rewarded).fold(0.0, |r, k| r - self.gamma.powi(k as i32));
+        let discount = match reached {
+            Some(_) => 0.0,
+            None => self.gamma.powi(steps as i32),
+        };
+        Backup {
+            next: i + steps,
+            reward: reward as f32,
+            discount: discount as f32,
+        }
     }
 
     /// A goal row for start row `i` under `mix`.
@@ -208,6 +252,39 @@ mod tests {
             crossed |= (g < 5) != (i < 5);
         }
         assert!(crossed, "random goals never came from the other episode");
+    }
+
+    /// The n-step backup sums -1 per row before the goal, stops at the goal
+    /// or the episode's end, and is the one-step target's at n = 1.
+    #[test]
+    fn backups_sum_the_rewards_up_to_the_goal_or_n_steps() {
+        let d = two_episodes();
+        let gamma = 0.5;
+        let s = Sampler::new(&d, gamma);
+        let b = |i, g, n| {
+            let b = s.backup(i, g, n);
+            (b.next, b.reward, b.discount)
+        };
+        // One step, as `r + gamma * (1 - success) * V(i + 1)` has it.
+        assert_eq!(b(0, 0, 1), (1, 0.0, 0.0));
+        assert!(b(0, 0, 1).1.is_sign_positive());
+        assert_eq!(b(0, 3, 1), (1, -1.0, 0.5));
+        assert_eq!(b(0, 6, 1), (1, -1.0, 0.5));
+        // Three steps toward a goal beyond them, or in the other episode.
+        assert_eq!(b(0, 4, 3), (3, -1.75, 0.125));
+        assert_eq!(b(0, 7, 3), (3, -1.75, 0.125));
+        // A goal reached on the way: its distance's rewards, no bootstrap.
+        assert_eq!(b(0, 2, 3), (3, -1.5, 0.0));
+        assert_eq!(b(1, 1, 3), (4, 0.0, 0.0));
+        // A goal at the window's end is bootstrapped, as at one step.
+        assert_eq!(b(0, 3, 3), (3, -1.75, 0.125));
+        // The episode ends first: rows 2 -> 4 are two steps.
+        assert_eq!(b(2, 7, 5), (4, -1.5, 0.25));
+        assert_eq!(b(6, 2, 5), (8, -1.5, 0.25));
+        // The one-step target's f32 values, for any gamma.
+        let s = Sampler::new(&d, 0.99);
+        let one = s.backup(5, 8, 1);
+        assert_eq!((one.reward, one.discount), (-1.0, 0.99f32));
     }
 
     /// The nearest of several random rows lies much closer to the start, on

@@ -25,12 +25,14 @@ pub const REUSE: usize = 8;
 /// Transitions whose candidates are drawn in one proposer batch.
 const DRAW_CHUNK: usize = 64;
 
-/// One-step transitions `(s, g, a, s')` with goals from a mixture, each with
-/// K' proposer candidates at `(s', g)`.
+/// Transitions `(s, g, a, s')` with goals from a mixture, `s'` the row
+/// their n-step backup bootstraps from, each with K' proposer candidates at
+/// `(s', g)`.
 pub struct CandidateBank {
     capacity: usize,
     per_transition: usize,
     flow_steps: usize,
+    n_step: usize,
     starts: Vec<usize>,
     goals: Vec<usize>,
     /// `[transition][K'][action]`.
@@ -50,26 +52,29 @@ pub struct QBatch {
     pub qa: Vec<f32>,
     /// `[rows][K'][s', g, a']` with the K' proposer candidates a'.
     pub next: Vec<f32>,
-    /// `success - 1`, success being the goal row = the start row.
+    /// The backup's discounted rewards ([`Sampler::backup`]).
     pub reward: Vec<f32>,
-    /// `1 - success`.
-    pub mask: Vec<f32>,
+    /// The backup's discount of the max over candidates.
+    pub discount: Vec<f32>,
 }
 
 impl CandidateBank {
     /// An empty bank of `capacity` transitions with `per_transition` (K')
     /// candidates of `action_dim` each, drawn with `flow_steps` (K) Euler
-    /// steps. Its memory is taken here, once.
+    /// steps, backed up over `n_step` dataset steps. Its memory is taken
+    /// here, once.
     pub fn new(
         capacity: usize,
         per_transition: usize,
         flow_steps: usize,
+        n_step: usize,
         action_dim: usize,
     ) -> Self {
         Self {
             capacity,
             per_transition,
             flow_steps,
+            n_step,
             starts: Vec::with_capacity(capacity),
             goals: Vec::with_capacity(capacity),
             actions: Vec::with_capacity(capacity * per_transition * action_dim),
@@ -163,8 +168,8 @@ impl CandidateBank {
         let width = ctx + ad + 1;
         self.flow_in.clear();
         for &slot in slots {
-            let next = self.starts[slot] + 1;
             let goal = self.goals[slot];
+            let next = s.backup(self.starts[slot], goal, self.n_step).next;
             contexts_with(
                 norm,
                 &mut self.flow_in,
@@ -218,7 +223,7 @@ impl CandidateBank {
             &mut batch.qa,
             &mut batch.next,
             &mut batch.reward,
-            &mut batch.mask,
+            &mut batch.discount,
         ] {
             v.clear();
         }
@@ -226,13 +231,20 @@ impl CandidateBank {
             let slot = rng.random_range(0..self.len());
             let (i, g) = (self.starts[slot], self.goals[slot]);
             push_row(norm, &mut batch.qa, d.obs(i), d.obs(g), d.action(i));
+            let backup = s.backup(i, g, self.n_step);
             let mut cands = self.actions[slot * k * ad..(slot + 1) * k * ad].chunks_exact(ad);
-            contexts_with(norm, &mut batch.next, d.obs(i + 1), d.obs(g), k, |row| {
-                row.extend_from_slice(cands.next().expect("K' candidates"));
-            });
-            let success = (g == i) as u8 as f32;
-            batch.reward.push(success - 1.0);
-            batch.mask.push(1.0 - success);
+            contexts_with(
+                norm,
+                &mut batch.next,
+                d.obs(backup.next),
+                d.obs(g),
+                k,
+                |row| {
+                    row.extend_from_slice(cands.next().expect("K' candidates"));
+                },
+            );
+            batch.reward.push(backup.reward);
+            batch.discount.push(backup.discount);
         }
     }
 }
@@ -305,7 +317,7 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
         for v in [5.0, -5.0] {
             let (k, rows) = (3, 40);
-            let mut bank = CandidateBank::new(16, k, 4, 1);
+            let mut bank = CandidateBank::new(16, k, 4, 1, 1);
             let mut proposer = constant_velocity(v);
             bank.refresh(10, &s, &norm, mix, &mut proposer, &mut rng)
                 .unwrap();
@@ -321,8 +333,8 @@ mod tests {
                 assert_eq!(a, 0.25, "the dataset's action");
                 let reached = i == g;
                 assert_eq!(
-                    (b.reward[r], b.mask[r]),
-                    (reached as u8 as f32 - 1.0, !reached as u8 as f32)
+                    (b.reward[r], b.discount[r]),
+                    (reached as u8 as f32 - 1.0, !reached as u8 as f32 * 0.9)
                 );
                 for next in b.next[3 * k * r..3 * k * (r + 1)].chunks_exact(3) {
                     assert_eq!((next[0], next[1]), (i + 1.0, g));
@@ -330,5 +342,49 @@ mod tests {
                 }
             }
         }
+    }
+    /// Over n steps, each row's candidates are drawn at the row its backup
+    /// bootstraps from, with that backup's rewards and discount.
+    #[test]
+    fn n_step_bank_rows_back_up_from_n_rows_on() {
+        let data = counting_episode(50);
+        let s = Sampler::new(&data, 0.9);
+        let norm = Normalizer {
+            mean: vec![0.0],
+            std: vec![1.0],
+        };
+        let mix = GoalMix {
+            cur: 0.3,
+            geom: 0.3,
+            traj: 0.0,
+            rand: 0.4,
+        };
+        let mut rng = rand::rngs::StdRng::seed_from_u64(6);
+        let (k, n) = (2, 5);
+        let mut bank = CandidateBank::new(32, k, 2, n, 1);
+        bank.refresh(32, &s, &norm, mix, &mut constant_velocity(5.0), &mut rng)
+            .unwrap();
+        let mut b = QBatch::default();
+        bank.draw(&s, &norm, 64, &mut rng, &mut b);
+        let mut bootstrapped = 0;
+        for r in 0..64 {
+            let (i, g) = (b.qa[3 * r] as usize, b.qa[3 * r + 1] as usize);
+            let backup = s.backup(i, g, n);
+            assert_eq!(
+                (b.reward[r], b.discount[r]),
+                (backup.reward, backup.discount)
+            );
+            for next in b.next[3 * k * r..3 * k * (r + 1)].chunks_exact(3) {
+                assert_eq!(
+                    (next[0], next[1], next[2]),
+                    (backup.next as f32, g as f32, 1.0)
+                );
+            }
+            bootstrapped += (backup.discount > 0.0 && backup.next > i + 1) as usize;
+        }
+        assert!(
+            bootstrapped > 16,
+            "{bootstrapped} rows backed up over several steps"
+        );
     }
 }

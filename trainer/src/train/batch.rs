@@ -265,29 +265,31 @@ pub fn midpoint(i: usize, j: usize, rng: &mut impl rand::Rng) -> usize {
     }
 }
 
-/// IQL: `(s, g, a)`, `(s, g)`, `(s', g)`, reward and mask from goal indices.
+/// IQL: `(s, g, a)`, `(s, g)`, `(s', g)` and each row's backup
+/// ([`Sampler::backup`]), `s'` the row it bootstraps from.
 #[derive(Default)]
 pub struct IqlBatch {
     /// `[rows][2 obs + act]`.
     pub qa: Vec<f32>,
     /// `[rows][2 obs]`.
     pub v_in: Vec<f32>,
-    /// `[rows][2 obs]`: next observation and the same goal.
+    /// `[rows][2 obs]`: the backup's observation and the same goal.
     pub v_next: Vec<f32>,
-    /// `success - 1`.
+    /// The backup's discounted rewards.
     pub reward: Vec<f32>,
-    /// `1 - success`.
-    pub mask: Vec<f32>,
+    /// The backup's discount of `V(s', g)`.
+    pub discount: Vec<f32>,
 }
 
 impl IqlBatch {
-    /// `rows` transitions with goals under `mix`; success is the goal being
-    /// the start row itself.
+    /// `rows` transitions with goals under `mix`, backed up over `n_step`
+    /// dataset steps.
     pub fn sample(
         &mut self,
         s: &Sampler,
         norm: &Normalizer,
         mix: GoalMix,
+        n_step: usize,
         rows: usize,
         rng: &mut impl rand::Rng,
     ) {
@@ -297,19 +299,19 @@ impl IqlBatch {
             &mut self.v_in,
             &mut self.v_next,
             &mut self.reward,
-            &mut self.mask,
+            &mut self.discount,
         ] {
             v.clear();
         }
         for _ in 0..rows {
             let i = s.start(rng);
             let g = s.goal(i, mix, rng);
-            let success = (g == i) as u8 as f32;
+            let backup = s.backup(i, g, n_step);
             push_row(norm, &mut self.qa, d.obs(i), d.obs(g), d.action(i));
             push_row(norm, &mut self.v_in, d.obs(i), d.obs(g), &[]);
-            push_row(norm, &mut self.v_next, d.obs(i + 1), d.obs(g), &[]);
-            self.reward.push(success - 1.0);
-            self.mask.push(1.0 - success);
+            push_row(norm, &mut self.v_next, d.obs(backup.next), d.obs(g), &[]);
+            self.reward.push(backup.reward);
+            self.discount.push(backup.discount);
         }
     }
 }

@@ -14,6 +14,9 @@
 //! - *Q-learning*: Q toward r + gamma * mask * max over K' candidates a' of
 //!   the frozen proposer at s' of min Qbar(s', a', g) ([`super::backup`]).
 //!
+//! IQL's and Q-learning's targets may instead sum the dataset's rewards
+//! over n steps and bootstrap from s_{i+n} ([`Sampler::backup`]).
+//!
 //! Each keeps a twin ensemble with Polyak-averaged targets.
 
 use super::backup::{CandidateBank, QBatch, BANK_BATCHES, REUSE};
@@ -75,6 +78,10 @@ pub struct CriticConfig {
     /// Q-learning: Euler steps K of those candidates (the bundle's K).
     #[serde(default = "CriticConfig::flow_steps")]
     pub flow_steps: usize,
+    /// IQL and Q-learning: dataset steps each target sums rewards over
+    /// before it bootstraps ([`Sampler::backup`]); 1 is the one-step target.
+    #[serde(default = "CriticConfig::one_step")]
+    pub n_step: usize,
     /// IQL: also train FM-IQL's actor alongside, its flow loss weighted by
     /// `exp(alpha * advantage)` ([`super::coupled`]); its checkpoints go to
     /// the run's `actor/` folder.
@@ -109,6 +116,10 @@ impl CriticConfig {
 
     fn flow_steps() -> usize {
         dpx_shared::DEFAULT_FLOW_STEPS as usize
+    }
+
+    fn one_step() -> usize {
+        1
     }
 
     /// Refuses settings a critic cannot train with, before anything is built.
@@ -149,6 +160,15 @@ impl CriticConfig {
             self.stitch == 0.0 || self.kind == CriticKind::Transitive,
             "only the transitive critic splits rows at midpoints to stitch; the {:?} critic has none",
             self.kind
+        );
+        anyhow::ensure!(
+            self.n_step >= 1,
+            "a target sums the rewards of at least one step, got {}",
+            self.n_step
+        );
+        anyhow::ensure!(
+            self.n_step == 1 || self.kind != CriticKind::Transitive,
+            "the transitive critic has no rewards to sum over n steps; n-step targets are IQL's and Q-learning's"
         );
         anyhow::ensure!(
             self.random_goal_candidates >= 1,
@@ -200,6 +220,7 @@ impl CriticConfig {
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
+                n_step: Self::one_step(),
                 fm_iql_alpha: None,
                 trl_rpg_lambda: None,
             },
@@ -215,6 +236,7 @@ impl CriticConfig {
                 first_layer_scale: Self::GLOROT_FIRST_LAYER,
                 backup_candidates: Self::BACKUP_CANDIDATES,
                 flow_steps: Self::flow_steps(),
+                n_step: Self::one_step(),
                 fm_iql_alpha: None,
                 trl_rpg_lambda: None,
             },
@@ -332,6 +354,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                         cfg.batch * BANK_BATCHES,
                         ccfg.backup_candidates,
                         ccfg.flow_steps,
+                        ccfg.n_step,
                         ad,
                     ),
                     batch: QBatch::default(),
@@ -423,7 +446,8 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                 dv,
                 ..
             } => {
-                batch.sample(&self.sampler, &self.norm, self.ccfg.mix(), b, &mut self.rng);
+                let (mix, n_step) = (self.ccfg.mix(), self.ccfg.n_step);
+                batch.sample(&self.sampler, &self.norm, mix, n_step, b, &mut self.rng);
                 let tq = self.targets.forward(&batch.qa, b)?;
                 qmin.clear();
                 qmin.extend_from_slice(&tq[..b]);
@@ -438,9 +462,9 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                     batch
                         .reward
                         .iter()
-                        .zip(&batch.mask)
+                        .zip(&batch.discount)
                         .zip(vn)
-                        .map(|((r, m), v)| r + gamma * m * v),
+                        .map(|((r, discount), v)| r + discount * v),
                 );
                 let v = value.forward_train(&batch.v_in, b)?;
                 let v_mean = v.iter().sum::<f32>() / b as f32;
@@ -476,7 +500,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                 bank.draw(&self.sampler, &self.norm, b, &mut self.rng, batch);
                 let k = bank.per_transition();
                 let q_next = self.targets.forward(&batch.next, b * k)?;
-                loss::q_learning_targets(q_next, k, &batch.reward, &batch.mask, gamma, y);
+                loss::q_learning_targets(q_next, k, &batch.reward, &batch.discount, y);
                 let q = self.online.forward_train(&batch.qa, b)?;
                 let q_mean = q.iter().sum::<f32>() / q.len() as f32;
                 self.d.resize(q.len(), 0.0);
@@ -742,7 +766,7 @@ mod tests {
     fn critic_settings_that_cannot_train_are_refused() {
         let data = synthetic_dataset(Dims::Pointmaze);
         let cfg = config(Precision::F32);
-        let bad: [(&str, fn(&mut CriticConfig)); 8] = [
+        let bad: [(&str, fn(&mut CriticConfig)); 10] = [
             ("first-layer scale", |c| c.first_layer_scale = 0.0),
             ("first-layer scale", |c| c.first_layer_scale = -1.0),
             ("first-layer scale", |c| c.first_layer_scale = f64::NAN),
@@ -754,6 +778,11 @@ mod tests {
                 c.kind = CriticKind::Iql;
                 c.stitch = 0.5;
             }),
+            ("at least one step", |c| {
+                c.kind = CriticKind::Iql;
+                c.n_step = 0;
+            }),
+            ("no rewards to sum", |c| c.n_step = 4),
         ];
         for (what, spoil) in bad {
             let mut ccfg = CriticConfig::default_for(CriticKind::Transitive);

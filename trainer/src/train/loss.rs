@@ -161,15 +161,14 @@ pub fn expectile(v: &[f32], qmin: &[f32], tau: f32, d: &mut [f32]) -> f32 {
     loss
 }
 
-/// Q-learning targets: `y[r] = reward[r] + gamma * mask[r] * max_k min_e
+/// Q-learning targets: `y[r] = reward[r] + discount[r] * max_k min_e
 /// q_next[e][r][k]`, the backup through the best of row `r`'s K' proposer
 /// candidates under the worst target member. `q_next` is `[E][rows][K']`.
 pub fn q_learning_targets(
     q_next: &[f32],
     per_row: usize,
     reward: &[f32],
-    mask: &[f32],
-    gamma: f32,
+    discount: &[f32],
     y: &mut Vec<f32>,
 ) {
     let rows = reward.len();
@@ -183,7 +182,7 @@ pub fn q_learning_targets(
                     .fold(f32::INFINITY, f32::min)
             })
             .fold(f32::NEG_INFINITY, f32::max);
-        reward[r] + gamma * mask[r] * best
+        reward[r] + discount[r] * best
     }));
 }
 
@@ -382,7 +381,7 @@ mod tests {
 
     /// Two members, three rows, two candidates each: the backup takes each
     /// candidate's worse member, then the better candidate; a reached goal
-    /// (mask 0) keeps only its reward.
+    /// (discount 0) keeps only its reward.
     #[test]
     fn q_learning_backs_up_the_best_candidate_under_the_worst_member() {
         #[rustfmt::skip]
@@ -393,9 +392,9 @@ mod tests {
             -4.0, -6.0,   -2.0, -1.0,   -7.0, -8.0,
         ];
         let reward = [-1.0, -1.0, 0.0];
-        let mask = [1.0, 1.0, 0.0];
+        let discount = [0.5, 0.5, 0.0];
         let mut y = Vec::new();
-        q_learning_targets(&q_next, 2, &reward, &mask, 0.5, &mut y);
+        q_learning_targets(&q_next, 2, &reward, &discount, &mut y);
         // Row 0: min per candidate (-5, -6) -> max -5. Row 1: (-2, -9) -> -2.
         assert_eq!(y, vec![-1.0 + 0.5 * -5.0, -1.0 + 0.5 * -2.0, 0.0]);
     }

@@ -131,6 +131,10 @@ pub struct LearnArgs {
     /// (each costs a target-critic row per training row).
     #[arg(long, default_value_t = CriticConfig::BACKUP_CANDIDATES, value_parser = numbers::count)]
     backup_candidates: usize,
+    /// IQL and Q-learning: steps each target sums rewards over before it
+    /// bootstraps (see `dpx train critic --help`); 1 is the one-step target.
+    #[arg(long, default_value_t = 1, value_parser = numbers::count)]
+    n_step: usize,
     /// The transitive critic's loss (see `dpx train critic --help`).
     #[arg(long, value_enum, default_value_t = TransitiveLossArg::Bce)]
     transitive_loss: TransitiveLossArg,
@@ -291,6 +295,9 @@ fn learn_command(a: LearnArgs) -> Result<()> {
         c.run.steps = learn::steps_of(&a.critic_steps, c.config.kind)?;
         c.run.hidden = a.critic_hidden.clone();
         c.config.backup_candidates = a.backup_candidates;
+        if c.config.kind != CriticKind::Transitive {
+            c.config.n_step = a.n_step;
+        }
         if c.config.kind == CriticKind::Transitive {
             c.config.transitive_loss = a.transitive_loss.into();
             c.config.trl_rpg_lambda = a.trl_rpg_lambda;

@@ -136,6 +136,13 @@ pub struct CriticArgs {
     /// target-critic row per training row; K' = 1 evaluates BC itself.
     #[arg(long, default_value_t = CriticConfig::BACKUP_CANDIDATES, value_parser = numbers::count)]
     backup_candidates: usize,
+    /// IQL and Q-learning: each target sums the dataset's rewards over
+    /// this many steps of the start's episode (fewer where the goal or the
+    /// episode comes first) and bootstraps from the row it reaches:
+    /// fewer bootstraps between goal and start, for a bias toward the
+    /// data's own actions on the way. 1 is the one-step target.
+    #[arg(long, default_value_t = 1, value_parser = numbers::count)]
+    n_step: usize,
     /// IQL: also train FM-IQL's coupled actor beside the critic, its flow
     /// loss weighted by exp(ALPHA * (Q - V)), capped at 100; its
     /// checkpoints go to OUT/actor/, proposer checkpoints that
@@ -165,6 +172,7 @@ impl CriticArgs {
         c.ensemble = self.ensemble;
         c.first_layer_scale = self.first_layer_scale;
         c.backup_candidates = self.backup_candidates;
+        c.n_step = self.n_step;
         c.fm_iql_alpha = self.fm_iql_alpha;
         c.trl_rpg_lambda = self.trl_rpg_lambda;
         c.check()?;
