@@ -38,6 +38,13 @@ PAPER = {
     "puzzle-4x4-play-v0": [1, 28, 35, 84, 54, 87],
 }
 PAPER_BUDGET = "5 seeds, 1M steps per network, batch 1024, 3 x 512"
+# The paper's matched-proposer ablation on puzzle-4x4 (N = 1, 2, 4, 8, 16,
+# 32): FM-IQL's actor reranked by its IQL critic, and BC reranked by it.
+PAPER_MATCHED_N = [1, 2, 4, 8, 16, 32]
+PAPER_MATCHED = {
+    "puzzle-4x4-play-v0": {"coupled": [32.0, 63.6, 71.6, 64.9, 68.9, 66.2],
+                           "decoupled": [0.0, 32.0, 64.4, 75.6, 78.2, 76.4]},
+}
 
 
 # ---------------------------------------------------------------- helpers
@@ -288,6 +295,7 @@ def ogbench_page():
                 rows.append([env, budget, c[0], c[2 + len(CRITICS)], c[4 + len(CRITICS)]] + c[2:2 + len(CRITICS)])
         out += [table(["environment", "run", "FM-BC", "FM-IQL", "TRL-RPG", "BC + IQL", "BC + transitive",
                        "BC + Q-learning"], rows), ""]
+    out += matched_proposer(main + screening)
     supported = [(p, load(p)) for p in main + screening if load(p).get("support")]
     if supported:
         out += ["## Outside BC95 (the support diagnostic)", "",
@@ -321,6 +329,42 @@ def ogbench_page():
             rows.append([r["env"], label, f"{steps:,}", width, f"{sps:.0f}", f"{b['train_seconds'][name] / 60:.1f}", b["cpu"]])
     out += [table(["environment", "network", "steps", "width", "steps/s", "minutes", "CPU"], rows), ""]
     return "\n".join(out)
+
+
+def matched_proposer(paths):
+    """The matched-proposer table: one IQL critic reranking FM-IQL's actor
+    (coupled + rerank) and the frozen proposer (decoupled + rerank) at each
+    N of the sweep, beside the paper's."""
+    runs = [(p, load(p)) for p in paths]
+    runs = [(p, r) for p, r in runs if any(x["method"] == "fm-iql-rerank" for x in r["rows"])]
+    if not runs:
+        return []
+    ns = sorted({x["n"] for _, r in runs for x in r["rows"] if x["sweep"]} | {1})
+    cell = lambda x: f"{100 * x['success_mean']:.0f} ± {100 * x['success_std']:.0f}" if x else "-"
+    rows = []
+    for env, paper in PAPER_MATCHED.items():
+        if any(r["env"] == env for _, r in runs):
+            for what, values in paper.items():
+                by_n = dict(zip(PAPER_MATCHED_N, values))
+                rows.append([env, f"paper, {what} + rerank"] + [f"{by_n[n]:.1f}" if n in by_n else "-" for n in ns])
+    for p, r in runs:
+        sweep = {(x["method"], x["critic"], x["n"]): x for x in r["rows"] if x["sweep"]}
+        bc = next(x for x in r["rows"] if x["method"] == "bc")
+        coupled = [sweep.get(("fm-iql", "iql", 1) if n == 1 else ("fm-iql-rerank", "iql", n)) for n in ns]
+        decoupled = [bc if n == 1 else sweep.get(("rerank", "iql", n)) for n in ns]
+        run = ogbench_label(r, p)
+        rows.append([run, "dpx, coupled + rerank (FM-IQL's actor)"] + [cell(x) for x in coupled])
+        rows.append([run, "dpx, decoupled + rerank (FM-BC)"] + [cell(x) for x in decoupled])
+    episodes = sorted({x["episodes_per_task"] for _, r in runs for x in r["rows"] if x["sweep"]})
+    plots = [f"![{ogbench_label(r, p)}: success against N](../../{os.path.dirname(p)}/n-sweep.png)"
+             for p, r in runs
+             if "screening" not in p and os.path.exists(os.path.join(ROOT, os.path.dirname(p), "n-sweep.png"))]
+    return ["## Matched proposer", "",
+            "One IQL critic reranks two proposers: FM-IQL's actor, trained against it (coupled +",
+            "rerank; N = 1 is the actor alone), and the frozen BC proposer (decoupled + rerank; N = 1 is",
+            f"BC). Success (%) at each N of the sweep, the critic's last checkpoint, {', '.join(map(str, episodes))}",
+            "episodes per task (BC: the table's episodes), mean ± standard deviation over seeds.", "",
+            table(["run", "proposer"] + [f"N = {n}" for n in ns], rows), ""] + (plots + [""] if plots else [])
 
 
 def ogbench_readme():
