@@ -2,7 +2,7 @@
 //! parameters: one vectorized pass each, no temporaries.
 
 use crate::isa::multiversion;
-use crate::net::Mlp;
+use crate::net::{Mlp, MlpError};
 
 /// Adam's settings; the defaults are PyTorch's and candle's.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,6 +27,19 @@ impl AdamConfig {
             eps: 1e-8,
         }
     }
+}
+
+/// What Adam carries from step to step, for a run to stop and resume
+/// exactly where it was.
+#[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct AdamState {
+    /// Steps taken (the bias corrections' exponent).
+    pub step: u32,
+    /// First moments, one per parameter of every member.
+    pub m: Vec<f32>,
+    /// Second moments.
+    pub v: Vec<f32>,
 }
 
 /// Adam's moments for one [`Mlp`] (no weight decay).
@@ -57,6 +70,35 @@ impl Adam {
     /// Steps taken.
     pub fn steps(&self) -> u32 {
         self.step
+    }
+
+    /// The moments and step count.
+    pub fn state(&self) -> AdamState {
+        AdamState {
+            step: self.step,
+            m: self.m.clone(),
+            v: self.v.clone(),
+        }
+    }
+
+    /// Takes up `state`, which must be of a network of this one's size.
+    pub fn restore(&mut self, state: &AdamState) -> Result<(), MlpError> {
+        for (what, got) in [
+            ("Adam's first moments", &state.m),
+            ("Adam's second moments", &state.v),
+        ] {
+            if got.len() != self.m.len() {
+                return Err(MlpError::Size {
+                    what,
+                    got: got.len(),
+                    expected: self.m.len(),
+                });
+            }
+        }
+        self.step = state.step;
+        self.m.copy_from_slice(&state.m);
+        self.v.copy_from_slice(&state.v);
+        Ok(())
     }
 
     /// One update of `net` with its gradients from the last backward pass.

@@ -24,7 +24,7 @@ mod rows;
 #[cfg(test)]
 mod testing;
 
-pub use adam::{polyak, Adam, AdamConfig};
+pub use adam::{polyak, Adam, AdamConfig, AdamState};
 pub use isa::{Bf16Matmul, Kernels, Simd};
 pub use math::{exp, sigmoid};
 pub use net::{Mlp, MlpError, Precision};

@@ -184,6 +184,25 @@ impl Mlp {
         &self.params[e * n..(e + 1) * n]
     }
 
+    /// Replaces every member's parameters (`[E][param_count]`), as a
+    /// resumed run restores them.
+    pub fn set_params(&mut self, params: &[f32]) -> Result<(), MlpError> {
+        if params.len() != self.params.len() {
+            return Err(MlpError::Size {
+                what: "the parameters",
+                got: params.len(),
+                expected: self.params.len(),
+            });
+        }
+        self.params_mut().copy_from_slice(params);
+        Ok(())
+    }
+
+    /// Every member's parameters, `[E][param_count]`.
+    pub fn all_params(&self) -> &[f32] {
+        &self.params
+    }
+
     /// Member `e`'s gradients from the last [`Mlp::backward`].
     pub fn grads(&self, e: usize) -> &[f32] {
         let n = self.spec.param_count();

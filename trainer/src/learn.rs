@@ -24,6 +24,7 @@ use crate::served::{self, ServeOptions};
 use crate::support::{self, SupportConfig};
 use crate::train::critic::ACTOR_DIR;
 use crate::train::loss::TransitiveLoss;
+use crate::train::resume::RunState;
 use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
 use anyhow::{ensure, Context, Result};
 use dpx_edge::bundle::EdgeBackend;
@@ -775,17 +776,18 @@ fn train_seed(cfg: &LearnConfig, data: &Dataset, source: &DataSource, seed: u64)
     let multi = indicatif::MultiProgress::new();
     let recipe = cfg.recipe.with_seed(seed);
     let pdir = seed_dir(cfg, seed).join("proposer");
-    // Trains into `dir` unless it holds the finished run, and records how
-    // long it took.
+    // Trains into `dir` unless it holds the finished run (resuming from its
+    // state where it was cut short), and records how long it took, the
+    // time before the state it resumed from included.
     let resumed = |dir: &Path, steps: u64, train: &dyn Fn() -> Result<Checkpoint>| {
         if let Some(done) = finished(dir, steps) {
             return Ok(done);
         }
-        let t0 = Instant::now();
+        let (t0, before) = (Instant::now(), RunState::seconds_in(dir));
         let c = train()?;
         let t = Timing {
             steps,
-            seconds: t0.elapsed().as_secs_f64(),
+            seconds: before + t0.elapsed().as_secs_f64(),
         };
         std::fs::write(dir.join(TIMING), serde_json::to_string(&t)?)?;
         Ok(c)

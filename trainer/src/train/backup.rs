@@ -12,6 +12,7 @@
 
 use super::batch::push_row;
 use super::engine::Ensemble;
+use super::resume::BankState;
 use super::Normalizer;
 use crate::data::sampler::{GoalMix, Sampler};
 use anyhow::Result;
@@ -33,6 +34,7 @@ pub struct CandidateBank {
     per_transition: usize,
     flow_steps: usize,
     n_step: usize,
+    action_dim: usize,
     starts: Vec<usize>,
     goals: Vec<usize>,
     /// `[transition][K'][action]`.
@@ -75,6 +77,7 @@ impl CandidateBank {
             per_transition,
             flow_steps,
             n_step,
+            action_dim,
             starts: Vec::with_capacity(capacity),
             goals: Vec::with_capacity(capacity),
             actions: Vec::with_capacity(capacity * per_transition * action_dim),
@@ -104,6 +107,34 @@ impl CandidateBank {
         self.starts.len() == self.capacity
     }
 
+    /// Its transitions and candidates, for a resumed run.
+    pub fn state(&self) -> BankState {
+        BankState {
+            starts: self.starts.iter().map(|&i| i as u64).collect(),
+            goals: self.goals.iter().map(|&g| g as u64).collect(),
+            actions: self.actions.clone(),
+            oldest: self.oldest as u64,
+        }
+    }
+
+    /// Takes up what [`Self::state`] gave, refusing a bank of another size.
+    pub fn restore(&mut self, s: &BankState) -> Result<()> {
+        let n = s.starts.len();
+        anyhow::ensure!(
+            n <= self.capacity
+                && s.goals.len() == n
+                && s.actions.len() == n * self.per_transition * self.action_dim
+                && (s.oldest as usize) < self.capacity.max(1),
+            "the run state's Q-learning bank does not fit this run's"
+        );
+        self.starts = s.starts.iter().map(|&i| i as usize).collect();
+        self.goals = s.goals.iter().map(|&g| g as usize).collect();
+        self.actions.clear();
+        self.actions.extend_from_slice(&s.actions);
+        self.oldest = s.oldest as usize;
+        Ok(())
+    }
+
     /// Adds `count` fresh transitions with their candidates, replacing the
     /// oldest ones once the bank is full.
     pub fn refresh<E: Ensemble>(
@@ -124,7 +155,7 @@ impl CandidateBank {
             slots.clear();
             slots.extend((0..chunk).map(|_| {
                 let i = s.start(rng);
-                self.put(i, s.goal(i, mix, rng), s.data.action_dim)
+                self.put(i, s.goal(i, mix, rng))
             }));
             drawn = self.draw_candidates(&slots, s, norm, proposer, rng);
             left -= chunk;
@@ -135,12 +166,14 @@ impl CandidateBank {
 
     /// Stores transition `(i, g)` in a free slot, or in the oldest one when
     /// the bank is full, and returns the slot.
-    fn put(&mut self, i: usize, g: usize, action_dim: usize) -> usize {
+    fn put(&mut self, i: usize, g: usize) -> usize {
         if self.starts.len() < self.capacity {
             self.starts.push(i);
             self.goals.push(g);
-            self.actions
-                .resize(self.starts.len() * self.per_transition * action_dim, 0.0);
+            self.actions.resize(
+                self.starts.len() * self.per_transition * self.action_dim,
+                0.0,
+            );
             self.starts.len() - 1
         } else {
             let slot = self.oldest;

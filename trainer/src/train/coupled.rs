@@ -17,6 +17,7 @@
 
 use super::batch::{OneStepBatch, WeightedFlowBatch};
 use super::engine::Ensemble;
+use super::resume::{NetState, TrainRng};
 use super::{loss, NetParams, Normalizer, RunConfig};
 use crate::data::sampler::Sampler;
 use crate::data::Dataset;
@@ -31,8 +32,8 @@ const ACTOR_STREAM: u64 = 0xac70_4f1e;
 /// A fresh actor network for `data`, shaped as the proposer (`[s, g, x_t, t]`
 /// to a velocity), Glorot-initialized from the actor's own random stream,
 /// which it hands back for the actor's batches.
-fn fresh_actor<E: Ensemble>(data: &Dataset, cfg: &RunConfig) -> Result<(E, rand::rngs::StdRng)> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ ACTOR_STREAM);
+fn fresh_actor<E: Ensemble>(data: &Dataset, cfg: &RunConfig) -> Result<(E, TrainRng)> {
+    let mut rng = TrainRng::seed_from_u64(cfg.seed ^ ACTOR_STREAM);
     let (od, ad) = (data.obs_dim, data.action_dim);
     let spec =
         NetSpec::new(2 * od + ad + 1, &cfg.hidden, ad).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -47,7 +48,7 @@ pub struct AdvantageActor<E> {
     batch: WeightedFlowBatch,
     weights: Vec<f32>,
     d: Vec<f32>,
-    rng: rand::rngs::StdRng,
+    rng: TrainRng,
 }
 
 impl<E: Ensemble> AdvantageActor<E> {
@@ -105,6 +106,17 @@ impl<E: Ensemble> AdvantageActor<E> {
     pub fn nets(&self) -> Result<Vec<NetParams>> {
         self.net.params()
     }
+
+    /// The network's and the random stream's state, for a resumed run.
+    pub(super) fn state(&self) -> Option<(NetState, TrainRng)> {
+        Some((self.net.state()?, self.rng.clone()))
+    }
+
+    /// Takes up what [`Self::state`] gave.
+    pub(super) fn restore(&mut self, net: &NetState, rng: &TrainRng) -> Result<()> {
+        self.rng = rng.clone();
+        self.net.restore(net)
+    }
 }
 
 /// TRL-RPG's actor: the proposer's network run as one Euler step from noise
@@ -122,7 +134,7 @@ pub struct RpgActor<E> {
     /// dL/d(critic output) and dL/d(action).
     dq: Vec<f32>,
     da: Vec<f32>,
-    rng: rand::rngs::StdRng,
+    rng: TrainRng,
 }
 
 impl<E: Ensemble> RpgActor<E> {
@@ -186,5 +198,16 @@ impl<E: Ensemble> RpgActor<E> {
     /// The actor's network, as a one-step actor's checkpoint holds it.
     pub fn nets(&self) -> Result<Vec<NetParams>> {
         self.net.params()
+    }
+
+    /// The network's and the random stream's state, for a resumed run.
+    pub(super) fn state(&self) -> Option<(NetState, TrainRng)> {
+        Some((self.net.state()?, self.rng.clone()))
+    }
+
+    /// Takes up what [`Self::state`] gave.
+    pub(super) fn restore(&mut self, net: &NetState, rng: &TrainRng) -> Result<()> {
+        self.rng = rng.clone();
+        self.net.restore(net)
     }
 }

@@ -24,11 +24,12 @@ use super::batch::{IqlBatch, TransitiveBatch};
 use super::coupled::{AdvantageActor, RpgActor};
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
 use super::loss::{self, TransitiveLoss, TransitiveWeights};
+use super::resume::{self, TrainRng, TrainerState};
 use super::{progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir};
 use crate::data::sampler::{GoalMix, Sampler};
 use crate::data::Dataset;
 use crate::nets::spread_first_layer;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use dpx_shared::manifest::MAX_ENSEMBLE;
 use dpx_shared::{CriticKind, NetSpec};
 use rand::SeedableRng;
@@ -309,7 +310,7 @@ pub struct CriticTrainer<'d, E> {
     targets: E,
     extra: Extra<E>,
     d: Vec<f32>,
-    rng: rand::rngs::StdRng,
+    rng: TrainRng,
     /// Steps taken, for the learning-rate schedule.
     steps_done: u64,
 }
@@ -337,7 +338,7 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
             (_, None) => None,
         };
         ccfg.check()?;
-        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x5eed_c417);
+        let mut rng = TrainRng::seed_from_u64(cfg.seed ^ 0x5eed_c417);
         let (od, ad) = (data.obs_dim, data.action_dim);
         let spec = |input| NetSpec::new(input, &cfg.hidden, 1).map_err(|e| anyhow::anyhow!("{e}"));
         let qspec = spec(2 * od + ad)?;
@@ -557,6 +558,74 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
     pub fn normalizer(&self) -> &Normalizer {
         &self.norm
     }
+
+    /// Everything the next steps depend on, for a resumed run (none on a
+    /// backend that cannot give its optimizer up): the networks online,
+    /// target, then IQL's value network and a coupled actor's; the random
+    /// streams, the critic's then the actor's; the Q-learning bank. The
+    /// frozen proposer is the checkpoint the run starts from.
+    pub fn state(&self) -> Option<TrainerState> {
+        let mut nets = vec![self.online.state()?, self.targets.state()?];
+        let mut rngs = vec![self.rng.clone()];
+        let mut bank = None;
+        let actor = match &self.extra {
+            Extra::Iql { value, actor, .. } => {
+                nets.push(value.state()?);
+                actor.as_ref().map(|a| a.state())
+            }
+            Extra::Transitive { actor, .. } => actor.as_ref().map(|a| a.state()),
+            Extra::QLearning { bank: b, .. } => {
+                bank = Some(b.state());
+                None
+            }
+        };
+        if let Some(actor) = actor {
+            let (net, rng) = actor?;
+            nets.push(net);
+            rngs.push(rng);
+        }
+        Some(TrainerState {
+            step: self.steps_done,
+            nets,
+            rngs,
+            bank,
+        })
+    }
+
+    /// Takes up what [`Self::state`] gave.
+    pub fn restore(&mut self, s: &TrainerState) -> Result<()> {
+        let (mut nets, mut rngs) = (s.nets.iter(), s.rngs.iter());
+        self.online
+            .restore(resume::next(&mut nets, "the online critic")?)?;
+        self.targets
+            .restore(resume::next(&mut nets, "the target critic")?)?;
+        self.rng = resume::next(&mut rngs, "the critic's random stream")?.clone();
+        match &mut self.extra {
+            Extra::Iql { value, actor, .. } => {
+                value.restore(resume::next(&mut nets, "the value network")?)?;
+                if let Some(a) = actor {
+                    let net = resume::next(&mut nets, "the actor")?;
+                    a.restore(net, resume::next(&mut rngs, "the actor's random stream")?)?;
+                }
+            }
+            Extra::Transitive { actor: Some(a), .. } => {
+                let net = resume::next(&mut nets, "the actor")?;
+                a.restore(net, resume::next(&mut rngs, "the actor's random stream")?)?;
+            }
+            Extra::Transitive { actor: None, .. } => {}
+            Extra::QLearning { bank, .. } => bank.restore(
+                s.bank
+                    .as_ref()
+                    .context("the run state lacks the Q-learning bank")?,
+            )?,
+        }
+        anyhow::ensure!(
+            nets.next().is_none() && rngs.next().is_none(),
+            "the run state holds more networks than this run trains"
+        );
+        self.steps_done = s.step;
+        Ok(())
+    }
 }
 
 /// The proposer checkpoint's network, if it can propose actions for `data`.
@@ -639,20 +708,28 @@ fn run<E: Ensemble>(
     multi: Option<&indicatif::MultiProgress>,
 ) -> Result<Checkpoint> {
     let (cfg, ccfg) = (full.run, full.critic);
-    let mut run = RunDir::create(dir, full)?;
+    let (mut run, state) = RunDir::open(dir, full, source)?;
+    if let Some(s) = &state {
+        t.restore(s)?;
+    }
     let label = match ccfg.kind {
         CriticKind::Transitive => "trl",
         CriticKind::Iql => "iql",
         CriticKind::QLearning => "q-learning",
     };
     let bar = progress(multi, cfg.steps, label);
+    bar.set_position(t.steps_done);
     let role = Role::Critic(ccfg.kind);
-    // A coupled actor: a run folder of its own.
+    // A coupled actor: a run folder of its own, whose state is the critic's.
     let mut actor_run = match ccfg.fm_iql_alpha.or(ccfg.trl_rpg_lambda) {
-        Some(_) => Some(RunDir::create(&dir.join(ACTOR_DIR), full)?),
+        Some(_) => Some(RunDir::beside(
+            &dir.join(ACTOR_DIR),
+            full,
+            state.as_ref().map(|s| s.step),
+        )?),
         None => None,
     };
-    for step in 1..=cfg.steps {
+    for step in t.steps_done + 1..=cfg.steps {
         let metrics = t.step()?;
         bar.inc(1);
         if step % 100 == 0 || step == cfg.steps {
@@ -677,8 +754,10 @@ fn run<E: Ensemble>(
                 let ckpt = Checkpoint::new(role, step, nets, t.normalizer(), source, cfg);
                 actor_run.checkpoint(&ckpt, step == cfg.steps)?;
             }
+            run.save_state(t.state())?;
         }
     }
+    run.finish()?;
     bar.finish();
     Ok(Checkpoint::new(
         role,

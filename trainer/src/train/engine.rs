@@ -7,6 +7,7 @@
 //! same step.
 
 use crate::nets::{self, Mlp as CandleMlp};
+use crate::train::resume::NetState;
 use crate::train::NetParams;
 use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
@@ -124,6 +125,11 @@ pub trait Ensemble: Sized {
     fn polyak_from(&mut self, online: &Self, tau: f64) -> Result<()>;
     /// Every member's shape and parameters.
     fn params(&self) -> Result<Vec<NetParams>>;
+    /// The parameters and optimizer moments a resumed run needs, or none
+    /// where the backend cannot give its optimizer's moments up.
+    fn state(&self) -> Option<NetState>;
+    /// Takes up a state [`Ensemble::state`] gave, of this ensemble's shape.
+    fn restore(&mut self, state: &NetState) -> Result<()>;
 }
 
 /// The fused backend.
@@ -204,6 +210,23 @@ impl Ensemble for Fused {
                 params: self.net.params(e).to_vec(),
             })
             .collect())
+    }
+
+    fn state(&self) -> Option<NetState> {
+        Some(NetState {
+            params: self.net.all_params().to_vec(),
+            adam: self.adam.as_ref().map(dpx_mlp::Adam::state),
+        })
+    }
+
+    fn restore(&mut self, state: &NetState) -> Result<()> {
+        self.net.set_params(&state.params)?;
+        match (&mut self.adam, &state.adam) {
+            (Some(adam), Some(s)) => adam.restore(s)?,
+            (None, None) => {}
+            _ => anyhow::bail!("the run state's optimizer does not match the network's"),
+        }
+        Ok(())
     }
 }
 
@@ -352,6 +375,15 @@ impl Ensemble for CandleNets {
                 })
             })
             .collect()
+    }
+
+    /// candle's AdamW keeps its moments to itself.
+    fn state(&self) -> Option<NetState> {
+        None
+    }
+
+    fn restore(&mut self, _: &NetState) -> Result<()> {
+        anyhow::bail!("only the fused backend resumes a run")
     }
 }
 

@@ -11,6 +11,7 @@ pub mod critic;
 pub mod engine;
 pub mod loss;
 pub mod proposer;
+pub mod resume;
 
 use crate::data::Dataset;
 use anyhow::{Context, Result};
@@ -302,25 +303,66 @@ impl DataSource {
     }
 }
 
-/// A run directory: config, metrics log, checkpoints.
+/// A run directory: config, metrics log, checkpoints, and the state a run
+/// cut short resumes from ([`resume`]).
 pub struct RunDir {
     dir: PathBuf,
     metrics: std::io::BufWriter<std::fs::File>,
+    /// `config.json`'s text, which a saved state must match.
+    config: String,
+    /// The dataset's SHA-256, which a saved state must match too.
+    dataset_sha256: String,
+    /// Training seconds behind the state taken up, and since.
+    seconds_before: f64,
+    opened: std::time::Instant,
 }
 
 impl RunDir {
-    /// Creates `dir` and writes the config.
-    pub fn create(dir: &Path, config: &impl Serialize) -> Result<Self> {
+    /// Opens `dir` for a run with `config` on `source`. Where a run with
+    /// the same settings and dataset left its state, returns that state for
+    /// the trainer to take up, with the metrics log cut back to its step;
+    /// otherwise starts the directory afresh.
+    pub fn open(
+        dir: &Path,
+        config: &impl Serialize,
+        source: &DataSource,
+    ) -> Result<(Self, Option<resume::TrainerState>)> {
+        let text = serde_json::to_string_pretty(config)?;
+        let state = resume::RunState::load(dir, &text, &source.sha256)?;
+        let upto = state.as_ref().map(|s| s.trainer.step);
+        let mut run = Self::with_log(dir, text, upto)?;
+        run.dataset_sha256 = source.sha256.clone();
+        run.seconds_before = state.as_ref().map_or(0.0, |s| s.seconds);
+        Ok((run, state.map(|s| s.trainer)))
+    }
+
+    /// A directory whose run's state another one keeps (a coupled actor's,
+    /// beside its critic's): fresh, or with its metrics log cut back to
+    /// `resumed_at` when that run resumed there.
+    pub fn beside(dir: &Path, config: &impl Serialize, resumed_at: Option<u64>) -> Result<Self> {
+        Self::with_log(dir, serde_json::to_string_pretty(config)?, resumed_at)
+    }
+
+    /// Creates `dir`, writes the config and opens the metrics log: empty,
+    /// or kept up to step `upto`.
+    fn with_log(dir: &Path, config: String, upto: Option<u64>) -> Result<Self> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating run directory {}", dir.display()))?;
-        std::fs::write(
-            dir.join("config.json"),
-            serde_json::to_string_pretty(config)?,
-        )?;
-        let metrics = std::io::BufWriter::new(std::fs::File::create(dir.join("metrics.jsonl"))?);
+        std::fs::write(dir.join("config.json"), &config)?;
+        let log = dir.join("metrics.jsonl");
+        let kept = match upto {
+            Some(step) => logged_up_to(&log, step)?,
+            None => String::new(),
+        };
+        std::fs::write(&log, kept).with_context(|| format!("writing {}", log.display()))?;
+        let file = std::fs::OpenOptions::new().append(true).open(&log)?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            metrics,
+            metrics: std::io::BufWriter::new(file),
+            config,
+            dataset_sha256: String::new(),
+            seconds_before: 0.0,
+            opened: std::time::Instant::now(),
         })
     }
 
@@ -340,6 +382,50 @@ impl RunDir {
         }
         Ok(())
     }
+
+    /// Saves the trainer's state for a run cut short to resume from; a
+    /// backend without one saves nothing, and such a run starts over.
+    pub fn save_state(&self, trainer: Option<resume::TrainerState>) -> Result<()> {
+        let Some(trainer) = trainer else {
+            return Ok(());
+        };
+        resume::RunState {
+            config: self.config.clone(),
+            dataset_sha256: self.dataset_sha256.clone(),
+            seconds: self.seconds_before + self.opened.elapsed().as_secs_f64(),
+            trainer,
+        }
+        .save(&self.dir)
+    }
+
+    /// The run is finished: nothing is left to resume.
+    pub fn finish(&self) -> Result<()> {
+        resume::RunState::remove(&self.dir)
+    }
+}
+
+/// The lines of the metrics log `log` up to step `step` (the log of the
+/// steps a resumed run takes up); none when there is no log.
+fn logged_up_to(log: &Path, step: u64) -> Result<String> {
+    let text = match std::fs::read_to_string(log) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(String::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", log.display())),
+    };
+    let mut kept = String::new();
+    for line in text.lines() {
+        let logged: serde_json::Value = match serde_json::from_str(line) {
+            Ok(v) => v,
+            // A line cut off when the run was stopped.
+            Err(_) => break,
+        };
+        if logged["step"].as_u64().is_none_or(|s| s > step) {
+            break;
+        }
+        kept.push_str(line);
+        kept.push('\n');
+    }
+    Ok(kept)
 }
 
 /// A progress bar for `steps` steps, hidden when stderr is not a terminal.

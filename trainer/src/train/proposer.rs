@@ -4,6 +4,7 @@
 
 use super::batch::FlowBatch;
 use super::engine::{Backend, CandleNets, Ensemble, Fused};
+use super::resume::{self, TrainRng, TrainerState};
 use super::{
     loss, progress, Checkpoint, DataSource, NetParams, Normalizer, Role, RunConfig, RunDir,
 };
@@ -26,14 +27,14 @@ pub struct ProposerTrainer<'d, E> {
     net: E,
     batch: FlowBatch,
     d: Vec<f32>,
-    rng: rand::rngs::StdRng,
+    rng: TrainRng,
 }
 
 impl<'d, E: Ensemble> ProposerTrainer<'d, E> {
     /// A fresh network for `data` under `cfg`.
     pub fn new(data: &'d Dataset, cfg: &RunConfig) -> Result<Self> {
         cfg.check()?;
-        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
+        let mut rng = TrainRng::seed_from_u64(cfg.seed);
         let (od, ad) = (data.obs_dim, data.action_dim);
         let spec =
             NetSpec::new(2 * od + ad + 1, &cfg.hidden, ad).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -67,6 +68,26 @@ impl<'d, E: Ensemble> ProposerTrainer<'d, E> {
     /// The network as checkpoint entries.
     pub fn nets(&self) -> Result<Vec<NetParams>> {
         self.net.params()
+    }
+
+    /// Everything the next steps depend on, for a resumed run (none on a
+    /// backend that cannot give its optimizer up).
+    pub fn state(&self) -> Option<TrainerState> {
+        Some(TrainerState {
+            step: self.steps_done,
+            nets: vec![self.net.state()?],
+            rngs: vec![self.rng.clone()],
+            bank: None,
+        })
+    }
+
+    /// Takes up what [`Self::state`] gave.
+    pub fn restore(&mut self, s: &TrainerState) -> Result<()> {
+        self.net
+            .restore(resume::next(&mut s.nets.iter(), "the proposer")?)?;
+        self.rng = resume::next(&mut s.rngs.iter(), "the random stream")?.clone();
+        self.steps_done = s.step;
+        Ok(())
     }
 
     /// The observation standardization it trains with.
@@ -108,9 +129,13 @@ fn run<E: Ensemble>(
     dir: &Path,
     multi: Option<&indicatif::MultiProgress>,
 ) -> Result<Checkpoint> {
-    let mut run = RunDir::create(dir, cfg)?;
+    let (mut run, state) = RunDir::open(dir, cfg, source)?;
+    if let Some(s) = &state {
+        t.restore(s)?;
+    }
     let bar = progress(multi, cfg.steps, "proposer");
-    for step in 1..=cfg.steps {
+    bar.set_position(t.steps_done);
+    for step in t.steps_done + 1..=cfg.steps {
         let l = t.step()?;
         bar.inc(1);
         if step % 100 == 0 || step == cfg.steps {
@@ -121,8 +146,10 @@ fn run<E: Ensemble>(
             let ckpt =
                 Checkpoint::new(Role::Proposer, step, t.nets()?, t.normalizer(), source, cfg);
             run.checkpoint(&ckpt, step == cfg.steps)?;
+            run.save_state(t.state())?;
         }
     }
+    run.finish()?;
     bar.finish();
     Ok(Checkpoint::new(
         Role::Proposer,

@@ -33,6 +33,11 @@ enum Command {
     #[command(subcommand)]
     Data(data::Command),
     /// Train the proposer or a critic.
+    ///
+    /// A run writes its whole state beside each checkpoint. Started again
+    /// with the same settings and dataset into the same --out, a run
+    /// stopped after a checkpoint resumes there and ends as it would have
+    /// without the stop (fused backend; a candle run starts over).
     #[command(subcommand)]
     Train(train::Command),
     /// Write a bundle (manifest, ONNX, native weights) from two checkpoints.
