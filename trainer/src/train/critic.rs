@@ -754,7 +754,9 @@ fn run<E: Ensemble>(
                 let ckpt = Checkpoint::new(role, step, nets, t.normalizer(), source, cfg);
                 actor_run.checkpoint(&ckpt, step == cfg.steps)?;
             }
-            run.save_state(t.state())?;
+            if step < cfg.steps {
+                run.save_state(t.state())?;
+            }
         }
     }
     run.finish()?;

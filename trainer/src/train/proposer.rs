@@ -146,7 +146,9 @@ fn run<E: Ensemble>(
             let ckpt =
                 Checkpoint::new(Role::Proposer, step, t.nets()?, t.normalizer(), source, cfg);
             run.checkpoint(&ckpt, step == cfg.steps)?;
-            run.save_state(t.state())?;
+            if step < cfg.steps {
+                run.save_state(t.state())?;
+            }
         }
     }
     run.finish()?;
