@@ -320,6 +320,22 @@ mod tests {
         Dataset::from_arrays(std::path::Path::new("t"), 1, obs, 1, actions, terminals).unwrap()
     }
 
+    /// A standardization that leaves a row's index as it is.
+    fn identity() -> Normalizer {
+        Normalizer {
+            mean: vec![0.0],
+            std: vec![1.0],
+        }
+    }
+
+    /// Goals of every kind but uniform trajectory ones.
+    const MIX: GoalMix = GoalMix {
+        cur: 0.3,
+        geom: 0.3,
+        traj: 0.0,
+        rand: 0.4,
+    };
+
     /// A proposer whose velocity is `v` everywhere: zero weights, output bias `v`.
     fn constant_velocity(v: f32) -> Fused {
         let spec = NetSpec::new(4, &[8], 1).unwrap();
@@ -337,16 +353,7 @@ mod tests {
     fn bank_rows_back_up_from_the_next_row_through_the_proposers_candidates() {
         let data = counting_episode(50);
         let s = Sampler::new(&data, 0.9);
-        let norm = Normalizer {
-            mean: vec![0.0],
-            std: vec![1.0],
-        };
-        let mix = GoalMix {
-            cur: 0.3,
-            geom: 0.3,
-            traj: 0.0,
-            rand: 0.4,
-        };
+        let (norm, mix) = (identity(), MIX);
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
         for v in [5.0, -5.0] {
             let (k, rows) = (3, 40);
@@ -376,22 +383,14 @@ mod tests {
             }
         }
     }
+
     /// Over n steps, each row's candidates are drawn at the row its backup
     /// bootstraps from, with that backup's rewards and discount.
     #[test]
     fn n_step_bank_rows_back_up_from_n_rows_on() {
         let data = counting_episode(50);
         let s = Sampler::new(&data, 0.9);
-        let norm = Normalizer {
-            mean: vec![0.0],
-            std: vec![1.0],
-        };
-        let mix = GoalMix {
-            cur: 0.3,
-            geom: 0.3,
-            traj: 0.0,
-            rand: 0.4,
-        };
+        let (norm, mix) = (identity(), MIX);
         let mut rng = rand::rngs::StdRng::seed_from_u64(6);
         let (k, n) = (2, 5);
         let mut bank = CandidateBank::new(32, k, 2, n, 1);
