@@ -222,10 +222,17 @@ def ogbench_label(r, path):
         steps = steps["transitive"] if isinstance(steps, dict) else steps
         extra.append(f"transitive: {loss}, {steps:,} steps")
     if b.get("n_step"):
-        extra.append(f"IQL and Q-learning: {b['n_step']}-step targets")
+        extra.append(n_step_note(b))
     if "screening" in path:
         extra.append(os.path.basename(os.path.dirname(path)))
     return env + (f" ({'; '.join(extra)})" if extra else "")
+
+
+def n_step_note(b):
+    """Which critics took n-step targets, and n."""
+    steps = b["critic_steps"]
+    names = [CRITICS[k] for k in ("iql", "q-learning") if not isinstance(steps, dict) or k in steps]
+    return f"{' and '.join(names)}: {b['n_step']}-step targets"
 
 
 def ogbench_cells(r):
@@ -290,7 +297,8 @@ def ogbench_page():
                 steps = ", ".join(f"{k} {v:,}" for k, v in steps.items()) if isinstance(steps, dict) else f"{steps:,}"
                 width = " x ".join(map(str, b["critic_hidden"]))
                 budget = (f"dpx, {os.path.basename(os.path.dirname(p))}: {len(r['seeds'])} seed(s), proposer "
-                          f"{b['proposer_steps']:,} steps, critics {steps}, batch {b['batch']}, {width}")
+                          f"{b['proposer_steps']:,} steps, critics {steps}, batch {b['batch']}, {width}"
+                          + (f" ({n_step_note(b)})" if b.get("n_step") else ""))
                 c = ogbench_cells(r)
                 rows.append([env, budget, c[0], c[2 + len(CRITICS)], c[4 + len(CRITICS)]] + c[2:2 + len(CRITICS)])
         out += [table(["environment", "run", "FM-BC", "FM-IQL", "TRL-RPG", "BC + IQL", "BC + transitive",
