@@ -12,16 +12,32 @@ pub fn cpu() -> String {
     describe(&info, Features::detect())
 }
 
-/// This process's command line, the program by its file name: what a
-/// results file records as the command that made it.
+/// This process's command line, the program by its file name and paths
+/// inside the working directory relative to it: what a results file
+/// records as the command that made it, the same on every machine.
 pub fn command() -> String {
     let mut args = std::env::args();
     let program = args.next().unwrap_or_default();
     let program = std::path::Path::new(&program)
         .file_name()
         .map_or(program.clone(), |f| f.to_string_lossy().into_owned());
+    let cwd = std::env::current_dir().unwrap_or_default();
+    let args: Vec<String> = args.collect();
+    relative_to(&cwd.to_string_lossy(), program, &args)
+}
+
+/// `program args...` with every `cwd/` inside an argument taken out.
+fn relative_to(cwd: &str, program: String, args: &[String]) -> String {
+    let prefix = format!("{}/", cwd.trim_end_matches('/'));
+    let keep = cwd.is_empty() || prefix == "/";
     std::iter::once(program)
-        .chain(args)
+        .chain(args.iter().map(|a| {
+            if keep {
+                a.clone()
+            } else {
+                a.replace(&prefix, "")
+            }
+        }))
         .collect::<Vec<_>>()
         .join(" ")
 }
@@ -94,6 +110,23 @@ fn describe(cpuinfo: &str, f: Features) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paths_inside_the_working_directory_are_written_relative_to_it() {
+        let args = [
+            "--python",
+            "/home/u/dpx/.venv/bin/python3",
+            "--out=/home/u/dpx/runs/a",
+            "/home/u/dpxx/b",
+            "/tmp/c",
+        ]
+        .map(String::from);
+        assert_eq!(
+            relative_to("/home/u/dpx", "dpx".into(), &args),
+            "dpx --python .venv/bin/python3 --out=runs/a /home/u/dpxx/b /tmp/c"
+        );
+        assert_eq!(relative_to("/", "dpx".into(), &args[4..]), "dpx /tmp/c");
+    }
 
     #[test]
     fn an_amd_epyc_is_named_by_its_generation() {
