@@ -321,7 +321,8 @@ impl RunDir {
     /// Opens `dir` for a run with `config` on `source`. Where a run with
     /// the same settings and dataset left its state, returns that state for
     /// the trainer to take up, with the metrics log cut back to its step;
-    /// otherwise starts the directory afresh.
+    /// otherwise starts the directory afresh, removing any other run's
+    /// state.
     pub fn open(
         dir: &Path,
         config: &impl Serialize,
@@ -329,6 +330,10 @@ impl RunDir {
     ) -> Result<(Self, Option<resume::TrainerState>)> {
         let text = serde_json::to_string_pretty(config)?;
         let state = resume::RunState::load(dir, &text, &source.sha256)?;
+        if state.is_none() {
+            // Another run's state: this run starts afresh over it.
+            resume::RunState::remove(dir)?;
+        }
         let upto = state.as_ref().map(|s| s.trainer.step);
         let mut run = Self::with_log(dir, text, upto)?;
         run.dataset_sha256 = source.sha256.clone();
