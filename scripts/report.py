@@ -273,7 +273,7 @@ def ogbench_page():
            "each actor alone and its candidates reranked by its own critic (IQL, transitive; at that",
            "pair's best N), averaged over the same checkpoints (\"-\": not run). The last column is OGBench's published success",
            "for the same environment (8 seeds, 1M steps, batch 1024, 3 x 512).", ""]
-    for title, group in [("Two or three seeds", main), ("One seed (screening variants)", screening)]:
+    for title, group in [("Main runs", main), ("One seed (screening variants)", screening)]:
         runs = [load(p) for p in group]
         rows = [[ogbench_label(r, p), ",".join(map(str, r["seeds"]))] + ogbench_cells(r) + [PUBLISHED.get(r["env"], "-")]
                 for r, p in zip(runs, group)]
@@ -381,8 +381,9 @@ def ogbench_readme():
     for p in paths:
         r = load(p)
         cells = ogbench_cells(r)
-        rows.append([ogbench_label(r, p)] + cells[:1] + cells[2:2 + len(CRITICS)] + [PUBLISHED.get(r["env"], "-")])
-    header = ["environment", "FM-BC"] + [f"BC + {n}" for n in CRITICS.values()] + ["OGBench"]
+        rows.append([ogbench_label(r, p), len(r["seeds"])] + cells[:1] + cells[2:2 + len(CRITICS)]
+                    + [PUBLISHED.get(r["env"], "-")])
+    header = ["environment", "seeds", "FM-BC"] + [f"BC + {n}" for n in CRITICS.values()] + ["OGBench"]
     return "\n".join([table(header, rows), "", source_readme(paths, "docs/results/ogbench.md")])
 
 
