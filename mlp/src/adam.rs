@@ -200,6 +200,50 @@ mod tests {
         }
     }
 
+    /// A network and an optimizer restored from another pair's parameters
+    /// and state step on as that pair does; a state or parameters of
+    /// another size are refused, leaving both as they were.
+    #[test]
+    fn a_restored_optimizer_steps_on_as_the_original() {
+        let spec = NetSpec::new(3, &[4], 2).unwrap();
+        let p0 = crate::testing::values(spec.param_count(), 1);
+        let new =
+            |p: &[f32]| Mlp::new(spec.clone(), &[p], Precision::F32, Kernels::detect()).unwrap();
+        let (x, d) = (
+            crate::testing::values(5 * 3, 2),
+            crate::testing::values(10, 3),
+        );
+        let step = |net: &mut Mlp, adam: &mut Adam| {
+            net.forward_train(&x, 5).unwrap();
+            net.backward(&d).unwrap();
+            adam.step(net);
+        };
+        let mut a = new(&p0);
+        let mut adam_a = Adam::new(&a, AdamConfig::with_lr(1e-2));
+        step(&mut a, &mut adam_a);
+        let mut b = new(&crate::testing::values(spec.param_count(), 9));
+        let mut adam_b = Adam::new(&b, AdamConfig::with_lr(1e-2));
+        b.set_params(a.all_params()).unwrap();
+        adam_b.restore(&adam_a.state()).unwrap();
+        step(&mut a, &mut adam_a);
+        step(&mut b, &mut adam_b);
+        assert_eq!(a.all_params(), b.all_params());
+        assert_eq!(adam_a.state(), adam_b.state());
+
+        let short = AdamState {
+            m: vec![0.0; 3],
+            ..adam_a.state()
+        };
+        let before = adam_b.state();
+        assert!(matches!(adam_b.restore(&short), Err(MlpError::Size { .. })));
+        assert_eq!(adam_b.state(), before);
+        assert!(matches!(
+            b.set_params(&[1.0; 3]),
+            Err(MlpError::Size { .. })
+        ));
+        assert_eq!(b.all_params(), a.all_params());
+    }
+
     #[test]
     fn polyak_mixes_in_place() {
         let spec = NetSpec::new(2, &[3], 1).unwrap();
