@@ -89,6 +89,12 @@ fn training_settings_are_checked_before_any_data_is_read() {
     critic(&["--expectile", "1.5"], "expectile");
     critic(&["--stitch", "2"], "[0, 1]");
     critic(&["--hidden", "256,0"], "at least 1");
+    critic(&["--kind", "iql", "--n-step", "0"], "at least 1");
+    critic(&["--kind", "iql", "--n-step=-2"], "--n-step");
+    critic(
+        &["--kind", "transitive", "--n-step", "4"],
+        "no rewards to sum",
+    );
     let mut args = vec!["train", "proposer", "--steps", "0"];
     args.extend(common);
     refused(&args, "at least 1");
