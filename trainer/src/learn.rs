@@ -24,8 +24,7 @@ use crate::served::{self, ServeOptions};
 use crate::support::{self, SupportConfig};
 use crate::train::critic::ACTOR_DIR;
 use crate::train::loss::TransitiveLoss;
-use crate::train::resume::RunState;
-use crate::train::{self, Checkpoint, DataSource, RunConfig, LAST_CHECKPOINT};
+use crate::train::{self, Checkpoint, DataSource, RunConfig, Timing, LAST_CHECKPOINT, TIMING};
 use anyhow::{ensure, Context, Result};
 use dpx_edge::bundle::EdgeBackend;
 use dpx_shared::CriticKind;
@@ -34,7 +33,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Mutex;
-use std::time::Instant;
 
 /// Fractions of critic training whose checkpoints the table averages.
 pub const TABLE_CHECKPOINTS: [f64; 3] = [0.8, 0.9, 1.0];
@@ -723,16 +721,6 @@ fn plot_training(cfg: &LearnConfig) -> Result<()> {
     )
 }
 
-/// How long a finished training took, kept beside its checkpoints so that
-/// a resumed sweep still reports it.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-struct Timing {
-    steps: u64,
-    seconds: f64,
-}
-
-const TIMING: &str = "timing.json";
-
 /// The mean training time of each network over the seeds.
 fn timings(cfg: &LearnConfig) -> Result<(BTreeMap<String, f64>, BTreeMap<String, f64>)> {
     let mut names = vec![("proposer".to_string(), PathBuf::from("proposer"))];
@@ -776,22 +764,14 @@ fn train_seed(cfg: &LearnConfig, data: &Dataset, source: &DataSource, seed: u64)
     let multi = indicatif::MultiProgress::new();
     let recipe = cfg.recipe.with_seed(seed);
     let pdir = seed_dir(cfg, seed).join("proposer");
-    // Trains into `dir` unless it holds the finished run (resuming from its
-    // state where it was cut short), and records how long it took, the
-    // time before the state it resumed from included.
-    let resumed = |dir: &Path, steps: u64, train: &dyn Fn() -> Result<Checkpoint>| {
-        if let Some(done) = finished(dir, steps) {
-            return Ok(done);
-        }
-        let (t0, before) = (Instant::now(), RunState::seconds_in(dir));
-        let c = train()?;
-        let t = Timing {
-            steps,
-            seconds: before + t0.elapsed().as_secs_f64(),
+    // Trains into `dir` unless it holds the finished run; a run cut short
+    // resumes from its state.
+    let resumed =
+        |dir: &Path, steps: u64, train: &dyn Fn() -> Result<Checkpoint>| match finished(dir, steps)
+        {
+            Some(done) => Ok(done),
+            None => train(),
         };
-        std::fs::write(dir.join(TIMING), serde_json::to_string(&t)?)?;
-        Ok(c)
-    };
     let kinds: Vec<CriticKind> = recipe.critics.iter().map(|c| c.config.kind).collect();
     crate::lanes::train(
         &kinds,

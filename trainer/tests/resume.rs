@@ -51,6 +51,10 @@ fn killed_then_resumed(args: &[&str], out: &Path) -> u64 {
         !out.join(RESUME_FILE).exists(),
         "a finished run leaves no state"
     );
+    assert!(
+        out.join("timing.json").exists(),
+        "a finished run writes its timing"
+    );
     state.trainer.step
 }
 

@@ -759,7 +759,7 @@ fn run<E: Ensemble>(
             }
         }
     }
-    run.finish()?;
+    run.finish(cfg.steps)?;
     bar.finish();
     Ok(Checkpoint::new(
         role,

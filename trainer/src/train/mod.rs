@@ -303,8 +303,22 @@ impl DataSource {
     }
 }
 
-/// A run directory: config, metrics log, checkpoints, and the state a run
-/// cut short resumes from ([`resume`]).
+/// How long a finished training took ([`TIMING`] in its directory), over
+/// every resumption, so that a resumed sweep still reports it.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct Timing {
+    /// Steps trained.
+    pub steps: u64,
+    /// Seconds of training, the steps a resumed run took again after its
+    /// last state not counted.
+    pub seconds: f64,
+}
+
+/// File name of a finished run's [`Timing`].
+pub const TIMING: &str = "timing.json";
+
+/// A run directory: config, metrics log, checkpoints, the state a run cut
+/// short resumes from ([`resume`]) and, once finished, its [`Timing`].
 pub struct RunDir {
     dir: PathBuf,
     metrics: std::io::BufWriter<std::fs::File>,
@@ -388,6 +402,11 @@ impl RunDir {
         Ok(())
     }
 
+    /// Seconds of training so far, over every resumption.
+    fn seconds(&self) -> f64 {
+        self.seconds_before + self.opened.elapsed().as_secs_f64()
+    }
+
     /// Saves the trainer's state for a run cut short to resume from; a
     /// backend without one saves nothing, and such a run starts over.
     pub fn save_state(&self, trainer: Option<resume::TrainerState>) -> Result<()> {
@@ -397,14 +416,20 @@ impl RunDir {
         resume::RunState {
             config: self.config.clone(),
             dataset_sha256: self.dataset_sha256.clone(),
-            seconds: self.seconds_before + self.opened.elapsed().as_secs_f64(),
+            seconds: self.seconds(),
             trainer,
         }
         .save(&self.dir)
     }
 
-    /// The run is finished: nothing is left to resume.
-    pub fn finish(&self) -> Result<()> {
+    /// The run finished after `steps` steps: writes its [`Timing`], and
+    /// nothing is left to resume.
+    pub fn finish(&self, steps: u64) -> Result<()> {
+        let timing = Timing {
+            steps,
+            seconds: self.seconds(),
+        };
+        std::fs::write(self.dir.join(TIMING), serde_json::to_string(&timing)?)?;
         resume::RunState::remove(&self.dir)
     }
 }

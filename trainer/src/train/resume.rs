@@ -101,14 +101,6 @@ impl RunState {
         Ok((state.config == config && state.dataset_sha256 == dataset_sha256).then_some(state))
     }
 
-    /// Seconds of training behind the state in `dir`, 0 without one.
-    pub fn seconds_in(dir: &Path) -> f64 {
-        std::fs::read(dir.join(RESUME_FILE))
-            .ok()
-            .and_then(|b| postcard::from_bytes::<Self>(&b).ok())
-            .map_or(0.0, |s| s.seconds)
-    }
-
     /// Removes the state of a finished run.
     pub fn remove(dir: &Path) -> Result<()> {
         match std::fs::remove_file(dir.join(RESUME_FILE)) {
@@ -176,11 +168,10 @@ mod tests {
             },
         };
         state.save(dir.path()).unwrap();
-        assert_eq!(RunState::seconds_in(dir.path()), 2.5);
         let back = RunState::load(dir.path(), &state.config, "ab")
             .unwrap()
             .unwrap();
-        assert_eq!(back.trainer.step, 4);
+        assert_eq!((back.trainer.step, back.seconds), (4, 2.5));
         assert!(RunState::load(dir.path(), "{\"steps\": 20}", "ab")
             .unwrap()
             .is_none());
