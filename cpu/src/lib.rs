@@ -17,6 +17,9 @@ extern crate std;
 pub struct Features {
     /// AVX2 and FMA (x86_64).
     pub avx2_fma: bool,
+    /// AVX-VNNI with AVX2 and FMA: VPDPBUSD in its 256-bit VEX form, which
+    /// Intel's Core chips from Alder Lake on have without AVX-512 (x86_64).
+    pub avx_vnni: bool,
     /// AVX-512 F, BW and VL (x86_64).
     pub avx512: bool,
     /// AVX-512 VNNI, VPDPBUSD (x86_64).
@@ -40,6 +43,7 @@ impl Features {
     /// Nothing beyond the target's baseline.
     pub const NONE: Self = Self {
         avx2_fma: false,
+        avx_vnni: false,
         avx512: false,
         avx512_vnni: false,
         avx512_bf16: false,
@@ -66,8 +70,10 @@ fn detect_now() -> Features {
     let edx = core::arch::x86_64::__cpuid_count(7, 0).edx;
     let bit = |b: u32| edx & (1 << b) != 0;
     let avx512 = has!("avx512f") && has!("avx512bw") && has!("avx512vl");
+    let avx2_fma = has!("avx2") && has!("fma");
     Features {
-        avx2_fma: has!("avx2") && has!("fma"),
+        avx2_fma,
+        avx_vnni: avx2_fma && has!("avxvnni"),
         avx512,
         avx512_vnni: avx512 && has!("avx512vnni"),
         avx512_bf16: avx512 && has!("avx512bf16"),
@@ -138,12 +144,13 @@ mod tests {
     #[test]
     fn the_extensions_imply_their_bases() {
         let f = Features::detect();
-        // Every AVX-512 CPU has AVX2 and FMA; VNNI and BF16 are AVX-512 here.
-        assert!(!f.avx512 || f.avx2_fma, "{f:?}");
+        // AVX-512 and AVX-VNNI imply AVX2 and FMA here; AVX-512 VNNI and BF16
+        // imply AVX-512.
+        assert!(!(f.avx512 || f.avx_vnni) || f.avx2_fma, "{f:?}");
         assert!(!(f.avx512_vnni || f.avx512_bf16) || f.avx512, "{f:?}");
         assert!(!(f.dotprod || f.i8mm) || f.neon, "{f:?}");
         // Each architecture detects only its own extensions.
-        let x86 = f.avx2_fma || f.avx512 || f.amx_int8 || f.amx_bf16;
+        let x86 = f.avx2_fma || f.avx_vnni || f.avx512 || f.amx_int8 || f.amx_bf16;
         assert!(!(x86 && f.neon), "{f:?}");
         #[cfg(target_arch = "aarch64")]
         assert!(f.neon, "every aarch64 Linux CPU has Advanced SIMD");

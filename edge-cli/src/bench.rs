@@ -37,7 +37,8 @@ pub struct Args {
     backends: Vec<EdgeBackend>,
     /// Native kernel paths to time side by side, one row each per native
     /// backend (default: the one detected). native-f32 runs its AVX2
-    /// matmul on every x86 path.
+    /// matmul on `avx2` and `avxvnni`, its AVX-512 one on `avx512vnni` and
+    /// `amx`.
     #[arg(long, value_enum, value_delimiter = ',')]
     kernels: Vec<IsaKind>,
     /// Also run onnxruntime (Python, CPU, one thread) on the same ONNX
@@ -149,7 +150,7 @@ pub struct BenchRow {
     /// Backend name (`native-int8`, `tract-f32`, ...).
     pub backend: String,
     /// The kernel path of a `native-f32` or `native-int8` row (`amx`,
-    /// `avx512vnni`, `avx2`, `portable`).
+    /// `avx512vnni`, `avxvnni`, `avx2`, `portable`).
     pub kernel: Option<&'static str>,
     /// Whether it runs the int8 models (or, for a floor, stands for those).
     pub int8: bool,

@@ -49,7 +49,7 @@ enum Command {
     /// with AVX2 the rounds also time the core's multiply-add floor (a loop
     /// of AVX2 FMAs, and of VPMADDUBSW + VPMADDWD, for the decision's count
     /// of multiply-adds), and each row says how many times its floor it took.
-    /// DPX_KERNEL=portable|avx2|avx512vnni|amx|neon|dotprod|i8mm forces the
+    /// DPX_KERNEL=portable|avx2|avxvnni|avx512vnni|amx|neon|dotprod|i8mm forces the
     /// native kernels' path.
     Bench(bench::Args),
     /// Time the IPC of a control loop against a served bundle.

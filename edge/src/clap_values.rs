@@ -52,6 +52,7 @@ impl ValueEnum for IsaKind {
         Some(match self {
             Self::Portable => v.help("plain Rust, any CPU (the reference)"),
             Self::Avx2 => v.help("AVX2 and FMA (x86_64)"),
+            Self::AvxVnni => v.help("AVX-VNNI for int8 matmuls, AVX2 for f32 (x86_64)"),
             Self::Avx512Vnni => v.help("AVX-512 with VNNI (x86_64)"),
             Self::Amx => v.help("AMX tiles for int8 matmuls (x86_64, Linux)"),
             Self::Neon => v.help("NEON FMA for f32 matmuls (aarch64)"),
@@ -98,9 +99,8 @@ mod tests {
             MemberCombine::from_str("mean", false),
             Ok(MemberCombine::Mean)
         );
-        assert_eq!(
-            IsaKind::from_str("avx512vnni", false),
-            Ok(IsaKind::Avx512Vnni)
-        );
+        for kind in IsaKind::ALL {
+            assert_eq!(IsaKind::from_str(kind.name(), false), Ok(kind));
+        }
     }
 }

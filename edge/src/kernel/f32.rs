@@ -219,7 +219,9 @@ pub fn mlp_forward(
         // SAFETY: an `Isa` of these kinds exists only where the CPU has
         // their features (AVX2 and FMA on every one, see `Isa::if_supported`).
         #[cfg(target_arch = "x86_64")]
-        IsaKind::Avx2 => unsafe { super::x86_f32::forward_avx2(spec, params, input, n, out, a, b) },
+        IsaKind::Avx2 | IsaKind::AvxVnni => unsafe {
+            super::x86_f32::forward_avx2(spec, params, input, n, out, a, b)
+        },
         #[cfg(target_arch = "x86_64")]
         IsaKind::Avx512Vnni | IsaKind::Amx => unsafe {
             super::x86_f32::forward_avx512(spec, params, input, n, out, a, b)

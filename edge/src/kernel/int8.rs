@@ -175,6 +175,8 @@ pub fn forward(
             super::x86::forward_avx512vnni(net, input, n, out, act, y)
         },
         #[cfg(target_arch = "x86_64")]
+        IsaKind::AvxVnni => unsafe { super::x86::forward_avxvnni(net, input, n, out, act, y) },
+        #[cfg(target_arch = "x86_64")]
         IsaKind::Avx2 => unsafe { super::x86::forward_avx2(net, input, n, out, act, y) },
         #[cfg(target_arch = "aarch64")]
         IsaKind::Dotprod => unsafe { super::aarch64::forward_dotprod(net, input, n, out, act, y) },
@@ -622,7 +624,12 @@ mod tests {
         dpx_host::paths::ran(KERNEL, IsaKind::Portable.name());
         let mut kinds = Vec::new();
         #[cfg(target_arch = "x86_64")]
-        let simd = [IsaKind::Avx2, IsaKind::Avx512Vnni, IsaKind::Amx];
+        let simd = [
+            IsaKind::Avx2,
+            IsaKind::AvxVnni,
+            IsaKind::Avx512Vnni,
+            IsaKind::Amx,
+        ];
         #[cfg(target_arch = "aarch64")]
         let simd = [IsaKind::Dotprod, IsaKind::I8mm];
         #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]

@@ -6,12 +6,12 @@
 //! matmul: tract and onnxruntime need std and allocate on every run.
 //!
 //! The portable paths are the baseline and build for any target. On x86_64
-//! [`x86`] overrides the int8 matmul with AVX-512 VNNI or with AVX2 (and
+//! [`x86`] overrides the int8 matmul with AVX-512 VNNI, AVX-VNNI or AVX2 (and
 //! compiles the rest for those features), [`amx`] with AMX tiles, and
 //! [`x86_f32`] the f32 matmul with AVX2 or AVX-512 FMA; on aarch64
 //! [`aarch64`] overrides the f32 matmul with NEON FMA and the int8 one with
 //! SDOT or SMMLA. The [`Isa`] chosen once at start says which path runs,
-//! and `DPX_KERNEL` forces one (`portable`, `avx2`, `avx512vnni`, `amx`,
+//! and `DPX_KERNEL` forces one (`portable`, `avx2`, `avxvnni`, `avx512vnni`, `amx`,
 //! `neon`, `dotprod`, `i8mm`) so that paths can be compared on one machine.
 
 #[cfg(target_arch = "aarch64")]
@@ -50,6 +50,9 @@ pub enum IsaKind {
     /// VPMADDUBSW int8 matmul, FMA f32 matmul and AVX2 + FMA GELU/LayerNorm
     /// (x86_64).
     Avx2,
+    /// 256-bit VEX VPDPBUSD int8 matmul, otherwise as [`Self::Avx2`]
+    /// (x86_64 with AVX-VNNI: Intel Core from Alder Lake on, AMD Zen 5).
+    AvxVnni,
     /// VPDPBUSD int8 matmul, AVX-512 FMA f32 matmul and AVX-512
     /// GELU/LayerNorm (x86_64).
     Avx512Vnni,
@@ -68,9 +71,10 @@ pub enum IsaKind {
 
 impl IsaKind {
     /// Every path, slowest first within each architecture.
-    pub const ALL: [IsaKind; 7] = [
+    pub const ALL: [IsaKind; 8] = [
         IsaKind::Portable,
         IsaKind::Avx2,
+        IsaKind::AvxVnni,
         IsaKind::Avx512Vnni,
         IsaKind::Amx,
         IsaKind::Neon,
@@ -83,6 +87,7 @@ impl IsaKind {
         match self {
             Self::Portable => "portable",
             Self::Avx2 => "avx2",
+            Self::AvxVnni => "avxvnni",
             Self::Avx512Vnni => "avx512vnni",
             Self::Amx => "amx",
             Self::Neon => "neon",
@@ -126,6 +131,8 @@ impl Isa {
             IsaKind::Portable => true,
             #[cfg(target_arch = "x86_64")]
             IsaKind::Avx2 => cpu.avx2_fma,
+            #[cfg(target_arch = "x86_64")]
+            IsaKind::AvxVnni => cpu.avx_vnni,
             // AVX2 and FMA too: the f32 kernel runs its AVX2 matmul on this path.
             #[cfg(target_arch = "x86_64")]
             IsaKind::Avx512Vnni => cpu.avx2_fma && cpu.avx512_vnni,

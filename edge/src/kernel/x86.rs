@@ -1,10 +1,11 @@
 //! x86_64 overrides of the int8 kernel. [`forward_avx512vnni`] multiplies
-//! with VPDPBUSD (u8 x i8, four products per i32 lane, exact);
-//! [`forward_avx2`] with VPMADDUBSW, on the u8 activations where a layer's
-//! weights are within 64 and on their distance from the zero point
-//! elsewhere (exact either way, see [`matmul_avx2`]). Both entry points (and
-//! [`super::amx`]'s) compile the shared layer loop, GELU and LayerNorm for
-//! their target features, which is where the vectorized GELU gets its width.
+//! with VPDPBUSD (u8 x i8, four products per i32 lane, exact) on 512 bits,
+//! [`forward_avxvnni`] with its 256-bit VEX form; [`forward_avx2`] with
+//! VPMADDUBSW, on the u8 activations where a layer's weights are within 64
+//! and on their distance from the zero point elsewhere (exact either way,
+//! see [`matmul_avx2`]). Every entry point (and [`super::amx`]'s) compiles
+//! the shared layer loop, GELU and LayerNorm for its target features, which
+//! is where the vectorized GELU gets its width.
 //!
 //! The results equal the portable path's bit for bit: the integer sums are
 //! exact, the dequantization is the same multiply-then-add, and the f32
@@ -65,9 +66,33 @@ pub unsafe fn forward_avx2(
     )
 }
 
-/// Rows of one AVX2 tile: 2 rows x 32 columns = 8 ymm accumulators, leaving
-/// registers for the broadcasts and the weights (3 rows ran no faster).
-const AVX2_ROWS: usize = 2;
+/// # Safety
+/// The CPU must have AVX2, FMA and AVX-VNNI.
+#[target_feature(enable = "avx2,fma,avxvnni")]
+pub unsafe fn forward_avxvnni(
+    net: &QNet,
+    input: &[f32],
+    n: usize,
+    out: &mut [f32],
+    act: &mut [u8],
+    y: &mut [f32],
+) {
+    // SAFETY: same features as this function; lengths checked by the caller.
+    forward_with(
+        |l, a, n, y| unsafe { matmul_avxvnni(l, a, n, y) },
+        net,
+        input,
+        n,
+        out,
+        act,
+        y,
+    )
+}
+
+/// Rows of one 256-bit tile: 2 rows x 32 columns = 8 ymm accumulators,
+/// leaving registers for the broadcasts and the weights (3 rows ran no
+/// faster on AVX2; the AVX-VNNI path takes the same tile, untimed).
+const TILE_256_ROWS: usize = 2;
 
 /// The int8 matmul of one layer on `n` packed u8 rows, with AVX2 only.
 ///
@@ -84,17 +109,97 @@ const AVX2_ROWS: usize = 2;
 /// integers dequantize to the same bits.
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn matmul_avx2(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
+    // SAFETY: AVX2, as this function; the tiles index only what
+    // `for_each_tile_256` asserts is there.
+    unsafe {
+        if l.narrow {
+            for_each_tile_256::<Narrow>(l, act, n, y)
+        } else {
+            for_each_tile_256::<FullRange>(l, act, n, y)
+        }
+    }
+}
+
+/// The int8 matmul of one layer on `n` packed u8 rows with the 256-bit
+/// VPDPBUSD of AVX-VNNI: four u8 x i8 products summed into each i32 lane
+/// without saturating, so every layer multiplies its u8 activations
+/// directly, whatever its weights, and the zero point leaves with the
+/// correction, as on the AVX-512 VNNI path.
+#[target_feature(enable = "avx2,avxvnni")]
+pub(crate) unsafe fn matmul_avxvnni(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
+    // SAFETY: AVX2 and AVX-VNNI, as this function.
+    unsafe { for_each_tile_256::<VexDpbusd>(l, act, n, y) }
+}
+
+/// How a 256-bit tile sums a row's activation quad times a group of four
+/// weights into each column's i32 lane.
+trait Products256 {
+    /// Whether the sums hold the zero point's share, which the layer's
+    /// correction then takes out.
+    const HOLDS_ZERO_POINT: bool;
+
+    /// `acc` plus the products of the quad `u` (u8, broadcast) with 32
+    /// columns' weight groups `w`; `a` is `u - 128` as i8 and `magnitude`
+    /// its absolute value.
+    ///
+    /// # Safety
+    /// The CPU must have the instructions the implementation uses.
+    unsafe fn add(acc: __m256i, u: __m256i, a: __m256i, magnitude: __m256i, w: __m256i) -> __m256i;
+}
+
+/// VPMADDUBSW on the u8 activations, for weights within 64 (AVX2).
+struct Narrow;
+/// VPMADDUBSW on the activations' distance from the zero point (AVX2).
+struct FullRange;
+/// VEX VPDPBUSD on the u8 activations (AVX-VNNI).
+struct VexDpbusd;
+
+impl Products256 for Narrow {
+    const HOLDS_ZERO_POINT: bool = true;
+    #[inline(always)]
+    unsafe fn add(acc: __m256i, u: __m256i, _: __m256i, _: __m256i, w: __m256i) -> __m256i {
+        unsafe {
+            let pairs = _mm256_maddubs_epi16(u, w);
+            _mm256_add_epi32(acc, _mm256_madd_epi16(pairs, _mm256_set1_epi16(1)))
+        }
+    }
+}
+
+impl Products256 for FullRange {
+    const HOLDS_ZERO_POINT: bool = false;
+    #[inline(always)]
+    unsafe fn add(acc: __m256i, _: __m256i, a: __m256i, magnitude: __m256i, w: __m256i) -> __m256i {
+        unsafe {
+            let pairs = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(w, a));
+            _mm256_add_epi32(acc, _mm256_madd_epi16(pairs, _mm256_set1_epi16(1)))
+        }
+    }
+}
+
+impl Products256 for VexDpbusd {
+    const HOLDS_ZERO_POINT: bool = true;
+    #[inline(always)]
+    unsafe fn add(acc: __m256i, u: __m256i, _: __m256i, _: __m256i, w: __m256i) -> __m256i {
+        unsafe { _mm256_dpbusd_avx_epi32(acc, u, w) }
+    }
+}
+
+/// Every tile of [`TILE_256_ROWS`] rows and 32 columns of one layer's
+/// matmul, summed as `P` says.
+///
+/// # Safety
+/// The CPU must have AVX2 and what `P` uses.
+#[inline(always)]
+unsafe fn for_each_tile_256<P: Products256>(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
     let (ip, op) = (padded_input(l.input), padded_output(l.output));
     assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
-    for_each_tile(n, op, AVX2_ROWS, |r0, rows, c0| {
+    for_each_tile(n, op, TILE_256_ROWS, |r0, rows, c0| {
         // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside act,
         // y and the packed weights (asserted above).
         unsafe {
-            match (l.narrow, rows) {
-                (true, 2) => tile_avx2::<2, true>(l, act, y, ip, op, r0, c0),
-                (true, _) => tile_avx2::<1, true>(l, act, y, ip, op, r0, c0),
-                (false, 2) => tile_avx2::<2, false>(l, act, y, ip, op, r0, c0),
-                (false, _) => tile_avx2::<1, false>(l, act, y, ip, op, r0, c0),
+            match rows {
+                2 => tile_256::<2, P>(l, act, y, ip, op, r0, c0),
+                _ => tile_256::<1, P>(l, act, y, ip, op, r0, c0),
             }
         }
     });
@@ -115,11 +220,10 @@ fn for_each_tile(n: usize, op: usize, max_rows: usize, mut tile: impl FnMut(usiz
     }
 }
 
-/// One `R x 32` output tile of [`matmul_avx2`]; `NARROW`: the layer's
-/// weights are within 64, so the u8 activations are multiplied directly.
+/// One `R x 32` output tile of a 256-bit matmul, summed as `P` says.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile_avx2<const R: usize, const NARROW: bool>(
+unsafe fn tile_256<const R: usize, P: Products256>(
     l: &QLayer,
     act: &[u8],
     y: &mut [f32],
@@ -130,7 +234,6 @@ unsafe fn tile_avx2<const R: usize, const NARROW: bool>(
 ) {
     unsafe {
         let mut acc = [[_mm256_setzero_si256(); 4]; R];
-        let ones = _mm256_set1_epi16(1);
         let zero_point = _mm256_set1_epi8(i8::MIN);
         let w = l.packed.as_ptr();
         let x = act.as_ptr().add(r0 * ip);
@@ -139,25 +242,19 @@ unsafe fn tile_avx2<const R: usize, const NARROW: bool>(
             for (r, acc) in acc.iter_mut().enumerate() {
                 let quad = (x.add(r * ip + 4 * g) as *const i32).read_unaligned();
                 let u = _mm256_set1_epi32(quad);
-                // u ^ 0x80 is u - 128 as an i8.
+                // u ^ 0x80 is u - 128 as an i8 (dead code unless P uses it).
                 let a = _mm256_xor_si256(u, zero_point);
                 let magnitude = _mm256_abs_epi8(a);
                 for (v, acc) in acc.iter_mut().enumerate() {
                     let wv = _mm256_loadu_si256(wp.add(32 * v) as *const __m256i);
-                    let pairs = if NARROW {
-                        _mm256_maddubs_epi16(u, wv)
-                    } else {
-                        _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(wv, a))
-                    };
-                    *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(pairs, ones));
+                    *acc = P::add(*acc, u, a, magnitude, wv);
                 }
             }
         }
         for (r, acc) in acc.iter().enumerate() {
             for (v, &a) in acc.iter().enumerate() {
                 let c = c0 + 8 * v;
-                // The narrow sums still hold the zero point's share.
-                let a = if NARROW {
+                let a = if P::HOLDS_ZERO_POINT {
                     let corr = _mm256_loadu_si256(l.correction.as_ptr().add(c) as *const __m256i);
                     _mm256_sub_epi32(a, corr)
                 } else {
@@ -278,6 +375,7 @@ pub unsafe fn matmul_for_tests(
     unsafe {
         match kind {
             IsaKind::Avx2 => matmul_avx2(l, act, n, y),
+            IsaKind::AvxVnni => matmul_avxvnni(l, act, n, y),
             IsaKind::Avx512Vnni => matmul_vnni(l, act, n, y),
             IsaKind::Amx => super::amx::matmul_amx(l, act, n, y),
             _ => super::int8::matmul_portable(l, act, n, y),
