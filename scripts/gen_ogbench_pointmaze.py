@@ -67,7 +67,9 @@ def main():
     qvel = np.zeros((rows, maze.data.qvel.size), np.float32)
     t0, r = time.time(), 0
     for ep in range(args.episodes):
-        ob, _ = env.reset(seed=args.seed + ep, options=dict(task_info=dict(init_ij=pick(starts), goal_ij=pick(goals))))
+        # Draws of different --seed share no episode's reset seed (up to a
+        # million episodes each); --seed 0 keeps the seeds 0, 1, 2, ...
+        ob, _ = env.reset(seed=args.seed * 1_000_000 + ep, options=dict(task_info=dict(init_ij=pick(starts), goal_ij=pick(goals))))
         goal_xy = np.array(maze.cur_goal_xy)
         for t in range(args.episode_len):
             xy = np.array(maze.get_xy())
