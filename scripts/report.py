@@ -223,9 +223,20 @@ def ogbench_label(r, path):
         extra.append(f"transitive: {loss}, {steps:,} steps")
     if b.get("n_step"):
         extra.append(n_step_note(b))
+    draw = dataset_draw(b["command"])
+    if draw:
+        extra.append(f"dataset draw: generator seed {draw}")
     if "screening" in path:
         extra.append(os.path.basename(os.path.dirname(path)))
     return env + (f" ({'; '.join(extra)})" if extra else "")
+
+
+def dataset_draw(command):
+    """The generator seed of the dataset a command trained on, where its file
+    name says one other than 0 (`...-seedK.npz`): the draws that played no
+    part in tuning."""
+    m = re.search(r"--data \S*-seed(\d+)\.npz", command)
+    return int(m.group(1)) if m and int(m.group(1)) else None
 
 
 def n_step_note(b):
