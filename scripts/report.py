@@ -233,8 +233,8 @@ def ogbench_label(r, path):
 
 def dataset_draw(command):
     """The generator seed of the dataset a command trained on, where its file
-    name says one other than 0 (`...-seedK.npz`): the draws that played no
-    part in tuning."""
+    name says one other than 0 (`...-seedK.npz`); seed 0 is the draw the
+    recipes are tuned on."""
     m = re.search(r"--data \S*-seed(\d+)\.npz", command)
     return int(m.group(1)) if m and int(m.group(1)) else None
 

@@ -11,8 +11,9 @@
 //! [`x86_f32`] the f32 matmul with AVX2 or AVX-512 FMA; on aarch64
 //! [`aarch64`] overrides the f32 matmul with NEON FMA and the int8 one with
 //! SDOT or SMMLA. The [`Isa`] chosen once at start says which path runs,
-//! and `DPX_KERNEL` forces one (`portable`, `avx2`, `avxvnni`, `avx512vnni`, `amx`,
-//! `neon`, `dotprod`, `i8mm`) so that paths can be compared on one machine.
+//! and `DPX_KERNEL` forces one (`portable`, `avx2`, `avxvnni`,
+//! `avx512vnni`, `amx`, `neon`, `dotprod`, `i8mm`) so that paths can be
+//! compared on one machine.
 
 #[cfg(target_arch = "aarch64")]
 pub mod aarch64;
