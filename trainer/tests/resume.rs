@@ -5,6 +5,7 @@
 //! targets).
 
 use dpx_trainer::train::resume::{RunState, RESUME_FILE};
+use dpx_trainer::train::TIMING;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -52,7 +53,7 @@ fn killed_then_resumed(args: &[&str], out: &Path) -> u64 {
         "a finished run leaves no state"
     );
     assert!(
-        out.join("timing.json").exists(),
+        out.join(TIMING).exists(),
         "a finished run writes its timing"
     );
     state.trainer.step
