@@ -580,7 +580,8 @@ def latency_readme():
 
 IPC = "results/ipc/*.json"
 IPC_HEADER = ["bundle", "wait", "backend, N", "N used", "sent", "lost", "late", "refused",
-              "iceoryx2 overhead p50 / p99 / max", "Unix socket p50 / p99", "server compute p50"]
+              "iceoryx2 overhead p50 / p99 / max", "Unix socket p50 / p99", "server compute p50",
+              "loop woke late p99 / stalls"]
 
 
 def n_used(r):
@@ -605,9 +606,12 @@ def ipc_rows(paths):
         n = f"up to {r['n']}" if r.get("fit") else str(r["n"])
         by = r.get("refused_by_status")
         refused = f"{r['refused']:,}" + (f" ({', '.join(f'{k} {v}' for k, v in by.items())})" if by else "")
-        rows.append([f"`{bundle}`", r["wait"], f"{backend.group(1) if backend else 'native-int8'}, {n}", n_used(r),
+        wait = r["wait"] + (f", SCHED_FIFO {r['realtime']}" if r.get("realtime") else "")
+        w = r["wake_late_us"]
+        rows.append([f"`{bundle}`", wait, f"{backend.group(1) if backend else 'native-int8'}, {n}", n_used(r),
                      f"{r['sent']:,}", f"{r['lost']:,}", f"{r['late']:,}", refused, f"{o['p50']:.1f} / {o['p99']:.1f} / {o['max']:,.0f} us",
-                     f"{u['p50']:.1f} / {u['p99']:.1f} us", f"{c['p50']:,.0f} us"])
+                     f"{u['p50']:.1f} / {u['p99']:.1f} us", f"{c['p50']:,.0f} us",
+                     f"{w['p99']:,.0f} us / {r['stalls']:,}"])
     return runs, rows
 
 
@@ -629,7 +633,11 @@ def ipc_page():
         "files count them by status. \"Up to N\" asks for the most candidates that fit the period",
         "(`--fit`); \"N used\" gives the largest shares of the Ns the answers used. These 2-core",
         "virtual machines stall their CPUs for milliseconds at a time, so every run has late",
-        "answers the loop's own wake-ups explain (its `wake_late_us` and `stalls` in the files).", "",
+        "answers the loop's own wake-ups explain: how late the loop woke for its periods (p99), and",
+        "the periods it woke more than a period late (stalls). `SCHED_FIFO P` ran the loop, the",
+        "server and the socket's peer real-time at priority P (`--realtime P`), as a robot's control",
+        "threads run: no other task of the machine delays them, but the virtual machine's own stalls",
+        "remain.", "",
         table(IPC_HEADER, rows), "", source([r["command"] for r in runs], [r["cpu"] for r in runs], paths), ""])
 
 

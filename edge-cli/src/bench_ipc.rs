@@ -51,6 +51,10 @@ pub struct Args {
     /// Pin the control loop to this CPU.
     #[arg(long)]
     loop_cpu: Option<usize>,
+    /// Run the control loop, the server and the socket's echo peer under
+    /// SCHED_FIFO at this priority (1-99; see `serve --realtime`).
+    #[arg(long, value_name = "PRIORITY", value_parser = dpx_host::realtime::parse_priority)]
+    realtime: Option<u8>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -87,15 +91,21 @@ pub fn command(a: &Args) -> Result<()> {
     if let Some(cpu) = a.server_cpu {
         args.extend(["--cpu".into(), cpu.to_string().into()]);
     }
+    if let Some(priority) = a.realtime {
+        args.extend(["--realtime".into(), priority.to_string().into()]);
+    }
     let _server = start(&args, "serving", true)?;
-    let _echo = start(
-        &["uds-echo".into(), "--path".into(), sock.clone().into()],
-        "listening",
-        false,
-    )?;
+    let mut echo: Vec<OsString> = vec!["uds-echo".into(), "--path".into(), sock.clone().into()];
+    if let Some(priority) = a.realtime {
+        echo.extend(["--realtime".into(), priority.to_string().into()]);
+    }
+    let _echo = start(&echo, "listening", false)?;
     // After starting the echo process, which would inherit it.
     if let Some(cpu) = a.loop_cpu {
         pin_current_thread(cpu).with_context(|| format!("pinning the loop to CPU {cpu}"))?;
+    }
+    if let Some(priority) = a.realtime {
+        dpx_host::realtime::run_fifo(priority).context("--realtime")?;
     }
     let norm = &b.manifest.normalization;
     let bar = indicatif::ProgressBar::new(a.seconds.ceil() as u64);
@@ -115,7 +125,10 @@ pub fn command(a: &Args) -> Result<()> {
     );
     bar.finish_and_clear();
     std::fs::remove_dir_all(&dir).ok();
-    let r = report?;
+    let r = IpcBenchReport {
+        realtime: a.realtime,
+        ..report?
+    };
     if a.json {
         return Ok(dpx_host::exit::println(&serde_json::to_string_pretty(&r)?)?);
     }
@@ -126,12 +139,16 @@ pub fn command(a: &Args) -> Result<()> {
         )
     };
     let mut t = format!(
-        "{} Hz, {} requests ({backend}, N {}{}, {}): {} lost, {} late ({} very late), {} refused\n",
+        "{} Hz, {} requests ({backend}, N {}{}, {}{}): {} lost, {} late ({} very late), {} refused\n",
         r.rate_hz,
         r.sent,
         r.n,
         if r.fit { " at most" } else { "" },
         r.wait,
+        match r.realtime {
+            Some(p) => format!(", SCHED_FIFO {p}"),
+            None => String::new(),
+        },
         r.lost,
         r.late,
         r.very_late,
@@ -251,6 +268,9 @@ struct IpcBenchReport {
     pub n_used: std::collections::BTreeMap<u32, u64>,
     /// How the server and the loop waited (`block` or `spin`).
     pub wait: &'static str,
+    /// The SCHED_FIFO priority the loop, the server and the echo peer ran
+    /// at, if any.
+    pub realtime: Option<u8>,
     /// Round trip minus the server's compute time.
     pub overhead_us: Percentiles,
     /// The server's compute time.
@@ -275,8 +295,13 @@ const REQUEST: usize = core::mem::size_of::<DecisionRequest>();
 const RESPONSE: usize = core::mem::size_of::<DecisionResponse>();
 
 /// Answers every request-sized message on `path` with a response-sized one,
-/// until the peer closes; prints `listening` once bound.
-pub fn uds_echo(path: &Path) -> std::io::Result<()> {
+/// until the peer closes; prints `listening` once bound. Runs under
+/// SCHED_FIFO at `realtime`, if given, so that the socket's round trip is
+/// timed under the same scheduling as the decision's.
+pub fn uds_echo(path: &Path, realtime: Option<u8>) -> std::io::Result<()> {
+    if let Some(priority) = realtime {
+        dpx_host::realtime::run_fifo(priority)?;
+    }
     let listener = UnixListener::bind(path)?;
     println!("listening");
     std::io::stdout().flush()?;
@@ -412,6 +437,7 @@ fn run(
         fit,
         n_used,
         wait: wait.name(),
+        realtime: None,
         overhead_us: Percentiles::of(&overhead),
         compute_us: Percentiles::of(&compute),
         uds_us: Percentiles::of(&uds_rtt),

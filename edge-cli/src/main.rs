@@ -68,6 +68,9 @@ enum Command {
         /// Socket path to listen on.
         #[arg(long)]
         path: std::path::PathBuf,
+        /// SCHED_FIFO priority, as the loop's.
+        #[arg(long, value_parser = dpx_host::realtime::parse_priority)]
+        realtime: Option<u8>,
     },
 }
 
@@ -76,7 +79,9 @@ fn main() -> std::process::ExitCode {
         Command::Serve(args) => serve::command(&args),
         Command::Bench(args) => bench::command(&args),
         Command::BenchIpc(args) => bench_ipc::command(&args),
-        Command::UdsEcho { path } => bench_ipc::uds_echo(&path).map_err(Into::into),
+        Command::UdsEcho { path, realtime } => {
+            bench_ipc::uds_echo(&path, realtime).map_err(Into::into)
+        }
     };
     dpx_host::exit::report(result, "dpx-edge")
 }

@@ -5,6 +5,7 @@ use dpx_edge::bundle::{EdgeBackend, LoadedBackend};
 use dpx_edge::ipc::{Server, Wait};
 use dpx_edge::kernel::Isa;
 use dpx_host::affinity::{pin_current_thread, unpin_current_thread};
+use dpx_host::realtime;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -29,6 +30,13 @@ pub struct Args {
     /// control loop off it).
     #[arg(long)]
     cpu: Option<usize>,
+    /// Run the serving thread under SCHED_FIFO at this priority (1-99), as
+    /// a robot's control threads run, so that no other task on its core
+    /// delays an answer. Needs CAP_SYS_NICE or an rtprio limit; refused
+    /// with `--wait spin` while the kernel's real-time throttling is on
+    /// (it would stop the spinning thread for 50 ms of every second).
+    #[arg(long, value_name = "PRIORITY", value_parser = realtime::parse_priority)]
+    realtime: Option<u8>,
     /// Print a JSON line with the number of answered requests on exit.
     #[arg(long)]
     json: bool,
@@ -37,6 +45,12 @@ pub struct Args {
 pub fn command(a: &Args) -> Result<()> {
     if let Some(cpu) = a.cpu {
         pin_current_thread(cpu).with_context(|| format!("pinning to CPU {cpu}"))?;
+    }
+    if let Some(priority) = a.realtime {
+        if a.wait == Wait::Spin {
+            realtime::check_spinning().context("--realtime with --wait spin")?;
+        }
+        realtime::run_fifo(priority).context("--realtime")?;
     }
     let served = serve(&a.service, &a.bundle, a.backend, a.wait)?;
     if a.json {
@@ -93,8 +107,9 @@ fn serve(service: &str, dir: &Path, backend: EdgeBackend, wait: Wait) -> Result<
             loading = true;
             let (tx, dir) = (loaded_tx.clone(), dir.to_path_buf());
             std::thread::spawn(move || {
-                // Off the serving thread's CPU, if it has one.
+                // Off the serving thread's CPU and priority, if it has them.
                 let _ = unpin_current_thread();
+                let _ = realtime::run_default();
                 tx.send(load(&dir))
             });
         }

@@ -84,6 +84,8 @@ fn bad_numbers_are_refused_before_anything_starts() {
     ipc(&["--seconds", "0"], "above 0");
     ipc(&["--seconds", "inf"], "finite");
     ipc(&["--backend", "onnxruntime"], "--backend");
+    ipc(&["--realtime", "0"], "SCHED_FIFO priority, 1 to 99");
+    ipc(&["--realtime", "100"], "SCHED_FIFO priority, 1 to 99");
     let bench = |extra: &[&str], says: &str| {
         let mut args = vec!["bench", "--bundle", bundle];
         args.extend(extra);
@@ -114,6 +116,47 @@ fn bench_ipc(extra: &[&str]) -> serde_json::Value {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn serve_refuses_to_spin_real_time_under_throttling() {
+    if dpx_host::realtime::throttling().is_none() {
+        eprintln!(
+            "SKIPPED: real-time throttling is off here, so spinning under SCHED_FIFO is allowed"
+        );
+        return;
+    }
+    let bundle =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium");
+    let args = [
+        "serve",
+        "--service",
+        "never-started",
+        "--wait",
+        "spin",
+        "--realtime",
+        "10",
+        "--bundle",
+        bundle.to_str().unwrap(),
+    ];
+    refused(&args, "real-time throttling");
+}
+
+#[test]
+fn bench_ipc_runs_real_time_where_permitted() {
+    // Checked in-process first: a machine that does not permit SCHED_FIFO
+    // fails the command with the permission's message, which says how.
+    let permitted = std::thread::spawn(|| dpx_host::realtime::run_fifo(1))
+        .join()
+        .unwrap();
+    if let Err(e) = permitted {
+        eprintln!("SKIPPED: SCHED_FIFO is not permitted here ({e})");
+        return;
+    }
+    let r = bench_ipc(&["--realtime", "1"]);
+    assert_eq!(r["realtime"], 1, "{r}");
+    assert_eq!(r["sent"], 100, "{r}");
+    assert!(r["compute_us"]["p50"].as_f64().unwrap() > 10.0, "{r}");
 }
 
 #[test]

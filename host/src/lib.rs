@@ -7,6 +7,7 @@
 //! - [`allocations`]: a counting global allocator, to show that a decision
 //!   allocates nothing;
 //! - [`affinity`]: pinning threads to CPUs;
+//! - [`realtime`]: running them under `SCHED_FIFO`;
 //! - [`machine`]: the CPU's name, which every results file records;
 //! - [`exit`] and [`numbers`]: how commands end and the numbers they take;
 //! - [`paths`]: which kernel paths a test run exercised.
@@ -19,5 +20,6 @@ pub mod machine;
 pub mod numbers;
 pub mod paths;
 pub mod process;
+pub mod realtime;
 
 pub use process::StopOnDrop;
