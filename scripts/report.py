@@ -327,7 +327,10 @@ def ogbench_page():
                 for p, r in supported for x in r["support"]]
         out += [table(["environment", "policy", "outside BC95 (%)"], rows), ""]
     out += ["## What each network cost, per seed", "",
-            "Two trainings at a time on 2 cores, so steps/s is that of a shared machine.", ""]
+            "Two trainings at a time on 2 cores, so steps/s is that of a shared machine. Minutes are",
+            "wall time from a run's start to its end, and a resumed run counts the time it was stopped",
+            "for other runs: the second seed's transitive and Q-learning critics on puzzle-4x4 were",
+            "stopped for hours, so their rows there overstate what they cost.", ""]
     rows = []
     for p in main:
         r = load(p)
