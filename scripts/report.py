@@ -639,7 +639,7 @@ def ipc_page():
         "answers the loop's own wake-ups explain: how late the loop woke for its periods (p99), and",
         "the periods it woke more than a period late (stalls). `SCHED_FIFO P` ran the loop, the",
         "server and the socket's peer real-time at priority P (`--realtime P`), as a robot's control",
-        "threads run: no other task of the machine delays them, but the virtual machine's own stalls",
+        "threads run: no ordinary task of the machine delays them, but the virtual machine's own stalls",
         "remain.", "",
         table(IPC_HEADER, rows), "", source([r["command"] for r in runs], [r["cpu"] for r in runs], paths), ""])
 
