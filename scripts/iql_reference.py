@@ -7,8 +7,10 @@ same steps, then both scored on the same held-out episodes.
   python3 scripts/iql_reference.py split --data D.npz --out DIR
       DIR/train.npz (the first 95% of episodes) and DIR/eval.npz (the rest)
   python3 scripts/iql_reference.py train --data DIR/train.npz --steps S --out DIR/reference.npz
+  python3 scripts/iql_reference.py to-dpx --reference DIR/reference.npz --out DIR/reference.json
+      the reference's weights in dpx's layout, for `dpx import` (then `dpx export`)
   python3 scripts/iql_reference.py compare --eval DIR/eval.npz --bundle BUNDLE \\
-      --reference DIR/reference.npz --out RESULTS.json
+      --reference DIR/reference.npz [--evals DIR/eval] --out RESULTS.json
 
 What is the same as dpx's (trainer/src/train/critic.rs and batch.rs): goals
 drawn as the start row itself (0.2), a geometric future row of its episode
@@ -29,10 +31,15 @@ d uniform in 1..200 inside the episode:
   order goals by how far the data says they are;
 - action AUC: how often Q ranks the dataset's action above a uniform
   random one at the same (s, g), what reranking asks of a critic;
-- the two critics' rank correlation with each other.
+- the two critics' rank correlation with each other;
+- with --evals, their rerank success in OGBench's MuJoCo environment: the
+  `python/ogbench_eval.py` results of BC (`bc-n1.json`) and of each critic
+  reranking the same proposer's N candidates (`dpx-nN.json`,
+  `reference-nN.json`), both through `dpx-edge serve` with int8 bundles.
 """
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -183,6 +190,23 @@ def train(args):
     np.savez(args.out, **flat)
 
 
+def to_dpx(args):
+    """The reference's twin Q as `dpx import --critic` reads it: each
+    member's layers flattened in dpx's order (weight [in][out] row-major,
+    bias, then LayerNorm's gamma and beta), the standardization, the steps."""
+    r = np.load(args.reference)
+    layers = int(len(r["hidden"])) + 1
+    members = []
+    for e in range(2):
+        flat = [r[f"q{e}.{li}.{k}"].astype(np.float32).ravel()
+                for li in range(layers) for k in ("w", "b", "gamma", "beta") if f"q{e}.{li}.{k}" in r]
+        members.append(np.concatenate(flat).tolist())
+    out = {"members": members, "obs_mean": r["mean"].astype(np.float32).tolist(),
+           "obs_std": r["std"].astype(np.float32).tolist(), "step": int(r["steps"])}
+    with open(args.out, "w") as f:
+        json.dump(out, f)
+
+
 # ---------------------------------------------------------------- comparison
 
 def reference_q(path):
@@ -223,6 +247,20 @@ def bundle_q(bundle):
     return q
 
 
+def reranks(folder):
+    """BC's and each critic's success per N from `python/ogbench_eval.py`'s
+    results in `folder`."""
+    def result(name):
+        r = json.load(open(f"{folder}/{name}.json"))
+        return {"success": r["success"], "per_task": r["per_task"]}
+
+    bc = json.load(open(f"{folder}/bc-n1.json"))
+    ns = sorted({int(n.rsplit("-n", 1)[1][:-5]) for n in os.listdir(folder) if n.startswith("dpx-n")})
+    return {"env": bc["env"], "episodes_per_task": bc["episodes_per_task"], "seed": bc["seed"],
+            "bc": result("bc-n1"),
+            "critics": {c: {str(n): result(f"{c}-n{n}") for n in ns} for c in ("dpx", "reference")}}
+
+
 def spearman(a, b):
     ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
     return float(np.corrcoef(ra, rb)[0, 1])
@@ -258,6 +296,8 @@ def compare(args):
         run = json.load(open(f"{args.dpx_run}/config.json"))["run"]
         out["critics"]["dpx"]["steps"] = run["steps"]
     out["dpx_vs_reference_rank_correlation"] = spearman(values["dpx"], values["reference"])
+    if args.evals:
+        out["rerank"] = reranks(args.evals)
     text = json.dumps(out, indent=1)
     if args.out:
         open(args.out, "w").write(text + "\n")
@@ -276,18 +316,22 @@ def main():
     t.add_argument("--hidden", default="256,256,256")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", required=True, help="the reference's weights, .npz")
+    d = sub.add_parser("to-dpx", help="write the reference's weights for `dpx import --critic`")
+    d.add_argument("--reference", required=True, help="the reference's weights (.npz from train)")
+    d.add_argument("--out", required=True, help="the JSON to write")
     c = sub.add_parser("compare", help="score dpx's critic and the reference on held-out episodes")
     c.add_argument("--eval", required=True, help="held-out episodes (.npz from split)")
     c.add_argument("--bundle", required=True, help="a bundle with dpx's IQL critic (dpx export)")
     c.add_argument("--reference", required=True, help="the reference's weights (.npz from train)")
     c.add_argument("--pairs", type=int, default=20000)
     c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--evals", help="a folder of ogbench_eval.py results to add their rerank success from")
     c.add_argument("--cpu", help="the CPU to name in the results (dpx's name for it)")
     c.add_argument("--dpx-run", help="the run folder of dpx's critic (its steps go in the results)")
     c.add_argument("--command", help="the command to record (scripts/compare-iql.sh's)")
     c.add_argument("--out", help="write the results JSON here too")
     args = p.parse_args()
-    {"split": split, "train": train, "compare": compare}[args.action](args)
+    {"split": split, "train": train, "to-dpx": to_dpx, "compare": compare}[args.action](args)
 
 
 if __name__ == "__main__":

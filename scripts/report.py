@@ -430,9 +430,25 @@ def iql_reference_section():
                  f"{c['mean_q']:.1f}"] for name, c in r["critics"].items()]
         out += [table(["critic", "steps", "goal order (rank corr. with -d)", "action AUC", "mean Q"], rows), "",
                 f"Agreement of the two: {r['dpx_vs_reference_rank_correlation']:.3f} over {r['pairs']:,} pairs; "
-                f"the discounted value of the pairs' distances averages {next(iter(r['critics'].values()))['mean_q_of_distance']:.1f}.", "",
-                source([r["command"]], [r["cpu"]], [p]), ""]
+                f"the discounted value of the pairs' distances averages {next(iter(r['critics'].values()))['mean_q_of_distance']:.1f}.", ""]
+        if "rerank" in r:
+            out += iql_reference_reranks(r["rerank"])
+        out += [source([r["command"]], [r["cpu"]], [p]), ""]
     return out
+
+
+def iql_reference_reranks(rr):
+    """Both critics reranking the same proposer in MuJoCo."""
+    ns = sorted(rr["critics"]["dpx"], key=int)
+    rows = []
+    for name, by_n in rr["critics"].items():
+        best = max(ns, key=lambda n: by_n[n]["success"])
+        rows.append([name] + [pct(by_n[n]["success"], 0) for n in ns] + [f"{tasks(by_n[best]['per_task'])} (N = {best})"])
+    return [f"Both reranking the same proposer (trained on the same 95%) in OGBench's MuJoCo environment "
+            f"({rr['env']}), each bundled in int8 (`dpx import` takes the reference in) and served by "
+            f"`dpx-edge serve`, {rr['episodes_per_task']} episodes per task, the same episodes for every row. "
+            f"The proposer alone (BC, N = 1): {pct(rr['bc']['success'], 0)}, per task {tasks(rr['bc']['per_task'])}.", "",
+            table(["critic"] + [f"rerank among {n}" for n in ns] + ["per task at the best N"], rows), ""]
 
 
 def critics_page():

@@ -8,6 +8,7 @@ pub mod data;
 pub mod env;
 pub mod eval;
 pub mod export;
+pub mod import;
 pub mod lanes;
 pub mod learn;
 pub mod nets;

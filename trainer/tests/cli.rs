@@ -236,3 +236,112 @@ fn a_closed_stdout_ends_a_command_quietly() {
     assert!(out.status.success(), "exit {:?}: {err}", out.status.code());
     assert!(err.is_empty(), "{err}");
 }
+
+/// A critic's networks written out as `dpx import` reads them, changed, and
+/// taken back in beside the run they came from: the checkpoint holds the
+/// changed networks and `dpx export` bundles it. A file that does not fit
+/// is refused and writes nothing.
+#[test]
+fn import_takes_a_foreign_critic_in_and_refuses_one_that_does_not_fit() {
+    use dpx_trainer::train::Checkpoint;
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let ok = |args: &[&str]| {
+        let out = dpx(args);
+        assert!(
+            out.status.success(),
+            "dpx {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let (data, critic, proposer) = (p("d.npz"), p("critic"), p("proposer"));
+    ok(&[
+        "data",
+        "gen",
+        "--out",
+        &data,
+        "--episodes",
+        "10",
+        "--episode-len",
+        "100",
+    ]);
+    let small = [
+        "--data", &data, "--steps", "20", "--hidden", "8", "--batch", "16",
+    ];
+    ok(&[
+        &["train", "critic", "--kind", "iql", "--out", &critic],
+        &small[..],
+    ]
+    .concat());
+    ok(&[&["train", "proposer", "--out", &proposer], &small[..]].concat());
+
+    let like = Checkpoint::load(Path::new(&critic)).unwrap();
+    let members: Vec<Vec<f32>> = like
+        .nets
+        .iter()
+        .map(|n| n.params.iter().map(|x| 2.0 * x + 0.25).collect())
+        .collect();
+    let file = |members: &[Vec<f32>]| {
+        serde_json::json!({
+            "members": members,
+            "obs_mean": like.normalizer.mean,
+            "obs_std": like.normalizer.std,
+            "step": 7,
+        })
+        .to_string()
+    };
+    let json = p("foreign.json");
+    std::fs::write(&json, file(&members)).unwrap();
+    let imported = p("imported");
+    ok(&[
+        "import", "--critic", &json, "--like", &critic, "--out", &imported,
+    ]);
+    let got = Checkpoint::load(Path::new(&imported)).unwrap();
+    assert_eq!(got.step, 7);
+    assert_eq!(got.role, like.role);
+    for (net, want) in got.nets.iter().zip(&members) {
+        assert_eq!(&net.params, want);
+    }
+    let bundle = p("bundle");
+    ok(&[
+        "export",
+        "--proposer",
+        &proposer,
+        "--critic",
+        &imported,
+        "--out",
+        &bundle,
+    ]);
+    assert!(Path::new(&bundle).join("manifest.json").exists());
+
+    std::fs::write(&json, file(&members[..1])).unwrap();
+    let refused_out = p("refused");
+    refused(
+        &[
+            "import",
+            "--critic",
+            &json,
+            "--like",
+            &critic,
+            "--out",
+            &refused_out,
+        ],
+        "1 members where the dpx critic has 2",
+    );
+    assert!(
+        !Path::new(&refused_out).exists(),
+        "a refused import wrote its folder"
+    );
+    refused(
+        &[
+            "import",
+            "--critic",
+            &json,
+            "--like",
+            &proposer,
+            "--out",
+            &refused_out,
+        ],
+        "critic's run",
+    );
+}

@@ -273,7 +273,7 @@ impl Checkpoint {
         Ok(())
     }
 
-    fn save(&self, path: &Path) -> Result<()> {
+    pub(crate) fn save(&self, path: &Path) -> Result<()> {
         std::fs::write(path, postcard::to_allocvec(self)?)
             .with_context(|| format!("writing {}", path.display()))
     }

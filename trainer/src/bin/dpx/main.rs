@@ -7,6 +7,7 @@ mod data;
 mod diagnose;
 mod eval;
 mod export;
+mod import;
 mod parity;
 mod quickstart;
 mod train;
@@ -42,6 +43,9 @@ enum Command {
     Train(train::Command),
     /// Write a bundle (manifest, ONNX, native weights) from two checkpoints.
     Export(export::Args),
+    /// Take a critic trained elsewhere (another framework's weights, as
+    /// JSON in dpx's layout) into a checkpoint that `dpx export` bundles.
+    Import(import::Args),
     /// Run the evaluation tasks of a built-in environment with a bundle.
     Eval(eval::Args),
     /// Compare every backend on the same contexts and candidate noise.
@@ -74,6 +78,7 @@ fn main() -> std::process::ExitCode {
         Command::Data(c) => data::run(c),
         Command::Train(c) => train::run(c),
         Command::Export(a) => export::run(a),
+        Command::Import(a) => import::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Parity(a) => parity::run(a),
         Command::Bench(c) => bench::run(c),
