@@ -330,8 +330,9 @@ def ogbench_page():
             "Two trainings at a time on 2 cores, so steps/s is that of a shared machine. Minutes are",
             "wall time from a run's start to its end, and a resumed run counts the time it was stopped",
             "for other runs: the second seed's transitive and Q-learning critics on puzzle-4x4 were",
-            "stopped for hours, so their rows there overstate what they cost. scene's proposer and",
-            "transitive critic trained beside puzzle-4x4's evaluations, a third job on the 2 cores.", ""]
+            "stopped for hours, so their rows there overstate what they cost. scene's first seed trained",
+            "beside other jobs (puzzle-4x4's evaluations, the IQL comparison, dataset generation), three",
+            "at a time on the 2 cores, so its rows overstate too.", ""]
     rows = []
     for p in main:
         r = load(p)
