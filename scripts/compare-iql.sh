@@ -84,5 +84,5 @@ cpu=$(target/release/dpx-edge bench --bundle "$dir/bundle-dpx" --n 1 --rounds 1 
     "$python" -c 'import json, sys; print(json.load(sys.stdin)["cpu"])')
 "$python" scripts/iql_reference.py compare --eval "$dir/eval.npz" --bundle "$dir/bundle-dpx" \
     --reference "$dir/reference.npz" --evals "$dir/eval" --cpu "$cpu" --dpx-run "$dir/dpx-iql" \
-    --command "STEPS=$steps PROPOSER_STEPS=$proposer_steps NS=\"$ns\" EPISODES=$episodes scripts/compare-iql.sh $*" \
+    --command "STEPS=$steps PROPOSER_STEPS=$proposer_steps ENV=$env NS=\"$ns\" EPISODES=$episodes scripts/compare-iql.sh $*" \
     --out "$out"
