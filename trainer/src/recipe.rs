@@ -105,9 +105,119 @@ impl Recipe {
 /// the cross-entropy critic (`scripts/compare-critics.sh`).
 pub const HALF_GEOMETRIC_HALF_TRAJECTORY: [f64; 4] = [0.0, 0.5, 0.5, 0.0];
 
+/// A column of the paper's table, as `dpx bench learn --methods` names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// The frozen proposer alone (N = 1).
+    FmBc,
+    /// FM-IQL's coupled actor, alone and reranked by its IQL critic.
+    FmIql,
+    /// TRL-RPG's coupled actor, alone and reranked by its transitive critic.
+    TrlRpg,
+    /// The proposer reranked by the IQL critic.
+    RerankIql,
+    /// The proposer reranked by the transitive critic.
+    RerankTransitive,
+    /// The proposer reranked by the Q-learning critic.
+    RerankQLearning,
+}
+
+/// FM-IQL's alpha on each of the paper's manipulation environments
+/// (cube-double, scene, puzzle-4x4), and so on every other.
+pub const PAPER_FM_IQL_ALPHA: f64 = 2.5;
+
+/// TRL-RPG's lambda as the paper sets it for `env`: 2 on puzzle-4x4, 1 on
+/// cube-double and scene. Where the paper gives none, the puzzles take
+/// puzzle-4x4's and every other environment cube-double's.
+pub fn paper_trl_rpg_lambda(env: &str) -> f64 {
+    if env.starts_with("puzzle-") {
+        2.0
+    } else {
+        1.0
+    }
+}
+
+/// What `methods` train on `env`: the critics (in `dpx bench learn`'s
+/// order), FM-IQL's alpha and TRL-RPG's lambda (the paper's unless given).
+/// A coupled rival trains beside its critic, so that critic's rerank comes
+/// with it; FM-BC comes with every run. A weight given for a rival not
+/// asked for is refused.
+pub fn for_methods(
+    methods: &[Method],
+    env: &str,
+    alpha: Option<f64>,
+    lambda: Option<f64>,
+) -> anyhow::Result<(Vec<CriticKind>, Option<f64>, Option<f64>)> {
+    let has = |m| methods.contains(&m);
+    anyhow::ensure!(
+        alpha.is_none() || has(Method::FmIql),
+        "--fm-iql-alpha is FM-IQL's weight: add fm-iql to --methods"
+    );
+    anyhow::ensure!(
+        lambda.is_none() || has(Method::TrlRpg),
+        "--trl-rpg-lambda is TRL-RPG's weight: add trl-rpg to --methods"
+    );
+    let kinds = [
+        (
+            CriticKind::Transitive,
+            has(Method::RerankTransitive) || has(Method::TrlRpg),
+        ),
+        (
+            CriticKind::Iql,
+            has(Method::RerankIql) || has(Method::FmIql),
+        ),
+        (CriticKind::QLearning, has(Method::RerankQLearning)),
+    ];
+    let kinds = kinds
+        .iter()
+        .filter(|(_, on)| *on)
+        .map(|(k, _)| *k)
+        .collect();
+    let alpha = has(Method::FmIql).then(|| alpha.unwrap_or(PAPER_FM_IQL_ALPHA));
+    let lambda = has(Method::TrlRpg).then(|| lambda.unwrap_or(paper_trl_rpg_lambda(env)));
+    Ok((kinds, alpha, lambda))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn methods_train_what_their_columns_need_with_the_papers_weights() {
+        use Method::*;
+        let all = [
+            FmBc,
+            FmIql,
+            TrlRpg,
+            RerankIql,
+            RerankTransitive,
+            RerankQLearning,
+        ];
+        let (kinds, alpha, lambda) = for_methods(&all, "puzzle-4x4-play-v0", None, None).unwrap();
+        assert_eq!(
+            kinds,
+            [
+                CriticKind::Transitive,
+                CriticKind::Iql,
+                CriticKind::QLearning
+            ]
+        );
+        assert_eq!((alpha, lambda), (Some(2.5), Some(2.0)));
+        let (_, _, lambda) = for_methods(&all, "cube-double-play-v0", None, None).unwrap();
+        assert_eq!(lambda, Some(1.0));
+        let (kinds, alpha, lambda) =
+            for_methods(&[FmBc, TrlRpg], "scene-play-v0", None, Some(0.5)).unwrap();
+        assert_eq!(
+            (kinds, alpha, lambda),
+            (vec![CriticKind::Transitive], None, Some(0.5))
+        );
+        let (kinds, ..) = for_methods(&[FmBc], "scene-play-v0", None, None).unwrap();
+        assert!(kinds.is_empty());
+        let err = for_methods(&[RerankIql], "scene-play-v0", Some(1.0), None).unwrap_err();
+        assert!(err.to_string().contains("add fm-iql"), "{err}");
+        let err = for_methods(&[RerankTransitive], "scene-play-v0", None, Some(1.0)).unwrap_err();
+        assert!(err.to_string().contains("add trl-rpg"), "{err}");
+    }
 
     #[test]
     fn each_engine_gets_its_measured_quickstart_critic() {

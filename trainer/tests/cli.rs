@@ -149,6 +149,27 @@ fn quickstart_and_benches_refuse_bad_numbers_before_they_start() {
     learn(&["--critic-steps", "iql=ten"], "whole number");
     learn(&["--random-n", "100"], "at most 64");
     learn(&["--episodes", "0"], "at least 1");
+    learn(
+        &["--methods", "rerank-iql", "--critics", "iql"],
+        "cannot be used with",
+    );
+    learn(&["--methods", "fm-bc"], "names no critic");
+    learn(&["--methods", "fm-dpo"], "possible values");
+    learn(
+        &["--methods", "rerank-iql", "--fm-iql-alpha", "1"],
+        "add fm-iql",
+    );
+    learn(
+        &["--methods", "fm-iql", "--trl-rpg-lambda", "1"],
+        "add trl-rpg",
+    );
+    // Every column accepted: the run gets as far as the dataset.
+    let all = "fm-bc,fm-iql,trl-rpg,rerank-iql,rerank-transitive,rerank-q-learning";
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../python/ogbench_eval.py");
+    learn(
+        &["--methods", all, "--eval-script", script],
+        "/nonexistent/d.npz",
+    );
 }
 
 #[test]

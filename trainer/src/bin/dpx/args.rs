@@ -3,6 +3,7 @@
 
 use clap::{Args, ValueEnum};
 use dpx_shared::{CriticKind, Selection};
+use dpx_trainer::recipe::Method;
 use dpx_trainer::train::engine::{Backend, Engine, Precision};
 use dpx_trainer::train::loss::TransitiveLoss;
 use dpx_trainer::train::LrSchedule;
@@ -103,6 +104,36 @@ impl From<CriticArg> for CriticKind {
             CriticArg::Transitive => CriticKind::Transitive,
             CriticArg::Iql => CriticKind::Iql,
             CriticArg::QLearning => CriticKind::QLearning,
+        }
+    }
+}
+
+/// A column of the paper's table (`dpx bench learn --methods`).
+#[derive(Clone, Copy, ValueEnum)]
+pub enum MethodArg {
+    /// The frozen flow-matching proposer alone (N = 1).
+    FmBc,
+    /// FM-IQL's coupled actor, alone and reranked by its IQL critic.
+    FmIql,
+    /// TRL-RPG's coupled actor, alone and reranked by its transitive critic.
+    TrlRpg,
+    /// The proposer reranked by the IQL critic.
+    RerankIql,
+    /// The proposer reranked by the transitive critic.
+    RerankTransitive,
+    /// The proposer reranked by the Q-learning critic.
+    RerankQLearning,
+}
+
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::FmBc => Method::FmBc,
+            MethodArg::FmIql => Method::FmIql,
+            MethodArg::TrlRpg => Method::TrlRpg,
+            MethodArg::RerankIql => Method::RerankIql,
+            MethodArg::RerankTransitive => Method::RerankTransitive,
+            MethodArg::RerankQLearning => Method::RerankQLearning,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! `dpx bench`: dpx measured against reference implementations and in
 //! OGBench's environments.
 
-use crate::args::{candidates, CriticArg, EngineArgs, TransitiveLossArg};
+use crate::args::{candidates, CriticArg, EngineArgs, MethodArg, TransitiveLossArg};
 use anyhow::Result;
 use clap::{Subcommand, ValueEnum};
 use dpx_host::exit::{print, println};
@@ -9,7 +9,7 @@ use dpx_host::numbers;
 use dpx_shared::CriticKind;
 use dpx_trainer::bench;
 use dpx_trainer::learn;
-use dpx_trainer::recipe::Recipe;
+use dpx_trainer::recipe::{self, Method, Recipe};
 use dpx_trainer::train::critic::CriticConfig;
 use std::path::PathBuf;
 
@@ -108,6 +108,16 @@ pub struct LearnArgs {
         default_value = "transitive,iql,q-learning"
     )]
     critics: Vec<CriticArg>,
+    /// The paper's columns, instead of --critics and the rivals' flags
+    /// (e.g. fm-bc,fm-iql,trl-rpg,rerank-iql,rerank-transitive,rerank-q-learning).
+    /// A coupled rival trains beside its critic, so that critic's rerank
+    /// columns come with it; FM-BC comes with every run. FM-IQL's alpha
+    /// and TRL-RPG's lambda are the paper's for the environment unless
+    /// --fm-iql-alpha and --trl-rpg-lambda say otherwise: alpha 2.5;
+    /// lambda 2 on puzzle-4x4, 1 on cube-double and scene, and where the
+    /// paper gives none, 2 on the puzzles and 1 elsewhere.
+    #[arg(long, value_enum, value_delimiter = ',', conflicts_with = "critics")]
+    methods: Option<Vec<MethodArg>>,
     /// N of the sweep, each 1 to 64.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32", value_parser = candidates)]
     n: Vec<usize>,
@@ -287,7 +297,22 @@ pub fn run(c: Command) -> Result<()> {
 }
 
 fn learn_command(a: LearnArgs) -> Result<()> {
-    let kinds: Vec<CriticKind> = a.critics.iter().map(|&c| c.into()).collect();
+    let (kinds, fm_iql_alpha, trl_rpg_lambda) = match &a.methods {
+        Some(methods) => {
+            let methods: Vec<Method> = methods.iter().map(|&m| m.into()).collect();
+            let planned = recipe::for_methods(&methods, &a.env, a.fm_iql_alpha, a.trl_rpg_lambda)?;
+            anyhow::ensure!(
+                !planned.0.is_empty(),
+                "--methods names no critic: FM-BC comes with every run, add a rerank-* method, fm-iql or trl-rpg"
+            );
+            planned
+        }
+        None => (
+            a.critics.iter().map(|&c| c.into()).collect(),
+            a.fm_iql_alpha,
+            a.trl_rpg_lambda,
+        ),
+    };
     let mut recipe = Recipe::bench_learn(a.engine.engine(), &kinds);
     recipe.proposer.steps = a.proposer_steps;
     recipe.proposer.hidden = a.proposer_hidden;
@@ -300,18 +325,18 @@ fn learn_command(a: LearnArgs) -> Result<()> {
         }
         if c.config.kind == CriticKind::Transitive {
             c.config.transitive_loss = a.transitive_loss.into();
-            c.config.trl_rpg_lambda = a.trl_rpg_lambda;
+            c.config.trl_rpg_lambda = trl_rpg_lambda;
         }
         if c.config.kind == CriticKind::Iql {
-            c.config.fm_iql_alpha = a.fm_iql_alpha;
+            c.config.fm_iql_alpha = fm_iql_alpha;
         }
     }
     anyhow::ensure!(
-        a.fm_iql_alpha.is_none() || kinds.contains(&CriticKind::Iql),
+        fm_iql_alpha.is_none() || kinds.contains(&CriticKind::Iql),
         "FM-IQL's actor trains beside the IQL critic: add iql to --critics"
     );
     anyhow::ensure!(
-        a.trl_rpg_lambda.is_none() || kinds.contains(&CriticKind::Transitive),
+        trl_rpg_lambda.is_none() || kinds.contains(&CriticKind::Transitive),
         "TRL-RPG's actor trains beside the transitive critic: add transitive to --critics"
     );
     let cfg = learn::LearnConfig {
