@@ -226,6 +226,10 @@ def ogbench_label(r, path):
     draw = dataset_draw(b["command"])
     if draw:
         extra.append(f"dataset draw: generator seed {draw}")
+    if os.path.dirname(path).endswith("-regen"):
+        # The same generator seed run again on another CPU gave other
+        # bits, so it is another draw.
+        extra.append(f"dataset draw: generator seed {draw or 0}, generated again")
     if "screening" in path:
         extra.append(os.path.basename(os.path.dirname(path)))
     return env + (f" ({'; '.join(extra)})" if extra else "")
@@ -332,7 +336,8 @@ def ogbench_page():
             "for other runs: the second seed's transitive and Q-learning critics on puzzle-4x4 were",
             "stopped for hours, so their rows there overstate what they cost. scene's first seed trained",
             "beside other jobs (puzzle-4x4's evaluations, the IQL comparison, dataset generation), three",
-            "at a time on the 2 cores, so its rows overstate too.", ""]
+            "at a time on the 2 cores, so its rows overstate too; its dataset generated again trained",
+            "alone.", ""]
     rows = []
     for p in main:
         r = load(p)
@@ -487,7 +492,13 @@ ONNXRUNTIME = {"onnxruntime": "onnxruntime (int8 graphs)", "onnxruntime-f32": "o
 
 
 # The multiply-add floors `dpx-edge bench` times beside the decisions.
-FLOORS = {"floor-f32-fma": "floor: f32 (AVX2 FMA)", "floor-int8-madd": "floor: int8 (AVX2 VPMADDUBSW + VPMADDWD)"}
+FLOORS = {
+    "floor-f32-fma": "floor: f32 (AVX2 FMA)",
+    "floor-f32-fma512": "floor: f32 (AVX-512 FMA)",
+    "floor-int8-madd": "floor: int8 (AVX2 VPMADDUBSW + VPMADDWD)",
+    "floor-int8-vpdpbusd256": "floor: int8 (AVX-VNNI VPDPBUSD, 256-bit)",
+    "floor-int8-vpdpbusd512": "floor: int8 (AVX-512 VNNI VPDPBUSD)",
+}
 
 
 def bench_label(r):
@@ -541,14 +552,17 @@ def latency_page():
            "untimed one on the same backend, so that its weights are in cache as in a control loop.",
            "onnxruntime runs the same ONNX files from Python, one thread; its allocations are not",
            "counted.", "",
-           "The floors are the core's multiply-add limit, timed in the same rounds: a loop of nothing",
-           "but the instructions a kernel path multiplies with, with its operands in registers, for as",
-           "many multiply-adds as the decision makes (the networks' weights times the candidates,",
-           "K = 10 proposer passes and one per critic member). f32 is VFMADD231PS on 12 independent",
-           "accumulators; int8 is VPMADDUBSW then VPMADDWD, 32 products a pair, the cheapest int8",
-           "multiply-add AVX2 has. A backend's time over its floor (f32 rows over the f32 floor, int8",
-           "rows over the int8 one) is how far it is from what the core can do. On full-range int8",
-           "weights the AVX2 path cannot reach its floor: VPMADDUBSW saturates on u8 x i8 pairs, so",
+           "The floors are the core's multiply-add limit, timed in the same rounds: for each",
+           "multiply-add instruction a kernel path has and the CPU runs, a loop of nothing but it, with",
+           "its operands in registers, for as many multiply-adds as the decision makes (the networks'",
+           "weights times the candidates, K = 10 proposer passes and one per critic member). f32 is",
+           "VFMADD231PS on 12 independent accumulators, on ymm (AVX2) and on zmm (AVX-512); int8 is",
+           "VPMADDUBSW then VPMADDWD (AVX2, 32 products a pair) and VPDPBUSD on 12 accumulators, on",
+           "ymm (AVX-VNNI) and on zmm (AVX-512 VNNI). A backend's time over the fastest floor of its",
+           "precision (f32 rows over an f32 floor, int8 rows over an int8 one) is how far it is from",
+           "what the core can do; a path built on a slower instruction than the fastest one the core",
+           "has cannot come below that instruction's floor over the fastest. On full-range int8",
+           "weights the AVX2 path cannot reach its own floor: VPMADDUBSW saturates on u8 x i8 pairs, so",
            "the exact path spends a VPSIGNB on every 32 products besides the floor's two",
            "instructions; on weights within 64 it needs none ([the int8 page](../int8.md)). Runs",
            "without floor rows predate the floor and the packed layouts.", "",
@@ -600,7 +614,7 @@ def latency_readme():
 # -------------------------------------------------------------------- IPC
 
 IPC = "results/ipc/*.json"
-IPC_HEADER = ["bundle", "wait", "backend, N", "N used", "sent", "lost", "late", "refused",
+IPC_HEADER = ["CPU", "bundle", "wait", "backend, N", "N used", "sent", "lost", "late", "refused",
               "iceoryx2 overhead p50 / p99 / max", "Unix socket p50 / p99", "server compute p50",
               "loop woke late p99 / stalls"]
 
@@ -629,7 +643,7 @@ def ipc_rows(paths):
         refused = f"{r['refused']:,}" + (f" ({', '.join(f'{k} {v}' for k, v in by.items())})" if by else "")
         wait = r["wait"] + (f", SCHED_FIFO {r['realtime']}" if r.get("realtime") else "")
         w = r["wake_late_us"]
-        rows.append([f"`{bundle}`", wait, f"{backend.group(1) if backend else 'native-int8'}, {n}", n_used(r),
+        rows.append([short_cpu(r["cpu"]), f"`{bundle}`", wait, f"{backend.group(1) if backend else 'native-int8'}" + (f" ({r['kernel']} path)" if r.get("kernel") else "") + f", {n}", n_used(r),
                      f"{r['sent']:,}", f"{r['lost']:,}", f"{r['late']:,}", refused, f"{o['p50']:.1f} / {o['p99']:.1f} / {o['max']:,.0f} us",
                      f"{u['p50']:.1f} / {u['p99']:.1f} us", f"{c['p50']:,.0f} us",
                      f"{w['p99']:,.0f} us / {r['stalls']:,}"])
@@ -652,7 +666,9 @@ def ipc_page():
         "not fit the period), `DeadlinePassed` (the request reached the server after its deadline)",
         "or another status without an action, which the loop holds its last action for; the newer",
         "files count them by status. \"Up to N\" asks for the most candidates that fit the period",
-        "(`--fit`); \"N used\" gives the largest shares of the Ns the answers used. These 2-core",
+        "(`--fit`); \"N used\" gives the largest shares of the Ns the answers used. The newer files",
+        "name the kernel path the server ran (`DPX_KERNEL=avx2` holds a CPU with more to the AVX2",
+        "path, as on an AVX2-only core, though at this core's clock). These 2-core",
         "virtual machines stall their CPUs for milliseconds at a time, so every run has late",
         "answers the loop's own wake-ups explain: how late the loop woke for its periods (p99), and",
         "the periods it woke more than a period late (stalls). `SCHED_FIFO P` ran the loop, the",
@@ -663,10 +679,11 @@ def ipc_page():
 
 
 def ipc_readme():
-    paths = files(IPC)
+    """The quickstart bundle's loops; the page has the others."""
+    paths = [p for p in files(IPC) if "--bundle runs/quickstart/bundle " in load(p)["command"]]
     _, rows = ipc_rows(paths)
-    short = [[r[0], r[1], r[2], r[5], r[6], r[7], r[8]] for r in rows]
-    return "\n".join([table(["bundle", "wait", "backend, N", "lost", "late", "refused", "overhead p50 / p99 / max"],
+    short = [[r[0], r[1], r[2], r[3], r[6], r[7], r[8], r[9]] for r in rows]
+    return "\n".join([table(["CPU", "bundle", "wait", "backend, N", "lost", "late", "refused", "overhead p50 / p99 / max"],
                              short), "",
                       source_readme(paths, "docs/results/ipc.md")])
 

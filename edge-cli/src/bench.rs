@@ -2,9 +2,9 @@
 //! N candidates, one ensemble call, the argmax) per backend, on one core.
 //! Backends are timed in turns within each round, so that whatever else the
 //! machine does falls on all of them alike; the numbers are ratios first.
-//! The core's multiply-add floor ([`crate::floor`]) is timed in the same
+//! The core's multiply-add floors ([`crate::floor`]) are timed in the same
 //! rounds, for the decision's count of multiply-adds, and every row says how
-//! many times that floor it took.
+//! many times the fastest floor of its precision it took.
 
 use crate::floor::Floor;
 use anyhow::{bail, Context, Result};
@@ -121,7 +121,7 @@ pub fn command(a: &Args) -> Result<()> {
     }
     let mut t = format!("native int8 path: {}\n", isa.kind().name());
     if Floor::available().is_empty() {
-        t += "multiply-add floor: not measured on this CPU (it needs x86_64 with AVX2)\n";
+        t += "multiply-add floors: not measured on this CPU (they need x86_64 with AVX2)\n";
     }
     t += &format!(
         "{:<24} {:>4} {:>10} {:>10} {:>10} {:>12} {:>8}\n",
@@ -170,10 +170,12 @@ pub struct BenchRow {
     /// Multiply-adds of one decision at this N (the networks' weights, not
     /// counting any padding a kernel adds).
     pub multiply_adds: u64,
-    /// Its p50 over the p50 of the multiply-add floor that stands for it
-    /// (f32 or int8) at the same N; none for the floors themselves and where
-    /// no floor was measured.
+    /// Its p50 over the p50 of the fastest multiply-add floor of its
+    /// precision (f32 or int8) at the same N; none for the floors
+    /// themselves and where no floor was measured.
     pub floor_ratio: Option<f64>,
+    /// The floor `floor_ratio` is over.
+    pub floor: Option<String>,
 }
 
 /// Multiply-adds of one pass of `spec` on one row.
@@ -189,21 +191,25 @@ pub fn decision_macs(m: &Manifest, n: usize) -> u64 {
     n as u64 * per_row
 }
 
-/// Each row's time over its floor's at the same N.
+/// Each row's time over the fastest floor of its precision (f32 or int8)
+/// at the same N: the core's limit, whichever instruction reaches it.
 fn set_floor_ratios(rows: &mut [BenchRow]) {
     let available = Floor::available();
     let is_floor = |r: &BenchRow| available.iter().any(|f| f.name() == r.backend);
-    let floors: Vec<(&str, usize, f64)> = rows
+    let floors: Vec<(String, bool, usize, f64)> = rows
         .iter()
         .filter(|r| is_floor(r))
-        .map(|r| (Floor::of(r.int8).name(), r.n, r.p50_us))
+        .map(|r| (r.backend.clone(), r.int8, r.n, r.p50_us))
         .collect();
     for r in rows.iter_mut().filter(|r| !is_floor(r)) {
-        let name = Floor::of(r.int8).name();
-        r.floor_ratio = floors
+        let fastest = floors
             .iter()
-            .find(|&&(f, n, _)| f == name && n == r.n)
-            .map(|&(_, _, floor)| r.p50_us / floor);
+            .filter(|(_, int8, n, _)| *int8 == r.int8 && *n == r.n)
+            .min_by(|a, b| a.3.total_cmp(&b.3));
+        if let Some((name, _, _, floor)) = fastest {
+            r.floor_ratio = Some(r.p50_us / floor);
+            r.floor = Some(name.clone());
+        }
     }
 }
 
@@ -312,7 +318,7 @@ fn run(
         let names = built
             .iter()
             .map(|(b, kernel, _)| (b.name(), *kernel, b.is_int8()))
-            .chain(floors.iter().map(|f| (f.name(), Some("avx2"), f.int8())));
+            .chain(floors.iter().map(|f| (f.name(), None, f.int8())));
         for (k, (backend, kernel, int8)) in names.enumerate() {
             let t = &mut times[k];
             t.sort_by(f64::total_cmp);
@@ -329,8 +335,64 @@ fn run(
                 decisions: rounds,
                 multiply_adds: macs,
                 floor_ratio: None,
+                floor: None,
             });
         }
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(backend: &str, int8: bool, n: usize, p50_us: f64) -> BenchRow {
+        BenchRow {
+            backend: backend.into(),
+            kernel: None,
+            int8,
+            n,
+            p50_us,
+            p99_us: p50_us,
+            max_us: p50_us,
+            allocs_per_decision: 0.0,
+            decisions: 1,
+            multiply_adds: 1,
+            floor_ratio: None,
+            floor: None,
+        }
+    }
+
+    /// A row is over the fastest floor of its own precision at its own N,
+    /// whichever floors this CPU timed.
+    #[test]
+    fn rows_are_over_the_fastest_floor_of_their_precision() {
+        let floors = Floor::available();
+        let mut rows = vec![
+            row("native-int8", true, 8, 300.0),
+            row("native-f32", false, 8, 600.0),
+        ];
+        for (k, f) in floors.iter().enumerate() {
+            // Each floor a different time, the later ones faster.
+            rows.push(row(f.name(), f.int8(), 8, 100.0 / (k + 1) as f64));
+            rows.push(row(f.name(), f.int8(), 32, 1.0));
+        }
+        set_floor_ratios(&mut rows);
+        for (r, int8) in rows[..2].iter().zip([true, false]) {
+            let fastest = floors
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| f.int8() == int8)
+                .last();
+            match fastest {
+                Some((k, f)) => {
+                    assert_eq!(r.floor.as_deref(), Some(f.name()));
+                    let want = r.p50_us / (100.0 / (k + 1) as f64);
+                    assert!((r.floor_ratio.unwrap() - want).abs() < 1e-9, "{r:?}");
+                }
+                None => assert_eq!((r.floor_ratio, r.floor.as_deref()), (None, None)),
+            }
+        }
+        assert!(rows[2..].iter().all(|r| r.floor_ratio.is_none()));
+    }
 }

@@ -2,25 +2,39 @@
 //! nothing but the multiply-adds a kernel path is built on, for as many
 //! multiply-adds as one decision makes. Its time is what no kernel using
 //! those instructions can beat on this core at this moment, so a backend's
-//! time over it is how far that backend is from the core's limit.
+//! time over the fastest floor of its precision is how far that backend is
+//! from the core's limit.
 //!
-//! - f32: VFMADD231PS on 12 independent ymm accumulators (8 lanes each),
-//!   enough to cover the FMA latency on every AVX2 core.
-//! - int8: VPMADDUBSW then VPMADDWD (32 u8 x i8 products summed into eight
-//!   i32 lanes) and VPADDD, on 8 independent accumulators: the cheapest
-//!   exact int8 multiply-add AVX2 has.
+//! One floor per multiply-add instruction a kernel path has, wherever the
+//! CPU has it:
+//! - f32: VFMADD231PS on 12 independent accumulators, ymm (AVX2 FMA) and
+//!   zmm (AVX-512 F): enough to cover the FMA latency on every x86 core.
+//! - int8, AVX2: VPMADDUBSW then VPMADDWD (32 u8 x i8 products summed into
+//!   eight i32 lanes) and VPADDD, on 8 independent accumulators: the
+//!   cheapest exact int8 multiply-add AVX2 has.
+//! - int8, VNNI: VPDPBUSD on 12 independent accumulators, in its 256-bit
+//!   VEX form (AVX-VNNI) and its 512-bit EVEX form (AVX-512 VNNI).
 //!
 //! Written in inline assembly because the operands are loop-invariant
 //! registers: the compiler would hoist or fold the intrinsics, and the point
-//! is the exact instruction mix, with no loads.
+//! is the exact instruction mix, with no loads. Each loop ends with
+//! VZEROUPPER, as compiled AVX code does: upper register halves left dirty
+//! slow down the legacy-SSE code that runs next (the portable path, timed in
+//! the same rounds) several times over on Zen 5.
 
 /// A multiply-add loop that stands for one class of kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Floor {
-    /// AVX2 FMA, the f32 paths' instruction.
+    /// AVX2 FMA, the f32 instruction of the `avx2` and `avxvnni` paths.
     F32Fma,
-    /// AVX2 VPMADDUBSW + VPMADDWD, the int8 paths' instructions.
+    /// AVX-512 FMA, the f32 instruction of the `avx512vnni` and `amx` paths.
+    F32Fma512,
+    /// AVX2 VPMADDUBSW + VPMADDWD, the `avx2` path's int8 instructions.
     Int8Madd,
+    /// VEX VPDPBUSD on ymm, the `avxvnni` path's int8 instruction.
+    Int8Vpdpbusd256,
+    /// EVEX VPDPBUSD on zmm, the `avx512vnni` path's int8 instruction.
+    Int8Vpdpbusd512,
 }
 
 impl Floor {
@@ -28,40 +42,43 @@ impl Floor {
     pub const fn name(self) -> &'static str {
         match self {
             Self::F32Fma => "floor-f32-fma",
+            Self::F32Fma512 => "floor-f32-fma512",
             Self::Int8Madd => "floor-int8-madd",
+            Self::Int8Vpdpbusd256 => "floor-int8-vpdpbusd256",
+            Self::Int8Vpdpbusd512 => "floor-int8-vpdpbusd512",
         }
     }
 
     /// Whether it stands for the backends running the int8 models.
     pub const fn int8(self) -> bool {
-        matches!(self, Self::Int8Madd)
+        !matches!(self, Self::F32Fma | Self::F32Fma512)
     }
 
-    /// The floor that stands for a backend running the int8 models or the
-    /// f32 ones.
-    pub const fn of(int8: bool) -> Self {
-        if int8 {
-            Self::Int8Madd
-        } else {
-            Self::F32Fma
-        }
-    }
-
-    /// The floors this CPU can run (AVX2 and FMA on x86_64; none elsewhere).
+    /// The floors this CPU can run: those of the x86_64 instructions it has
+    /// from AVX2 and FMA up (none elsewhere, where no x86 feature is
+    /// detected).
     pub fn available() -> Vec<Self> {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            return vec![Self::F32Fma, Self::Int8Madd];
-        }
-        Vec::new()
+        let f = dpx_cpu::Features::detect();
+        [
+            (Self::F32Fma, f.avx2_fma),
+            (Self::F32Fma512, f.avx512),
+            (Self::Int8Madd, f.avx2_fma),
+            (Self::Int8Vpdpbusd256, f.avx_vnni),
+            (Self::Int8Vpdpbusd512, f.avx512_vnni),
+        ]
+        .into_iter()
+        .filter_map(|(floor, has)| has.then_some(floor))
+        .collect()
     }
 
     /// Multiply-adds one pass of its loop makes.
     const fn macs_per_pass(self) -> u64 {
         match self {
             Self::F32Fma => 12 * 8,
+            Self::F32Fma512 => 12 * 16,
             Self::Int8Madd => 8 * 32,
+            Self::Int8Vpdpbusd256 => 12 * 32,
+            Self::Int8Vpdpbusd512 => 12 * 64,
         }
     }
 
@@ -69,12 +86,15 @@ impl Floor {
     pub fn run(self, macs: u64) {
         let passes = macs.div_ceil(self.macs_per_pass()).max(1);
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `available` offers a floor only where the CPU has AVX2 and
-        // FMA, and the loops touch registers only.
+        // SAFETY: `available` offers a floor only where the CPU has its
+        // instructions, and the loops touch registers only.
         unsafe {
             match self {
-                Self::F32Fma => fma_loop(passes),
+                Self::F32Fma => fma256_loop(passes),
+                Self::F32Fma512 => fma512_loop(passes),
                 Self::Int8Madd => madd_loop(passes),
+                Self::Int8Vpdpbusd256 => vpdpbusd256_loop(passes),
+                Self::Int8Vpdpbusd512 => vpdpbusd512_loop(passes),
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
@@ -82,38 +102,62 @@ impl Floor {
     }
 }
 
-/// `passes` x 12 VFMADD231PS.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn fma_loop(passes: u64) {
-    unsafe {
-        std::arch::asm!(
-            "vxorps ymm12, ymm12, ymm12",
-            "vxorps ymm13, ymm13, ymm13",
-            "2:",
-            "vfmadd231ps ymm0, ymm12, ymm13",
-            "vfmadd231ps ymm1, ymm12, ymm13",
-            "vfmadd231ps ymm2, ymm12, ymm13",
-            "vfmadd231ps ymm3, ymm12, ymm13",
-            "vfmadd231ps ymm4, ymm12, ymm13",
-            "vfmadd231ps ymm5, ymm12, ymm13",
-            "vfmadd231ps ymm6, ymm12, ymm13",
-            "vfmadd231ps ymm7, ymm12, ymm13",
-            "vfmadd231ps ymm8, ymm12, ymm13",
-            "vfmadd231ps ymm9, ymm12, ymm13",
-            "vfmadd231ps ymm10, ymm12, ymm13",
-            "vfmadd231ps ymm11, ymm12, ymm13",
-            "dec {n}",
-            "jnz 2b",
-            n = inout(reg) passes => _,
-            out("ymm0") _, out("ymm1") _, out("ymm2") _, out("ymm3") _,
-            out("ymm4") _, out("ymm5") _, out("ymm6") _, out("ymm7") _,
-            out("ymm8") _, out("ymm9") _, out("ymm10") _, out("ymm11") _,
-            out("ymm12") _, out("ymm13") _,
-            options(nostack, nomem),
-        );
-    }
+/// An `unsafe fn NAME(passes)` that runs `passes` x 12 of `OP acc, x, y` on
+/// the 12 accumulators `R0` ... `R11`, with `R12` and `R13` zeroed by `ZERO`
+/// (zeros, so that no FMA meets a denormal). The C ABI's clobbers cover every
+/// vector register the loop writes.
+macro_rules! twelve_accumulators {
+    ($(#[$doc:meta])* $name:ident, $feature:literal, $zero:literal, $op:literal, $r:literal) => {
+        $(#[$doc])*
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        unsafe fn $name(passes: u64) {
+            unsafe {
+                std::arch::asm!(
+                    concat!($zero, " ", $r, "12, ", $r, "12, ", $r, "12"),
+                    concat!($zero, " ", $r, "13, ", $r, "13, ", $r, "13"),
+                    "2:",
+                    concat!($op, " ", $r, "0, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "1, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "2, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "3, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "4, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "5, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "6, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "7, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "8, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "9, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "10, ", $r, "12, ", $r, "13"),
+                    concat!($op, " ", $r, "11, ", $r, "12, ", $r, "13"),
+                    "dec rcx",
+                    "jnz 2b",
+                    "vzeroupper",
+                    inout("rcx") passes => _,
+                    clobber_abi("C"),
+                    options(nostack, nomem),
+                );
+            }
+        }
+    };
 }
+
+twelve_accumulators!(
+    /// `passes` x 12 VFMADD231PS on ymm.
+    fma256_loop, "avx2,fma", "vxorps", "vfmadd231ps", "ymm"
+);
+twelve_accumulators!(
+    /// `passes` x 12 VFMADD231PS on zmm.
+    fma512_loop, "avx512f", "vpxord", "vfmadd231ps", "zmm"
+);
+twelve_accumulators!(
+    /// `passes` x 12 VPDPBUSD on ymm, VEX-encoded (the `{vex}` prefix keeps
+    /// the assembler from the EVEX form a CPU without AVX-512 lacks).
+    vpdpbusd256_loop, "avx2,avxvnni", "vpxor", "{{vex}} vpdpbusd", "ymm"
+);
+twelve_accumulators!(
+    /// `passes` x 12 VPDPBUSD on zmm.
+    vpdpbusd512_loop, "avx512f,avx512vnni", "vpxord", "vpdpbusd", "zmm"
+);
 
 /// `passes` x 8 (VPMADDUBSW, VPMADDWD, VPADDD).
 #[cfg(target_arch = "x86_64")]
@@ -150,14 +194,31 @@ unsafe fn madd_loop(passes: u64) {
             "vpaddd ymm5, ymm5, ymm9",
             "vpaddd ymm6, ymm6, ymm10",
             "vpaddd ymm7, ymm7, ymm11",
-            "dec {n}",
+            "dec rcx",
             "jnz 2b",
-            n = inout(reg) passes => _,
-            out("ymm0") _, out("ymm1") _, out("ymm2") _, out("ymm3") _,
-            out("ymm4") _, out("ymm5") _, out("ymm6") _, out("ymm7") _,
-            out("ymm8") _, out("ymm9") _, out("ymm10") _, out("ymm11") _,
-            out("ymm12") _, out("ymm13") _, out("ymm15") _,
+            "vzeroupper",
+            inout("rcx") passes => _,
+            clobber_abi("C"),
             options(nostack, nomem),
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every floor this CPU offers runs: its encoding is one the CPU takes
+    /// (a wrong one dies of SIGILL here, not in a user's bench).
+    #[test]
+    fn every_available_floor_runs() {
+        let floors = Floor::available();
+        eprintln!(
+            "floors on this CPU: {:?}",
+            floors.iter().map(|f| f.name()).collect::<Vec<_>>()
+        );
+        for f in floors {
+            f.run(1 << 20);
+        }
     }
 }

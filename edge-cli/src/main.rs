@@ -46,9 +46,11 @@ enum Command {
     /// ratios. Each timed decision follows an untimed one on the same
     /// backend, so that its weights are in cache as in a control loop.
     /// Reports p50, p99, max and heap allocations per decision. On x86_64
-    /// with AVX2 the rounds also time the core's multiply-add floor (a loop
-    /// of AVX2 FMAs, and of VPMADDUBSW + VPMADDWD, for the decision's count
-    /// of multiply-adds), and each row says how many times its floor it took.
+    /// with AVX2 the rounds also time the core's multiply-add floors: a loop
+    /// of each multiply-add instruction a kernel path has and the CPU runs
+    /// (FMA on ymm and zmm; VPMADDUBSW + VPMADDWD; VPDPBUSD on ymm and zmm),
+    /// for the decision's count of multiply-adds. Each row says how many
+    /// times the fastest floor of its precision it took.
     /// DPX_KERNEL=portable|avx2|avxvnni|avx512vnni|amx|neon|dotprod|i8mm forces the
     /// native kernels' path.
     Bench(bench::Args),

@@ -70,6 +70,7 @@ pub fn rows(
             decisions: r.decisions,
             multiply_adds: crate::bench::decision_macs(manifest, r.n),
             floor_ratio: None,
+            floor: None,
         })
         .collect())
 }

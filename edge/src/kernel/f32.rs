@@ -12,14 +12,19 @@ use super::IsaKind;
 use super::{Isa, KernelError};
 use dpx_shared::manifest::{LayerShape, NetSpec};
 
-/// Rows of one register tile of [`linear`]; its columns are one panel.
-const TILE_ROWS: usize = 4;
+/// Most rows of one register tile of [`linear`]; its columns are one panel.
+/// Two rows of a 16-wide panel are 8 accumulators of 4 lanes, which with
+/// the panel row and the broadcast input fit x86-64's 16 SSE registers;
+/// more rows spill accumulators to the stack, so that every add of the
+/// inner loop goes through memory.
+const TILE_ROWS: usize = 2;
 
 /// `y[r] = x[r] @ W + b` for `n` rows, `params` in the panel layout.
 ///
-/// Works on 4 x 16 output tiles, one weight panel wide, whose accumulators
-/// stay in registers while the inner loop walks the input dimension, so each
-/// weight row is loaded once per 4 rows instead of once per row.
+/// Works on output tiles of up to 2 rows, one weight panel wide, whose
+/// accumulators stay in registers while the inner loop walks the input
+/// dimension, so each weight row is loaded once per tile instead of once
+/// per row.
 pub fn linear(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [f32]) {
     let (iw, ow) = (layer.input, layer.output);
     let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
@@ -31,12 +36,12 @@ pub fn linear(layer: &LayerShape, params: &[f32], x: &[f32], n: usize, y: &mut [
         let mut r = 0;
         while r < n {
             let rows = (n - r).min(TILE_ROWS);
-            if rows == TILE_ROWS && cols == PANEL {
-                tile::<TILE_ROWS>(p, b, x, y, iw, ow, r, o);
-            } else {
-                edge_tile(p, b, x, y, iw, ow, r, o, rows, cols);
+            match (rows, cols == PANEL) {
+                (2, true) => tile::<2>(p, b, x, y, iw, ow, r, o),
+                (_, true) => tile::<1>(p, b, x, y, iw, ow, r, o),
+                (_, false) => edge_tile(p, b, x, y, iw, ow, r, o, rows, cols),
             }
-            r += TILE_ROWS;
+            r += rows;
         }
     }
 }

@@ -91,7 +91,7 @@ pub unsafe fn forward_avxvnni(
 
 /// Rows of one 256-bit tile: 2 rows x 32 columns = 8 ymm accumulators,
 /// leaving registers for the broadcasts and the weights (3 rows ran no
-/// faster on AVX2; the AVX-VNNI path takes the same tile, untimed).
+/// faster on AVX2; the AVX-VNNI path takes the same tile).
 const TILE_256_ROWS: usize = 2;
 
 /// The int8 matmul of one layer on `n` packed u8 rows, with AVX2 only.
