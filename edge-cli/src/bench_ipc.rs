@@ -7,6 +7,7 @@
 use anyhow::{bail, Context, Result};
 use dpx_edge::bundle::{Bundle, EdgeBackend};
 use dpx_edge::ipc::{monotonic_ns, Client, ConnectError, IceoryxError, RequestError, Wait};
+use dpx_edge::kernel::Isa;
 use dpx_host::affinity::pin_current_thread;
 use dpx_host::StopOnDrop;
 use dpx_shared::wire::{DecisionRequest, DecisionResponse, Selection, Status};
@@ -127,6 +128,12 @@ pub fn command(a: &Args) -> Result<()> {
     std::fs::remove_dir_all(&dir).ok();
     let r = IpcBenchReport {
         realtime: a.realtime,
+        // The server inherits DPX_KERNEL, so it runs the path this process
+        // would.
+        kernel: match a.backend {
+            EdgeBackend::NativeF32 | EdgeBackend::NativeInt8 => Some(Isa::detect().kind().name()),
+            EdgeBackend::TractF32 | EdgeBackend::TractInt8 => None,
+        },
         ..report?
     };
     if a.json {
@@ -271,6 +278,8 @@ struct IpcBenchReport {
     /// The SCHED_FIFO priority the loop, the server and the echo peer ran
     /// at, if any.
     pub realtime: Option<u8>,
+    /// The kernel path of a native backend (`avx512vnni`, `avx2`, ...).
+    pub kernel: Option<&'static str>,
     /// Round trip minus the server's compute time.
     pub overhead_us: Percentiles,
     /// The server's compute time.
@@ -438,6 +447,7 @@ fn run(
         n_used,
         wait: wait.name(),
         realtime: None,
+        kernel: None,
         overhead_us: Percentiles::of(&overhead),
         compute_us: Percentiles::of(&compute),
         uds_us: Percentiles::of(&uds_rtt),

@@ -101,9 +101,15 @@ fn bad_numbers_are_refused_before_anything_starts() {
 
 /// Runs `bench-ipc` for 100 requests at 200 Hz with `extra` arguments.
 fn bench_ipc(extra: &[&str]) -> serde_json::Value {
+    bench_ipc_with_env(&[], extra)
+}
+
+/// [`bench_ipc`] with `env` set for the loop and the server it starts.
+fn bench_ipc_with_env(env: &[(&str, &str)], extra: &[&str]) -> serde_json::Value {
     let bundle =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium");
     let out = Command::new(env!("CARGO_BIN_EXE_dpx-edge"))
+        .envs(env.iter().copied())
         .args(["bench-ipc", "--seconds", "0.5", "--rate", "200", "--json"])
         .args(extra)
         .arg("--bundle")
@@ -157,6 +163,14 @@ fn bench_ipc_runs_real_time_where_permitted() {
     assert_eq!(r["realtime"], 1, "{r}");
     assert_eq!(r["sent"], 100, "{r}");
     assert!(r["compute_us"]["p50"].as_f64().unwrap() > 10.0, "{r}");
+}
+
+#[test]
+fn bench_ipc_names_the_kernel_path_the_server_ran() {
+    let r = bench_ipc_with_env(&[("DPX_KERNEL", "portable")], &[]);
+    assert_eq!(r["kernel"], "portable", "{r}");
+    let r = bench_ipc(&["--backend", "tract-f32"]);
+    assert!(r["kernel"].is_null(), "{r}");
 }
 
 #[test]

@@ -12,9 +12,15 @@ pub fn cpu() -> String {
     describe(&info, Features::detect())
 }
 
+/// The environment variables that choose which kernels compute (the edge's
+/// `DPX_KERNEL`, the training kernels' `DPX_MLP_KERNEL`): a command run with
+/// one set computes on another path, so its line names it.
+const KERNEL_KNOBS: [&str; 2] = ["DPX_KERNEL", "DPX_MLP_KERNEL"];
+
 /// This process's command line, the program by its file name and paths
-/// inside the working directory relative to it: what a results file
-/// records as the command that made it, the same on every machine.
+/// inside the working directory relative to it, after the kernel knobs set
+/// ([`KERNEL_KNOBS`]): what a results file records as the command that made
+/// it, the same on every machine.
 pub fn command() -> String {
     let mut args = std::env::args();
     let program = args.next().unwrap_or_default();
@@ -23,7 +29,17 @@ pub fn command() -> String {
         .map_or(program.clone(), |f| f.to_string_lossy().into_owned());
     let cwd = std::env::current_dir().unwrap_or_default();
     let args: Vec<String> = args.collect();
-    relative_to(&cwd.to_string_lossy(), program, &args)
+    let line = relative_to(&cwd.to_string_lossy(), program, &args);
+    with_knobs(|k| std::env::var(k).ok(), line)
+}
+
+/// `line` after `NAME=value` for each kernel knob `var` says is set.
+fn with_knobs(var: impl Fn(&str) -> Option<String>, line: String) -> String {
+    KERNEL_KNOBS
+        .iter()
+        .filter_map(|k| var(k).map(|v| format!("{k}={v} ")))
+        .chain(std::iter::once(line))
+        .collect()
 }
 
 /// `program args...` with every `cwd/` inside an argument taken out.
@@ -110,6 +126,17 @@ fn describe(cpuinfo: &str, f: Features) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_kernel_knob_set_is_written_before_the_command() {
+        let none = |_: &str| None;
+        assert_eq!(with_knobs(none, "dpx-edge bench".into()), "dpx-edge bench");
+        let kernel = |k: &str| (k == "DPX_KERNEL").then(|| "avx2".to_string());
+        assert_eq!(
+            with_knobs(kernel, "dpx-edge bench".into()),
+            "DPX_KERNEL=avx2 dpx-edge bench"
+        );
+    }
 
     #[test]
     fn paths_inside_the_working_directory_are_written_relative_to_it() {
