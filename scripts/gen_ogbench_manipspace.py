@@ -21,7 +21,8 @@ episodes x 1001 rows per dataset.
   dpx data inspect runs/cube-single-play.npz
 
 Each episode is drawn from its own seed (derived from --seed and its index),
-so the file is the same whatever --workers is, and an interrupted run
+so the file is the same whatever --workers is (on one machine: another
+CPU's floating point gives other bits), and an interrupted run
 resumes: each finished episode is kept in OUT.parts/ until the file is
 written, and a run started again with the same arguments plays only the
 episodes missing there. MuJoCo dominates the time:
