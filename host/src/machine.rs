@@ -1,7 +1,8 @@
 //! Where a measurement came from, as results files record it: the CPU (the
-//! model name Linux reports, the AMD core generation where family and model
-//! tell it, as virtual machines often report only "AMD EPYC", and the
-//! vector extensions dpx's kernels use) and the command that ran.
+//! model name Linux reports, the core generation where family, model and
+//! stepping tell it, as virtual machines often report only "AMD EPYC" or
+//! "Intel Xeon CPU @ 2.00GHz", and the vector extensions dpx's kernels use)
+//! and the command that ran.
 
 use dpx_cpu::Features;
 
@@ -85,11 +86,34 @@ fn describe(cpuinfo: &str, f: Features) -> String {
             let fm = format!("family {family} model {model}");
             Some(generation.map_or(fm.clone(), |g| format!("{g}, {fm}")))
         }
+        (Some("GenuineIntel"), Some(6), Some(model)) => {
+            let stepping = number("stepping");
+            // Intel's Xeon cores by model and stepping (model 85 is three
+            // generations).
+            let generation = match (model, stepping) {
+                (85, Some(0..=4)) => Some("Skylake-SP"),
+                (85, Some(5..=7)) => Some("Cascade Lake"),
+                (85, Some(_)) => Some("Cooper Lake"),
+                (106 | 108, _) => Some("Ice Lake-SP"),
+                (143, _) => Some("Sapphire Rapids"),
+                (207, _) => Some("Emerald Rapids"),
+                (173, _) => Some("Granite Rapids"),
+                _ => None,
+            };
+            let fms = match stepping {
+                Some(s) => format!("family 6 model {model} stepping {s}"),
+                None => format!("family 6 model {model}"),
+            };
+            Some(generation.map_or(fms.clone(), |g| format!("{g}, {fms}")))
+        }
         _ => None,
     };
     let mut isa: Vec<&str> = Vec::new();
     if f.avx2_fma {
         isa.push("AVX2");
+    }
+    if f.avx_vnni {
+        isa.push("AVX-VNNI");
     }
     if f.avx512 {
         isa.push("AVX-512");
@@ -175,9 +199,21 @@ mod tests {
     }
 
     #[test]
-    fn other_cpus_keep_their_model_name() {
-        let info = "vendor_id\t: GenuineIntel\ncpu family\t: 6\nmodel\t\t: 143\nmodel name\t: Intel(R) Xeon(R) Platinum 8481C CPU @ 2.70GHz\n";
+    fn an_intel_xeon_is_named_by_its_generation() {
+        let info = "vendor_id\t: GenuineIntel\ncpu family\t: 6\nmodel\t\t: 85\nmodel name\t: Intel(R) Xeon(R) CPU @ 2.00GHz\nstepping\t: 4\n";
         let f = Features {
+            avx2_fma: true,
+            avx512: true,
+            ..Features::NONE
+        };
+        assert_eq!(
+            describe(info, f),
+            "Intel(R) Xeon(R) CPU @ 2.00GHz (Skylake-SP, family 6 model 85 stepping 4): AVX2, AVX-512"
+        );
+        let cascade = info.replace("stepping\t: 4", "stepping\t: 7");
+        assert!(describe(&cascade, f).contains("(Cascade Lake, family 6 model 85 stepping 7)"));
+        let sapphire = "vendor_id\t: GenuineIntel\ncpu family\t: 6\nmodel\t\t: 143\nmodel name\t: Intel(R) Xeon(R) Platinum 8481C CPU @ 2.70GHz\n";
+        let amx = Features {
             avx2_fma: true,
             avx512: true,
             avx512_vnni: true,
@@ -187,9 +223,19 @@ mod tests {
             ..Features::NONE
         };
         assert_eq!(
-            describe(info, f),
-            "Intel(R) Xeon(R) Platinum 8481C CPU @ 2.70GHz: AVX2, AVX-512, VNNI, BF16, AMX"
+            describe(sapphire, amx),
+            "Intel(R) Xeon(R) Platinum 8481C CPU @ 2.70GHz (Sapphire Rapids, family 6 model 143): AVX2, AVX-512, VNNI, BF16, AMX"
         );
+    }
+
+    #[test]
+    fn cpus_of_unknown_generation_keep_their_model_name() {
+        let info = "vendor_id\t: HygonGenuine\ncpu family\t: 24\nmodel\t\t: 1\nmodel name\t: Hygon C86 7185 32-core Processor\n";
+        let f = Features {
+            avx2_fma: true,
+            ..Features::NONE
+        };
+        assert_eq!(describe(info, f), "Hygon C86 7185 32-core Processor: AVX2");
         assert!(describe("", Features::NONE).ends_with(": portable paths only"));
     }
 }

@@ -104,7 +104,9 @@ const TILE_256_ROWS: usize = 2;
 /// signed distance from the zero point instead: `a = x - 128` in
 /// -128..=127, as `|a|` (u8) times `w` carrying `a`'s sign (VPSIGNB), which
 /// is `a * w` exactly and whose pair sums stay within 2 x 128 x 127: one
-/// instruction more per 32 products. VPMADDWD then sums the pairs into i32.
+/// instruction more per 32 products. `a` and `|a|` are staged per tile
+/// ([`stage_signed`]), 32 bytes per instruction, so that the inner loop only
+/// broadcasts them. VPMADDWD then sums the pairs into i32.
 /// Either way the sums are the other paths' `acc - correction`, so the same
 /// integers dequantize to the same bits.
 #[target_feature(enable = "avx2")]
@@ -134,17 +136,19 @@ pub(crate) unsafe fn matmul_avxvnni(l: &QLayer, act: &[u8], n: usize, y: &mut [f
 /// How a 256-bit tile sums a row's activation quad times a group of four
 /// weights into each column's i32 lane.
 trait Products256 {
-    /// Whether the sums hold the zero point's share, which the layer's
-    /// correction then takes out.
-    const HOLDS_ZERO_POINT: bool;
+    /// Whether it multiplies the activations' signed distance from the zero
+    /// point (`a = u - 128`, staged with `|a|` by [`stage_signed`]) rather
+    /// than the u8 activations, whose sums then hold the zero point's share
+    /// and leave it with the layer's correction.
+    const SIGNED: bool;
 
-    /// `acc` plus the products of the quad `u` (u8, broadcast) with 32
-    /// columns' weight groups `w`; `a` is `u - 128` as i8 and `magnitude`
-    /// its absolute value.
+    /// `acc` plus the products of one activation quad (broadcast) with 32
+    /// columns' weight groups `w`: the u8 quad `x` itself, or where
+    /// [`Self::SIGNED`] its distance `x = a` as i8 and `magnitude = |a|`.
     ///
     /// # Safety
     /// The CPU must have the instructions the implementation uses.
-    unsafe fn add(acc: __m256i, u: __m256i, a: __m256i, magnitude: __m256i, w: __m256i) -> __m256i;
+    unsafe fn add(acc: __m256i, x: __m256i, magnitude: __m256i, w: __m256i) -> __m256i;
 }
 
 /// VPMADDUBSW on the u8 activations, for weights within 64 (AVX2).
@@ -155,9 +159,9 @@ struct FullRange;
 struct VexDpbusd;
 
 impl Products256 for Narrow {
-    const HOLDS_ZERO_POINT: bool = true;
+    const SIGNED: bool = false;
     #[inline(always)]
-    unsafe fn add(acc: __m256i, u: __m256i, _: __m256i, _: __m256i, w: __m256i) -> __m256i {
+    unsafe fn add(acc: __m256i, u: __m256i, _: __m256i, w: __m256i) -> __m256i {
         unsafe {
             let pairs = _mm256_maddubs_epi16(u, w);
             _mm256_add_epi32(acc, _mm256_madd_epi16(pairs, _mm256_set1_epi16(1)))
@@ -166,9 +170,9 @@ impl Products256 for Narrow {
 }
 
 impl Products256 for FullRange {
-    const HOLDS_ZERO_POINT: bool = false;
+    const SIGNED: bool = true;
     #[inline(always)]
-    unsafe fn add(acc: __m256i, _: __m256i, a: __m256i, magnitude: __m256i, w: __m256i) -> __m256i {
+    unsafe fn add(acc: __m256i, a: __m256i, magnitude: __m256i, w: __m256i) -> __m256i {
         unsafe {
             let pairs = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(w, a));
             _mm256_add_epi32(acc, _mm256_madd_epi16(pairs, _mm256_set1_epi16(1)))
@@ -177,9 +181,9 @@ impl Products256 for FullRange {
 }
 
 impl Products256 for VexDpbusd {
-    const HOLDS_ZERO_POINT: bool = true;
+    const SIGNED: bool = false;
     #[inline(always)]
-    unsafe fn add(acc: __m256i, u: __m256i, _: __m256i, _: __m256i, w: __m256i) -> __m256i {
+    unsafe fn add(acc: __m256i, u: __m256i, _: __m256i, w: __m256i) -> __m256i {
         unsafe { _mm256_dpbusd_avx_epi32(acc, u, w) }
     }
 }
@@ -220,6 +224,10 @@ fn for_each_tile(n: usize, op: usize, max_rows: usize, mut tile: impl FnMut(usiz
     }
 }
 
+/// Input bytes of one row that a signed tile stages at a time: 512 bytes of
+/// stack per row for `a` and `|a|`, in L1 beside the weight strip.
+const STAGE: usize = 256;
+
 /// One `R x 32` output tile of a 256-bit matmul, summed as `P` says.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -234,35 +242,61 @@ unsafe fn tile_256<const R: usize, P: Products256>(
 ) {
     unsafe {
         let mut acc = [[_mm256_setzero_si256(); 4]; R];
-        let zero_point = _mm256_set1_epi8(i8::MIN);
+        // [row][a, |a|][byte]; written and read only where P is signed.
+        let mut staged = [[[0u8; STAGE]; 2]; R];
         let w = l.packed.as_ptr();
         let x = act.as_ptr().add(r0 * ip);
-        for g in 0..ip / 4 {
-            let wp = w.add(packed_index(ip, g, c0));
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let quad = (x.add(r * ip + 4 * g) as *const i32).read_unaligned();
-                let u = _mm256_set1_epi32(quad);
-                // u ^ 0x80 is u - 128 as an i8 (dead code unless P uses it).
-                let a = _mm256_xor_si256(u, zero_point);
-                let magnitude = _mm256_abs_epi8(a);
-                for (v, acc) in acc.iter_mut().enumerate() {
-                    let wv = _mm256_loadu_si256(wp.add(32 * v) as *const __m256i);
-                    *acc = P::add(*acc, u, a, magnitude, wv);
+        for b0 in (0..ip).step_by(STAGE) {
+            let len = STAGE.min(ip - b0);
+            if P::SIGNED {
+                for (r, staged) in staged.iter_mut().enumerate() {
+                    stage_signed(&act[(r0 + r) * ip + b0..][..len], staged);
+                }
+            }
+            for g in 0..len / 4 {
+                let wp = w.add(packed_index(ip, b0 / 4 + g, c0));
+                for (r, acc) in acc.iter_mut().enumerate() {
+                    let quad = |p: *const u8| _mm256_set1_epi32((p as *const i32).read_unaligned());
+                    let (x, magnitude) = if P::SIGNED {
+                        let [a, m] = &staged[r];
+                        (quad(a.as_ptr().add(4 * g)), quad(m.as_ptr().add(4 * g)))
+                    } else {
+                        let u = quad(x.add(r * ip + b0 + 4 * g));
+                        (u, u)
+                    };
+                    for (v, acc) in acc.iter_mut().enumerate() {
+                        let wv = _mm256_loadu_si256(wp.add(32 * v) as *const __m256i);
+                        *acc = P::add(*acc, x, magnitude, wv);
+                    }
                 }
             }
         }
         for (r, acc) in acc.iter().enumerate() {
             for (v, &a) in acc.iter().enumerate() {
                 let c = c0 + 8 * v;
-                let a = if P::HOLDS_ZERO_POINT {
+                let a = if P::SIGNED {
+                    a
+                } else {
                     let corr = _mm256_loadu_si256(l.correction.as_ptr().add(c) as *const __m256i);
                     _mm256_sub_epi32(a, corr)
-                } else {
-                    a
                 };
                 store_dequantized_8(l, a, c, y.as_mut_ptr().add((r0 + r) * op + c));
             }
         }
+    }
+}
+
+/// `a = u - 128` (as i8: `u ^ 0x80`) and `|a|` of a row's bytes `u`, into
+/// the first `u.len()` bytes of `staged[0]` and `staged[1]`: once per tile
+/// and block, in 32-byte vectors (the compiler's, with the tile's features),
+/// where the inner loop would spend two instructions per broadcast quad.
+#[inline(always)]
+fn stage_signed(u: &[u8], staged: &mut [[u8; STAGE]; 2]) {
+    let [a, m] = staged;
+    for ((a, m), &u) in a.iter_mut().zip(m.iter_mut()).zip(u) {
+        let d = (u ^ 0x80) as i8;
+        *a = d as u8;
+        *m = d.unsigned_abs();
     }
 }
 
