@@ -37,7 +37,27 @@ use consts::*;
 /// Exact GELU, `(x / 2) (erf(x / sqrt 2) + 1)`.
 #[inline(always)]
 pub fn gelu(x: f32) -> f32 {
-    (x * 0.5) * (erf(x * ERF_SCALE) + 1.0)
+    let mut v = [x];
+    gelu_lanes(&mut v);
+    v[0]
+}
+
+/// [`gelu`] in place on `L` independent values, each step of the function
+/// taken across all of them before the next. Each value goes through the
+/// same operations as alone, so the bits are [`gelu`]'s; what changes is
+/// the schedule: erf's Horner chains are long and serial, and `L` lanes in
+/// step give a vector core that many chains to overlap (one vector at a
+/// time left the multipliers idle part of the time on the AVX2 path).
+#[inline(always)]
+pub fn gelu_lanes<const L: usize>(x: &mut [f32; L]) {
+    let mut t = [0f32; L];
+    for l in 0..L {
+        t[l] = erf_clamp(x[l] * ERF_SCALE);
+    }
+    let (p, q) = erf_polynomials(&t);
+    for l in 0..L {
+        x[l] = (x[l] * 0.5) * (erf_ratio(t[l], p[l], q[l]) + 1.0);
+    }
 }
 
 /// erf as a branch-free rational function, `x P(x^2) / Q(x^2)` on [-4, 4]
@@ -46,17 +66,42 @@ pub fn gelu(x: f32) -> f32 {
 /// GELU most of a decision's time.
 #[inline(always)]
 pub fn erf(x: f32) -> f32 {
-    let x = x.clamp(-ERF_CLAMP, ERF_CLAMP);
-    let x2 = x * x;
-    (x * horner(&ERF_P, x2)) * (1.0 / horner(&ERF_Q, x2))
+    let t = [erf_clamp(x)];
+    let (p, q) = erf_polynomials(&t);
+    erf_ratio(t[0], p[0], q[0])
 }
 
-/// `c[0] x^(k-1) + ... + c[k-1]`, one multiply and one add per step.
+/// erf's argument on [-4, 4], where the rational form holds.
 #[inline(always)]
-fn horner(c: &[f32], x: f32) -> f32 {
-    let mut acc = c[0];
+fn erf_clamp(x: f32) -> f32 {
+    x.clamp(-ERF_CLAMP, ERF_CLAMP)
+}
+
+/// `P(x^2)` and `Q(x^2)` of each clamped argument.
+#[inline(always)]
+fn erf_polynomials<const L: usize>(t: &[f32; L]) -> ([f32; L], [f32; L]) {
+    let mut x2 = [0f32; L];
+    for l in 0..L {
+        x2[l] = t[l] * t[l];
+    }
+    (horner(&ERF_P, &x2), horner(&ERF_Q, &x2))
+}
+
+/// erf of the clamped argument `t` from its polynomials.
+#[inline(always)]
+fn erf_ratio(t: f32, p: f32, q: f32) -> f32 {
+    (t * p) * (1.0 / q)
+}
+
+/// `c[0] x^(k-1) + ... + c[k-1]` on each lane, one multiply and one add
+/// per step.
+#[inline(always)]
+fn horner<const L: usize>(c: &[f32], x: &[f32; L]) -> [f32; L] {
+    let mut acc = [c[0]; L];
     for &k in &c[1..] {
-        acc = acc * x + k;
+        for l in 0..L {
+            acc[l] = acc[l] * x[l] + k;
+        }
     }
     acc
 }
@@ -76,6 +121,19 @@ mod tests {
         // Past the clamp erf is +-1 to f32 precision.
         assert_eq!(erf(9.0), erf(ERF_CLAMP));
         assert!((erf(-9.0) + 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn lanes_in_step_give_the_bits_of_one_value_alone() {
+        let mut x = [0f32; 32];
+        for k in (-200_000..200_000).step_by(32) {
+            for (l, v) in x.iter_mut().enumerate() {
+                *v = (k + l as i32) as f32 * 5e-5;
+            }
+            let alone = x.map(gelu);
+            gelu_lanes(&mut x);
+            assert_eq!(x.map(f32::to_bits), alone.map(f32::to_bits), "from {k}");
+        }
     }
 
     #[test]

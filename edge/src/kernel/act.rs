@@ -17,6 +17,27 @@
 const LANES: usize = 64;
 
 pub use dpx_shared::gelu::gelu;
+use dpx_shared::gelu::gelu_lanes;
+
+/// Values that [`gelu_row`] takes in step: four AVX2 vectors, two AVX-512
+/// ones. GELU on 32 rows of 512 took 0.85 times as long as one value at a
+/// time on the AVX2 path and 0.9 times on the AVX-512 one (Zen 5); 8 and
+/// 16 lanes gained less.
+const GELU_LANES: usize = 32;
+
+/// GELU in place on one row, [`GELU_LANES`] values in step
+/// ([`gelu_lanes`]), the rest one by one.
+#[inline(always)]
+pub fn gelu_row(row: &mut [f32]) {
+    let mut blocks = row.chunks_exact_mut(GELU_LANES);
+    for b in &mut blocks {
+        let b: &mut [f32; GELU_LANES] = b.try_into().expect("chunks_exact");
+        gelu_lanes(b);
+    }
+    for v in blocks.into_remainder() {
+        *v = gelu(*v);
+    }
+}
 
 /// `sum_i f(x_i)` accumulated in f64 over [`LANES`] partial sums, rounded
 /// once to f32.
@@ -54,9 +75,7 @@ fn fold<const H: usize>(acc: &mut [f64; LANES]) {
 /// and `1 / sqrt(var + eps)` (biased variance), each sum times `1 / width`.
 #[inline(always)]
 pub fn gelu_stats(row: &mut [f32], eps: f32) -> (f32, f32) {
-    for v in row.iter_mut() {
-        *v = gelu(*v);
-    }
+    gelu_row(row);
     let inv_w = 1.0 / row.len() as f32;
     let mean = sum_f64(row, |v| v as f64) * inv_w;
     let var = sum_f64(row, |v| {

@@ -114,11 +114,15 @@ pub fn quantize_act(x: f32, inv_scale: f32) -> u8 {
 pub fn quantize_unit(x: f32) -> u8 {
     // max/min (not clamp) map NaN to a bound, so that the value is always
     // in range for the rounding trick and the unchecked conversion below.
-    let v = round_ties_even(x.max(-256.0).min(256.0));
-    // SAFETY: v is an integer in [-256, 256]. The checked `as` would keep
+    // Bounding to the u8 grid before rounding gives what rounding then
+    // saturating would (the bounds are integers), in two fewer instructions.
+    const LOW: f32 = -(ACT_ZERO_POINT as f32);
+    const HIGH: f32 = 255.0 - ACT_ZERO_POINT as f32;
+    let v = round_ties_even(x.max(LOW).min(HIGH));
+    // SAFETY: v is an integer in [-128, 127]. The checked `as` would keep
     // the quantization loop scalar (it must handle NaN and overflow).
     let i: i32 = unsafe { v.to_int_unchecked() };
-    (i + ACT_ZERO_POINT as i32).clamp(0, 255) as u8
+    (i + ACT_ZERO_POINT as i32) as u8
 }
 
 /// Inputs padded to a multiple of 4: one VNNI dot product takes four bytes.
@@ -192,6 +196,27 @@ mod tests {
         assert_eq!(quantize_act(1e9, 1.0), 255);
         assert_eq!(quantize_act(-1e9, 1.0), 0);
         assert_eq!(quantize_act(f32::NAN, 1.0), 0);
+    }
+
+    #[test]
+    fn quantizing_gives_the_saturated_rounding() {
+        // Round to nearest even, then saturate onto the u8 grid; NaN is 0.
+        let definition = |x: f32| {
+            let r = x.round_ties_even() as f64 + f64::from(ACT_ZERO_POINT);
+            if x.is_nan() {
+                0
+            } else {
+                r.clamp(0.0, 255.0) as u8
+            }
+        };
+        let edges = [127.5, 127.499_99, 126.5, -128.5, -128.499_99, -127.5, 1e30];
+        let values = (-80_000..=80_000)
+            .map(|k| k as f32 * 0.005)
+            .chain(edges.iter().flat_map(|&e| [e, -e]))
+            .chain([f32::INFINITY, f32::NEG_INFINITY, f32::NAN]);
+        for x in values {
+            assert_eq!(quantize_unit(x), definition(x), "{x}");
+        }
     }
 
     #[test]
