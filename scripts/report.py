@@ -501,13 +501,34 @@ FLOORS = {
 }
 
 
+# The floor of the multiply-add instruction each native kernel path is built
+# on, as `dpx-edge bench --help` names them (AMX has no floor loop).
+OWN_FLOOR = {
+    (False, "avx2"): "floor-f32-fma", (False, "avxvnni"): "floor-f32-fma",
+    (False, "avx512vnni"): "floor-f32-fma512", (False, "amx"): "floor-f32-fma512",
+    (True, "avx2"): "floor-int8-madd", (True, "avxvnni"): "floor-int8-vpdpbusd256",
+    (True, "avx512vnni"): "floor-int8-vpdpbusd512",
+}
+
+
+def own_floor_ratio(d, r):
+    """A native row's p50 over its own instruction's floor at the same N."""
+    if r["backend"] in FLOORS:
+        return None
+    floor = OWN_FLOOR.get((r.get("int8"), r.get("kernel")))
+    f = next((x for x in d["results"] if x["backend"] == floor and x["n"] == r["n"]), None)
+    return r["p50_us"] / f["p50_us"] if f else None
+
+
 def bench_label(r):
     if r["backend"] in FLOORS:
         return FLOORS[r["backend"]]
-    name = ONNXRUNTIME.get(r["backend"], r["backend"])
+    backend = r["backend"]
+    alone = backend.endswith("-matmuls")
+    name = ONNXRUNTIME.get(backend, backend.removesuffix("-matmuls"))
     if r.get("kernel"):
         name += f", {r['kernel']} path"
-    return name
+    return name + (", matmuls alone" if alone else "")
 
 
 def edge_rows(d, ns):
@@ -517,13 +538,14 @@ def edge_rows(d, ns):
     floored = any(r.get("floor_ratio") is not None for r in d["results"])
     for r in d["results"]:
         seen.setdefault(bench_label(r), {})[r["n"]] = r
+    ratio_cell = lambda x: f"{x:.2f}" if x is not None else "-"
     for name, by_n in seen.items():
         last = by_n[max(ns)]
         allocs = last["allocs_per_decision"]
-        ratio = last.get("floor_ratio")
         rows.append([name] + [us(by_n[n]["p50_us"]) if n in by_n else "-" for n in ns]
                     + [us(last["p99_us"])]
-                    + ([f"{ratio:.2f}" if ratio is not None else "-"] if floored else [])
+                    + ([ratio_cell(last.get("floor_ratio")), ratio_cell(own_floor_ratio(d, last))]
+                       if floored else [])
                     + ["-" if name in FLOORS.values() else "not counted" if allocs is None else f"{allocs:,.0f}"])
     rows.sort(key=lambda row: float(row[len(ns)].replace(",", "").split()[0]) if row[len(ns)] != "-" else 1e18)
     return rows, floored
@@ -533,7 +555,8 @@ def edge_table(d, ns):
     rows, floored = edge_rows(d, ns)
     n = max(ns)
     header = (["backend"] + [f"N = {k} p50" for k in ns] + [f"N = {n} p99"]
-              + ([f"N = {n} p50 / floor"] if floored else []) + ["allocations per decision"])
+              + ([f"N = {n} p50 / fastest floor", "/ its own floor"] if floored else [])
+              + ["allocations per decision"])
     out = [table(header, rows), ""]
     floors = [r for r in d["results"] if r["backend"] in FLOORS and r["n"] == n]
     if floors:
@@ -561,11 +584,19 @@ def latency_page():
            "ymm (AVX-VNNI) and on zmm (AVX-512 VNNI). A backend's time over the fastest floor of its",
            "precision (f32 rows over an f32 floor, int8 rows over an int8 one) is how far it is from",
            "what the core can do; a path built on a slower instruction than the fastest one the core",
-           "has cannot come below that instruction's floor over the fastest. On full-range int8",
-           "weights the AVX2 path cannot reach its own floor: VPMADDUBSW saturates on u8 x i8 pairs, so",
-           "the exact path spends a VPSIGNB on every 32 products besides the floor's two",
-           "instructions; on weights within 64 it needs none ([the int8 page](../int8.md)). Runs",
-           "without floor rows predate the floor and the packed layouts.", "",
+           "has cannot come below that instruction's floor over the fastest: the last column puts each",
+           "native path over the floor of its own instruction (FMA on ymm for the `avx2` and `avxvnni`",
+           "f32 paths, on zmm for `avx512vnni`; VPMADDUBSW + VPMADDWD, VEX and EVEX VPDPBUSD for the",
+           "int8 paths; AMX has no floor loop). On full-range int8 weights the AVX2 path cannot reach",
+           "its own floor: VPMADDUBSW saturates on u8 x i8 pairs, so the exact path spends a VPSIGNB on",
+           "every 32 products besides the floor's two instructions; on weights within 64 it needs none",
+           "([the int8 page](../int8.md)). Neither the f32 nor the int8 paths can reach it in a whole",
+           "decision: GELU, LayerNorm and the int8 requantization run in f32 on every hidden",
+           "activation, the same work on every path, and the floor counts multiply-adds only. The rows",
+           "\"matmuls alone\" (`--matmuls`) time the same decisions with nothing but each path's",
+           "matmuls, which splits a path's distance from its floor into the matmul's and the rest. Runs",
+           "without floor rows predate the floor and the packed layouts; the Zen 3 runs predate the",
+           "staged full-range AVX2 tile and the in-step GELU.", "",
            "## Paper size", "",
            "An untrained bundle of the paper's size (`dpx export --synth paper`: 3 x 512 proposer and",
            "twin critic, observation 29 + goal 29, action 8).", ""]

@@ -7,10 +7,11 @@
 //! many times the fastest floor of its precision it took.
 
 use crate::floor::Floor;
+use crate::matmuls::Matmuls;
 use anyhow::{bail, Context, Result};
 use dpx_edge::bundle::{Bundle, BundleError, EdgeBackend};
 use dpx_edge::kernel::{Isa, IsaKind};
-use dpx_edge::{DecideError, Reranker};
+use dpx_edge::{Backend, DecideError, Reranker};
 use dpx_host::allocations::thread_allocations;
 use dpx_shared::wire::MAX_N;
 use dpx_shared::{CandidateNoise, Manifest, ManifestError, NetSpec, Selection};
@@ -41,6 +42,13 @@ pub struct Args {
     /// `amx`.
     #[arg(long, value_enum, value_delimiter = ',')]
     kernels: Vec<IsaKind>,
+    /// Also time each native backend's matmuls alone, per kernel path (the
+    /// same decisions without GELU, LayerNorm and the int8 requantization
+    /// between layers), to split its distance from the floor into the
+    /// matmul's and the rest's. Rows `native-f32-matmuls` and
+    /// `native-int8-matmuls`; their picks mean nothing.
+    #[arg(long)]
+    matmuls: bool,
     /// Also run onnxruntime (Python, CPU, one thread) on the same ONNX
     /// files and batched decision.
     #[arg(long)]
@@ -93,6 +101,7 @@ pub fn command(a: &Args) -> Result<()> {
         &a.n,
         a.rounds,
         &kernels,
+        a.matmuls,
         &thread_allocations,
         || bar.inc(1),
     )?;
@@ -230,14 +239,25 @@ enum BenchError {
     Decide(#[from] DecideError),
 }
 
-/// Times `rounds` decisions per (backend, N) on `bundle`; `allocations`
-/// reads the calling thread's allocation counter.
+/// A backend to time: its row name, kernel path, precision, and itself.
+type Timed<'b> = (
+    &'static str,
+    Option<&'static str>,
+    bool,
+    Box<dyn Backend + Send + 'b>,
+);
+
+/// Times `rounds` decisions per (backend, N) on `bundle`, and with
+/// `matmuls` each native backend's matmuls alone; `allocations` reads the
+/// calling thread's allocation counter.
+#[allow(clippy::too_many_arguments)]
 fn run(
     bundle: &Bundle,
     backends: &[EdgeBackend],
     ns: &[usize],
     rounds: usize,
     kernels: &[Isa],
+    matmuls: bool,
     allocations: &dyn Fn() -> u64,
     mut progress: impl FnMut(),
 ) -> Result<Vec<BenchRow>, BenchError> {
@@ -246,14 +266,24 @@ fn run(
         .first()
         .ok_or_else(|| BenchError::Nothing("no kernel path to time".into()))?;
     // The native backends once per kernel path, side by side like the backends.
-    let mut built = Vec::new();
+    let mut built: Vec<Timed> = Vec::new();
     for &b in backends {
         if matches!(b, EdgeBackend::NativeF32 | EdgeBackend::NativeInt8) {
             for &isa in kernels {
-                built.push((b, Some(isa.kind().name()), b.build(bundle, isa)?));
+                let kernel = Some(isa.kind().name());
+                built.push((b.name(), kernel, b.is_int8(), b.build(bundle, isa)?));
+                if matmuls {
+                    let alone = Box::new(Matmuls::new(bundle, b.is_int8(), isa)?);
+                    let name = if b.is_int8() {
+                        "native-int8-matmuls"
+                    } else {
+                        "native-f32-matmuls"
+                    };
+                    built.push((name, kernel, b.is_int8(), alone));
+                }
             }
         } else {
-            built.push((b, None, b.build(bundle, first)?));
+            built.push((b.name(), None, b.is_int8(), b.build(bundle, first)?));
         }
     }
     let mut reranker = Box::new(Reranker::<MAX_N>::new(m)?);
@@ -288,7 +318,7 @@ fn run(
         let mut allocs = vec![0u64; built.len() + floors.len()];
         for round in 0..WARMUP + rounds {
             let c = round % obs.len();
-            for (k, (_, _, backend)) in built.iter_mut().enumerate() {
+            for (k, (_, _, _, backend)) in built.iter_mut().enumerate() {
                 // An untimed decision first, so that the timed one finds the
                 // backend's weights in cache as in a loop that runs only it
                 // (the backend before it in the round has evicted them).
@@ -317,7 +347,7 @@ fn run(
         }
         let names = built
             .iter()
-            .map(|(b, kernel, _)| (b.name(), *kernel, b.is_int8()))
+            .map(|(name, kernel, int8, _)| (*name, *kernel, *int8))
             .chain(floors.iter().map(|f| (f.name(), None, f.int8())));
         for (k, (backend, kernel, int8)) in names.enumerate() {
             let t = &mut times[k];
@@ -361,6 +391,38 @@ mod tests {
             floor_ratio: None,
             floor: None,
         }
+    }
+
+    /// With `matmuls`, every native backend gets a matmuls-alone row beside
+    /// its own on every kernel path, and both decide on the same candidates.
+    #[test]
+    fn each_native_row_has_its_matmuls_beside_it() {
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium");
+        let bundle = Bundle::load(dir).unwrap();
+        let kernels = [Isa::portable(), Isa::detect()];
+        let backends = [EdgeBackend::NativeF32, EdgeBackend::NativeInt8];
+        let rows = run(&bundle, &backends, &[1, 4], 2, &kernels, true, &|| 0, || ()).unwrap();
+        for n in [1, 4] {
+            for isa in kernels {
+                for (backend, int8) in [("native-f32", false), ("native-int8", true)] {
+                    for name in [backend.to_string(), format!("{backend}-matmuls")] {
+                        let found = rows.iter().find(|r| {
+                            r.backend == name && r.kernel == Some(isa.kind().name()) && r.n == n
+                        });
+                        let r = found.unwrap_or_else(|| panic!("no {name} row at N = {n}"));
+                        assert_eq!((r.int8, r.decisions), (int8, 2));
+                        assert!(r.p50_us > 0.0 && r.p50_us.is_finite());
+                    }
+                }
+            }
+        }
+        let mut alone = Matmuls::new(&bundle, true, Isa::detect()).unwrap();
+        let mut out = vec![1.0f32; 2 * (MAX_N + 1)];
+        assert_eq!(
+            alone.critic(&[], MAX_N + 1, &mut out),
+            Err(dpx_edge::BackendError::Capacity)
+        );
     }
 
     /// A row is over the fastest floor of its own precision at its own N,

@@ -4,6 +4,7 @@
 mod bench;
 mod bench_ipc;
 mod floor;
+mod matmuls;
 mod onnxruntime;
 mod serve;
 

@@ -324,6 +324,13 @@ impl Bundle {
         Some((self.dir.join(name), bytes))
     }
 
+    /// The proposer's and each critic member's parameters, packed for the
+    /// native f32 kernels (their specs are the manifest's).
+    pub fn f32_nets(&self) -> (PackedParams<'_>, Vec<PackedParams<'_>>) {
+        let critics = self.f32.critics.iter().map(|c| c.view()).collect();
+        (self.f32.proposer.view(), critics)
+    }
+
     /// The native f32 backend on this bundle's weights, for up to `N` rows of
     /// width `W`, its matmul on `isa`.
     pub fn native_backend<const N: usize, const W: usize>(
@@ -331,14 +338,8 @@ impl Bundle {
         isa: Isa,
     ) -> Result<std::boxed::Box<NativeBackend<'_, N, W>>, BackendError> {
         let m = &self.manifest;
-        let critics: Vec<PackedParams<'_>> = self.f32.critics.iter().map(|c| c.view()).collect();
-        NativeBackend::new_boxed(
-            isa,
-            &m.proposer,
-            self.f32.proposer.view(),
-            &m.critic.net,
-            &critics,
-        )
+        let (proposer, critics) = self.f32_nets();
+        NativeBackend::new_boxed(isa, &m.proposer, proposer, &m.critic.net, &critics)
     }
 }
 
@@ -349,18 +350,23 @@ impl Bundle {
         &self,
         isa: Isa,
     ) -> Result<std::boxed::Box<NativeInt8Backend<'_, N, W>>, BundleError> {
+        let (proposer, critics) = self.int8_nets()?;
+        NativeInt8Backend::new_boxed(isa, proposer, &critics).map_err(BundleError::Backend)
+    }
+
+    /// The proposer and each critic member, packed for the int8 kernel.
+    pub fn int8_nets(&self) -> Result<(QNet<'_>, Vec<QNet<'_>>), BundleError> {
         let q = self.int8.as_ref().ok_or_else(|| BundleError::NoInt8 {
             dir: self.dir.clone(),
         })?;
         let invalid = |e| BundleError::Backend(BackendError::from(e));
-        let critics: Vec<QNet<'_>> = q
+        let critics = q
             .critics
             .iter()
             .map(|c| c.view())
             .collect::<Result<_, _>>()
             .map_err(invalid)?;
-        NativeInt8Backend::new_boxed(isa, q.proposer.view().map_err(invalid)?, &critics)
-            .map_err(BundleError::Backend)
+        Ok((q.proposer.view().map_err(invalid)?, critics))
     }
 }
 

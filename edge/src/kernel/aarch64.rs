@@ -399,25 +399,3 @@ unsafe fn tile_smmla(
         }
     }
 }
-
-/// The int8 matmul of one aarch64 path alone, for the kernel tests.
-///
-/// # Safety
-/// The CPU must support `kind`.
-#[cfg(test)]
-pub unsafe fn matmul_for_tests(
-    kind: super::IsaKind,
-    l: &QLayer,
-    act: &[u8],
-    n: usize,
-    y: &mut [f32],
-) {
-    use super::IsaKind;
-    unsafe {
-        match kind {
-            IsaKind::Dotprod => matmul_sdot(l, act, n, y),
-            IsaKind::I8mm => matmul_smmla(l, act, n, y),
-            _ => super::int8::matmul_portable(l, act, n, y),
-        }
-    }
-}

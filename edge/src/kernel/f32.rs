@@ -239,6 +239,42 @@ pub fn mlp_forward(
     }
 }
 
+/// One layer of a packed network, `y[r] = x[r] @ W + b` on `n` rows, on
+/// `isa`'s matmul (as [`mlp_forward`] picks it) and nothing else: the part
+/// of a forward pass that the multiply-add floor stands for, which
+/// benchmarks time alone and the tests hold every path to.
+pub fn linear_on(
+    isa: Isa,
+    layer: &LayerShape,
+    params: PackedParams,
+    x: &[f32],
+    n: usize,
+    y: &mut [f32],
+) -> Result<(), KernelError> {
+    let p = params.as_slice();
+    let end = layer.weights().end.max(layer.bias().end);
+    if p.len() < end || x.len() < n * layer.input || y.len() < n * layer.output {
+        return Err(KernelError::Capacity);
+    }
+    match isa.kind() {
+        // SAFETY: as in `mlp_forward`; the lengths were checked above.
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Avx2 | IsaKind::AvxVnni => unsafe {
+            super::x86_f32::linear_avx2(layer, p, x, n, y)
+        },
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Avx512Vnni | IsaKind::Amx => unsafe {
+            super::x86_f32::linear_avx512(layer, p, x, n, y)
+        },
+        #[cfg(target_arch = "aarch64")]
+        IsaKind::Neon | IsaKind::Dotprod | IsaKind::I8mm => {
+            super::aarch64::linear_neon(layer, p, x, n, y)
+        }
+        _ => linear(layer, p, x, n, y),
+    }
+    Ok(())
+}
+
 /// The layer loop, generic over the matmul so that each ISA path inlines its
 /// own and compiles GELU and LayerNorm with its target features.
 #[inline(always)]
@@ -293,39 +329,22 @@ mod tests {
             .collect()
     }
 
-    /// One path's [`linear`].
-    type Linear = fn(&LayerShape, &[f32], &[f32], usize, &mut [f32]);
-
-    /// The linear layer of every path this CPU has, by name; records which
-    /// ran and which it has not ([`dpx_host::paths`]).
-    fn linears() -> std::vec::Vec<(&'static str, Linear)> {
+    /// The f32 matmul path of every kind this CPU has, by name, one per
+    /// distinct matmul; records which ran and which it has not
+    /// ([`dpx_host::paths`]).
+    fn linears() -> std::vec::Vec<(&'static str, Isa)> {
         const KERNEL: &str = "edge f32 matmul";
-        let mut paths: std::vec::Vec<(&'static str, Linear)> = std::vec![("portable", linear)];
         #[cfg(target_arch = "x86_64")]
-        {
-            if Isa::if_supported(IsaKind::Avx2).is_some() {
-                // SAFETY: the CPU has AVX2 and FMA (checked just above).
-                paths.push(("avx2", |l, p, x, n, y| unsafe {
-                    super::super::x86_f32::linear_avx2(l, p, x, n, y)
-                }));
-            } else {
-                dpx_host::paths::skipped(KERNEL, "avx2");
-            }
-            if Isa::if_supported(IsaKind::Avx512Vnni).is_some() {
-                // SAFETY: the CPU has AVX-512 F (checked just above).
-                paths.push(("avx512", |l, p, x, n, y| unsafe {
-                    super::super::x86_f32::linear_avx512(l, p, x, n, y)
-                }));
-            } else {
-                dpx_host::paths::skipped(KERNEL, "avx512");
-            }
-        }
+        let simd = [("avx2", IsaKind::Avx2), ("avx512", IsaKind::Avx512Vnni)];
         #[cfg(target_arch = "aarch64")]
-        {
-            if Isa::if_supported(IsaKind::Neon).is_some() {
-                paths.push(("neon", super::super::aarch64::linear_neon));
-            } else {
-                dpx_host::paths::skipped(KERNEL, "neon");
+        let simd = [("neon", IsaKind::Neon)];
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+        let simd: [(&str, IsaKind); 0] = [];
+        let mut paths = std::vec![("portable", Isa::portable())];
+        for (name, kind) in simd {
+            match Isa::if_supported(kind) {
+                Some(isa) => paths.push((name, isa)),
+                None => dpx_host::paths::skipped(KERNEL, name),
             }
         }
         for (name, _) in &paths {
@@ -355,10 +374,10 @@ mod tests {
             let x = values(n * i, 104_729, 997);
             let mut r = std::vec![0f32; n * o];
             linear_reference(&layer, &params, &x, n, &mut r);
-            for (name, linear) in linears() {
+            for (name, isa) in linears() {
                 // One guard value past the output, which no path may touch.
                 let mut y = std::vec![f32::NAN; n * o + 1];
-                linear(&layer, packed.view().as_slice(), &x, n, &mut y);
+                linear_on(isa, &layer, packed.view(), &x, n, &mut y).unwrap();
                 assert!(
                     y[n * o].is_nan(),
                     "{name} {i}x{o} n={n} wrote past its output"
@@ -418,9 +437,9 @@ mod tests {
             linear_reference(&layer, &params, &x, n, &mut r);
             let (w, b) = (&params[layer.weights()], &params[layer.bias()]);
             let packed = PackedParamsBuf::new(&spec, &params).unwrap();
-            for (name, linear) in linears() {
+            for (name, isa) in linears() {
                 let mut y = std::vec![f32::NAN; n * o + 1];
-                linear(&layer, packed.view().as_slice(), &x, n, &mut y);
+                linear_on(isa, &layer, packed.view(), &x, n, &mut y).unwrap();
                 proptest::prop_assert!(y[n * o].is_nan(), "{} wrote past its output", name);
                 for row in 0..n {
                     for c in 0..o {

@@ -187,6 +187,47 @@ pub fn forward(
     Ok(())
 }
 
+/// One layer's matmul on `n` packed u8 rows of `act` (padded input width)
+/// into `y` (`n` rows of the padded output width), on the path `isa` and
+/// nothing else: the part of [`forward`] that the multiply-add floor stands
+/// for, which benchmarks time alone and the tests hold every path to.
+/// Only the lengths are checked here: a `narrow` flag on wider weights
+/// saturates on the AVX2 path, which [`QNet::new`] refuses.
+pub fn matmul(
+    isa: Isa,
+    l: &QLayer,
+    act: &[u8],
+    n: usize,
+    y: &mut [f32],
+) -> Result<(), KernelError> {
+    let (ip, op) = (padded_input(l.input), padded_output(l.output));
+    if l.packed.len() != packed_len(l.input, l.output)
+        || [l.correction.len(), l.out_scale.len(), l.bias.len()] != [op; 3]
+    {
+        return Err(KernelError::Params);
+    }
+    if act.len() < n * ip || y.len() < n * op {
+        return Err(KernelError::Capacity);
+    }
+    match isa.kind() {
+        // SAFETY: as in `forward`; the lengths were checked above.
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Amx => unsafe { super::amx::matmul_amx(l, act, n, y) },
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Avx512Vnni => unsafe { super::x86::matmul_vnni(l, act, n, y) },
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::AvxVnni => unsafe { super::x86::matmul_avxvnni(l, act, n, y) },
+        #[cfg(target_arch = "x86_64")]
+        IsaKind::Avx2 => unsafe { super::x86::matmul_avx2(l, act, n, y) },
+        #[cfg(target_arch = "aarch64")]
+        IsaKind::Dotprod => unsafe { super::aarch64::matmul_sdot(l, act, n, y) },
+        #[cfg(target_arch = "aarch64")]
+        IsaKind::I8mm => unsafe { super::aarch64::matmul_smmla(l, act, n, y) },
+        _ => matmul_portable(l, act, n, y),
+    }
+    Ok(())
+}
+
 /// The layer loop, generic over the matmul so that each ISA path inlines its own.
 #[inline(always)]
 pub(crate) fn forward_with(
@@ -688,15 +729,8 @@ mod tests {
         }
         for &kind in kinds {
             let mut v = std::vec![0f32; n * op];
-            // SAFETY: the CPU has the features (int8_paths checked them).
-            #[cfg(target_arch = "x86_64")]
-            unsafe {
-                super::super::x86::matmul_for_tests(kind, &layer, &padded, n, &mut v)
-            };
-            #[cfg(target_arch = "aarch64")]
-            unsafe {
-                super::super::aarch64::matmul_for_tests(kind, &layer, &padded, n, &mut v)
-            };
+            let isa = Isa::if_supported(kind).expect("int8_paths checked it");
+            matmul(isa, &layer, &padded, n, &mut v).unwrap();
             assert_eq!(v, y, "{kind:?} {i}x{o} n={n}");
         }
     }

@@ -392,27 +392,3 @@ pub(crate) unsafe fn dequantize_16(l: &QLayer, acc: __m512i, c: usize, dst: *mut
         _mm512_storeu_ps(dst, v);
     }
 }
-
-/// The matmul of one x86 path alone, for the kernel tests.
-///
-/// # Safety
-/// The CPU must support `kind` (AMX: with the tile state granted).
-#[cfg(test)]
-pub unsafe fn matmul_for_tests(
-    kind: super::IsaKind,
-    l: &QLayer,
-    act: &[u8],
-    n: usize,
-    y: &mut [f32],
-) {
-    use super::IsaKind;
-    unsafe {
-        match kind {
-            IsaKind::Avx2 => matmul_avx2(l, act, n, y),
-            IsaKind::AvxVnni => matmul_avxvnni(l, act, n, y),
-            IsaKind::Avx512Vnni => matmul_vnni(l, act, n, y),
-            IsaKind::Amx => super::amx::matmul_amx(l, act, n, y),
-            _ => super::int8::matmul_portable(l, act, n, y),
-        }
-    }
-}
