@@ -625,7 +625,8 @@ def latency_readme():
     names = []
     for d in runs:
         for r in d["results"]:
-            if bench_label(r) not in names:
+            # The matmuls-alone rows explain the page's ratios; the front page keeps decisions.
+            if bench_label(r) not in names and not r["backend"].endswith("-matmuls"):
                 names.append(bench_label(r))
     cell = lambda d, name: next((us(r["p50_us"]) for r in d["results"] if bench_label(r) == name and r["n"] == 32), "-")
     rows = [[name] + [cell(d, name) for d in runs] for name in names]
