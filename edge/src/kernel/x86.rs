@@ -197,41 +197,55 @@ impl Products256 for VexDpbusd {
 unsafe fn for_each_tile_256<P: Products256>(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
     let (ip, op) = (padded_input(l.input), padded_output(l.output));
     assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
-    for_each_tile(n, op, TILE_256_ROWS, |r0, rows, c0| {
+    // A loop, not a closure: a closure would be compiled without the
+    // caller's target features wherever it is not inlined, and its
+    // intrinsics would become calls.
+    for (r0, rows, c0, cols) in tiles(n, l.output, TILE_256_ROWS) {
         // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside act,
         // y and the packed weights (asserted above).
         unsafe {
-            match rows {
-                2 => tile_256::<2, P>(l, act, y, ip, op, r0, c0),
-                _ => tile_256::<1, P>(l, act, y, ip, op, r0, c0),
+            match (rows, cols.div_ceil(8)) {
+                (2, 1) => tile_256::<2, 1, P>(l, act, y, ip, op, r0, c0),
+                (2, 2) => tile_256::<2, 2, P>(l, act, y, ip, op, r0, c0),
+                (2, 3) => tile_256::<2, 3, P>(l, act, y, ip, op, r0, c0),
+                (2, _) => tile_256::<2, 4, P>(l, act, y, ip, op, r0, c0),
+                (_, 1) => tile_256::<1, 1, P>(l, act, y, ip, op, r0, c0),
+                (_, 2) => tile_256::<1, 2, P>(l, act, y, ip, op, r0, c0),
+                (_, 3) => tile_256::<1, 3, P>(l, act, y, ip, op, r0, c0),
+                _ => tile_256::<1, 4, P>(l, act, y, ip, op, r0, c0),
             }
         }
-    });
+    }
 }
 
-/// Calls `tile(r0, rows, c0)` on every tile of at most `max_rows` rows and 32
-/// columns, a column strip at a time, so that a strip's weights stay in L1
-/// while every row passes.
-#[inline(always)]
-fn for_each_tile(n: usize, op: usize, max_rows: usize, mut tile: impl FnMut(usize, usize, usize)) {
-    for c0 in (0..op).step_by(32) {
-        let mut r0 = 0;
-        while r0 < n {
-            let rows = (n - r0).min(max_rows);
-            tile(r0, rows, c0);
-            r0 += rows;
-        }
-    }
+/// `(r0, rows, c0, cols)` of every tile of at most `max_rows` rows and one
+/// 32-column strip, of which the layer's `output` columns leave `cols`
+/// (fewer in a ragged last strip, whose other columns have zero weights and
+/// need not be summed), a strip at a time, so that a strip's weights stay in
+/// L1 while every row passes.
+fn tiles(
+    n: usize,
+    output: usize,
+    max_rows: usize,
+) -> impl Iterator<Item = (usize, usize, usize, usize)> {
+    (0..output).step_by(32).flat_map(move |c0| {
+        let cols = (output - c0).min(32);
+        (0..n)
+            .step_by(max_rows)
+            .map(move |r0| (r0, (n - r0).min(max_rows), c0, cols))
+    })
 }
 
 /// Input bytes of one row that a signed tile stages at a time: 512 bytes of
 /// stack per row for `a` and `|a|`, in L1 beside the weight strip.
 const STAGE: usize = 256;
 
-/// One `R x 32` output tile of a 256-bit matmul, summed as `P` says.
+/// One `R x 32` output tile of a 256-bit matmul, summed as `P` says, of
+/// which the first `V` vectors of 8 columns are summed and the rest (zero
+/// weights, zero scale and bias) stored as the zeros they dequantize to.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile_256<const R: usize, P: Products256>(
+unsafe fn tile_256<const R: usize, const V: usize, P: Products256>(
     l: &QLayer,
     act: &[u8],
     y: &mut [f32],
@@ -241,7 +255,7 @@ unsafe fn tile_256<const R: usize, P: Products256>(
     c0: usize,
 ) {
     unsafe {
-        let mut acc = [[_mm256_setzero_si256(); 4]; R];
+        let mut acc = [[_mm256_setzero_si256(); V]; R];
         // [row][a, |a|][byte]; written and read only where P is signed.
         let mut staged = [[[0u8; STAGE]; 2]; R];
         let w = l.packed.as_ptr();
@@ -281,6 +295,10 @@ unsafe fn tile_256<const R: usize, P: Products256>(
                     _mm256_sub_epi32(a, corr)
                 };
                 store_dequantized_8(l, a, c, y.as_mut_ptr().add((r0 + r) * op + c));
+            }
+            for v in V..4 {
+                let dst = y.as_mut_ptr().add((r0 + r) * op + c0 + 8 * v);
+                _mm256_storeu_ps(dst, _mm256_setzero_ps());
             }
         }
     }
@@ -324,28 +342,24 @@ unsafe fn store_dequantized_8(l: &QLayer, acc: __m256i, c: usize, dst: *mut f32)
 pub(crate) unsafe fn matmul_vnni(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
     let (ip, op) = (padded_input(l.input), padded_output(l.output));
     assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
-    for_each_tile(n, op, ROWS, |r0, rows, c0| {
+    for (r0, rows, c0, cols) in tiles(n, l.output, ROWS) {
         // SAFETY: rows r0..r0 + rows and columns c0..c0 + 32 are inside act,
         // y and the packed weights (asserted above).
         unsafe {
-            match rows {
-                8 => tile_vnni::<8>(l, act, y, ip, op, r0, c0),
-                7 => tile_vnni::<7>(l, act, y, ip, op, r0, c0),
-                6 => tile_vnni::<6>(l, act, y, ip, op, r0, c0),
-                5 => tile_vnni::<5>(l, act, y, ip, op, r0, c0),
-                4 => tile_vnni::<4>(l, act, y, ip, op, r0, c0),
-                3 => tile_vnni::<3>(l, act, y, ip, op, r0, c0),
-                2 => tile_vnni::<2>(l, act, y, ip, op, r0, c0),
-                _ => tile_vnni::<1>(l, act, y, ip, op, r0, c0),
+            if cols > 16 {
+                tile_vnni_rows::<2>(rows, l, act, y, ip, op, r0, c0)
+            } else {
+                tile_vnni_rows::<1>(rows, l, act, y, ip, op, r0, c0)
             }
         }
-    });
+    }
 }
 
-/// One `R x 32` output tile of [`matmul_vnni`].
+/// [`tile_vnni`] with the row count a constant.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile_vnni<const R: usize>(
+unsafe fn tile_vnni_rows<const H: usize>(
+    rows: usize,
     l: &QLayer,
     act: &[u8],
     y: &mut [f32],
@@ -355,23 +369,56 @@ unsafe fn tile_vnni<const R: usize>(
     c0: usize,
 ) {
     unsafe {
-        let mut acc = [[_mm512_setzero_si512(); 2]; R];
+        match rows {
+            8 => tile_vnni::<8, H>(l, act, y, ip, op, r0, c0),
+            7 => tile_vnni::<7, H>(l, act, y, ip, op, r0, c0),
+            6 => tile_vnni::<6, H>(l, act, y, ip, op, r0, c0),
+            5 => tile_vnni::<5, H>(l, act, y, ip, op, r0, c0),
+            4 => tile_vnni::<4, H>(l, act, y, ip, op, r0, c0),
+            3 => tile_vnni::<3, H>(l, act, y, ip, op, r0, c0),
+            2 => tile_vnni::<2, H>(l, act, y, ip, op, r0, c0),
+            _ => tile_vnni::<1, H>(l, act, y, ip, op, r0, c0),
+        }
+    }
+}
+
+/// One `R x 32` output tile of [`matmul_vnni`], of which the first `H`
+/// halves of 16 columns are summed and the other (zero weights, scale and
+/// bias) stored as the zeros it dequantizes to.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_vnni<const R: usize, const H: usize>(
+    l: &QLayer,
+    act: &[u8],
+    y: &mut [f32],
+    ip: usize,
+    op: usize,
+    r0: usize,
+    c0: usize,
+) {
+    unsafe {
+        let mut acc = [[_mm512_setzero_si512(); H]; R];
         let w = l.packed.as_ptr();
         let x = act.as_ptr().add(r0 * ip);
         for g in 0..ip / 4 {
             let wp = w.add(packed_index(ip, g, c0));
-            let w0 = _mm512_loadu_si512(wp as *const __m512i);
-            let w1 = _mm512_loadu_si512(wp.add(64) as *const __m512i);
+            let wh: [__m512i; H] =
+                core::array::from_fn(|h| _mm512_loadu_si512(wp.add(64 * h) as *const __m512i));
             for (r, acc) in acc.iter_mut().enumerate() {
                 let a = _mm512_set1_epi32((x.add(r * ip + 4 * g) as *const i32).read_unaligned());
-                acc[0] = _mm512_dpbusd_epi32(acc[0], a, w0);
-                acc[1] = _mm512_dpbusd_epi32(acc[1], a, w1);
+                for (acc, &w) in acc.iter_mut().zip(&wh) {
+                    *acc = _mm512_dpbusd_epi32(*acc, a, w);
+                }
             }
         }
         for (r, acc) in acc.iter().enumerate() {
             for (h, &a) in acc.iter().enumerate() {
                 let c = c0 + 16 * h;
                 dequantize_16(l, a, c, y.as_mut_ptr().add((r0 + r) * op + c));
+            }
+            for h in H..2 {
+                let dst = y.as_mut_ptr().add((r0 + r) * op + c0 + 16 * h);
+                _mm512_storeu_ps(dst, _mm512_setzero_ps());
             }
         }
     }
