@@ -402,8 +402,11 @@ unsafe fn tile_vnni<const R: usize, const H: usize>(
         let x = act.as_ptr().add(r0 * ip);
         for g in 0..ip / 4 {
             let wp = w.add(packed_index(ip, g, c0));
-            let wh: [__m512i; H] =
-                core::array::from_fn(|h| _mm512_loadu_si512(wp.add(64 * h) as *const __m512i));
+            // A loop, not `array::from_fn`: its closure would lose the target features.
+            let mut wh = [_mm512_setzero_si512(); H];
+            for (h, w) in wh.iter_mut().enumerate() {
+                *w = _mm512_loadu_si512(wp.add(64 * h) as *const __m512i);
+            }
             for (r, acc) in acc.iter_mut().enumerate() {
                 let a = _mm512_set1_epi32((x.add(r * ip + 4 * g) as *const i32).read_unaligned());
                 for (acc, &w) in acc.iter_mut().zip(&wh) {
