@@ -270,7 +270,6 @@ unsafe fn tile_256<const R: usize, const V: usize, P: Products256>(
             for g in 0..len / 4 {
                 let wp = w.add(packed_index(ip, b0 / 4 + g, c0));
                 for (r, acc) in acc.iter_mut().enumerate() {
-                    let quad = |p: *const u8| _mm256_set1_epi32((p as *const i32).read_unaligned());
                     let (x, magnitude) = if P::SIGNED {
                         let [a, m] = &staged[r];
                         (quad(a.as_ptr().add(4 * g)), quad(m.as_ptr().add(4 * g)))
@@ -302,6 +301,16 @@ unsafe fn tile_256<const R: usize, const V: usize, P: Products256>(
             }
         }
     }
+}
+
+/// The four bytes at `p`, broadcast to every 32-bit lane (a function, not a
+/// closure, so that it always inlines with the tile's target features).
+///
+/// # Safety
+/// AVX; four readable bytes at `p`.
+#[inline(always)]
+unsafe fn quad(p: *const u8) -> __m256i {
+    unsafe { _mm256_set1_epi32((p as *const i32).read_unaligned()) }
 }
 
 /// `a = u - 128` (as i8: `u ^ 0x80`) and `|a|` of a row's bytes `u`, into

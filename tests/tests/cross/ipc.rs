@@ -148,12 +148,14 @@ fn served_decisions_match_local_and_bad_requests_get_statuses() {
     assert_eq!(line["served"], 150 + bad as u64 + 1);
 }
 
-/// A served network slow enough (3 x 512, N = 64) that a decision takes
-/// milliseconds, so that deadlines around it are not a race with the IPC.
+/// A served network slow enough (3 x 1024, N = 64) that a decision takes
+/// tens of milliseconds, so that deadlines around it are not a race with
+/// the IPC, even on a loaded machine (at 3 x 512 a request 2 ms from its
+/// deadline now and then reached the server after it).
 #[test]
 fn deadlines_get_their_statuses_and_the_server_goes_on() {
     let dir = tempfile::tempdir().unwrap();
-    random_bundle(dir.path(), &[512, 512, 512], 4).unwrap();
+    random_bundle(dir.path(), &[1024, 1024, 1024], 4).unwrap();
     let service = unique_service("deadline");
     let mut child = StopOnDrop::spawn(
         Command::new(edge_binary())
@@ -173,10 +175,10 @@ fn deadlines_get_their_statuses_and_the_server_goes_on() {
 
     // No estimate yet at N = 64: the server computes, and finishes late.
     let late = client
-        .decide(&req(1, monotonic_ns() + 2_000_000), wait)
+        .decide(&req(1, monotonic_ns() + 5_000_000), wait)
         .unwrap();
     assert_eq!(late.status(), Status::Late, "{late:?}");
-    assert!(late.compute_ns > 2_000_000 && late.action_len == 2);
+    assert!(late.compute_ns > 5_000_000 && late.action_len == 2);
     // Now it knows: half that time left is refused at once.
     let t0 = monotonic_ns();
     let refused = client
