@@ -394,7 +394,8 @@ mod tests {
     }
 
     /// With `matmuls`, every native backend gets a matmuls-alone row beside
-    /// its own on every kernel path, and both decide on the same candidates.
+    /// its own on every kernel path; the matmuls-alone backend refuses more
+    /// rows than its scratch holds.
     #[test]
     fn each_native_row_has_its_matmuls_beside_it() {
         let dir =
