@@ -197,6 +197,10 @@ impl Products256 for VexDpbusd {
 unsafe fn for_each_tile_256<P: Products256>(l: &QLayer, act: &[u8], n: usize, y: &mut [f32]) {
     let (ip, op) = (padded_input(l.input), padded_output(l.output));
     assert!(act.len() >= n * ip && y.len() >= n * op && l.packed.len() >= ip * op);
+    // Where P is signed, each tile stages its rows' `a` and `|a|` here, one
+    // buffer for the whole layer rather than one cleared per tile.
+    let mut staged = [[[0u8; STAGE]; 2]; TILE_256_ROWS];
+    let s = &mut staged;
     // A loop, not a closure: a closure would be compiled without the
     // caller's target features wherever it is not inlined, and its
     // intrinsics would become calls.
@@ -205,14 +209,14 @@ unsafe fn for_each_tile_256<P: Products256>(l: &QLayer, act: &[u8], n: usize, y:
         // y and the packed weights (asserted above).
         unsafe {
             match (rows, cols.div_ceil(8)) {
-                (2, 1) => tile_256::<2, 1, P>(l, act, y, ip, op, r0, c0),
-                (2, 2) => tile_256::<2, 2, P>(l, act, y, ip, op, r0, c0),
-                (2, 3) => tile_256::<2, 3, P>(l, act, y, ip, op, r0, c0),
-                (2, _) => tile_256::<2, 4, P>(l, act, y, ip, op, r0, c0),
-                (_, 1) => tile_256::<1, 1, P>(l, act, y, ip, op, r0, c0),
-                (_, 2) => tile_256::<1, 2, P>(l, act, y, ip, op, r0, c0),
-                (_, 3) => tile_256::<1, 3, P>(l, act, y, ip, op, r0, c0),
-                _ => tile_256::<1, 4, P>(l, act, y, ip, op, r0, c0),
+                (2, 1) => tile_256::<2, 1, P>(l, act, y, s, ip, op, r0, c0),
+                (2, 2) => tile_256::<2, 2, P>(l, act, y, s, ip, op, r0, c0),
+                (2, 3) => tile_256::<2, 3, P>(l, act, y, s, ip, op, r0, c0),
+                (2, _) => tile_256::<2, 4, P>(l, act, y, s, ip, op, r0, c0),
+                (_, 1) => tile_256::<1, 1, P>(l, act, y, s, ip, op, r0, c0),
+                (_, 2) => tile_256::<1, 2, P>(l, act, y, s, ip, op, r0, c0),
+                (_, 3) => tile_256::<1, 3, P>(l, act, y, s, ip, op, r0, c0),
+                _ => tile_256::<1, 4, P>(l, act, y, s, ip, op, r0, c0),
             }
         }
     }
@@ -249,6 +253,7 @@ unsafe fn tile_256<const R: usize, const V: usize, P: Products256>(
     l: &QLayer,
     act: &[u8],
     y: &mut [f32],
+    staged: &mut [[[u8; STAGE]; 2]; TILE_256_ROWS],
     ip: usize,
     op: usize,
     r0: usize,
@@ -257,7 +262,7 @@ unsafe fn tile_256<const R: usize, const V: usize, P: Products256>(
     unsafe {
         let mut acc = [[_mm256_setzero_si256(); V]; R];
         // [row][a, |a|][byte]; written and read only where P is signed.
-        let mut staged = [[[0u8; STAGE]; 2]; R];
+        let staged = &mut staged[..R];
         let w = l.packed.as_ptr();
         let x = act.as_ptr().add(r0 * ip);
         for b0 in (0..ip).step_by(STAGE) {
