@@ -707,7 +707,7 @@ def ipc_page():
         "the periods it woke more than a period late (stalls). `SCHED_FIFO P` ran the loop, the",
         "server and the socket's peer real-time at priority P (`--realtime P`), as a robot's control",
         "threads run: no ordinary task of the machine delays them, but the virtual machine's own stalls",
-        "remain.", "",
+        "remain. Spinning under it needs the kernel's real-time throttling off, or `serve` refuses.", "",
         table(IPC_HEADER, rows), "", source([r["command"] for r in runs], [r["cpu"] for r in runs], paths), ""])
 
 

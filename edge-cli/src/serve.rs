@@ -34,7 +34,8 @@ pub struct Args {
     /// a robot's control threads run, so that no other task on its core
     /// delays an answer. Needs CAP_SYS_NICE or an rtprio limit; refused
     /// with `--wait spin` while the kernel's real-time throttling is on
-    /// (it would stop the spinning thread for 50 ms of every second).
+    /// (by default it would stop the spinning thread for 50 ms of every
+    /// second).
     #[arg(long, value_name = "PRIORITY", value_parser = realtime::parse_priority)]
     realtime: Option<u8>,
     /// Print a JSON line with the number of answered requests on exit.

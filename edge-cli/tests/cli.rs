@@ -128,7 +128,7 @@ fn bench_ipc_with_env(env: &[(&str, &str)], extra: &[&str]) -> serde_json::Value
 fn serve_refuses_to_spin_real_time_under_throttling() {
     if dpx_host::realtime::throttling().is_none() {
         eprintln!(
-            "SKIPPED: real-time throttling is off here, so spinning under SCHED_FIFO is allowed"
+            "SKIPPED: real-time throttling stops no thread here, so spinning under SCHED_FIFO is allowed"
         );
         return;
     }

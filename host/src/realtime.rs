@@ -90,7 +90,7 @@ pub fn check_spinning() -> io::Result<()> {
 
 /// The kernel's real-time throttling: `Some(share)` of each period that
 /// real-time threads may run (0.95 by default), `None` when it is off
-/// (`sched_rt_runtime_us` is -1) or cannot be read.
+/// (`sched_rt_runtime_us` is -1 or the whole period) or cannot be read.
 pub fn throttling() -> Option<f64> {
     let read = |name: &str| -> Option<f64> {
         std::fs::read_to_string(std::format!("/proc/sys/kernel/{name}"))
@@ -99,14 +99,28 @@ pub fn throttling() -> Option<f64> {
             .parse()
             .ok()
     };
-    let runtime = read("sched_rt_runtime_us")?;
-    let period = read("sched_rt_period_us")?;
-    (runtime >= 0.0 && period > 0.0).then(|| runtime / period)
+    run_share(read("sched_rt_runtime_us")?, read("sched_rt_period_us")?)
+}
+
+/// The share of `period` that a `runtime` of real-time threads lets them
+/// run, `None` where nothing is stopped: a negative runtime turns the
+/// throttling off, and one as long as the period stops no thread.
+fn run_share(runtime: f64, period: f64) -> Option<f64> {
+    (runtime >= 0.0 && period > 0.0 && runtime < period).then(|| runtime / period)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn throttling_counts_only_where_it_stops_a_thread() {
+        assert_eq!(run_share(950_000.0, 1_000_000.0), Some(0.95));
+        assert_eq!(run_share(0.0, 1_000_000.0), Some(0.0));
+        assert_eq!(run_share(-1.0, 1_000_000.0), None);
+        assert_eq!(run_share(1_000_000.0, 1_000_000.0), None);
+        assert_eq!(run_share(1_000_000.0, 0.0), None);
+    }
 
     #[test]
     fn a_priority_outside_linux_range_is_refused() {
