@@ -4,7 +4,8 @@
 //! machine does falls on all of them alike; the numbers are ratios first.
 //! The core's multiply-add floors ([`crate::floor`]) are timed in the same
 //! rounds, for the decision's count of multiply-adds, and every row says how
-//! many times the fastest floor of its precision it took.
+//! many times the fastest floor of its precision it took, and a native row
+//! how many times its own instruction's floor.
 
 use crate::floor::Floor;
 use crate::matmuls::Matmuls;
@@ -133,18 +134,25 @@ pub fn command(a: &Args) -> Result<()> {
         t += "multiply-add floors: not measured on this CPU (they need x86_64 with AVX2)\n";
     }
     t += &format!(
-        "{:<24} {:>4} {:>10} {:>10} {:>10} {:>12} {:>8}\n",
-        "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec", "x floor"
+        "{:<24} {:>4} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8}\n",
+        "backend", "N", "p50 us", "p99 us", "max us", "allocs/dec", "x floor", "x own"
     );
     for r in &rows {
         let name = match r.kernel {
             Some(k) if kernels.len() > 1 => format!("{} ({k})", r.backend),
             _ => r.backend.clone(),
         };
-        let ratio = r.floor_ratio.map_or("-".into(), |x| format!("{x:.2}"));
+        let ratio = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
         t += &format!(
-            "{:<24} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1} {:>8}\n",
-            name, r.n, r.p50_us, r.p99_us, r.max_us, r.allocs_per_decision, ratio
+            "{:<24} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>12.1} {:>8} {:>8}\n",
+            name,
+            r.n,
+            r.p50_us,
+            r.p99_us,
+            r.max_us,
+            r.allocs_per_decision,
+            ratio(r.floor_ratio),
+            ratio(r.own_floor_ratio)
         );
     }
     Ok(dpx_host::exit::print(&t)?)
@@ -185,6 +193,11 @@ pub struct BenchRow {
     pub floor_ratio: Option<f64>,
     /// The floor `floor_ratio` is over.
     pub floor: Option<String>,
+    /// A native row's own floor: the loop of the instruction its kernel
+    /// path's matmuls are built on ([`Floor::of_path`]), where timed.
+    pub own_floor: Option<String>,
+    /// Its p50 over its own floor's p50 at the same N.
+    pub own_floor_ratio: Option<f64>,
 }
 
 /// Multiply-adds of one pass of `spec` on one row.
@@ -201,7 +214,9 @@ pub fn decision_macs(m: &Manifest, n: usize) -> u64 {
 }
 
 /// Each row's time over the fastest floor of its precision (f32 or int8)
-/// at the same N: the core's limit, whichever instruction reaches it.
+/// at the same N: the core's limit, whichever instruction reaches it; and
+/// over its own floor at the same N: its kernel's distance from what its
+/// instruction allows.
 fn set_floor_ratios(rows: &mut [BenchRow]) {
     let available = Floor::available();
     let is_floor = |r: &BenchRow| available.iter().any(|f| f.name() == r.backend);
@@ -219,6 +234,10 @@ fn set_floor_ratios(rows: &mut [BenchRow]) {
             r.floor_ratio = Some(r.p50_us / floor);
             r.floor = Some(name.clone());
         }
+        let own = floors
+            .iter()
+            .find(|(name, _, n, _)| Some(name) == r.own_floor.as_ref() && *n == r.n);
+        r.own_floor_ratio = own.map(|(_, _, _, floor)| r.p50_us / floor);
     }
 }
 
@@ -242,7 +261,7 @@ enum BenchError {
 /// A backend to time: its row name, kernel path, precision, and itself.
 type Timed<'b> = (
     &'static str,
-    Option<&'static str>,
+    Option<IsaKind>,
     bool,
     Box<dyn Backend + Send + 'b>,
 );
@@ -270,7 +289,7 @@ fn run(
     for &b in backends {
         if matches!(b, EdgeBackend::NativeF32 | EdgeBackend::NativeInt8) {
             for &isa in kernels {
-                let kernel = Some(isa.kind().name());
+                let kernel = Some(isa.kind());
                 built.push((b.name(), kernel, b.is_int8(), b.build(bundle, isa)?));
                 if matmuls {
                     let alone = Box::new(Matmuls::new(bundle, b.is_int8(), isa)?);
@@ -353,9 +372,12 @@ fn run(
             let t = &mut times[k];
             t.sort_by(f64::total_cmp);
             let pct = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
+            let own_floor = kernel
+                .and_then(|k| Floor::of_path(k, int8))
+                .filter(|f| floors.contains(f));
             rows.push(BenchRow {
                 backend: backend.into(),
-                kernel,
+                kernel: kernel.map(IsaKind::name),
                 int8,
                 n,
                 p50_us: pct(0.5),
@@ -366,6 +388,8 @@ fn run(
                 multiply_adds: macs,
                 floor_ratio: None,
                 floor: None,
+                own_floor: own_floor.map(|f| f.name().into()),
+                own_floor_ratio: None,
             });
         }
     }
@@ -390,6 +414,8 @@ mod tests {
             multiply_adds: 1,
             floor_ratio: None,
             floor: None,
+            own_floor: None,
+            own_floor_ratio: None,
         }
     }
 
@@ -457,5 +483,50 @@ mod tests {
             }
         }
         assert!(rows[2..].iter().all(|r| r.floor_ratio.is_none()));
+    }
+
+    /// A native row is also over its own instruction's floor at its own
+    /// N, which need not be the fastest.
+    #[test]
+    fn native_rows_are_over_their_own_floor() {
+        let Some(&own) = Floor::available().first() else {
+            eprintln!("SKIPPED: no multiply-add floor on this CPU");
+            return;
+        };
+        let name = if own.int8() {
+            "native-int8"
+        } else {
+            "native-f32"
+        };
+        let mut native = row(name, own.int8(), 8, 300.0);
+        native.own_floor = Some(own.name().into());
+        let mut rows = vec![native, row("onnxruntime-f32", false, 8, 300.0)];
+        rows.push(row(own.name(), own.int8(), 8, 200.0));
+        rows.push(row(own.name(), own.int8(), 32, 1.0));
+        set_floor_ratios(&mut rows);
+        assert_eq!(rows[0].own_floor_ratio, Some(1.5));
+        assert_eq!(rows[1].own_floor_ratio, None);
+    }
+
+    /// Every x86 kernel path has a floor of its own in each precision but
+    /// AMX's int8 tiles; the other paths have none.
+    #[test]
+    fn own_floors_follow_the_kernel_paths() {
+        assert_eq!(Floor::of_path(IsaKind::Avx2, true), Some(Floor::Int8Madd));
+        assert_eq!(
+            Floor::of_path(IsaKind::AvxVnni, true),
+            Some(Floor::Int8Vpdpbusd256)
+        );
+        assert_eq!(Floor::of_path(IsaKind::Amx, false), Some(Floor::F32Fma512));
+        assert_eq!(Floor::of_path(IsaKind::Amx, true), None);
+        for kind in [
+            IsaKind::Portable,
+            IsaKind::Neon,
+            IsaKind::Dotprod,
+            IsaKind::I8mm,
+        ] {
+            assert_eq!(Floor::of_path(kind, false), None);
+            assert_eq!(Floor::of_path(kind, true), None);
+        }
     }
 }

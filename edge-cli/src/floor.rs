@@ -22,6 +22,8 @@
 //! slow down the legacy-SSE code that runs next (the portable path, timed in
 //! the same rounds) several times over on Zen 5.
 
+use dpx_edge::kernel::IsaKind;
+
 /// A multiply-add loop that stands for one class of kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Floor {
@@ -52,6 +54,20 @@ impl Floor {
     /// Whether it stands for the backends running the int8 models.
     pub const fn int8(self) -> bool {
         !matches!(self, Self::F32Fma | Self::F32Fma512)
+    }
+
+    /// The floor of the instruction that `kind`'s matmuls in that precision
+    /// are built on; `None` where this module has no loop for it (the
+    /// portable and aarch64 paths, AMX's tiles).
+    pub const fn of_path(kind: IsaKind, int8: bool) -> Option<Self> {
+        match (kind, int8) {
+            (IsaKind::Avx2 | IsaKind::AvxVnni, false) => Some(Self::F32Fma),
+            (IsaKind::Avx512Vnni | IsaKind::Amx, false) => Some(Self::F32Fma512),
+            (IsaKind::Avx2, true) => Some(Self::Int8Madd),
+            (IsaKind::AvxVnni, true) => Some(Self::Int8Vpdpbusd256),
+            (IsaKind::Avx512Vnni, true) => Some(Self::Int8Vpdpbusd512),
+            _ => None,
+        }
     }
 
     /// The floors this CPU can run: those of the x86_64 instructions it has

@@ -71,6 +71,8 @@ pub fn rows(
             multiply_adds: crate::bench::decision_macs(manifest, r.n),
             floor_ratio: None,
             floor: None,
+            own_floor: None,
+            own_floor_ratio: None,
         })
         .collect())
 }
