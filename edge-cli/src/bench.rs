@@ -468,11 +468,7 @@ mod tests {
         }
         set_floor_ratios(&mut rows);
         for (r, int8) in rows[..2].iter().zip([true, false]) {
-            let fastest = floors
-                .iter()
-                .enumerate()
-                .filter(|(_, f)| f.int8() == int8)
-                .last();
+            let fastest = floors.iter().enumerate().rfind(|(_, f)| f.int8() == int8);
             match fastest {
                 Some((k, f)) => {
                     assert_eq!(r.floor.as_deref(), Some(f.name()));

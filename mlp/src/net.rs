@@ -781,8 +781,7 @@ mod tests {
             mlp.backward(&d_out).unwrap();
             grads.push([mlp.grads(0).to_vec(), mlp.grads(1).to_vec()]);
         }
-        for e in 0..2 {
-            let (f, b) = (&grads[0][e], &grads[1][e]);
+        for (e, (f, b)) in grads[0].iter().zip(&grads[1]).enumerate() {
             let err: f64 = f
                 .iter()
                 .zip(b)

@@ -59,7 +59,7 @@ impl CandidateNoise {
         let mut rng = self.stream(key);
         rng.set_word_pos(PICK_WORD_POS);
         // Multiply-shift: bias is below 2^-32 * n, irrelevant for n <= 2^16.
-        ((rng.next_u64() >> 32) * n as u64 >> 32) as usize
+        (((rng.next_u64() >> 32) * n as u64) >> 32) as usize
     }
 }
 

@@ -87,7 +87,7 @@ pub fn success_against_n(path: &Path, title: &str, lines: &[Line], levels: &[Lev
             [(lo - 0.2, level.y), (hi + 0.2, level.y)],
             8,
             6,
-            c.stroke_width(2).into(),
+            c.stroke_width(2),
         );
         chart
             .draw_series(dash)

@@ -118,6 +118,7 @@ pub fn quantize_unit(x: f32) -> u8 {
     // saturating would (the bounds are integers), in two fewer instructions.
     const LOW: f32 = -(ACT_ZERO_POINT as f32);
     const HIGH: f32 = 255.0 - ACT_ZERO_POINT as f32;
+    #[allow(clippy::manual_clamp)]
     let v = round_ties_even(x.max(LOW).min(HIGH));
     // SAFETY: v is an integer in [-128, 127]. The checked `as` would keep
     // the quantization loop scalar (it must handle NaN and overflow).

@@ -359,7 +359,12 @@ impl<'d, E: Ensemble> CriticTrainer<'d, E> {
                         ad,
                     ),
                     batch: QBatch::default(),
-                    proposer: E::build(&cfg.engine, &p.spec, &[p.params.clone()], None)?,
+                    proposer: E::build(
+                        &cfg.engine,
+                        &p.spec,
+                        std::slice::from_ref(&p.params),
+                        None,
+                    )?,
                     y: Vec::new(),
                 }
             }
@@ -779,6 +784,9 @@ mod tests {
     use crate::train::proposer::ProposerTrainer;
     use crate::train::LrSchedule;
 
+    /// A setting a trainer refuses: what its error names, and how to set it.
+    type Spoil<C> = (&'static str, fn(&mut C));
+
     fn config(precision: Precision) -> RunConfig {
         RunConfig {
             steps: 0,
@@ -847,7 +855,7 @@ mod tests {
     fn critic_settings_that_cannot_train_are_refused() {
         let data = synthetic_dataset(Dims::Pointmaze);
         let cfg = config(Precision::F32);
-        let bad: [(&str, fn(&mut CriticConfig)); 10] = [
+        let bad: [Spoil<CriticConfig>; 10] = [
             ("first-layer scale", |c| c.first_layer_scale = 0.0),
             ("first-layer scale", |c| c.first_layer_scale = -1.0),
             ("first-layer scale", |c| c.first_layer_scale = f64::NAN),
@@ -880,7 +888,7 @@ mod tests {
     fn run_settings_that_cannot_train_are_refused() {
         let data = synthetic_dataset(Dims::Pointmaze);
         let ccfg = CriticConfig::default_for(CriticKind::Transitive);
-        let bad: [(&str, fn(&mut RunConfig)); 7] = [
+        let bad: [Spoil<RunConfig>; 7] = [
             ("batch", |c| c.batch = 0),
             ("checkpoints", |c| c.checkpoint_every = 0),
             ("width", |c| c.hidden = vec![8, 0]),
