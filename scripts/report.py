@@ -501,23 +501,17 @@ FLOORS = {
 }
 
 
-# The floor of the multiply-add instruction each native kernel path is built
-# on, as `dpx-edge bench --help` names them (AMX has no floor loop).
-OWN_FLOOR = {
-    (False, "avx2"): "floor-f32-fma", (False, "avxvnni"): "floor-f32-fma",
-    (False, "avx512vnni"): "floor-f32-fma512", (False, "amx"): "floor-f32-fma512",
-    (True, "avx2"): "floor-int8-madd", (True, "avxvnni"): "floor-int8-vpdpbusd256",
-    (True, "avx512vnni"): "floor-int8-vpdpbusd512",
-}
-
-
 def own_floor_ratio(d, r):
-    """A native row's p50 over its own instruction's floor at the same N."""
-    if r["backend"] in FLOORS:
-        return None
-    floor = OWN_FLOOR.get((r.get("int8"), r.get("kernel")))
-    f = next((x for x in d["results"] if x["backend"] == floor and x["n"] == r["n"]), None)
-    return r["p50_us"] / f["p50_us"] if f else None
+    """A native row's p50 over its own instruction's floor at the same N, as
+    `dpx-edge bench` writes it. Files from before it wrote one come from
+    AVX2-only CPUs, with one floor per precision: an x86 path's own floor is
+    then the fastest one."""
+    if "own_floor" in r:
+        return r["own_floor_ratio"]
+    floors = [x["int8"] for x in d["results"] if x["backend"] in FLOORS and x["n"] == r["n"]]
+    one_each = len(floors) == len(set(floors))
+    native = r.get("kernel") not in (None, "portable")
+    return r.get("floor_ratio") if native and one_each else None
 
 
 def bench_label(r):
