@@ -325,7 +325,7 @@ def ogbench_page():
                 "The share of each policy's actions outside the frozen proposer's BC95 region, 8 anchors",
                 "x 200 actions per seed, mean ± standard deviation over seeds: the proposer itself on fresh",
                 "noise (the control, about 5% by construction) and each coupled actor at each checkpoint.", ""]
-        rows = [[r["env"], "FM-BC (control)" if x["policy"] == "bc"
+        rows = [[ogbench_label(r, p), "FM-BC (control)" if x["policy"] == "bc"
                  else f"{RIVAL_NAMES[x['policy']]} at {100 * x['checkpoint']:.0f}%",
                  f"{100 * x['outside_mean']:.1f} ± {100 * x['outside_std']:.1f}"]
                 for p, r in supported for x in r["support"]]
@@ -351,11 +351,7 @@ def ogbench_page():
             label = name
             if name == "q-learning" and b.get("backup_candidates"):
                 label += f" (K' = {b['backup_candidates']})"
-            if name == "transitive" and b.get("transitive_loss", "bce") != "bce":
-                label += f" ({b['transitive_loss']})"
-            if name in ("iql", "q-learning") and b.get("n_step"):
-                label += f" ({b['n_step']}-step)"
-            rows.append([r["env"], label, f"{steps:,}", width, f"{sps:.0f}", f"{b['train_seconds'][name] / 60:.1f}", b["cpu"]])
+            rows.append([ogbench_label(r, p), label, f"{steps:,}", width, f"{sps:.0f}", f"{b['train_seconds'][name] / 60:.1f}", b["cpu"]])
     out += [table(["environment", "network", "steps", "width", "steps/s", "minutes", "CPU"], rows), ""]
     return "\n".join(out)
 
